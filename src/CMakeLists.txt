@@ -1,0 +1,41 @@
+# Two libraries: fibertune_base (core + io) never includes LibTorch, so its translation units
+# compile in seconds; fibertune_ml (nn, objective, diagnostics) shares one precompiled
+# <torch/torch.h>.
+
+add_library(fibertune_base STATIC
+  core/atomic_file.cpp
+  core/log.cpp
+  io/safetensors.cpp
+)
+target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads)
+
+add_library(fibertune_ml STATIC
+  nn/linalg.cpp
+  nn/runtime.cpp
+  nn/tensor_file.cpp
+  objective/action_probe.cpp
+  objective/adapter.cpp
+  objective/alignment.cpp
+  objective/literal.cpp
+  objective/objective.cpp
+  objective/pressure.cpp
+  objective/ridge_filter.cpp
+  objective/schedule.cpp
+  objective/spectral_entropy.cpp
+  objective/token_pairing.cpp
+  objective/variant.cpp
+  diagnostics/cross_fit.cpp
+  diagnostics/similarity.cpp
+)
+target_link_libraries(fibertune_ml PUBLIC fibertune_base ${TORCH_LIBRARIES})
+target_precompile_headers(fibertune_ml PRIVATE <torch/torch.h>)
+# Definitions go on the few files that use them, so the other targets can reuse this
+# target's precompiled header unchanged.
+set_source_files_properties(nn/runtime.cpp PROPERTIES
+  COMPILE_DEFINITIONS "FIBERTUNE_GIT_REVISION=\"${FIBERTUNE_GIT_REVISION}\"")
+if(FIBERTUNE_HAVE_OPENBLAS)
+  set_property(SOURCE nn/linalg.cpp nn/runtime.cpp APPEND PROPERTY COMPILE_DEFINITIONS FIBERTUNE_HAVE_OPENBLAS=1)
+  target_include_directories(fibertune_ml SYSTEM PRIVATE ${CBLAS_INCLUDE})
+  target_link_libraries(fibertune_ml PRIVATE ${OPENBLAS_LIBRARY})
+endif()

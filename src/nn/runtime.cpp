@@ -1,0 +1,38 @@
+#include "nn/runtime.h"
+
+#include <torch/torch.h>
+
+#include <thread>
+
+#include "core/log.h"
+#include "nn/linalg.h"
+
+#if FIBERTUNE_HAVE_OPENBLAS
+extern "C" void openblas_set_num_threads(int);
+#endif
+
+#ifndef FIBERTUNE_GIT_REVISION
+#define FIBERTUNE_GIT_REVISION "unknown"
+#endif
+
+namespace fibertune {
+
+int configure_threads(int threads) {
+  if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  torch::set_num_threads(threads);
+#if FIBERTUNE_HAVE_OPENBLAS
+  openblas_set_num_threads(threads);
+#endif
+  log_debug("threads: ", threads);
+  return threads;
+}
+
+std::string runtime_summary() {
+  return detail::concat("fibertune ", FIBERTUNE_GIT_REVISION, "; LibTorch ", TORCH_VERSION_MAJOR,
+                        ".", TORCH_VERSION_MINOR, ".", TORCH_VERSION_PATCH,
+                        "; CUDA ", torch::cuda::is_available() ? "available" : "not available",
+                        "; direct OpenBLAS kernels ", have_direct_blas() ? "on" : "off",
+                        "; threads ", torch::get_num_threads());
+}
+
+}  // namespace fibertune

@@ -1,0 +1,16 @@
+// Process-wide LibTorch settings and the provenance written next to every run's outputs.
+#pragma once
+
+#include <string>
+
+namespace fibertune {
+
+// Sets LibTorch's intra-op threads (and OpenBLAS's, when linked directly) to `threads`, or to
+// the hardware concurrency when `threads` <= 0. Returns the count in effect.
+int configure_threads(int threads = 0);
+
+// One line naming the fibertune version and git revision, LibTorch's version, and whether
+// CUDA and the direct OpenBLAS kernels are available.
+std::string runtime_summary();
+
+}  // namespace fibertune

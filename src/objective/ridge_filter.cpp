@@ -1,0 +1,35 @@
+#include "objective/ridge_filter.h"
+
+#include "core/error.h"
+
+namespace fibertune {
+
+RidgeFilter::RidgeFilter(const torch::Tensor& probe_weight, double eta) : eta_(eta) {
+  check(probe_weight.dim() == 2, "probe weight W: expected [k, d], got ", probe_weight.sizes());
+  check(eta > 0, "ridge eta must be positive, got ", eta);
+  torch::NoGradGuard no_grad;
+  w_ = probe_weight.detach();
+  const auto w64 = w_.to(torch::kDouble);
+  const auto gram = torch::mm(w64, w64.t()) +
+                    eta * torch::eye(w64.size(0), w64.options());
+  m_ = torch::cholesky_inverse(torch::linalg_cholesky(gram)).to(w_.scalar_type());
+}
+
+torch::Tensor RidgeFilter::projection(const torch::Tensor& tokens) const {
+  check(w_.defined(), "ridge filter used before the probe produced weights");
+  check(tokens.size(-1) == w_.size(1), "tokens: feature size ", tokens.size(-1),
+        " does not match the probe's d = ", w_.size(1));
+  // ((R W^T) M) W, batched over the leading dimensions.
+  return torch::matmul(torch::matmul(torch::matmul(tokens, w_.t()), m_), w_);
+}
+
+torch::Tensor RidgeFilter::residual(const torch::Tensor& tokens) const {
+  return tokens - projection(tokens);
+}
+
+torch::Tensor RidgeFilter::explicit_matrix() const {
+  torch::NoGradGuard no_grad;
+  return torch::mm(torch::mm(w_.t(), m_), w_);
+}
+
+}  // namespace fibertune

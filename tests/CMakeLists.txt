@@ -1,0 +1,22 @@
+# Test executables, one per area, registered with ctest through gtest_discover_tests.
+# Labels: `unit` (the default suite, fast), `slow` (opt-in: ctest -L slow), `gpu` (GPU hosts).
+include(GoogleTest)
+set(FIBERTUNE_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/data")
+
+# fibertune_add_test(NAME <exe> LABEL <label> SOURCES <files...> [LIBS <libs...>])
+function(fibertune_add_test)
+  cmake_parse_arguments(T "" "NAME;LABEL" "SOURCES;LIBS" ${ARGN})
+  add_executable(${T_NAME} ${T_SOURCES})
+  target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${T_NAME} PRIVATE
+    FIBERTUNE_TEST_DATA_DIR="${FIBERTUNE_TEST_DATA}"
+    FIBERTUNE_CLI_PATH="$<TARGET_FILE:fibertune>")
+  gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL})
+endfunction()
+
+add_subdirectory(core)
+add_subdirectory(io)
+add_subdirectory(nn)
+add_subdirectory(objective)
+add_subdirectory(diagnostics)
+add_subdirectory(tools)

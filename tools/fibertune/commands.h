@@ -1,0 +1,18 @@
+// The `fibertune` command line: each file registers one subcommand tree on the app. A
+// registration wires options to a settings struct and stores the action to run in `action`;
+// main() runs it after parsing, so every error surfaces in one place.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+
+namespace fibertune::cli {
+
+using Action = std::function<void()>;
+
+void register_objective(CLI::App& app, Action& action);
+void register_diagnose(CLI::App& app, Action& action);
+void register_planned(CLI::App& app, Action& action);
+
+}  // namespace fibertune::cli

@@ -1,0 +1,59 @@
+// fibertune: fine-tune vision-language-action policies with the FiberTune objective.
+#include <c10/util/Exception.h>
+
+#include <cstdio>
+#include <string>
+
+#include "commands.h"
+#include "core/error.h"
+#include "nn/runtime.h"
+
+namespace {
+
+// Errors reach the user as a single line: LibTorch's messages carry backtraces and notes on
+// later lines, which say nothing to someone who passed a wrong file.
+std::string first_line(std::string message) {
+  const auto end = message.find('\n');
+  if (end != std::string::npos) message.resize(end);
+  return message;
+}
+
+int report(const std::string& message) {
+  std::fprintf(stderr, "fibertune: error: %s\n", first_line(message).c_str());
+  return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"fibertune: fine-tune VLA robot policies with the FiberTune objective", "fibertune"};
+  app.require_subcommand(1);
+  app.failure_message([](const CLI::App*, const CLI::Error& e) {
+    return "fibertune: error: " + first_line(e.what()) + " (see --help)\n";
+  });
+  int threads = 0;
+  app.add_option("--threads", threads, "LibTorch/BLAS threads (0: all hardware threads)")
+      ->capture_default_str();
+
+  fibertune::cli::Action action;
+  fibertune::cli::register_objective(app, action);
+  fibertune::cli::register_diagnose(app, action);
+  fibertune::cli::register_planned(app, action);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const std::exception& e) {
+    return report(e.what());
+  }
+  try {
+    fibertune::configure_threads(threads);
+    if (action) action();
+    return 0;
+  } catch (const c10::Error& e) {
+    return report(e.what_without_backtrace());
+  } catch (const std::exception& e) {
+    return report(e.what());
+  }
+}

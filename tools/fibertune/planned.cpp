@@ -1,0 +1,37 @@
+// Subcommands whose pipelines are not part of this build yet. They are listed (with --help)
+// so the command line is stable, and they fail with one clear line instead of doing nothing.
+#include <string>
+#include <vector>
+
+#include "commands.h"
+#include "core/error.h"
+
+namespace fibertune::cli {
+
+void register_planned(CLI::App& app, Action& action) {
+  struct Planned {
+    const char* name;
+    const char* help;
+  };
+  static const std::vector<Planned> kPlanned = {
+      {"train", "Fine-tune a policy (baseline or FiberTune variant) on a dataset"},
+      {"eval", "Evaluate a checkpoint on the embedded pick-place benchmark"},
+      {"demo", "Run the embedded benchmark comparison end to end"},
+      {"serve", "Serve a policy over the openpi websocket protocol"},
+      {"export", "Export a fine-tuned policy in LeRobot format"},
+      {"dataset", "Inspect, verify and convert robot datasets"},
+      {"sim", "Record expert demonstrations in the embedded simulator"},
+      {"report", "Render the paper's tables and charts from run outputs"},
+      {"model", "Inspect checkpoints"},
+  };
+  for (const auto& p : kPlanned) {
+    auto* sub = app.add_subcommand(p.name, std::string(p.help) + " (not available in this version)");
+    sub->allow_extras();
+    const std::string name = p.name;
+    sub->callback([&action, name] {
+      action = [name] { fail("'fibertune ", name, "' is not available in this version yet"); };
+    });
+  }
+}
+
+}  // namespace fibertune::cli
