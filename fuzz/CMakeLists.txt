@@ -38,7 +38,7 @@ add_custom_command(
   DEPENDS ${fuzz_sources} ${core_headers} ${src_dir}/io/safetensors.h
   COMMENT "Building the safetensors fuzzer with clang++"
   VERBATIM)
-add_custom_target(safetensors_fuzz ALL DEPENDS ${fuzzer})
+add_custom_target(safetensors_fuzz_harness ALL DEPENDS ${fuzzer})
 
 # Seeds are valid files made by our own writer, generated when the tests run.
 add_executable(safetensors_fuzz_seeds safetensors_fuzz_seeds.cpp)

@@ -64,7 +64,8 @@ AuxTerms Objective::compute(const torch::Tensor& tokens_in, const torch::Tensor&
           "teacher tokens: expected [", tokens.size(0), ", T_t, ", teacher_dim_, "], got ", teacher.sizes());
     prepared = prepare_teacher(pair_teacher_tokens(teacher.to(tokens.scalar_type()), tokens.size(1)));
   }
-  terms.losses = aux_losses(tokens, prepared, filter ? &*filter : nullptr, adapter_.get(), spec_);
+  terms.losses = aux_losses(tokens, prepared, filter ? &*filter : nullptr,
+                            adapter_ ? adapter_.get() : nullptr, spec_);
   terms.lambda_align = spec_.align ? options_.schedule.align_at(step) : 0.0;
   terms.lambda_rank = spec_.rank ? options_.schedule.rank_at(step) : 0.0;
   terms.weighted = torch::zeros({}, tokens.options());

@@ -117,8 +117,9 @@ TEST(Alignment, InvariantToRescalingTokensAndIdealWhenStudentMatchesTeacher) {
   const auto r = torch::randn({2, 9, 16}, kF64);
   const auto teacher = prepare_teacher(torch::randn({2, 9, 6}, kF64));
   const double l1 = alignment_loss(g->forward(r), teacher).item<double>();
-  // LayerNorm opens g, so L_align depends on R only through its direction (up to eps).
-  EXPECT_NEAR(alignment_loss(g->forward(r * 37.0), teacher).item<double>(), l1, 1e-8);
+  // LayerNorm opens g, so L_align depends on R only through its direction; LayerNorm's
+  // eps = 1e-5 against unit-variance tokens leaves a relative effect of order 1e-5.
+  EXPECT_NEAR(alignment_loss(g->forward(r * 37.0), teacher).item<double>(), l1, 1e-5 * std::abs(l1));
   const auto z = torch::randn({2, 9, 6}, kF64);
   EXPECT_NEAR(alignment_loss(z * 3.0 + 1.0, prepare_teacher(z)).item<double>(), -1.0, 1e-12);
 }

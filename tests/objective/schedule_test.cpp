@@ -1,3 +1,5 @@
+#include <cmath>
+
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -24,8 +26,10 @@ TEST(AuxSchedule, CosineDecayIsFlatAtBothEnds) {
   AuxSchedule s;
   s.shape = DecayShape::kCosine;
   EXPECT_NEAR(s.factor(4500), 0.75, 1e-12);
-  EXPECT_GT(s.factor(3100), 0.999);
-  EXPECT_LT(s.factor(5900), 0.501);
+  // 100 steps into (and before the end of) the 3000-step decay, a linear ramp has moved by
+  // 0.5 * 100/3000 = 0.0167; the cosine ramp by 0.5 * (1 - cos(pi/30)) / 2 = 0.00137.
+  EXPECT_NEAR(s.factor(3100), 1.0 - 0.25 * (1 - std::cos(M_PI / 30)), 1e-12);
+  EXPECT_NEAR(s.factor(5900), 0.5 + 0.25 * (1 - std::cos(M_PI / 30)), 1e-12);
   EXPECT_DOUBLE_EQ(s.factor(6000), 0.5);
 }
 

@@ -43,6 +43,10 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
+    // CLI11 reports a mistyped command as a missing one; name what was typed instead.
+    const auto extras = app.remaining();
+    if (app.get_subcommands().empty() && !extras.empty() && e.get_exit_code() != 0)
+      return report("unknown command '" + extras.front() + "' (see --help)");
     return app.exit(e);
   } catch (const std::exception& e) {
     return report(e.what());

@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages fibertune needs and builds it in Release.
+# Idempotent: re-running only installs what is missing and rebuilds what changed.
+# Usage: scripts/setup.sh [build-dir]   (default: build)
+set -euo pipefail
+
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+build_dir="${1:-$repo/build}"
+
+packages=(
+  build-essential cmake ninja-build pkg-config git
+  libtorch-dev libopenblas-dev          # LibTorch 1.13 and a fast BLAS/LAPACK under it
+  nlohmann-json3-dev libcli11-dev       # header-only: JSON, command line
+  libgtest-dev libgmock-dev libbenchmark-dev
+  clang libclang-rt-14-dev              # libFuzzer harness (optional component)
+)
+
+sudo_cmd=()
+if [[ $(id -u) -ne 0 ]]; then
+  command -v sudo >/dev/null || { echo "setup.sh: error: run as root or install sudo" >&2; exit 1; }
+  sudo_cmd=(sudo)
+fi
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup.sh: installing ${missing[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  "${sudo_cmd[@]}" apt-get update -q
+  "${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
+else
+  echo "setup.sh: all packages present"
+fi
+
+generator=()
+[[ -f "$build_dir/CMakeCache.txt" ]] || generator=(-G Ninja)
+cmake -S "$repo" -B "$build_dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=Release
+cmake --build "$build_dir" --parallel "$(nproc)"
+echo "setup.sh: built $build_dir/tools/fibertune/fibertune"
