@@ -51,15 +51,15 @@ double max_rel_diff(const torch::Tensor& a, const torch::Tensor& b) {
   return (a - b).abs().max().item<double>() / scale;
 }
 
-// Matrix-multiply FLOPs of the production path, forward + backward (2 per multiply-add; a
-// syrk counts half a GEMM). Element-wise work is not counted: the floor is the GEMM work.
+// Matrix-multiply FLOPs of the production path, forward + backward (2 per multiply-add),
+// outside the Gram eigen-decomposition, which the floor adds as a measured time (forming the
+// Gram matrix by syrk included). Element-wise work is not counted: the floor is the GEMM work.
 double production_flops(const Shape& s) {
   const double n = static_cast<double>(s.b * s.t), d = s.d, dt = s.dt, h = s.h, k = s.k;
   const double filter = 2 * (4 * n * d * k + 2 * n * k * k);           // (R W^T) M W, fwd + bwd
   const double adapter = 2 * (2 * n * (d * h + h * h + h * dt));       // fwd + input grads only
   const double m = std::min(n, d);                                     // Gram or covariance side
-  const double rank = m * m * std::max(n, d)                           // syrk
-                      + 2 * m * m * m                                  // V diag(g) V^T
+  const double rank = 2 * m * m * m                                    // V diag(g) V^T
                       + 2 * n * d * m;                                 // X G or G X
   return filter + adapter + rank;
 }
@@ -68,10 +68,12 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
   torch::manual_seed(0);
   const auto opts = torch::TensorOptions().dtype(torch::kFloat);
   const int64_t n = s.b * s.t;
-  // Tokens with a decaying spectrum (a realistic, non-isotropic residual) and a probe whose
-  // rows carry real energy, so the filter removes something.
+  // Tokens with a decaying spectrum (a non-isotropic residual: covariance eigenvalues spread
+  // over e^8 ~ 3e3) and a probe whose rows carry real energy, so the filter removes something.
+  // A spread near float32's resolution (1e7) would measure round-off, not the path: there both
+  // paths' rank-prior gradients sit ~2e-4 from a float64 evaluation, and from each other.
   const auto basis = std::get<0>(torch::linalg_qr(torch::randn({s.d, s.d}, opts)));
-  const auto scales = torch::exp(-torch::arange(s.d, opts) / (s.d / 8.0));
+  const auto scales = torch::exp(-torch::arange(s.d, opts) / (s.d / 4.0));
   const auto tokens_data = torch::matmul(torch::randn({s.b, s.t, s.d}, opts) * scales, basis.t());
   const auto teacher = torch::randn({s.b, s.t, s.dt}, opts);
   const auto w = torch::randn({s.k, s.d}, opts) * 0.05;
@@ -105,7 +107,7 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
     tl.push_back(seconds(literal));
   }
 
-  // The GEMM rate at the adapter's dominant shape, and the production eigen-decomposition.
+  // The GEMM rate at the adapter's dominant shape, and the production Gram eigen-decomposition.
   const auto a = torch::randn({n, s.d}, opts), bmat = torch::randn({s.d, s.h}, opts);
   std::vector<double> tg, te;
   const auto x = tokens_data.reshape({n, s.d});
@@ -136,13 +138,13 @@ void run_objective_bench(const ObjectiveBenchOptions& options) {
   std::printf("%s\n", runtime_summary().c_str());
   std::printf("forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
               "float32, median of %d\n\n", options.repeat);
-  std::printf("%-12s %6s %5s %5s %5s %5s | %12s %10s %7s %12s | %8s %7s %7s %8s %10s\n", "shape",
+  std::printf("%-12s %6s %5s %5s %5s %5s | %12s %10s %7s %12s | %8s %7s %10s %8s %10s\n", "shape",
               "N", "d", "d_t", "h", "k", "production_s", "literal_s", "ratio", "max_rel_diff",
-              "GEMM_GF/s", "GFLOP", "eig_s", "floor_s", "prod/floor");
+              "GEMM_GF/s", "GFLOP", "gram_eig_s", "floor_s", "prod/floor");
   nlohmann::json json = nlohmann::json::array();
   for (const auto& name : options.shapes) {
     const auto r = measure_shape(find_shape(name), options.repeat);
-    std::printf("%-12s %6lld %5lld %5lld %5lld %5lld | %12.3f %10.3f %6.2fx %12.2e | %8.1f %7.1f %7.3f %8.3f %9.2fx\n",
+    std::printf("%-12s %6lld %5lld %5lld %5lld %5lld | %12.3f %10.3f %6.2fx %12.2e | %8.1f %7.1f %10.3f %8.3f %9.2fx\n",
                 r.shape.c_str(), r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s,
                 r.ratio, r.max_rel_diff, r.gemm_gflops, r.production_gflop, r.eig_s, r.floor_s,
                 r.over_floor);

@@ -19,6 +19,9 @@ struct MalformedCase {
   std::vector<std::string> expected;  // substrings of the message, besides the file name
 };
 
+// Keeps ctest's listing readable: the test name already says which case it is.
+void PrintTo(const MalformedCase& c, std::ostream* os) { *os << c.name; }
+
 // One valid F32 [2] entry for `name` at [begin, begin + 8).
 std::string entry(const std::string& name, int begin) {
   return "\"" + name + "\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [" +

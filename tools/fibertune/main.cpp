@@ -52,7 +52,7 @@ int main(int argc, char** argv) {
     return report(e.what());
   }
   try {
-    fibertune::configure_threads(threads);
+    fibertune::configure_runtime(threads);
     if (action) action();
     return 0;
   } catch (const c10::Error& e) {
