@@ -35,6 +35,5 @@ else()
 endif()
 
 find_package(GTest QUIET)
-find_package(benchmark QUIET)
 
 find_package(Threads REQUIRED)

@@ -11,7 +11,7 @@ packages=(
   build-essential cmake ninja-build pkg-config git
   libtorch-dev libopenblas-dev          # LibTorch 1.13 and a fast BLAS/LAPACK under it
   nlohmann-json3-dev libcli11-dev       # header-only: JSON, command line
-  libgtest-dev libgmock-dev libbenchmark-dev
+  libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )
 

@@ -11,6 +11,7 @@ target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads)
 
 add_library(fibertune_ml STATIC
+  nn/cpu_allocator.cpp
   nn/linalg.cpp
   nn/runtime.cpp
   nn/tensor_file.cpp

@@ -4,11 +4,8 @@
 
 #include <thread>
 
-#if defined(__GLIBC__)
-#include <malloc.h>
-#endif
-
 #include "core/log.h"
+#include "nn/cpu_allocator.h"
 #include "nn/linalg.h"
 
 #if FIBERTUNE_HAVE_OPENBLAS
@@ -31,20 +28,8 @@ int configure_threads(int threads) {
   return threads;
 }
 
-bool configure_allocator() {
-#if defined(__GLIBC__)
-  // Serve every size from the heap (glibc falls back to mmap only if the heap cannot grow) and
-  // return memory to the OS only when over 1 GiB sits free at the top.
-  const bool ok = mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1;
-  log_debug("allocator: large blocks reused from the heap: ", ok ? "yes" : "no");
-  return ok;
-#else
-  return false;
-#endif
-}
-
 int configure_runtime(int threads) {
-  configure_allocator();
+  install_caching_cpu_allocator();
   return configure_threads(threads);
 }
 

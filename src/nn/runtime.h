@@ -9,14 +9,9 @@ namespace fibertune {
 // the hardware concurrency when `threads` <= 0. Returns the count in effect.
 int configure_threads(int threads = 0);
 
-// Keeps freed large CPU tensors in the heap for reuse. LibTorch 1.13 has no caching allocator
-// on CPU, so with glibc's defaults every tensor of >= 32 MiB is a fresh mmap whose pages are
-// faulted in and zeroed on first touch: a [2048, 4096] float32 activation costs ~30 ms before
-// any arithmetic, and the objective's backward allocates dozens. Must run before large
-// allocations; a no-op off glibc. Returns whether the setting took effect.
-bool configure_allocator();
-
-// Both of the above: what every fibertune entry point calls first.
+// What every fibertune entry point calls first: configure_threads, and the caching CPU
+// allocator (nn/cpu_allocator.h) with its default limit, so that freed large tensors are reused
+// instead of being faulted in afresh on every step.
 int configure_runtime(int threads = 0);
 
 // One line naming the fibertune version and git revision, LibTorch's version, and whether
