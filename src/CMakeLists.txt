@@ -10,6 +10,12 @@ add_library(fibertune_base STATIC
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads)
 
+# File formats with optional system libraries (codecs, FFmpeg): one torch-free library each,
+# switched off with a one-line message when their packages are absent.
+add_subdirectory(io/parquet)
+add_subdirectory(io/numpy)
+add_subdirectory(io/video)
+
 add_library(fibertune_ml STATIC
   nn/cpu_allocator.cpp
   nn/linalg.cpp

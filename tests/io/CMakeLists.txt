@@ -6,3 +6,7 @@ fibertune_add_test(NAME io_test LABEL unit
 fibertune_add_test(NAME io_slow_test LABEL slow
   SOURCES large_file_test.cpp
   LIBS fibertune_base)
+
+add_subdirectory(parquet)
+add_subdirectory(numpy)
+add_subdirectory(video)
