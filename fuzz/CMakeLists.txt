@@ -27,31 +27,46 @@ message(STATUS "fibertune: safetensors fuzzer built with ${FIBERTUNE_CLANGXX}")
 set(src_dir ${CMAKE_CURRENT_SOURCE_DIR}/../src)
 file(GLOB core_sources CONFIGURE_DEPENDS ${src_dir}/core/*.cpp)
 file(GLOB core_headers CONFIGURE_DEPENDS ${src_dir}/core/*.h)
-set(fuzz_sources ${CMAKE_CURRENT_SOURCE_DIR}/safetensors_fuzz.cpp ${src_dir}/io/safetensors.cpp
-                 ${core_sources})
-set(fuzzer ${CMAKE_CURRENT_BINARY_DIR}/safetensors_fuzz)
-# -idirafter, not -isystem: an -isystem /usr/include would break libstdc++'s #include_next.
-add_custom_command(
-  OUTPUT ${fuzzer}
-  COMMAND ${FIBERTUNE_CLANGXX} ${fuzz_flags} -I${src_dir} -idirafter ${NLOHMANN_JSON_INCLUDE}
-          ${fuzz_sources} -o ${fuzzer}
-  DEPENDS ${fuzz_sources} ${core_headers} ${src_dir}/io/safetensors.h
-  COMMENT "Building the safetensors fuzzer with clang++"
-  VERBATIM)
-add_custom_target(safetensors_fuzz_harness ALL DEPENDS ${fuzzer})
 
-# Seeds are valid files made by our own writer, generated when the tests run.
+# fibertune_add_fuzzer(NAME <name> SOURCES <harness + library sources> [DEFINES <-D...>]
+#                      [LIBS <-l...>] [DICT <file>] [SEEDS <read-only seed dirs...>])
+# builds <name> with clang++ and registers the `slow` test <name>_bounded: a minute of fuzzing
+# that passes when no input crashes. New inputs accumulate in <build>/<name>_corpus (the first,
+# writable corpus directory); a crashing input is saved as <name>-crash-* in this build folder.
+function(fibertune_add_fuzzer)
+  cmake_parse_arguments(F "" "NAME;DICT" "SOURCES;DEFINES;LIBS;SEEDS" ${ARGN})
+  set(fuzzer ${CMAKE_CURRENT_BINARY_DIR}/${F_NAME})
+  file(GLOB_RECURSE headers CONFIGURE_DEPENDS ${src_dir}/*.h)
+  # -idirafter, not -isystem: an -isystem /usr/include would break libstdc++'s #include_next.
+  add_custom_command(
+    OUTPUT ${fuzzer}
+    COMMAND ${FIBERTUNE_CLANGXX} ${fuzz_flags} -I${src_dir} -idirafter ${NLOHMANN_JSON_INCLUDE}
+            ${F_DEFINES} ${F_SOURCES} ${core_sources} ${F_LIBS} -o ${fuzzer}
+    DEPENDS ${F_SOURCES} ${core_sources} ${headers}
+    COMMENT "Building the ${F_NAME} fuzzer with clang++"
+    VERBATIM)
+  add_custom_target(${F_NAME}_harness ALL DEPENDS ${fuzzer})
+  set(corpus ${CMAKE_CURRENT_BINARY_DIR}/${F_NAME}_corpus)
+  file(MAKE_DIRECTORY ${corpus})
+  set(dict_arg)
+  if(F_DICT)
+    set(dict_arg -dict=${F_DICT})
+  endif()
+  add_test(NAME ${F_NAME}_bounded
+           COMMAND ${fuzzer} -max_total_time=60 -rss_limit_mb=2048 -timeout=10 ${dict_arg}
+                   -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/${F_NAME}-
+                   -print_final_stats=1 ${corpus} ${F_SEEDS})
+  set_tests_properties(${F_NAME}_bounded PROPERTIES LABELS slow TIMEOUT 180)
+endfunction()
+
+# safetensors: seeds are valid files made by our own writer, generated when the tests run.
+fibertune_add_fuzzer(NAME safetensors_fuzz
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/safetensors_fuzz.cpp ${src_dir}/io/safetensors.cpp
+  DICT ${CMAKE_CURRENT_SOURCE_DIR}/safetensors.dict
+  SEEDS ${CMAKE_CURRENT_BINARY_DIR}/safetensors_seeds)
 add_executable(safetensors_fuzz_seeds safetensors_fuzz_seeds.cpp)
 target_link_libraries(safetensors_fuzz_seeds PRIVATE fibertune_base)
-
-set(corpus ${CMAKE_CURRENT_BINARY_DIR}/corpus)
-add_test(NAME safetensors_fuzz_seeds COMMAND safetensors_fuzz_seeds ${corpus})
-set_tests_properties(safetensors_fuzz_seeds PROPERTIES FIXTURES_SETUP fuzz_corpus LABELS slow)
-# Passes when a minute of fuzzing finds no crash; new inputs accumulate in the corpus and any
-# crashing input is saved as crash-* in this build directory.
-add_test(NAME safetensors_fuzz_bounded
-         COMMAND ${fuzzer} -max_total_time=60 -rss_limit_mb=2048 -timeout=10
-                 -dict=${CMAKE_CURRENT_SOURCE_DIR}/safetensors.dict
-                 -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/ -print_final_stats=1 ${corpus})
-set_tests_properties(safetensors_fuzz_bounded PROPERTIES FIXTURES_REQUIRED fuzz_corpus
-                     LABELS slow TIMEOUT 180)
+add_test(NAME safetensors_fuzz_seeds
+         COMMAND safetensors_fuzz_seeds ${CMAKE_CURRENT_BINARY_DIR}/safetensors_seeds)
+set_tests_properties(safetensors_fuzz_seeds PROPERTIES FIXTURES_SETUP safetensors_seeds LABELS slow)
+set_tests_properties(safetensors_fuzz_bounded PROPERTIES FIXTURES_REQUIRED safetensors_seeds)
