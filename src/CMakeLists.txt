@@ -46,3 +46,11 @@ if(FIBERTUNE_HAVE_OPENBLAS)
   target_include_directories(fibertune_ml SYSTEM PRIVATE ${CBLAS_INCLUDE})
   target_link_libraries(fibertune_ml PRIVATE ${OPENBLAS_LIBRARY})
 endif()
+
+# The data layer: normalisation, image transforms (and, next, datasets and the loader).
+add_library(fibertune_data STATIC
+  data/image_transforms.cpp
+  data/normalize.cpp
+)
+target_link_libraries(fibertune_data PUBLIC fibertune_ml)
+target_precompile_headers(fibertune_data REUSE_FROM fibertune_ml)
