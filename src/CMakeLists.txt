@@ -51,6 +51,7 @@ endif()
 add_library(fibertune_data STATIC
   data/image_transforms.cpp
   data/normalize.cpp
+  data/stats.cpp
 )
 target_link_libraries(fibertune_data PUBLIC fibertune_ml)
 target_precompile_headers(fibertune_data REUSE_FROM fibertune_ml)
