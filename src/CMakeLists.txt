@@ -50,6 +50,7 @@ endif()
 # The data layer: normalisation, image transforms (and, next, datasets and the loader).
 add_library(fibertune_data STATIC
   data/image_transforms.cpp
+  data/lerobot_info.cpp
   data/normalize.cpp
   data/stats.cpp
 )
