@@ -70,3 +70,15 @@ add_test(NAME safetensors_fuzz_seeds
          COMMAND safetensors_fuzz_seeds ${CMAKE_CURRENT_BINARY_DIR}/safetensors_seeds)
 set_tests_properties(safetensors_fuzz_seeds PROPERTIES FIXTURES_SETUP safetensors_seeds LABELS slow)
 set_tests_properties(safetensors_fuzz_bounded PROPERTIES FIXTURES_REQUIRED safetensors_seeds)
+
+# npy headers, the restricted unpickler and the zip reader; seeds are the NumPy-written fixtures.
+file(GLOB numpy_sources CONFIGURE_DEPENDS ${src_dir}/io/numpy/*.cpp)
+find_package(ZLIB QUIET)
+set(numpy_zlib)
+if(ZLIB_FOUND)
+  set(numpy_zlib DEFINES -DFIBERTUNE_HAVE_ZLIB=1 LIBS -lz)
+endif()
+fibertune_add_fuzzer(NAME npy_fuzz
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/npy_fuzz.cpp ${numpy_sources}
+  ${numpy_zlib}
+  SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures/numpy)

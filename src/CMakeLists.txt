@@ -5,6 +5,7 @@
 add_library(fibertune_base STATIC
   core/atomic_file.cpp
   core/log.cpp
+  core/mapped_file.cpp
   io/safetensors.cpp
 )
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

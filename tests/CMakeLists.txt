@@ -1,7 +1,7 @@
 # Test executables, one per area, registered with ctest through gtest_discover_tests.
 # Labels: `unit` (the default suite, fast), `slow` (opt-in: ctest -L slow), `gpu` (GPU hosts).
 include(GoogleTest)
-set(FIBERTUNE_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/data")
+set(FIBERTUNE_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/fixtures")
 
 # fibertune_add_test(NAME <exe> LABEL <label> SOURCES <files...> [LIBS <libs...>])
 function(fibertune_add_test)

@@ -7,6 +7,8 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <string>
+#include <system_error>
 
 #include "core/error.h"
 
@@ -15,42 +17,50 @@ namespace {
 
 std::filesystem::path temporary_sibling(const std::filesystem::path& path) {
   static std::atomic<unsigned> counter{0};
-  auto name = path.filename().string();
-  name = "." + name + ".tmp." + std::to_string(::getpid()) + "." + std::to_string(counter++);
+  // Appended piece by piece: GCC 12 warns falsely (-Wrestrict) on "." + std::string.
+  std::string name = ".";
+  name += path.filename().string();
+  name += ".tmp.";
+  name += std::to_string(::getpid());
+  name += ".";
+  name += std::to_string(counter++);
   return path.parent_path() / name;
-}
-
-// fsync so the rename cannot expose a file whose blocks are not yet on disk.
-void sync_to_disk(const std::filesystem::path& path) {
-  int fd = ::open(path.c_str(), O_RDONLY);
-  if (fd < 0) fail(path.string(), ": cannot reopen for fsync: ", std::strerror(errno));
-  int rc = ::fsync(fd);
-  ::close(fd);
-  if (rc != 0) fail(path.string(), ": fsync failed: ", std::strerror(errno));
 }
 
 }  // namespace
 
+AtomicFile::AtomicFile(std::filesystem::path target)
+    : target_(std::move(target)), path_(temporary_sibling(target_)) {}
+
+AtomicFile::~AtomicFile() {
+  if (committed_) return;
+  std::error_code ignored;
+  std::filesystem::remove(path_, ignored);
+}
+
+void AtomicFile::commit() {
+  const int fd = ::open(path_.c_str(), O_RDONLY);
+  if (fd < 0) fail(target_.string(), ": cannot reopen the temporary file for fsync: ", std::strerror(errno));
+  const int error = ::fsync(fd) == 0 ? 0 : errno;
+  ::close(fd);
+  if (error != 0) fail(target_.string(), ": fsync failed: ", std::strerror(error));
+  std::error_code ec;
+  std::filesystem::rename(path_, target_, ec);
+  if (ec) fail(target_.string(), ": cannot rename the temporary file into place: ", ec.message());
+  committed_ = true;
+}
+
 void write_file_atomically(const std::filesystem::path& path,
                            const std::function<void(std::ostream&)>& write) {
-  const auto tmp = temporary_sibling(path);
-  try {
-    {
-      std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-      if (!out) fail(path.string(), ": cannot create temporary file ", tmp.string());
-      write(out);
-      out.flush();
-      if (!out) fail(path.string(), ": write failed (disk full?)");
-    }
-    sync_to_disk(tmp);
-    std::error_code ec;
-    std::filesystem::rename(tmp, path, ec);
-    if (ec) fail(path.string(), ": cannot rename temporary file into place: ", ec.message());
-  } catch (...) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw;
+  AtomicFile file(path);
+  {
+    std::ofstream out(file.path(), std::ios::binary | std::ios::trunc);
+    if (!out) fail(path.string(), ": cannot create temporary file ", file.path().string());
+    write(out);
+    out.flush();
+    if (!out) fail(path.string(), ": write failed (disk full?)");
   }
+  file.commit();
 }
 
 void write_file_atomically(const std::filesystem::path& path, std::string_view content) {

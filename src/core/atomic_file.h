@@ -17,4 +17,28 @@ void write_file_atomically(const std::filesystem::path& path,
 // Convenience overload for content already in memory.
 void write_file_atomically(const std::filesystem::path& path, std::string_view content);
 
+// The same protocol for writers that need a path of their own rather than a stream (a video
+// muxer that seeks, a format writer that streams): write and close path(), then commit().
+class AtomicFile {
+ public:
+  // Picks ".<name>.tmp.<pid>.<n>" beside `target`; creates nothing yet.
+  explicit AtomicFile(std::filesystem::path target);
+  // Removes the temporary file unless commit() succeeded; `target` keeps its previous content.
+  ~AtomicFile();
+  AtomicFile(const AtomicFile&) = delete;
+  AtomicFile& operator=(const AtomicFile&) = delete;
+
+  const std::filesystem::path& path() const { return path_; }
+  const std::filesystem::path& target() const { return target_; }
+
+  // Flushes the (closed) temporary file to disk and renames it over the target, so the rename
+  // cannot expose a file whose blocks are not on disk. Throws fibertune::Error naming the target.
+  void commit();
+
+ private:
+  std::filesystem::path target_;
+  std::filesystem::path path_;
+  bool committed_ = false;
+};
+
 }  // namespace fibertune

@@ -1,10 +1,5 @@
 #include "io/safetensors.h"
 
-#include <fcntl.h>
-#include <sys/mman.h>
-#include <sys/stat.h>
-#include <unistd.h>
-
 #include <algorithm>
 #include <array>
 #include <bit>
@@ -20,6 +15,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/mapped_file.h"
 
 namespace fibertune::safetensors {
 
@@ -30,22 +26,6 @@ static_assert(std::endian::native == std::endian::little, "safetensors I/O assum
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
-namespace detail {
-
-// A read-only private mapping of a whole file; unmapped when the last owner lets go.
-struct Mapping {
-  Mapping(const std::byte* data, size_t size) : data(data), size(size) {}
-  Mapping(const Mapping&) = delete;
-  Mapping& operator=(const Mapping&) = delete;
-  ~Mapping() {
-    if (size > 0) ::munmap(const_cast<std::byte*>(data), size);
-  }
-
-  const std::byte* const data;
-  const size_t size;
-};
-
-}  // namespace detail
 
 namespace {
 
@@ -251,27 +231,6 @@ void sort_and_check_overlaps(std::vector<TensorInfo>& tensors, const std::string
   }
 }
 
-// Closes a file descriptor on every exit path of map_file.
-struct FdCloser {
-  int fd;
-  ~FdCloser() { ::close(fd); }
-};
-
-std::shared_ptr<const detail::Mapping> map_file(const fs::path& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) fail(path.string(), ": cannot open: ", std::strerror(errno));
-  const FdCloser closer{fd};
-  struct stat st {};
-  if (::fstat(fd, &st) != 0) fail(path.string(), ": cannot stat: ", std::strerror(errno));
-  check(S_ISREG(st.st_mode), path.string(), ": not a regular file");
-  const auto size = static_cast<size_t>(st.st_size);
-  // mmap rejects length 0; such a file fails header parsing with a clear message anyway.
-  if (size == 0) return std::make_shared<const detail::Mapping>(nullptr, 0);
-  void* data = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd, 0);
-  if (data == MAP_FAILED) fail(path.string(), ": cannot mmap: ", std::strerror(errno));
-  return std::make_shared<const detail::Mapping>(static_cast<const std::byte*>(data), size);
-}
-
 std::string read_text_file(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path.string(), ": cannot open: ", std::strerror(errno));
@@ -415,14 +374,14 @@ Header parse_header(std::span<const std::byte> file_bytes, const std::string& fi
   return header;
 }
 
-File::File(fs::path path, std::shared_ptr<const detail::Mapping> mapping, Header header)
+File::File(fs::path path, std::shared_ptr<const MappedFile> mapping, Header header)
     : path_(std::move(path)), mapping_(std::move(mapping)), header_(std::move(header)) {
   for (size_t i = 0; i < header_.tensors.size(); ++i) index_.emplace(header_.tensors[i].name, i);
 }
 
 File File::open(const fs::path& path) {
-  auto mapping = map_file(path);
-  Header header = parse_header({mapping->data, mapping->size}, path.string());
+  auto mapping = std::make_shared<const MappedFile>(path);
+  Header header = parse_header(mapping->bytes(), path.string());
   return File(path, std::move(mapping), std::move(header));
 }
 
@@ -438,11 +397,11 @@ const TensorInfo& File::at(std::string_view name) const {
 }
 
 std::span<const std::byte> File::bytes(const TensorInfo& info) const {
-  const uint64_t data_size = mapping_->size - header_.data_offset;
+  const uint64_t data_size = mapping_->bytes().size() - header_.data_offset;
   if (info.begin > info.end || info.end > data_size) {
     fail(path_.string(), ": tensor ", quote(info.name), " lies outside this file's data section");
   }
-  return {mapping_->data + header_.data_offset + info.begin, info.byte_size()};
+  return {mapping_->bytes().data() + header_.data_offset + info.begin, info.byte_size()};
 }
 
 std::shared_ptr<const void> File::keepalive() const { return mapping_; }

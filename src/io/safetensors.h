@@ -50,9 +50,13 @@ struct Header {
 // whose one-line message starts with `file_label` and names the offending tensor or field.
 Header parse_header(std::span<const std::byte> file_bytes, const std::string& file_label);
 
-namespace detail {
-struct Mapping;
-}
+}  // namespace fibertune::safetensors
+
+namespace fibertune {
+class MappedFile;
+}  // namespace fibertune
+
+namespace fibertune::safetensors {
 
 // A safetensors file mapped read-only into memory. Opening parses only the header; tensor bytes
 // are paged in by the kernel when a caller first reads them. The mapping lives as long as the
@@ -76,10 +80,10 @@ class File {
   std::shared_ptr<const void> keepalive() const;
 
  private:
-  File(std::filesystem::path path, std::shared_ptr<const detail::Mapping> mapping, Header header);
+  File(std::filesystem::path path, std::shared_ptr<const MappedFile> mapping, Header header);
 
   std::filesystem::path path_;
-  std::shared_ptr<const detail::Mapping> mapping_;
+  std::shared_ptr<const MappedFile> mapping_;
   Header header_;
   std::map<std::string, size_t, std::less<>> index_;  // name -> position in header_.tensors
 };

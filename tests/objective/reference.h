@@ -1,4 +1,4 @@
-// Loading the objective reference vectors (tests/data/objective/*.safetensors, float64 ground
+// Loading the objective reference vectors (tests/fixtures/objective/*.safetensors, float64 ground
 // truth from a literal transcription of the paper's formulas; see README.md there).
 #pragma once
 

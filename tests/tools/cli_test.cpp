@@ -42,7 +42,7 @@ class CliTest : public ::testing::Test {
     return {WEXITSTATUS(status), slurp(out), slurp(err)};
   }
 
-  // A dump like tests/data/objective/small.safetensors with one tensor replaced or removed.
+  // A dump like tests/fixtures/objective/small.safetensors with one tensor replaced or removed.
   std::string edited_dump(const std::string& name, const torch::Tensor& replacement) {
     auto tensors = load_tensors(reference("small"));
     if (replacement.defined()) tensors[name] = replacement; else tensors.erase(name);

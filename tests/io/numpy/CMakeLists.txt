@@ -1,1 +1,3 @@
-# Filled in by the format's own work.
+fibertune_add_test(NAME numpy_test LABEL unit
+  SOURCES npy_test.cpp npz_test.cpp pickle_test.cpp
+  LIBS fibertune_numpy)

@@ -1,0 +1,86 @@
+// An n-dimensional NumPy array held in memory: dtype, shape and C-order little-endian bytes.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/error.h"
+#include "io/numpy/dtype.h"
+
+namespace fibertune::numpy {
+
+class Array {
+ public:
+  // A 0-d float64 array holding 0.0.
+  Array();
+  // A zero-filled array. Throws fibertune::Error on a negative dimension or a byte size that
+  // overflows 64 bits.
+  Array(DType dtype, std::vector<int64_t> shape);
+  // Takes `bytes` (C order, little-endian); throws unless it holds exactly numel * itemsize.
+  Array(DType dtype, std::vector<int64_t> shape, std::vector<std::byte> bytes);
+
+  // Copies `values` (C order) into a new array; throws unless their count matches `shape`.
+  template <typename T>
+  static Array from_values(std::vector<int64_t> shape, std::span<const T> values) {
+    const auto* first = reinterpret_cast<const std::byte*>(values.data());
+    return Array(dtype_of<T>(), std::move(shape),
+                 std::vector<std::byte>(first, first + values.size_bytes()));
+  }
+
+  DType dtype() const { return dtype_; }
+  const std::vector<int64_t>& shape() const { return shape_; }
+  size_t ndim() const { return shape_.size(); }
+  // Number of elements: the product of the shape (1 for a 0-d array).
+  int64_t numel() const { return numel_; }
+  std::span<const std::byte> bytes() const { return bytes_; }
+  std::span<std::byte> mutable_bytes() { return bytes_; }
+
+  // The elements viewed as T; throws "array is <f8, not <f4" style errors on a dtype mismatch.
+  template <typename T>
+  std::span<const T> values() const {
+    check_dtype(dtype_of<T>());
+    return {reinterpret_cast<const T*>(bytes_.data()), static_cast<size_t>(numel_)};
+  }
+  template <typename T>
+  std::span<T> mutable_values() {
+    check_dtype(dtype_of<T>());
+    return {reinterpret_cast<T*>(bytes_.data()), static_cast<size_t>(numel_)};
+  }
+  // The only element of a one-element array (0-d or not), like ndarray.item().
+  template <typename T>
+  T item() const {
+    check(numel_ == 1, "array of shape ", shape_string(), " has ", numel_,
+          " elements, item() needs exactly one");
+    return values<T>()[0];
+  }
+  // Every element converted to double (exact for all dtypes but 64-bit integers above 2^53).
+  std::vector<double> to_doubles() const;
+
+  // "(3, 4)", "(3,)" or "()", as Python prints a shape.
+  std::string shape_string() const;
+
+  friend bool operator==(const Array&, const Array&) = default;
+
+ private:
+  void check_dtype(DType expected) const;
+
+  DType dtype_ = DType::Float64;
+  std::vector<int64_t> shape_;
+  int64_t numel_ = 1;
+  std::vector<std::byte> bytes_;
+};
+
+// numel of `shape`; throws "CONTEXT: ..." on a negative dimension or when numel * itemsize
+// would not fit in 63 bits.
+int64_t checked_numel(std::span<const int64_t> shape, size_t itemsize, const std::string& context);
+
+// "(3, 4)", "(3,)" or "()", as Python prints a shape tuple.
+std::string shape_string(std::span<const int64_t> shape);
+
+// Converts IEEE half-precision bits to float.
+float half_to_float(uint16_t bits);
+
+}  // namespace fibertune::numpy

@@ -1,0 +1,140 @@
+#include "io/numpy/deflate.h"
+
+#include <algorithm>
+#include <array>
+#include <limits>
+
+#include "core/error.h"
+
+#ifdef FIBERTUNE_HAVE_ZLIB
+#include <zlib.h>
+#endif
+
+namespace fibertune::numpy {
+
+namespace {
+
+constexpr std::array<uint32_t, 256> make_crc_table() {
+  std::array<uint32_t, 256> table{};
+  for (uint32_t i = 0; i < 256; ++i) {
+    uint32_t c = i;
+    for (int bit = 0; bit < 8; ++bit) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+    table[i] = c;
+  }
+  return table;
+}
+
+constexpr std::array<uint32_t, 256> kCrcTable = make_crc_table();
+
+#ifdef FIBERTUNE_HAVE_ZLIB
+// zlib counts input and output in 32-bit uInt; larger buffers are fed in slices of this size.
+constexpr size_t kMaxSlice = size_t{1} << 30;
+// ref: RFC 1951 / zlib FAQ — DEFLATE's best case is about 1032:1, so a declared size beyond
+// this is a lie that would only make us allocate.
+constexpr uint64_t kMaxDeflateRatio = 1032;
+// A raw DEFLATE stream: negative window bits turn off the zlib header and checksum.
+constexpr int kRawWindowBits = -15;
+constexpr int kDefaultMemLevel = 8;
+#endif
+
+}  // namespace
+
+uint32_t crc32(std::span<const std::byte> data, uint32_t crc) {
+  crc = ~crc;
+  for (std::byte b : data) crc = kCrcTable[(crc ^ static_cast<uint8_t>(b)) & 0xff] ^ (crc >> 8);
+  return ~crc;
+}
+
+#ifdef FIBERTUNE_HAVE_ZLIB
+
+bool have_deflate() { return true; }
+
+std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64_t size,
+                                   const std::string& context) {
+  check(size <= compressed.size() * kMaxDeflateRatio + 1024, context, ": declares ", size,
+        " uncompressed bytes, more than DEFLATE can produce from ", compressed.size());
+  std::vector<std::byte> out(static_cast<size_t>(size));
+  z_stream stream{};
+  check(inflateInit2(&stream, kRawWindowBits) == Z_OK, context, ": cannot initialise zlib");
+  size_t in_pos = 0;
+  size_t out_pos = 0;
+  std::byte overflow{};  // where output beyond `size` lands, to detect it
+  int status = Z_OK;
+  while (status == Z_OK) {
+    const size_t in_slice = std::min(compressed.size() - in_pos, kMaxSlice);
+    stream.next_in = reinterpret_cast<Bytef*>(const_cast<std::byte*>(compressed.data() + in_pos));
+    stream.avail_in = static_cast<uInt>(in_slice);
+    const bool full = out_pos == out.size();
+    const size_t out_slice = full ? 1 : std::min(out.size() - out_pos, kMaxSlice);
+    stream.next_out = reinterpret_cast<Bytef*>(full ? &overflow : out.data() + out_pos);
+    stream.avail_out = static_cast<uInt>(out_slice);
+    status = inflate(&stream, Z_NO_FLUSH);
+    const size_t produced = out_slice - stream.avail_out;
+    const size_t consumed = in_slice - stream.avail_in;
+    in_pos += consumed;
+    if (full && produced > 0) {
+      inflateEnd(&stream);
+      fail(context, ": inflates to more than the declared ", size, " bytes");
+    }
+    out_pos += produced;
+    if (status == Z_OK || status == Z_BUF_ERROR) {
+      // No progress with output space available: the input ended before the stream did.
+      if (produced == 0 && consumed == 0) {
+        status = Z_BUF_ERROR;
+        break;
+      }
+      status = Z_OK;
+    }
+  }
+  const char* message = stream.msg;
+  inflateEnd(&stream);
+  check(status != Z_BUF_ERROR, context, ": DEFLATE stream is truncated");
+  check(status == Z_STREAM_END, context, ": corrupt DEFLATE data (", message ? message : "zlib error",
+        ")");
+  check(out_pos == out.size(), context, ": inflates to ", out_pos, " bytes, declared ", size);
+  return out;
+}
+
+std::vector<std::byte> deflate_raw(std::span<const std::byte> data, const std::string& context) {
+  z_stream stream{};
+  check(deflateInit2(&stream, Z_DEFAULT_COMPRESSION, Z_DEFLATED, kRawWindowBits, kDefaultMemLevel,
+                     Z_DEFAULT_STRATEGY) == Z_OK,
+        context, ": cannot initialise zlib");
+  std::vector<std::byte> out;
+  std::array<std::byte, 1 << 16> chunk;
+  size_t in_pos = 0;
+  int status = Z_OK;
+  while (status != Z_STREAM_END) {
+    const size_t in_slice = std::min(data.size() - in_pos, kMaxSlice);
+    stream.next_in = reinterpret_cast<Bytef*>(const_cast<std::byte*>(data.data() + in_pos));
+    stream.avail_in = static_cast<uInt>(in_slice);
+    stream.next_out = reinterpret_cast<Bytef*>(chunk.data());
+    stream.avail_out = static_cast<uInt>(chunk.size());
+    const bool last = in_pos + in_slice == data.size();
+    status = deflate(&stream, last ? Z_FINISH : Z_NO_FLUSH);
+    if (status == Z_STREAM_ERROR) {
+      deflateEnd(&stream);
+      fail(context, ": zlib deflate failed");
+    }
+    in_pos += in_slice - stream.avail_in;
+    out.insert(out.end(), chunk.begin(), chunk.end() - stream.avail_out);
+  }
+  deflateEnd(&stream);
+  return out;
+}
+
+#else
+
+bool have_deflate() { return false; }
+
+std::vector<std::byte> inflate_raw(std::span<const std::byte>, uint64_t, const std::string& context) {
+  fail(context, ": member is DEFLATED but fibertune was built without zlib (Debian: zlib1g-dev)");
+}
+
+std::vector<std::byte> deflate_raw(std::span<const std::byte>, const std::string& context) {
+  fail(context, ": DEFLATED output needs zlib, which this build lacks (Debian: zlib1g-dev)");
+}
+
+#endif
+
+}  // namespace fibertune::numpy

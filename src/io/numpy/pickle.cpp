@@ -1,0 +1,611 @@
+#include "io/numpy/pickle.h"
+
+#include <array>
+#include <bit>
+#include <map>
+#include <sstream>
+#include <unordered_map>
+
+#include "core/error.h"
+#include "core/mapped_file.h"
+#include "io/numpy/npy.h"
+
+namespace fibertune::numpy {
+
+namespace {
+
+// ref: pickletools opcodes (Lib/pickletools.py) — the ones we execute.
+namespace op {
+constexpr uint8_t kMark = '(';
+constexpr uint8_t kStop = '.';
+constexpr uint8_t kPop = '0';
+constexpr uint8_t kPopMark = '1';
+constexpr uint8_t kDup = '2';
+constexpr uint8_t kBinFloat = 'G';
+constexpr uint8_t kBinInt = 'J';
+constexpr uint8_t kBinInt1 = 'K';
+constexpr uint8_t kBinInt2 = 'M';
+constexpr uint8_t kNone = 'N';
+constexpr uint8_t kReduce = 'R';
+constexpr uint8_t kBinUnicode = 'X';
+constexpr uint8_t kAppend = 'a';
+constexpr uint8_t kBuild = 'b';
+constexpr uint8_t kGlobal = 'c';
+constexpr uint8_t kDict = 'd';
+constexpr uint8_t kEmptyDict = '}';
+constexpr uint8_t kAppends = 'e';
+constexpr uint8_t kBinGet = 'h';
+constexpr uint8_t kLongBinGet = 'j';
+constexpr uint8_t kList = 'l';
+constexpr uint8_t kEmptyList = ']';
+constexpr uint8_t kBinPut = 'q';
+constexpr uint8_t kLongBinPut = 'r';
+constexpr uint8_t kSetItem = 's';
+constexpr uint8_t kTuple = 't';
+constexpr uint8_t kEmptyTuple = ')';
+constexpr uint8_t kSetItems = 'u';
+constexpr uint8_t kProto = 0x80;  // protocol 2
+constexpr uint8_t kTuple1 = 0x85;
+constexpr uint8_t kTuple2 = 0x86;
+constexpr uint8_t kTuple3 = 0x87;
+constexpr uint8_t kNewTrue = 0x88;
+constexpr uint8_t kNewFalse = 0x89;
+constexpr uint8_t kLong1 = 0x8a;
+constexpr uint8_t kLong4 = 0x8b;
+constexpr uint8_t kBinBytes = 'B';  // protocol 3
+constexpr uint8_t kShortBinBytes = 'C';
+constexpr uint8_t kShortBinUnicode = 0x8c;  // protocol 4
+constexpr uint8_t kBinUnicode8 = 0x8d;
+constexpr uint8_t kBinBytes8 = 0x8e;
+constexpr uint8_t kStackGlobal = 0x93;
+constexpr uint8_t kMemoize = 0x94;
+constexpr uint8_t kFrame = 0x95;
+constexpr uint8_t kByteArray8 = 0x96;  // protocol 5
+}  // namespace op
+
+constexpr int kMaxProtocol = 5;
+// Real data nests a few levels; the bound keeps conversion's recursion shallow.
+constexpr int kMaxDepth = 200;
+// Shared references (memo gets) can make the value tree much larger than the pickle; this
+// bounds the expansion, in bytes of output per byte of input, beyond a fixed allowance.
+constexpr uint64_t kMaxExpansion = 64;
+constexpr uint64_t kExpansionAllowance = uint64_t{1} << 20;
+constexpr uint64_t kNodeCost = 32;  // what one value costs in that budget besides its payload
+constexpr size_t kMaxQuoted = 100;
+
+enum class Callable { Reconstruct, Ndarray, Dtype, Scalar };
+
+struct AllowedGlobal {
+  std::string_view module;
+  std::string_view name;
+  Callable callable;
+};
+
+constexpr std::array<AllowedGlobal, 6> kAllowedGlobals{{
+    {"numpy.core.multiarray", "_reconstruct", Callable::Reconstruct},
+    {"numpy._core.multiarray", "_reconstruct", Callable::Reconstruct},
+    {"numpy", "ndarray", Callable::Ndarray},
+    {"numpy", "dtype", Callable::Dtype},
+    {"numpy.core.multiarray", "scalar", Callable::Scalar},
+    {"numpy._core.multiarray", "scalar", Callable::Scalar},
+}};
+
+using Ref = size_t;  // index of a Node in Unpickler::nodes_
+
+// An object under construction. The memo and the stack refer to nodes by index, so that a
+// list or dict filled after it was memoized (as pickles always do) is seen filled everywhere.
+struct Node {
+  enum class Kind { Leaf, List, Tuple, Dict, Callable, Dtype, PendingArray, ObjectArray };
+
+  Kind kind = Kind::Leaf;
+  PyValue leaf;               // Leaf: scalars, str, bytes and finished numeric arrays
+  std::vector<Ref> items;     // List, Tuple, ObjectArray; Dict: key, value, key, value, ...
+  std::vector<int64_t> shape;  // ObjectArray
+  Callable callable = Callable::Ndarray;
+  std::string typestr;        // Dtype: "f4", "O8", ...
+  char byte_order = '=';      // Dtype, set by BUILD
+};
+
+std::string printable(std::string_view text) {
+  std::string out;
+  for (char c : text.substr(0, kMaxQuoted)) out += (c >= 0x20 && c < 0x7f) ? c : '?';
+  return text.size() > kMaxQuoted ? out + "..." : out;
+}
+
+std::string allowed_list() {
+  std::string out;
+  for (size_t i = 0; i < kAllowedGlobals.size(); ++i) {
+    if (i > 0) out += i + 1 == kAllowedGlobals.size() ? " and " : ", ";
+    out += std::string(kAllowedGlobals[i].module) + "." + std::string(kAllowedGlobals[i].name);
+  }
+  return out;
+}
+
+class Unpickler {
+ public:
+  Unpickler(std::span<const std::byte> bytes, const std::string& label)
+      : bytes_(bytes), label_(label),
+        budget_(kExpansionAllowance + kMaxExpansion * static_cast<uint64_t>(bytes.size())) {}
+
+  PyValue run() {
+    while (true) {
+      opcode_offset_ = pos_;
+      if (pos_ == bytes_.size()) error("truncated pickle (no STOP opcode)");
+      const uint8_t code = u8();
+      if (code == op::kStop) break;
+      execute(code);
+    }
+    const Ref root = pop();
+    std::vector<bool> on_path(nodes_.size(), false);
+    return convert(root, 0, on_path);
+  }
+
+ private:
+  [[noreturn]] void error(const std::string& what) const {
+    fail(label_, ": pickle offset ", opcode_offset_, ": ", what);
+  }
+
+  // --- reading the opcode stream -------------------------------------------------------
+
+  std::span<const std::byte> take(uint64_t n) {
+    if (n > bytes_.size() - pos_) error("truncated pickle");
+    const auto out = bytes_.subspan(pos_, static_cast<size_t>(n));
+    pos_ += static_cast<size_t>(n);
+    return out;
+  }
+  uint64_t le(size_t width) {
+    const auto field = take(width);
+    uint64_t value = 0;
+    for (size_t i = 0; i < width; ++i) value |= static_cast<uint64_t>(field[i]) << (8 * i);
+    return value;
+  }
+  uint8_t u8() { return static_cast<uint8_t>(le(1)); }
+  std::string text(uint64_t n) {
+    const auto field = take(n);
+    return std::string(reinterpret_cast<const char*>(field.data()), field.size());
+  }
+  std::string line() {
+    const size_t start = pos_;
+    while (pos_ < bytes_.size() && bytes_[pos_] != std::byte{'\n'}) ++pos_;
+    if (pos_ == bytes_.size()) error("truncated pickle (GLOBAL name without newline)");
+    std::string out(reinterpret_cast<const char*>(bytes_.data()) + start, pos_ - start);
+    ++pos_;
+    return out;
+  }
+
+  // --- the stack, marks and memo -------------------------------------------------------
+
+  Ref make(Node node) {
+    nodes_.push_back(std::move(node));
+    return nodes_.size() - 1;
+  }
+  Ref make_leaf(PyValue value) {
+    Node node;
+    node.leaf = std::move(value);
+    return make(std::move(node));
+  }
+  Ref make_sequence(Node::Kind kind, std::vector<Ref> items) {
+    Node node;
+    node.kind = kind;
+    node.items = std::move(items);
+    return make(std::move(node));
+  }
+  void push(Ref ref) { stack_.push_back(ref); }
+  // The stack above the innermost mark is all an opcode may touch, as in Python's unpickler.
+  size_t floor() const { return marks_.empty() ? 0 : marks_.back(); }
+  Ref pop() {
+    if (stack_.size() <= floor()) error("pickle stack underflow");
+    const Ref ref = stack_.back();
+    stack_.pop_back();
+    return ref;
+  }
+  Ref top() {
+    if (stack_.size() <= floor()) error("pickle stack underflow");
+    return stack_.back();
+  }
+  // Pops everything above the innermost mark, and the mark.
+  std::vector<Ref> pop_to_mark() {
+    if (marks_.empty()) error("pickle has no MARK to pop to");
+    const size_t mark = marks_.back();
+    marks_.pop_back();
+    std::vector<Ref> items(stack_.begin() + static_cast<ptrdiff_t>(mark), stack_.end());
+    stack_.resize(mark);
+    return items;
+  }
+  std::vector<Ref> pop_n(size_t n) {
+    std::vector<Ref> items(n);
+    for (size_t i = n; i-- > 0;) items[i] = pop();
+    return items;
+  }
+  void memo_put(uint64_t index) { memo_[index] = top(); }
+  void memo_get(uint64_t index) {
+    const auto found = memo_.find(index);
+    if (found == memo_.end()) error("memo key " + std::to_string(index) + " was never stored");
+    push(found->second);
+  }
+
+  Node& node_of_kind(Ref ref, Node::Kind kind, std::string_view what) {
+    if (nodes_[ref].kind != kind) error(std::string("expected ") + std::string(what));
+    return nodes_[ref];
+  }
+  const PyValue& leaf(Ref ref, std::string_view what) {
+    if (nodes_[ref].kind != Node::Kind::Leaf) error(std::string("expected ") + std::string(what));
+    return nodes_[ref].leaf;
+  }
+
+  // --- opcodes -------------------------------------------------------------------------
+
+  void execute(uint8_t code) {
+    switch (code) {
+      case op::kProto: {
+        const int protocol = u8();
+        if (protocol > kMaxProtocol) error("unsupported pickle protocol " + std::to_string(protocol));
+        return;
+      }
+      case op::kFrame:
+        // ref: PEP 3154 — frames only group opcodes for buffered reading; the content follows.
+        if (le(8) > bytes_.size() - pos_) error("frame runs past the end of the pickle");
+        return;
+      case op::kMark: marks_.push_back(stack_.size()); return;
+      case op::kPop: pop(); return;
+      case op::kPopMark: pop_to_mark(); return;
+      case op::kDup: push(top()); return;
+      case op::kNone: push(make_leaf(PyValue())); return;
+      case op::kNewTrue: push(make_leaf(true)); return;
+      case op::kNewFalse: push(make_leaf(false)); return;
+      case op::kBinInt: push(make_leaf(static_cast<int64_t>(static_cast<int32_t>(le(4))))); return;
+      case op::kBinInt1: push(make_leaf(static_cast<int64_t>(le(1)))); return;
+      case op::kBinInt2: push(make_leaf(static_cast<int64_t>(le(2)))); return;
+      case op::kLong1: push(make_leaf(read_long(le(1)))); return;
+      case op::kLong4: push(make_leaf(read_long(le(4)))); return;
+      case op::kBinFloat: {
+        // ref: pickletools BINFLOAT — an IEEE double in big-endian byte order.
+        const auto field = take(8);
+        uint64_t bits = 0;
+        for (std::byte b : field) bits = (bits << 8) | static_cast<uint64_t>(b);
+        push(make_leaf(std::bit_cast<double>(bits)));
+        return;
+      }
+      case op::kShortBinUnicode: push(make_leaf(text(le(1)))); return;
+      case op::kBinUnicode: push(make_leaf(text(le(4)))); return;
+      case op::kBinUnicode8: push(make_leaf(text(le(8)))); return;
+      case op::kShortBinBytes: push(make_leaf(read_bytes(le(1)))); return;
+      case op::kBinBytes: push(make_leaf(read_bytes(le(4)))); return;
+      case op::kBinBytes8:
+      case op::kByteArray8: push(make_leaf(read_bytes(le(8)))); return;
+      case op::kEmptyList: push(make_sequence(Node::Kind::List, {})); return;
+      case op::kEmptyTuple: push(make_sequence(Node::Kind::Tuple, {})); return;
+      case op::kEmptyDict: push(make_sequence(Node::Kind::Dict, {})); return;
+      case op::kList: push(make_sequence(Node::Kind::List, pop_to_mark())); return;
+      case op::kTuple: push(make_sequence(Node::Kind::Tuple, pop_to_mark())); return;
+      case op::kTuple1: push(make_sequence(Node::Kind::Tuple, pop_n(1))); return;
+      case op::kTuple2: push(make_sequence(Node::Kind::Tuple, pop_n(2))); return;
+      case op::kTuple3: push(make_sequence(Node::Kind::Tuple, pop_n(3))); return;
+      case op::kDict: {
+        std::vector<Ref> items = pop_to_mark();
+        if (items.size() % 2 != 0) error("DICT with an odd number of items");
+        push(make_sequence(Node::Kind::Dict, std::move(items)));
+        return;
+      }
+      case op::kAppend: {
+        const Ref value = pop();
+        node_of_kind(top(), Node::Kind::List, "a list to APPEND to").items.push_back(value);
+        return;
+      }
+      case op::kAppends: {
+        const std::vector<Ref> values = pop_to_mark();
+        auto& items = node_of_kind(top(), Node::Kind::List, "a list to APPENDS to").items;
+        items.insert(items.end(), values.begin(), values.end());
+        return;
+      }
+      case op::kSetItem: {
+        const std::vector<Ref> pair = pop_n(2);
+        auto& items = node_of_kind(top(), Node::Kind::Dict, "a dict to SETITEM in").items;
+        items.insert(items.end(), pair.begin(), pair.end());
+        return;
+      }
+      case op::kSetItems: {
+        const std::vector<Ref> pairs = pop_to_mark();
+        if (pairs.size() % 2 != 0) error("SETITEMS with an odd number of items");
+        auto& items = node_of_kind(top(), Node::Kind::Dict, "a dict to SETITEMS in").items;
+        items.insert(items.end(), pairs.begin(), pairs.end());
+        return;
+      }
+      case op::kBinPut: memo_put(le(1)); return;
+      case op::kLongBinPut: memo_put(le(4)); return;
+      case op::kMemoize: memo_put(memo_.size()); return;
+      case op::kBinGet: memo_get(le(1)); return;
+      case op::kLongBinGet: memo_get(le(4)); return;
+      case op::kGlobal: {
+        std::string module = line();
+        std::string name = line();
+        push(resolve_global(module, name));
+        return;
+      }
+      case op::kStackGlobal: {
+        const Ref name = pop();
+        const Ref module = pop();
+        if (!leaf(module, "a str module name").is<std::string>() ||
+            !leaf(name, "a str global name").is<std::string>()) {
+          error("STACK_GLOBAL needs two strings");
+        }
+        push(resolve_global(nodes_[module].leaf.as_str(), nodes_[name].leaf.as_str()));
+        return;
+      }
+      case op::kReduce: {
+        const Ref args = pop();
+        const Ref callable = pop();
+        push(reduce(node_of_kind(callable, Node::Kind::Callable, "a callable to REDUCE").callable,
+                    node_of_kind(args, Node::Kind::Tuple, "an argument tuple for REDUCE").items));
+        return;
+      }
+      case op::kBuild: {
+        const Ref state = pop();
+        build(top(), state);
+        return;
+      }
+      default: {
+        std::ostringstream what;
+        what << "unsupported pickle opcode 0x" << std::hex << static_cast<int>(code);
+        if (code >= 0x20 && code < 0x7f) what << " ('" << static_cast<char>(code) << "')";
+        what << ": only the opcodes of plain data and NumPy arrays are allowed";
+        error(what.str());
+      }
+    }
+  }
+
+  // ref: pickletools LONG1/LONG4 — little-endian two's complement of the given length.
+  int64_t read_long(uint64_t size) {
+    if (size > 8) error("integer of " + std::to_string(size) + " bytes does not fit in 64 bits");
+    const auto field = take(size);
+    uint64_t value = 0;
+    for (size_t i = 0; i < field.size(); ++i) value |= static_cast<uint64_t>(field[i]) << (8 * i);
+    if (size > 0 && size < 8 && (static_cast<uint8_t>(field[size - 1]) & 0x80)) {
+      value |= ~uint64_t{0} << (8 * size);  // sign-extend
+    }
+    return static_cast<int64_t>(value);
+  }
+
+  PyBytes read_bytes(uint64_t size) {
+    const auto field = take(size);
+    return PyBytes{std::vector<std::byte>(field.begin(), field.end())};
+  }
+
+  Ref resolve_global(const std::string& module, const std::string& name) {
+    for (const AllowedGlobal& allowed : kAllowedGlobals) {
+      if (allowed.module == module && allowed.name == name) {
+        Node node;
+        node.kind = Node::Kind::Callable;
+        node.callable = allowed.callable;
+        return make(std::move(node));
+      }
+    }
+    fail("refusing pickle global '", printable(module), ".", printable(name), "' in ", label_,
+         ": only ", allowed_list(), " are allowed");
+  }
+
+  Ref reduce(Callable callable, std::vector<Ref> args) {
+    switch (callable) {
+      case Callable::Reconstruct: {
+        // ref: numpy ndarray.__reduce__ — _reconstruct(ndarray, (0,), b'b'), then BUILD.
+        if (args.size() != 3 || nodes_[args[0]].kind != Node::Kind::Callable ||
+            nodes_[args[0]].callable != Callable::Ndarray) {
+          error("_reconstruct needs (numpy.ndarray, shape, typecode)");
+        }
+        Node node;
+        node.kind = Node::Kind::PendingArray;
+        return make(std::move(node));
+      }
+      case Callable::Dtype: {
+        // ref: numpy dtype.__reduce__ — dtype(typestr, align, copy), then BUILD sets the
+        // byte order.
+        if (args.empty() || !leaf(args[0], "a dtype name").is<std::string>()) {
+          error("numpy.dtype needs a type string");
+        }
+        Node node;
+        node.kind = Node::Kind::Dtype;
+        node.typestr = nodes_[args[0]].leaf.as_str();
+        return make(std::move(node));
+      }
+      case Callable::Scalar: {
+        // ref: numpy scalar __reduce__ — scalar(dtype, raw bytes of one element).
+        if (args.size() != 2) error("numpy scalar needs (dtype, bytes)");
+        const Node& dtype = node_of_kind(args[0], Node::Kind::Dtype, "a dtype for a numpy scalar");
+        const PyValue& data = leaf(args[1], "the bytes of a numpy scalar");
+        if (!data.is<PyBytes>()) error("numpy scalar of an object dtype is not supported");
+        return make_leaf(decode_array_data(numeric_dtype(dtype), {}, false, data.as_bytes().data,
+                                           context()));
+      }
+      case Callable::Ndarray:
+        break;
+    }
+    error("numpy.ndarray can only be rebuilt through _reconstruct");
+  }
+
+  void build(Ref target, Ref state_ref) {
+    Node& node = nodes_[target];
+    const std::vector<Ref>& state =
+        node_of_kind(state_ref, Node::Kind::Tuple, "a state tuple for BUILD").items;
+    if (node.kind == Node::Kind::Dtype) {
+      // ref: numpy dtype.__setstate__ — (version, byteorder, subarray, names, fields, elsize,
+      // alignment, flags[, metadata]).
+      if (state.size() < 4 || !leaf(state[1], "a byte order").is<std::string>()) {
+        error("malformed numpy.dtype state");
+      }
+      const std::string& order = nodes_[state[1]].leaf.as_str();
+      if (order.size() != 1) error("malformed numpy.dtype byte order");
+      if (!leaf(state[2], "no subarray").is_none() || !leaf(state[3], "no field names").is_none()) {
+        error("structured and subarray dtypes are not supported");
+      }
+      nodes_[target].byte_order = order[0];
+      return;
+    }
+    if (node.kind != Node::Kind::PendingArray) error("BUILD is allowed only on numpy arrays and dtypes");
+    // ref: numpy ndarray.__setstate__ — (version, shape, dtype, is_fortran, data); the
+    // version is absent in old pickles.
+    if (state.size() != 4 && state.size() != 5) error("malformed ndarray state");
+    const size_t base = state.size() - 4;
+    std::vector<int64_t> shape;
+    for (Ref dim : node_of_kind(state[base], Node::Kind::Tuple, "a shape tuple").items) {
+      if (!leaf(dim, "an integer dimension").is<int64_t>()) error("shape must hold integers");
+      shape.push_back(nodes_[dim].leaf.as_int());
+    }
+    const Node& dtype = node_of_kind(state[base + 1], Node::Kind::Dtype, "an ndarray dtype");
+    const PyValue& fortran = leaf(state[base + 2], "an is_fortran flag");
+    if (!fortran.is<bool>()) error("is_fortran must be a bool");
+    const Ref data = state[base + 3];
+    if (!dtype.typestr.empty() && dtype.typestr[0] == 'O') {
+      const std::vector<Ref>& items =
+          node_of_kind(data, Node::Kind::List, "a list of elements for an object array").items;
+      const int64_t numel = checked_numel(shape, 1, context());
+      if (static_cast<uint64_t>(numel) != items.size()) {
+        error("object array of shape " + shape_string(shape) + " holds " +
+              std::to_string(items.size()) + " elements");
+      }
+      Node array;
+      array.kind = Node::Kind::ObjectArray;
+      array.items = fortran.as_bool() ? fortran_order_refs(items, shape) : items;
+      array.shape = std::move(shape);
+      nodes_[target] = std::move(array);
+      return;
+    }
+    const PyValue& raw = leaf(data, "the bytes of an ndarray");
+    if (!raw.is<PyBytes>()) error("ndarray data must be bytes");
+    Array array = decode_array_data(numeric_dtype(dtype), std::move(shape), fortran.as_bool(),
+                                    raw.as_bytes().data, context());
+    Node finished;
+    finished.leaf = std::move(array);
+    nodes_[target] = std::move(finished);
+  }
+
+  // The C-order permutation of object-array elements stored in Fortran order.
+  static std::vector<Ref> fortran_order_refs(const std::vector<Ref>& items,
+                                             const std::vector<int64_t>& shape) {
+    std::vector<Ref> out;
+    out.reserve(items.size());
+    std::vector<int64_t> index(shape.size(), 0);
+    for (size_t i = 0; i < items.size(); ++i) {
+      int64_t source = 0;
+      int64_t stride = 1;
+      for (size_t k = 0; k < shape.size(); ++k) {
+        source += index[k] * stride;
+        stride *= shape[k];
+      }
+      out.push_back(items[static_cast<size_t>(source)]);
+      for (size_t k = shape.size(); k-- > 0;) {
+        if (++index[k] < shape[k]) break;
+        index[k] = 0;
+      }
+    }
+    return out;
+  }
+
+  ParsedDescr numeric_dtype(const Node& dtype) {
+    return parse_typestr(dtype.typestr, dtype.byte_order, context());
+  }
+
+  std::string context() const {
+    return label_ + ": pickle offset " + std::to_string(opcode_offset_);
+  }
+
+  // --- conversion to PyValue -----------------------------------------------------------
+
+  void spend(uint64_t cost) {
+    if (cost > budget_) {
+      fail(label_, ": pickle's shared references expand to more than ", kMaxExpansion,
+           " times its size");
+    }
+    budget_ -= cost;
+  }
+
+  std::vector<PyValue> convert_all(const std::vector<Ref>& refs, int depth,
+                                   std::vector<bool>& on_path) {
+    std::vector<PyValue> out;
+    out.reserve(refs.size());
+    for (Ref ref : refs) out.push_back(convert(ref, depth + 1, on_path));
+    return out;
+  }
+
+  PyValue convert(Ref ref, int depth, std::vector<bool>& on_path) {
+    if (depth > kMaxDepth) fail(label_, ": pickle nests deeper than ", kMaxDepth, " levels");
+    if (on_path[ref]) fail(label_, ": pickle holds a reference cycle");
+    spend(kNodeCost);
+    const Node& node = nodes_[ref];
+    on_path[ref] = true;
+    PyValue out;
+    switch (node.kind) {
+      case Node::Kind::Leaf:
+        if (const auto* text = std::get_if<std::string>(&node.leaf.variant())) spend(text->size());
+        if (const auto* bytes = std::get_if<PyBytes>(&node.leaf.variant())) spend(bytes->data.size());
+        if (const auto* array = std::get_if<Array>(&node.leaf.variant())) spend(array->bytes().size());
+        out = node.leaf;
+        break;
+      case Node::Kind::List: out = PyList{convert_all(node.items, depth, on_path)}; break;
+      case Node::Kind::Tuple: out = PyTuple{convert_all(node.items, depth, on_path)}; break;
+      case Node::Kind::ObjectArray:
+        out = PyObjectArray{node.shape, convert_all(node.items, depth, on_path)};
+        break;
+      case Node::Kind::Dict: out = convert_dict(node.items, depth, on_path); break;
+      case Node::Kind::Callable:
+      case Node::Kind::Dtype:
+      case Node::Kind::PendingArray:
+        fail(label_, ": pickle holds a bare numpy type, dtype or unfinished array");
+    }
+    on_path[ref] = false;
+    return out;
+  }
+
+  PyDict convert_dict(const std::vector<Ref>& items, int depth, std::vector<bool>& on_path) {
+    PyDict dict;
+    std::map<PyKey, size_t> index;  // key -> position; a repeated key overwrites, as in Python
+    for (size_t i = 0; i + 1 < items.size(); i += 2) {
+      const Node& key_node = nodes_[items[i]];
+      PyKey key;
+      if (key_node.kind == Node::Kind::Leaf && key_node.leaf.is<std::string>()) {
+        key = key_node.leaf.as_str();
+      } else if (key_node.kind == Node::Kind::Leaf && key_node.leaf.is<int64_t>()) {
+        key = key_node.leaf.as_int();
+      } else {
+        fail(label_, ": pickled dict key must be a str or an int");
+      }
+      PyValue value = convert(items[i + 1], depth + 1, on_path);
+      const auto [found, inserted] = index.try_emplace(key, dict.entries.size());
+      if (inserted) {
+        dict.entries.push_back({std::move(key), std::move(value)});
+      } else {
+        dict.entries[found->second].value = std::move(value);
+      }
+    }
+    return dict;
+  }
+
+  std::span<const std::byte> bytes_;
+  const std::string& label_;
+  size_t pos_ = 0;
+  size_t opcode_offset_ = 0;
+  uint64_t budget_;
+  std::vector<Node> nodes_;
+  std::vector<Ref> stack_;
+  std::vector<size_t> marks_;
+  std::unordered_map<uint64_t, Ref> memo_;
+};
+
+}  // namespace
+
+PyValue unpickle(std::span<const std::byte> bytes, const std::string& label) {
+  return Unpickler(bytes, label).run();
+}
+
+PyValue decode_object_npy(std::span<const std::byte> bytes, const std::string& label) {
+  const NpyHeader header = parse_npy_header(bytes, label);
+  check(header.is_object, label, ": dtype ", header.descr,
+        " is not an object array; read it with numpy::read_npy");
+  return unpickle(bytes.subspan(header.data_offset), label);
+}
+
+PyValue read_object_npy(const std::filesystem::path& path) {
+  const MappedFile file(path);
+  return decode_object_npy(file.bytes(), path.string());
+}
+
+}  // namespace fibertune::numpy

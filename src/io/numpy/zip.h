@@ -1,0 +1,71 @@
+// ZIP archives as .npz files use them: members STORED or DEFLATED, with ZIP64 extensions.
+//
+// ref: PKWARE APPNOTE.TXT 6.3 — local file headers (4.3.7), central directory (4.3.12), end of
+// central directory record (4.3.16), ZIP64 end record and locator (4.3.14, 4.3.15) and the
+// ZIP64 extended information extra field (4.5.3). Encrypted members, multi-disk archives and
+// compression methods other than 0 (stored) and 8 (deflated) are rejected.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <ostream>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace fibertune::numpy {
+
+struct ZipEntry {
+  std::string name;
+  uint16_t method = 0;  // 0 stored, 8 deflated
+  uint32_t crc32 = 0;
+  uint64_t compressed_size = 0;
+  uint64_t uncompressed_size = 0;
+  uint64_t local_header_offset = 0;
+};
+
+// Reads an archive held in memory (typically a MappedFile); `bytes` must outlive the reader.
+// Construction parses only the central directory; read() touches one member's bytes.
+class ZipReader {
+ public:
+  // Throws fibertune::Error "LABEL: ..." when the end record or central directory is missing,
+  // truncated, out of bounds or names a member twice.
+  ZipReader(std::span<const std::byte> bytes, std::string label);
+
+  const std::string& label() const { return label_; }
+  // In central-directory order.
+  const std::vector<ZipEntry>& entries() const { return entries_; }
+  // nullptr if absent.
+  const ZipEntry* find(std::string_view name) const;
+  // The member's contents, inflated if needed and CRC-checked. Throws "LABEL: member 'X': ..."
+  // on a bad local header, data out of bounds, an unsupported method or a CRC mismatch.
+  std::vector<std::byte> read(const ZipEntry& entry) const;
+
+ private:
+  std::span<const std::byte> bytes_;
+  std::string label_;
+  std::vector<ZipEntry> entries_;
+};
+
+// Writes an archive to `out` member by member. Sizes and offsets at or above 4 GiB, and more
+// than 65534 members, switch on the ZIP64 records. Timestamps are fixed (1980-01-01) so that
+// equal content gives equal files.
+class ZipWriter {
+ public:
+  ZipWriter(std::ostream& out, std::string label);
+
+  // Appends one member. Throws "LABEL: ..." on a duplicate or over-long name, or when
+  // `deflate` is requested from a build without zlib.
+  void add(std::string name, std::span<const std::byte> data, bool deflate);
+  // Writes the central directory and end records; call once, after the last add().
+  void finish();
+
+ private:
+  std::ostream& out_;
+  std::string label_;
+  std::vector<ZipEntry> entries_;
+  uint64_t offset_ = 0;
+};
+
+}  // namespace fibertune::numpy

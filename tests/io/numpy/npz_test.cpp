@@ -1,0 +1,207 @@
+#include <gtest/gtest.h>
+
+#include <sstream>
+
+#include "io/numpy/deflate.h"
+#include "io/numpy/npy.h"
+#include "io/numpy/npz.h"
+#include "io/numpy/zip.h"
+#include "../test_support.h"
+#include "numpy_test_support.h"
+
+namespace fibertune::numpy {
+namespace {
+
+using testing::expect_error;
+using testing::fixture;
+using testing::to_bytes;
+
+class NpzTest : public fibertune::testing::TempDirTest {};
+
+// a = arange(12, f4).reshape(3, 4), b = arange(5, i8), as make_fixtures.py saves them.
+void expect_savez_arrays(const NpzFile& npz) {
+  EXPECT_EQ(npz.names(), (std::vector<std::string>{"a", "b"}));
+  const Array a = npz.read("a");
+  EXPECT_EQ(a.shape(), (std::vector<int64_t>{3, 4}));
+  for (int i = 0; i < 12; ++i) EXPECT_EQ(a.values<float>()[i], static_cast<float>(i));
+  const Array b = npz.read("b.npy");
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(b.values<int64_t>()[i], i);
+}
+
+TEST_F(NpzTest, ReadsSavez) { expect_savez_arrays(NpzFile(fixture("savez.npz"))); }
+
+TEST_F(NpzTest, ReadsSavezCompressed) {
+  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
+  expect_savez_arrays(NpzFile(fixture("savez_compressed.npz")));
+}
+
+TEST_F(NpzTest, ReadsCalvinEpisode) {
+  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
+  const NpzFile episode(fixture("episode_0000000.npz"));
+  EXPECT_TRUE(episode.contains("rel_actions"));
+  EXPECT_FALSE(episode.contains("depth_static"));
+  const Array rgb = episode.read("rgb_static");
+  ASSERT_EQ(rgb.shape(), (std::vector<int64_t>{200, 200, 3}));
+  const auto pixels = rgb.values<uint8_t>();
+  for (int y = 0; y < 200; ++y) {
+    for (int x = 0; x < 200; ++x) {
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_EQ(pixels[(y * 200 + x) * 3 + c], ((x / 8) * 16 + (y / 8) * 4 + c * 50) % 256);
+      }
+    }
+  }
+  const Array gripper = episode.read("rgb_gripper");
+  ASSERT_EQ(gripper.shape(), (std::vector<int64_t>{84, 84, 3}));
+  EXPECT_EQ(gripper.values<uint8_t>()[(83 * 84 + 83) * 3 + 2], ((83 / 4) * 8 + (83 / 4) * 2 + 60) % 256);
+  const Array robot_obs_array = episode.read("robot_obs");
+  const auto robot_obs = robot_obs_array.values<double>();
+  ASSERT_EQ(robot_obs.size(), 15u);
+  for (int i = 0; i < 15; ++i) EXPECT_EQ(robot_obs[i], i * 0.25 - 1.0);
+  const Array rel_actions_array = episode.read("rel_actions");
+  const auto rel_actions = rel_actions_array.values<double>();
+  ASSERT_EQ(rel_actions.size(), 7u);
+  for (int i = 0; i < 7; ++i) EXPECT_EQ(rel_actions[i], (i - 3) / 8.0);
+  EXPECT_EQ(episode.read("actions").values<double>()[6], 1.5);
+  expect_error([&] { episode.read("depth_static"); },
+               {"episode_0000000.npz: no array 'depth_static' (has: rgb_static, rgb_gripper"});
+}
+
+TEST_F(NpzTest, RoundTripsStoredAndDeflated) {
+  const Array a = Array::from_values<double>({2, 2}, std::vector<double>{1, 2, 3, 4});
+  const Array empty(DType::Int8, {0});
+  const Array scalar = Array::from_values<uint16_t>({}, std::vector<uint16_t>{7});
+  for (auto compression : {NpzCompression::Stored, NpzCompression::Deflated}) {
+    if (compression == NpzCompression::Deflated && !have_deflate()) continue;
+    const auto path = dir_ / "out.npz";
+    write_npz(path, {{"a", a}, {"empty", empty}, {"scalar", scalar}}, compression);
+    const NpzFile npz(path);
+    EXPECT_EQ(npz.names(), (std::vector<std::string>{"a", "empty", "scalar"}));
+    EXPECT_EQ(npz.read("a"), a);
+    EXPECT_EQ(npz.read("empty"), empty);
+    EXPECT_EQ(npz.read("scalar"), scalar);
+  }
+  expect_error([&] { write_npz(dir_ / "dup.npz", {{"a", a}, {"a", a}}); }, {"member 'a.npy' added twice"});
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "dup.npz"));
+}
+
+TEST_F(NpzTest, WritesTheSameMembersAsNumPy) {
+  // Member contents are byte-identical to np.savez's (only zip timestamps differ).
+  const NpzFile numpy_file(fixture("savez.npz"));
+  const auto path = dir_ / "same.npz";
+  const Array a = numpy_file.read("a");
+  const Array b = numpy_file.read("b");
+  write_npz(path, {{"a", a}, {"b", b}});
+  const auto ours = fibertune::testing::read_bytes(path);
+  const auto theirs = fibertune::testing::read_bytes(fixture("savez.npz"));
+  const ZipReader our_zip(std::as_bytes(std::span(ours)), "ours");
+  const ZipReader their_zip(std::as_bytes(std::span(theirs)), "theirs");
+  for (const char* name : {"a.npy", "b.npy"}) {
+    EXPECT_EQ(our_zip.read(*our_zip.find(name)), their_zip.read(*their_zip.find(name))) << name;
+  }
+}
+
+TEST_F(NpzTest, ComputesCrc32) {
+  EXPECT_EQ(crc32(to_bytes("123456789")), 0xCBF43926u);  // the standard check value
+  EXPECT_EQ(crc32(to_bytes("")), 0u);
+}
+
+// A stored archive with one member "x.npy" holding `content`, from our writer.
+std::string archive(std::string_view content, bool deflate = false) {
+  std::ostringstream out;
+  ZipWriter zip(out, "mem");
+  zip.add("x.npy", to_bytes(content), deflate);
+  zip.finish();
+  return out.str();
+}
+
+std::vector<std::byte> read_member(const std::string& bytes) {
+  const ZipReader zip(std::as_bytes(std::span(bytes)), "a.npz");
+  EXPECT_EQ(zip.entries().size(), 1u);
+  return zip.read(zip.entries().at(0));
+}
+
+TEST_F(NpzTest, RejectsBadArchives) {
+  const std::string good = archive("hello");
+  EXPECT_EQ(testing::to_string(read_member(good)), "hello");
+  const size_t data_offset = 30 + 5;  // local header + "x.npy"
+
+  expect_error([] { read_member("PK"); }, {"a.npz: not a zip archive"});
+  expect_error([&] { read_member(good.substr(0, good.size() - 1)); }, {"no end of central directory"});
+  std::string corrupt = good;
+  corrupt[data_offset] = 'j';
+  expect_error([&] { read_member(corrupt); }, {"a.npz: member 'x.npy': CRC-32 mismatch"});
+  std::string bad_local = good;
+  bad_local[0] = 'X';
+  expect_error([&] { read_member(bad_local); }, {"member 'x.npy': bad local header"});
+  // Central directory entry: compressed size at +20, local header offset at +42.
+  const size_t central = good.find("PK\x01\x02");
+  std::string too_big = good;
+  too_big[central + 20] = 0x7f;
+  too_big[central + 24] = 0x7f;
+  expect_error([&] { read_member(too_big); }, {"member 'x.npy'", "runs past the end"});
+  std::string far_offset = good;
+  far_offset[central + 42] = 0x70;
+  expect_error([&] { read_member(far_offset); }, {"member 'x.npy'", "runs past the end"});
+  std::string method = good;
+  method[central + 10] = 12;
+  expect_error([&] { read_member(method); }, {"unsupported compression method 12"});
+  std::string count = good;
+  const size_t end = good.find("PK\x05\x06");
+  count[end + 8] = 9;
+  count[end + 10] = 9;
+  expect_error([&] { read_member(count); }, {"cannot hold 9 entries"});
+  std::string directory = good;
+  directory[end + 16] = 0x7f;
+  expect_error([&] { read_member(directory); }, {"central directory", "out of bounds"});
+
+  if (have_deflate()) {
+    std::string deflated = archive(std::string(1000, 'z'), true);
+    EXPECT_EQ(read_member(deflated).size(), 1000u);
+    const size_t deflated_central = deflated.find("PK\x01\x02");
+    std::string lying = deflated;
+    lying[deflated_central + 24] = static_cast<char>(0xe9);  // declares 1001 bytes
+    expect_error([&] { read_member(lying); }, {"member 'x.npy'", "declared 1001"});
+    std::string garbage = deflated;
+    garbage[data_offset] = static_cast<char>(0xff);
+    expect_error([&] { read_member(garbage); }, {"member 'x.npy'"});
+  }
+}
+
+TEST_F(NpzTest, ReportsBadMembersWithTheirName) {
+  const auto path = dir_ / "bad.npz";
+  fibertune::testing::write_bytes(path, archive("not an npy file"));
+  expect_error([&] { NpzFile(path).read("x"); }, {"bad.npz: member 'x.npy': not a .npy file"});
+}
+
+TEST_F(NpzTest, ReadsZip64Records) {
+  // Our writer uses ZIP64 only past 4 GiB, so build the records by hand: one stored member whose
+  // central entry keeps its sizes and offset in a ZIP64 extra, found through a ZIP64 end record.
+  const std::string content = "zip64!";
+  const uint32_t crc = crc32(to_bytes(content));
+  std::string bytes;
+  const auto put = [&bytes](uint64_t value, int width) {
+    for (int i = 0; i < width; ++i) bytes += static_cast<char>((value >> (8 * i)) & 0xff);
+  };
+  put(0x04034b50, 4); put(45, 2); put(0, 2); put(0, 2); put(0, 4); put(crc, 4);
+  put(0xffffffff, 4); put(0xffffffff, 4); put(5, 2); put(20, 2);
+  bytes += "x.npy";
+  put(1, 2); put(16, 2); put(content.size(), 8); put(content.size(), 8);
+  bytes += content;
+  const uint64_t directory = bytes.size();
+  put(0x02014b50, 4); put(45, 2); put(45, 2); put(0, 2); put(0, 2); put(0, 4); put(crc, 4);
+  put(0xffffffff, 4); put(0xffffffff, 4); put(5, 2); put(28, 2); put(0, 2); put(0, 2); put(0, 2);
+  put(0, 4); put(0xffffffff, 4);
+  bytes += "x.npy";
+  put(1, 2); put(24, 2); put(content.size(), 8); put(content.size(), 8); put(0, 8);
+  const uint64_t directory_size = bytes.size() - directory;
+  const uint64_t record = bytes.size();
+  put(0x06064b50, 4); put(44, 8); put(45, 2); put(45, 2); put(0, 4); put(0, 4); put(1, 8); put(1, 8);
+  put(directory_size, 8); put(directory, 8);
+  put(0x07064b50, 4); put(0, 4); put(record, 8); put(1, 4);
+  put(0x06054b50, 4); put(0, 2); put(0, 2); put(0xffff, 2); put(0xffff, 2); put(0xffffffff, 4);
+  put(0xffffffff, 4); put(0, 2);
+  EXPECT_EQ(testing::to_string(read_member(bytes)), content);
+}
+
+}  // namespace
+}  // namespace fibertune::numpy
