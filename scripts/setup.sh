@@ -36,6 +36,18 @@ else
   echo "setup.sh: all packages present"
 fi
 
+# Optional: an independent parquet reader (hyparquet, npm) for the cross-check test, which is
+# reported as skipped without it. Failure here (no npm, no registry) is not fatal.
+parquet_fixtures="$repo/tests/fixtures/parquet"
+if [[ ! -d "$parquet_fixtures/node_modules/hyparquet" ]]; then
+  if command -v npm >/dev/null &&
+     (cd "$parquet_fixtures" && npm install --silent --no-save --no-package-lock hyparquet@1.33.0); then
+    echo "setup.sh: installed hyparquet for the parquet cross-check"
+  else
+    echo "setup.sh: npm or its registry unavailable; the parquet cross-check will be skipped"
+  fi
+fi
+
 generator=()
 [[ -f "$build_dir/CMakeCache.txt" ]] || generator=(-G Ninja)
 cmake -S "$repo" -B "$build_dir" "${generator[@]}" -DCMAKE_BUILD_TYPE=Release

@@ -1,1 +1,3 @@
-# Filled in by the format's own work.
+fibertune_add_test(NAME parquet_test LABEL unit
+  SOURCES fixture_test.cpp round_trip_test.cpp bad_input_test.cpp node_cross_check_test.cpp
+  LIBS fibertune_parquet)

@@ -1,0 +1,24 @@
+// libFuzzer harness for the Parquet reader: parses the input as a whole file from memory, then
+// decodes every column. Any fibertune::Error is an expected rejection; crashes, sanitizer reports
+// and other exceptions are bugs.
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+#include "core/error.h"
+#include "io/parquet/reader.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  try {
+    const auto reader = fibertune::parquet::Reader::from_buffer(
+        std::string(reinterpret_cast<const char*>(data), size), "fuzz.parquet");
+    for (const auto& column : reader.schema()) {
+      const bool integer = column.type == fibertune::parquet::PhysicalType::kInt32 ||
+                           column.type == fibertune::parquet::PhysicalType::kInt64;
+      if (integer) reader.row_groups_overlapping(column.path, 0, 10);
+      reader.read_column(column.path);
+    }
+  } catch (const fibertune::Error&) {
+  }
+  return 0;
+}
