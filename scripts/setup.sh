@@ -13,6 +13,7 @@ packages=(
   nlohmann-json3-dev libcli11-dev       # header-only: JSON, command line
   libsnappy-dev libzstd-dev zlib1g-dev  # parquet page codecs, npz
   libavformat-dev libavcodec-dev libavutil-dev libswscale-dev  # video (dav1d, SVT-AV1, x264)
+  python3-av                            # PyAV, the reference in `fibertune dataset bench`
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )

@@ -32,11 +32,12 @@ torch::Tensor resize_with_pad(const torch::Tensor& images, int64_t size) {
                             .align_corners(false))
                      .clamp_(0.0, 1.0);
   const int64_t pad_h = size - new_h, pad_w = size - new_w;
+  if (pad_h == 0 && pad_w == 0) return batched ? resized : resized.squeeze(0);
   // constant_pad_nd takes (left, right, top, bottom) for the last two dimensions.
   resized = torch::constant_pad_nd(resized, {pad_w / 2, pad_w - pad_w / 2, pad_h / 2, pad_h - pad_h / 2}, 0);
   return batched ? resized : resized.squeeze(0);
 }
 
-torch::Tensor to_signed_unit(const torch::Tensor& images) { return images * 2.0 - 1.0; }
+torch::Tensor to_signed_unit(const torch::Tensor& images) { return images.mul(2.0).sub_(1.0); }
 
 }  // namespace fibertune

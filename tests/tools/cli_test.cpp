@@ -148,14 +148,26 @@ TEST_F(CliTest, DiagnoseJson) {
 
 TEST_F(CliTest, HelpForEverySubcommandAndPlannedOnesFailCleanly) {
   for (const char* sub : {"objective", "objective eval", "objective bench", "diagnose", "train",
-                          "eval", "demo", "serve", "export", "dataset", "sim", "report", "model"}) {
+                          "eval", "demo", "serve", "export", "dataset", "dataset bench", "sim",
+                          "report", "model"}) {
     const auto r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.exit_code, 0) << sub << ": " << r.err;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub;
   }
   expect_one_line_error(run("train"), "not available");
+  expect_one_line_error(run("dataset info some/dir"), "not available");
   expect_one_line_error(run("no-such-command"), "no-such-command");
   expect_one_line_error(run("objective eval --in"), "--in");
+}
+
+TEST_F(CliTest, DatasetBenchRunsEndToEnd) {
+  const auto json = dir_ / "bench.json";
+  const auto r = run("dataset bench --cameras 1 --frames 8 --size 64 --json " + json.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("frames/s"), std::string::npos) << r.out;
+  std::ifstream in(json);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("\"fibertune_fps\""), std::string::npos) << text;
 }
 
 }  // namespace

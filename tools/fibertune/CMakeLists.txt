@@ -1,5 +1,6 @@
 add_executable(fibertune
   main.cpp
+  dataset_cmd.cpp
   diagnose_cmd.cpp
   objective_cmd.cpp
   planned.cpp

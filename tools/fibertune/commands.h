@@ -13,6 +13,7 @@ using Action = std::function<void()>;
 
 void register_objective(CLI::App& app, Action& action);
 void register_diagnose(CLI::App& app, Action& action);
+void register_dataset(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
 }  // namespace fibertune::cli

@@ -38,6 +38,7 @@ int main(int argc, char** argv) {
   fibertune::cli::Action action;
   fibertune::cli::register_objective(app, action);
   fibertune::cli::register_diagnose(app, action);
+  fibertune::cli::register_dataset(app, action);
   fibertune::cli::register_planned(app, action);
 
   try {

@@ -19,7 +19,6 @@ void register_planned(CLI::App& app, Action& action) {
       {"demo", "Run the embedded benchmark comparison end to end"},
       {"serve", "Serve a policy over the openpi websocket protocol"},
       {"export", "Export a fine-tuned policy in LeRobot format"},
-      {"dataset", "Inspect, verify and convert robot datasets"},
       {"sim", "Record expert demonstrations in the embedded simulator"},
       {"report", "Render the paper's tables and charts from run outputs"},
       {"model", "Inspect checkpoints"},

@@ -303,13 +303,12 @@ void Decoder::Impl::convert(const AVFrame& frame, std::span<uint8_t> rgb) {
         " but the stream is ", info_.width, "x", info_.height);
   if (!sws_ || frame.format != sws_format_ || frame.colorspace != sws_colorspace_ ||
       frame.color_range != sws_range_) {
-    // Horizontal chroma interpolation with accurate rounding: on the test content's colour
-    // gradients a yuv420p round trip keeps 43.4 dB, against 42.5 dB for FFmpeg's plain
-    // conversion and 40.1 dB for bicubic without the interpolation.
+    // FFmpeg's plain conversion takes the SIMD yuv2rgb path (what PyAV uses). Horizontal
+    // chroma interpolation with accurate rounding keeps ~1 dB more on colour gradients (43.4
+    // against 42.5 dB for a yuv420p round trip of the test content) at several times the cost.
     sws_.reset(sws_getContext(frame.width, frame.height, static_cast<AVPixelFormat>(frame.format),
                               frame.width, frame.height, AV_PIX_FMT_RGB24,
-                              SWS_BICUBIC | SWS_ACCURATE_RND | SWS_FULL_CHR_H_INT, nullptr, nullptr,
-                              nullptr));
+                              SWS_BILINEAR, nullptr, nullptr, nullptr));
     check(sws_ != nullptr, path_, ": cannot convert ",
           av_get_pix_fmt_name(static_cast<AVPixelFormat>(frame.format)), " frames to RGB");
     // The stream's colour matrix and range (BT.601 limited when the file does not say).

@@ -1,0 +1,36 @@
+// `fibertune dataset ...`: robot datasets. The decode benchmark runs today; the dataset
+// commands proper (info, get, verify, convert, stats) arrive with the LeRobot reader.
+#include <string>
+#include <vector>
+
+#include "bench/video_bench.h"
+#include "commands.h"
+#include "core/error.h"
+
+namespace fibertune::cli {
+
+void register_dataset(CLI::App& app, Action& action) {
+  auto* dataset = app.add_subcommand("dataset", "Inspect, verify, convert and benchmark robot datasets");
+  dataset->require_subcommand(1);
+
+  static VideoBenchOptions bench;
+  auto* b = dataset->add_subcommand(
+      "bench", "Camera pipeline (decode + pi0.5 resize-with-pad + [-1, 1]) against PyAV, same files, same run");
+  b->add_option("--cameras", bench.cameras, "Video files, one per camera")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--frames", bench.frames, "Frames per camera")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--size", bench.size, "Frame width and height (even)")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--python", bench.python, "Python interpreter with PyAV")->capture_default_str();
+  b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
+  b->callback([&action] { action = [] { run_video_bench(bench); }; });
+
+  for (const char* name : {"info", "get", "verify", "convert", "stats"}) {
+    auto* sub = dataset->add_subcommand(name, "(not available in this version)");
+    sub->allow_extras();
+    const std::string command = name;
+    sub->callback([&action, command] {
+      action = [command] { fail("'fibertune dataset ", command, "' is not available in this version yet"); };
+    });
+  }
+}
+
+}  // namespace fibertune::cli
