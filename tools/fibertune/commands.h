@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 
 #include <functional>
+#include <string>
 
 namespace fibertune::cli {
 
@@ -15,5 +16,9 @@ void register_objective(CLI::App& app, Action& action);
 void register_diagnose(CLI::App& app, Action& action);
 void register_dataset(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
+
+// A subcommand `name` of `parent` that is listed with --help but whose pipeline is not part of
+// this build: running it fails with one line saying so.
+void add_planned(CLI::App& parent, const std::string& name, const std::string& help, Action& action);
 
 }  // namespace fibertune::cli

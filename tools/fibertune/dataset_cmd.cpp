@@ -1,11 +1,7 @@
 // `fibertune dataset ...`: robot datasets. The decode benchmark runs today; the dataset
 // commands proper (info, get, verify, convert, stats) arrive with the LeRobot reader.
-#include <string>
-#include <vector>
-
 #include "bench/video_bench.h"
 #include "commands.h"
-#include "core/error.h"
 
 namespace fibertune::cli {
 
@@ -23,14 +19,11 @@ void register_dataset(CLI::App& app, Action& action) {
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_video_bench(bench); }; });
 
-  for (const char* name : {"info", "get", "verify", "convert", "stats"}) {
-    auto* sub = dataset->add_subcommand(name, "(not available in this version)");
-    sub->allow_extras();
-    const std::string command = name;
-    sub->callback([&action, command] {
-      action = [command] { fail("'fibertune dataset ", command, "' is not available in this version yet"); };
-    });
-  }
+  add_planned(*dataset, "info", "Summary: version, fps, episodes, frames, features, tasks", action);
+  add_planned(*dataset, "get", "One frame as JSON", action);
+  add_planned(*dataset, "verify", "Check every file, index, timestamp and frame", action);
+  add_planned(*dataset, "convert", "Convert LIBERO, CALVIN or LeRobot v2.1 to LeRobot v3.0", action);
+  add_planned(*dataset, "stats", "Recompute meta/stats.json", action);
 }
 
 }  // namespace fibertune::cli

@@ -23,14 +23,18 @@ void register_planned(CLI::App& app, Action& action) {
       {"report", "Render the paper's tables and charts from run outputs"},
       {"model", "Inspect checkpoints"},
   };
-  for (const auto& p : kPlanned) {
-    auto* sub = app.add_subcommand(p.name, std::string(p.help) + " (not available in this version)");
-    sub->allow_extras();
-    const std::string name = p.name;
-    sub->callback([&action, name] {
-      action = [name] { fail("'fibertune ", name, "' is not available in this version yet"); };
-    });
-  }
+  for (const auto& p : kPlanned) add_planned(app, p.name, p.help, action);
+}
+
+void add_planned(CLI::App& parent, const std::string& name, const std::string& help, Action& action) {
+  auto* sub = parent.add_subcommand(name, help + " (not available in this version)");
+  sub->allow_extras();
+  std::string command = name;
+  for (const CLI::App* up = &parent; up->get_parent() != nullptr; up = up->get_parent())
+    command = up->get_name() + " " + command;
+  sub->callback([&action, command] {
+    action = [command] { fail("'fibertune ", command, "' is not available in this version yet"); };
+  });
 }
 
 }  // namespace fibertune::cli
