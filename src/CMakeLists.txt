@@ -48,12 +48,8 @@ if(FIBERTUNE_HAVE_OPENBLAS)
   target_link_libraries(fibertune_ml PRIVATE ${OPENBLAS_LIBRARY})
 endif()
 
-# The data layer: normalisation, image transforms (and, next, datasets and the loader).
-add_library(fibertune_data STATIC
-  data/image_transforms.cpp
-  data/lerobot_info.cpp
-  data/normalize.cpp
-  data/stats.cpp
-)
-target_link_libraries(fibertune_data PUBLIC fibertune_ml)
-target_precompile_headers(fibertune_data REUSE_FROM fibertune_ml)
+add_subdirectory(io/hdf5)
+add_subdirectory(models)
+add_subdirectory(data)
+add_subdirectory(sim)
+add_subdirectory(eval)

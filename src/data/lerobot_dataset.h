@@ -1,0 +1,70 @@
+// Reading a LeRobot dataset, codebase v3.0 (many episodes per data and video file, episodes
+// table in meta/episodes/) or v2.1 (one parquet and one video per episode, episodes.jsonl,
+// tasks.jsonl). ref: lerobot datasets/lerobot_dataset.py, dataset_metadata.py, utils.py.
+//
+// open() reads meta/ and the numeric columns of every data file into memory (a few floats
+// per frame); camera frames are decoded on demand at `from_timestamp + timestamp` of the
+// episode's video file, one decoder per file per thread. get() is thread-safe.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "data/episode.h"
+#include "data/frame_source.h"
+#include "data/lerobot_info.h"
+#include "data/stats.h"
+
+namespace fibertune {
+
+struct LeRobotEpisode {
+  int64_t episode_index = 0;
+  int64_t length = 0;
+  int64_t from = 0;  // dataset_from_index
+  int64_t to = 0;    // dataset_to_index (one past the last frame)
+  std::vector<std::string> tasks;
+  std::filesystem::path data_file;
+  struct Video {
+    std::filesystem::path file;
+    double from_timestamp = 0;
+    double to_timestamp = 0;
+  };
+  std::map<std::string, Video> videos;  // by camera key
+};
+
+class LeRobotDataset final : public FrameSource {
+ public:
+  // Opens the dataset at `root`. Throws fibertune::Error naming the file (and field or row)
+  // on a missing or malformed file, a feature whose dtype or shape disagrees with info.json,
+  // or an episode table pointing outside the data.
+  static std::unique_ptr<LeRobotDataset> open(const std::filesystem::path& root);
+  ~LeRobotDataset() override;
+
+  const std::filesystem::path& root() const;
+  const LeRobotInfo& info() const;
+  const StatsTable& stats() const;  // empty when meta/stats.json is absent
+  const std::vector<std::string>& tasks() const;  // by task_index
+  const LeRobotEpisode& episode(int64_t episode_index) const;
+  int64_t num_episodes() const;
+
+  // FrameSource
+  int64_t num_frames() const override;
+  const std::vector<EpisodeRange>& episodes() const override;
+  std::vector<std::string> camera_keys() const override;
+  FrameSample get(int64_t index, const DeltaIndices& deltas,
+                  const std::vector<std::string>& cameras) const override;
+
+  // Every frame of one episode in memory, e.g. for conversion or statistics.
+  Episode read_episode(int64_t episode_index) const;
+
+ private:
+  LeRobotDataset();
+  class Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fibertune

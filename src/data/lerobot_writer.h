@@ -1,0 +1,64 @@
+// Writing a LeRobot v3.0 dataset: meta/info.json, meta/stats.json, meta/tasks.parquet,
+// meta/episodes/chunk-XXX/file-YYY.parquet, data/chunk-XXX/file-YYY.parquet and one video
+// stream per camera in videos/<key>/chunk-XXX/file-YYY.mp4, many episodes per file.
+// ref: lerobot datasets/lerobot_dataset.py (v3.0 layout), datasets/utils.py.
+//
+// The dataset appears atomically: everything is written under `<dir>.partial`, and finish()
+// renames that folder to `dir`. An exception, or destroying the writer without finish(),
+// removes the partial folder; `dir` never holds a half-written dataset.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "data/episode.h"
+#include "data/lerobot_info.h"
+#include "io/video/writer.h"
+
+namespace fibertune {
+
+struct LeRobotWriterOptions {
+  double fps = 30;
+  std::string robot_type;
+  // Encoder settings of the camera streams (LeRobot's: SVT-AV1, CRF 30, GOP 2, yuv420p).
+  video::WriterOptions video;
+  // A new data / video file is started once the current one passes this size (v3.0's
+  // data_files_size_in_mb / video_files_size_in_mb).
+  double data_files_size_in_mb = 100;
+  double video_files_size_in_mb = 200;
+  int64_t chunks_size = 1000;  // files per chunk folder
+};
+
+class LeRobotWriter {
+ public:
+  // Declares the dataset's features: the non-visual ones (shape [D] or [], dtypes as in
+  // LeRobotInfo) and the cameras (type kVideo, shape [H, W, 3]). The default frame columns
+  // (timestamp, frame_index, episode_index, index, task_index) are added by the writer.
+  // Throws fibertune::Error if `dir` exists, a feature is malformed, or a key repeats.
+  LeRobotWriter(std::filesystem::path dir, std::vector<FeatureSpec> features,
+                LeRobotWriterOptions options = {});
+  ~LeRobotWriter();
+  LeRobotWriter(LeRobotWriter&&) noexcept;
+  LeRobotWriter& operator=(LeRobotWriter&&) noexcept;
+
+  // Appends one episode. Every declared feature and camera must be present with the
+  // declared shape per frame and dtype, and nothing else; a mismatch is one error naming the
+  // episode and the key, and leaves the dataset as it was before the call.
+  void add_episode(const Episode& episode);
+
+  // Writes the metadata (info, per-episode and aggregate stats, tasks, episodes table),
+  // closes every file and renames the folder into place.
+  void finish();
+
+  int64_t episodes_written() const;
+  int64_t frames_written() const;
+
+ private:
+  class Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fibertune

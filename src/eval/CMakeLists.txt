@@ -1,0 +1,1 @@
+# fibertune_eval: evaluation runners and metrics.

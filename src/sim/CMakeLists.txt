@@ -1,0 +1,1 @@
+# fibertune_sim: the embedded MuJoCo pick-place benchmark.
