@@ -14,6 +14,9 @@ packages=(
   libsnappy-dev libzstd-dev zlib1g-dev  # parquet page codecs, npz
   libavformat-dev libavcodec-dev libavutil-dev libswscale-dev  # video (dav1d, SVT-AV1, x264)
   python3-av                            # PyAV, the reference in `fibertune dataset bench`
+  libhdf5-dev                           # LIBERO demos
+  libmujoco-dev libosmesa6-dev libegl-dev  # the embedded pick-place benchmark, headless
+  libsentencepiece-dev sentencepiece    # pi0.5's tokenizer (spm_train rebuilds the tiny one)
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )
