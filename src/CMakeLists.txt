@@ -18,6 +18,7 @@ add_subdirectory(io/numpy)
 add_subdirectory(io/video)
 
 add_library(fibertune_ml STATIC
+  nn/attention.cpp
   nn/cpu_allocator.cpp
   nn/linalg.cpp
   nn/runtime.cpp

@@ -1,6 +1,7 @@
 add_executable(fibertune
   main.cpp
   dataset_cmd.cpp
+  dataset_convert_cmd.cpp
   diagnose_cmd.cpp
   objective_cmd.cpp
   planned.cpp

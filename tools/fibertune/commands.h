@@ -17,6 +17,9 @@ void register_diagnose(CLI::App& app, Action& action);
 void register_dataset(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
+// `dataset convert`, a subcommand of `dataset` (dataset_convert_cmd.cpp).
+void register_dataset_convert(CLI::App& dataset, Action& action);
+
 // A subcommand `name` of `parent` that is listed with --help but whose pipeline is not part of
 // this build: running it fails with one line saying so.
 void add_planned(CLI::App& parent, const std::string& name, const std::string& help, Action& action);

@@ -22,7 +22,7 @@ void register_dataset(CLI::App& app, Action& action) {
   add_planned(*dataset, "info", "Summary: version, fps, episodes, frames, features, tasks", action);
   add_planned(*dataset, "get", "One frame as JSON", action);
   add_planned(*dataset, "verify", "Check every file, index, timestamp and frame", action);
-  add_planned(*dataset, "convert", "Convert LIBERO, CALVIN or LeRobot v2.1 to LeRobot v3.0", action);
+  register_dataset_convert(*dataset, action);
   add_planned(*dataset, "stats", "Recompute meta/stats.json", action);
 }
 
