@@ -1,5 +1,10 @@
 # Measurements shipped as `fibertune ... bench` subcommands (one run, side by side, same threads).
-add_library(fibertune_bench STATIC objective_bench.cpp video_bench.cpp)
+add_library(fibertune_bench STATIC model_bench.cpp objective_bench.cpp radio_bench.cpp video_bench.cpp)
 target_include_directories(fibertune_bench PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(fibertune_bench PUBLIC fibertune_ml fibertune_data fibertune_video)
+target_link_libraries(fibertune_bench PUBLIC fibertune_ml fibertune_models fibertune_data fibertune_video)
 target_precompile_headers(fibertune_bench REUSE_FROM fibertune_ml)
+# The simulator benchmark exists only when the simulator does (sim_cmd.cpp checks the same).
+if(TARGET fibertune_sim)
+  target_sources(fibertune_bench PRIVATE sim_bench.cpp)
+  target_link_libraries(fibertune_bench PUBLIC fibertune_sim fibertune_eval)
+endif()

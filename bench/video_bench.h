@@ -1,5 +1,8 @@
 // `fibertune dataset bench`: the camera pipeline of training, decode + pi0.5 image transforms,
-// against PyAV decoding the same files in the same run.
+// against PyAV decoding the same files in the same run. Both sides are measured two ways on
+// the same cores: one file at a time with FFmpeg's own threading, and as the loader runs,
+// worker threads each with a single-threaded decoder (PyAV: Python threads, which it allows
+// as it decodes without the GIL). The ratio takes the faster of each side.
 #pragma once
 
 #include <filesystem>
@@ -13,6 +16,7 @@ struct VideoBenchOptions {
   int size = 256;          // square frames
   int target = 224;        // resize-with-pad size
   int batch = 32;          // frames decoded per frames_at call (an action-chunk-sized window)
+  int workers = 0;         // loader-style worker threads; 0: one per hardware thread
   std::string python = "/usr/bin/python3";  // an interpreter with PyAV (Debian: python3-av)
   std::filesystem::path json_path;
 };

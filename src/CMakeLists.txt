@@ -21,6 +21,10 @@ add_library(fibertune_ml STATIC
   nn/attention.cpp
   nn/cpu_allocator.cpp
   nn/linalg.cpp
+  nn/mlp.cpp
+  nn/recompute.cpp
+  nn/rms_norm.cpp
+  nn/rope.cpp
   nn/runtime.cpp
   nn/tensor_file.cpp
   objective/action_probe.cpp

@@ -1,6 +1,10 @@
-# Test executables, one per area, registered with ctest through gtest_discover_tests.
+# Test executables, one per area. Each executable is one ctest test by default: every process
+# start loads LibTorch (~1 s), which would otherwise dominate the suite. Configure with
+# -DFIBERTUNE_TEST_PER_CASE=ON to register every test case on its own (gtest_discover_tests);
+# otherwise pick cases with the executable's --gtest_filter.
 # Labels: `unit` (the default suite, fast), `slow` (opt-in: ctest -L slow), `gpu` (GPU hosts).
 include(GoogleTest)
+option(FIBERTUNE_TEST_PER_CASE "Register each GoogleTest case as its own ctest test" OFF)
 set(FIBERTUNE_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/fixtures")
 
 # fibertune_add_test(NAME <exe> LABEL <label> SOURCES <files...> [LIBS <libs...>])
@@ -11,7 +15,12 @@ function(fibertune_add_test)
   target_compile_definitions(${T_NAME} PRIVATE
     FIBERTUNE_TEST_DATA_DIR="${FIBERTUNE_TEST_DATA}"
     FIBERTUNE_CLI_PATH="$<TARGET_FILE:fibertune>")
-  gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL})
+  if(FIBERTUNE_TEST_PER_CASE)
+    gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL})
+  else()
+    add_test(NAME ${T_NAME} COMMAND ${T_NAME})
+    set_tests_properties(${T_NAME} PROPERTIES LABELS ${T_LABEL})
+  endif()
 endfunction()
 
 add_subdirectory(core)

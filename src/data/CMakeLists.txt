@@ -1,11 +1,28 @@
 # fibertune_data: the data layer — normalisation, image transforms, LeRobot datasets, sources
 # (LIBERO, CALVIN) and the training loader.
 add_library(fibertune_data STATIC
+  augment.cpp
   episode.cpp
   image_transforms.cpp
+  lerobot_columns.cpp
+  lerobot_dataset.cpp
+  lerobot_episode_stats.cpp
   lerobot_info.cpp
+  lerobot_tables.cpp
+  lerobot_verify.cpp
+  lerobot_writer.cpp
+  loader.cpp
   normalize.cpp
+  sampler.cpp
+  sources/calvin.cpp
+  sources/convert.cpp
+  sources/episode_source.cpp
+  sources/lerobot_v21.cpp
+  sources/libero.cpp
+  split.cpp
   stats.cpp
 )
-target_link_libraries(fibertune_data PUBLIC fibertune_ml fibertune_parquet fibertune_video)
+target_link_libraries(fibertune_data PUBLIC fibertune_ml fibertune_parquet fibertune_video fibertune_numpy fibertune_hdf5)
 target_precompile_headers(fibertune_data REUSE_FROM fibertune_ml)
+# The loader looks up OpenMP's per-thread thread count at run time (dlsym).
+target_link_libraries(fibertune_data PRIVATE ${CMAKE_DL_LIBS})

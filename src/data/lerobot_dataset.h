@@ -3,8 +3,16 @@
 // tasks.jsonl). ref: lerobot datasets/lerobot_dataset.py, dataset_metadata.py, utils.py.
 //
 // open() reads meta/ and the numeric columns of every data file into memory (a few floats
-// per frame); camera frames are decoded on demand at `from_timestamp + timestamp` of the
-// episode's video file, one decoder per file per thread. get() is thread-safe.
+// per frame), checks them against info.json and the episodes table, and checks that every
+// video file exists; camera frames are decoded on demand at `from_timestamp + timestamp` of the
+// episode's video file (v2.1: from_timestamp = 0), within LeRobot's 1e-4 s tolerance, by a
+// small pool of decoders per file so that each thread decodes with its own. get() is
+// thread-safe.
+//
+// Statistics come from meta/stats.json, or for v2.1 without one, are aggregated from
+// meta/episodes_stats.jsonl as LeRobot v2.1 does. Features of dtype `string` and `image` (PNG in
+// parquet) are listed in info() but not read: get() returns neither, and camera_keys() lists
+// only video features.
 #pragma once
 
 #include <filesystem>
@@ -57,6 +65,11 @@ class LeRobotDataset final : public FrameSource {
   std::vector<std::string> camera_keys() const override;
   FrameSample get(int64_t index, const DeltaIndices& deltas,
                   const std::vector<std::string>& cameras) const override;
+
+  // The in-memory column of numeric feature `key` (the default columns included: "timestamp",
+  // "frame_index", "episode_index", "index", "task_index"), [N, *shape] in global frame order.
+  // Throws fibertune::Error for a key that is not a numeric feature.
+  const torch::Tensor& column(const std::string& key) const;
 
   // Every frame of one episode in memory, e.g. for conversion or statistics.
   Episode read_episode(int64_t episode_index) const;

@@ -5,7 +5,24 @@
 //
 // The dataset appears atomically: everything is written under `<dir>.partial`, and finish()
 // renames that folder to `dir`. An exception, or destroying the writer without finish(),
-// removes the partial folder; `dir` never holds a half-written dataset.
+// removes the partial folder; `dir` never holds a half-written dataset. A `<dir>.partial` left
+// by a killed process is removed (with a warning) when a new writer starts there.
+//
+// Each episode is one row group of the current data file and a run of frames appended to each
+// camera's current video (from_timestamp of an episode = the frames before it in that file /
+// fps). A new file starts when the episode would take the current one past its size limit:
+// for data files the size counted is the uncompressed column bytes (deterministic; Parquet
+// barely compresses these rows), for videos the bytes the encoder has written so far plus the
+// file's bytes per frame times the episode's frames (LeRobot's prediction).
+//
+// Statistics: per episode as LeRobot computes them (compute_stats.py; camera frames sampled
+// and strided, per channel in [0, 1]), for the declared features and the default columns,
+// stored as `stats/<feature>/<stat>` columns of the episodes table and aggregated into
+// meta/stats.json. The episodes table holds camera statistics as flat lists of C values where
+// LeRobot nests them [C, 1, 1]: our Parquet writer writes one level of LIST.
+//
+// Not written: `image` features (PNG in parquet; declare cameras as video), `string` features,
+// and features of more than one dimension.
 #pragma once
 
 #include <cstdint>
@@ -37,7 +54,9 @@ class LeRobotWriter {
   // Declares the dataset's features: the non-visual ones (shape [D] or [], dtypes as in
   // LeRobotInfo) and the cameras (type kVideo, shape [H, W, 3]). The default frame columns
   // (timestamp, frame_index, episode_index, index, task_index) are added by the writer.
-  // Throws fibertune::Error if `dir` exists, a feature is malformed, or a key repeats.
+  // Throws fibertune::Error if `dir` exists, a feature is malformed or cannot be stored, a key
+  // repeats or names a default column, or a camera cannot be encoded (odd sizes for yuv420p,
+  // under 64x64 for SVT-AV1, a fractional fps).
   LeRobotWriter(std::filesystem::path dir, std::vector<FeatureSpec> features,
                 LeRobotWriterOptions options = {});
   ~LeRobotWriter();
@@ -46,7 +65,9 @@ class LeRobotWriter {
 
   // Appends one episode. Every declared feature and camera must be present with the
   // declared shape per frame and dtype, and nothing else; a mismatch is one error naming the
-  // episode and the key, and leaves the dataset as it was before the call.
+  // episode and the key, and leaves the dataset as it was before the call. A feature of shape
+  // [1] may be given as [T] or [T, 1]. After a failed write (a full disk, an encoder error) the
+  // writer refuses further calls, and the partial dataset is removed when it is destroyed.
   void add_episode(const Episode& episode);
 
   // Writes the metadata (info, per-episode and aggregate stats, tasks, episodes table),

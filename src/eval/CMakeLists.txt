@@ -1,1 +1,16 @@
-# fibertune_eval: evaluation runners and metrics.
+# fibertune_eval: evaluation runners and metrics (Wilson intervals, the stage-count runner
+# over the Env / Policy seams). The scripted-expert policy needs the simulator and is compiled
+# only when fibertune_sim exists (property FIBERTUNE_HAVE_SIM records which).
+add_library(fibertune_eval STATIC
+  runner.cpp
+  wilson.cpp
+)
+target_link_libraries(fibertune_eval PUBLIC fibertune_ml fibertune_video)
+target_precompile_headers(fibertune_eval REUSE_FROM fibertune_ml)
+if(TARGET fibertune_sim)
+  target_sources(fibertune_eval PRIVATE expert_policy.cpp)
+  target_link_libraries(fibertune_eval PUBLIC fibertune_sim)
+  set_target_properties(fibertune_eval PROPERTIES FIBERTUNE_HAVE_SIM ON)
+else()
+  set_target_properties(fibertune_eval PROPERTIES FIBERTUNE_HAVE_SIM OFF)
+endif()

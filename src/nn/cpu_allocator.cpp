@@ -39,22 +39,25 @@ size_t default_limit() {
   return limit;
 }
 
-struct Block {
-  void* data;
-  size_t bytes;
-};
-
 class CachingCpuAllocator final : public c10::Allocator {
  public:
   explicit CachingCpuAllocator(c10::Allocator* fallback) : fallback_(fallback) {}
 
+  // The DataPtr's context is the data pointer itself (what raw_allocate, used by oneDNN and
+  // some CPU kernels, requires); the block's size is looked up in live_.
   c10::DataPtr allocate(size_t bytes) FIBERTUNE_ALLOCATE_CONST override {
     if (bytes < kMinCachedBytes) return fallback_->allocate(bytes);
     const size_t rounded = (bytes + kPageBytes - 1) / kPageBytes * kPageBytes;
-    Block* block = take_cached(rounded);
-    if (block == nullptr) block = fresh_block(rounded);
-    return {block->data, block, &give_back, c10::Device(c10::DeviceType::CPU)};
+    void* data = take_cached(rounded);
+    if (data == nullptr) data = fresh_block(rounded);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      live_.emplace(data, rounded);
+    }
+    return {data, data, &give_back, c10::Device(c10::DeviceType::CPU)};
   }
+
+  c10::DeleterFnPtr raw_deleter() const override { return &give_back; }
 
 #if FIBERTUNE_ALLOCATOR_API_2_3
   void copy_data(void* dest, const void* src, size_t count) const override {
@@ -78,17 +81,27 @@ class CachingCpuAllocator final : public c10::Allocator {
     trim_locked(0);
   }
 
-  // The DataPtr deleter: keep the block unless that would exceed the limit.
-  static void give_back(void* context) {
+  // The deleter of every pointer this allocator hands out, through a DataPtr or raw: keep a
+  // cached block unless that would exceed the limit; pass a small (fallback) allocation back
+  // to the fallback allocator.
+  static void give_back(void* data) {
     auto* self = instance();
-    auto* block = static_cast<Block*>(context);
-    std::lock_guard<std::mutex> lock(self->mutex_);
-    if (self->stats_.cached_bytes + block->bytes > self->stats_.limit_bytes) {
-      destroy(block);
-      return;
+    {
+      std::lock_guard<std::mutex> lock(self->mutex_);
+      auto it = self->live_.find(data);
+      if (it != self->live_.end()) {
+        const size_t bytes = it->second;
+        self->live_.erase(it);
+        if (self->stats_.cached_bytes + bytes > self->stats_.limit_bytes) {
+          std::free(data);
+          return;
+        }
+        self->free_[bytes].push_back(data);
+        self->stats_.cached_bytes += bytes;
+        return;
+      }
     }
-    self->free_[block->bytes].push_back(block);
-    self->stats_.cached_bytes += block->bytes;
+    self->fallback_->raw_deleter()(data);
   }
 
   static CachingCpuAllocator*& instance() {
@@ -97,21 +110,21 @@ class CachingCpuAllocator final : public c10::Allocator {
   }
 
  private:
-  Block* take_cached(size_t bytes) FIBERTUNE_ALLOCATE_CONST {
+  void* take_cached(size_t bytes) FIBERTUNE_ALLOCATE_CONST {
     std::lock_guard<std::mutex> lock(mutex_);
     auto it = free_.find(bytes);
     if (it == free_.end() || it->second.empty()) {
       ++stats_.misses;
       return nullptr;
     }
-    Block* block = it->second.back();
+    void* data = it->second.back();
     it->second.pop_back();
     stats_.cached_bytes -= bytes;
     ++stats_.hits;
-    return block;
+    return data;
   }
 
-  Block* fresh_block(size_t bytes) FIBERTUNE_ALLOCATE_CONST {
+  void* fresh_block(size_t bytes) FIBERTUNE_ALLOCATE_CONST {
     void* data = std::aligned_alloc(kPageBytes, bytes);
     if (data == nullptr) {  // the cache may be what holds the memory
       instance()->release_all();
@@ -123,28 +136,24 @@ class CachingCpuAllocator final : public c10::Allocator {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     madvise(data, bytes, MADV_HUGEPAGE);  // advisory: without THP the pages stay small
 #endif
-    return new Block{data, bytes};
+    return data;
   }
 
   void trim_locked(size_t limit) {
     for (auto& [bytes, blocks] : free_) {
       while (!blocks.empty() && stats_.cached_bytes > limit) {
-        destroy(blocks.back());
+        std::free(blocks.back());
         blocks.pop_back();
         stats_.cached_bytes -= bytes;
       }
     }
   }
 
-  static void destroy(Block* block) {
-    std::free(block->data);
-    delete block;
-  }
-
   c10::Allocator* fallback_;
   mutable std::mutex mutex_;
   mutable CpuCacheStats stats_;
-  mutable std::unordered_map<size_t, std::vector<Block*>> free_;
+  mutable std::unordered_map<size_t, std::vector<void*>> free_;  // size -> free blocks
+  mutable std::unordered_map<void*, size_t> live_;               // handed-out block -> size
 };
 
 std::mutex install_mutex;

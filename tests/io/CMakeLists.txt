@@ -10,3 +10,4 @@ fibertune_add_test(NAME io_slow_test LABEL slow
 add_subdirectory(parquet)
 add_subdirectory(numpy)
 add_subdirectory(video)
+add_subdirectory(hdf5)

@@ -148,14 +148,16 @@ TEST_F(CliTest, DiagnoseJson) {
 
 TEST_F(CliTest, HelpForEverySubcommandAndPlannedOnesFailCleanly) {
   for (const char* sub : {"objective", "objective eval", "objective bench", "diagnose", "train",
-                          "eval", "demo", "serve", "export", "dataset", "dataset bench", "sim",
-                          "report", "model"}) {
+                          "eval", "demo", "serve", "export", "dataset", "dataset bench", "dataset info",
+                          "dataset get", "dataset verify", "dataset convert", "dataset stats", "sim",
+                          "sim record", "sim bench", "report", "model", "model inspect", "model bench"}) {
     const auto r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.exit_code, 0) << sub << ": " << r.err;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub;
   }
   expect_one_line_error(run("train"), "not available");
-  expect_one_line_error(run("dataset info some/dir"), "not available");
+  expect_one_line_error(run("export"), "not available");
+  expect_one_line_error(run("dataset info some/dir"), "some/dir");
   expect_one_line_error(run("no-such-command"), "no-such-command");
   expect_one_line_error(run("objective eval --in"), "--in");
 }

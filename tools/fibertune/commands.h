@@ -15,6 +15,11 @@ using Action = std::function<void()>;
 void register_objective(CLI::App& app, Action& action);
 void register_diagnose(CLI::App& app, Action& action);
 void register_dataset(CLI::App& app, Action& action);
+void register_model(CLI::App& app, Action& action);
+// `model bench` (pi0.5 latency), added to the `model` subcommand (model_bench_cmd.cpp).
+void register_model_bench(CLI::App& app, Action& action);
+void register_sim(CLI::App& app, Action& action);
+void register_eval(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
 // `dataset convert`, a subcommand of `dataset` (dataset_convert_cmd.cpp).

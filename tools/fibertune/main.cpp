@@ -39,6 +39,10 @@ int main(int argc, char** argv) {
   fibertune::cli::register_objective(app, action);
   fibertune::cli::register_diagnose(app, action);
   fibertune::cli::register_dataset(app, action);
+  fibertune::cli::register_model(app, action);
+  fibertune::cli::register_model_bench(app, action);
+  fibertune::cli::register_sim(app, action);
+  fibertune::cli::register_eval(app, action);
   fibertune::cli::register_planned(app, action);
 
   try {

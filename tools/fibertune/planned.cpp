@@ -15,13 +15,10 @@ void register_planned(CLI::App& app, Action& action) {
   };
   static const std::vector<Planned> kPlanned = {
       {"train", "Fine-tune a policy (baseline or FiberTune variant) on a dataset"},
-      {"eval", "Evaluate a checkpoint on the embedded pick-place benchmark"},
       {"demo", "Run the embedded benchmark comparison end to end"},
       {"serve", "Serve a policy over the openpi websocket protocol"},
       {"export", "Export a fine-tuned policy in LeRobot format"},
-      {"sim", "Record expert demonstrations in the embedded simulator"},
       {"report", "Render the paper's tables and charts from run outputs"},
-      {"model", "Inspect checkpoints"},
   };
   for (const auto& p : kPlanned) add_planned(app, p.name, p.help, action);
 }

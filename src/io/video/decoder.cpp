@@ -2,9 +2,11 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <new>
 #include <utility>
+#include <vector>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -101,6 +103,7 @@ class Decoder::Impl {
   int sws_format_ = AV_PIX_FMT_NONE;
   int sws_colorspace_ = AVCOL_SPC_UNSPECIFIED;
   int sws_range_ = AVCOL_RANGE_UNSPECIFIED;
+  std::vector<uint8_t> scratch_;  // padded RGB rows for widths swscale overruns
 };
 
 Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& options)
@@ -319,10 +322,26 @@ void Decoder::Impl::convert(const AVFrame& frame, std::span<uint8_t> rgb) {
     sws_colorspace_ = frame.colorspace;
     sws_range_ = frame.color_range;
   }
-  uint8_t* destination[4] = {rgb.data(), nullptr, nullptr, nullptr};
-  const int destination_stride[4] = {info_.width * 3, 0, 0, 0};
+  const int row_bytes = info_.width * 3;
+  if (info_.width % 16 == 0) {
+    uint8_t* destination[4] = {rgb.data(), nullptr, nullptr, nullptr};
+    const int destination_stride[4] = {row_bytes, 0, 0, 0};
+    sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination,
+              destination_stride);
+    return;
+  }
+  // swscale's SIMD yuv2rgb writes whole groups of 8-16 pixels, so on a width that is not a
+  // multiple of 16 it runs past the end of each row: past the caller's buffer on the last
+  // one. Convert into padded scratch rows and copy the pixels out.
+  const int stride = (row_bytes + 64 + 63) / 64 * 64;
+  scratch_.resize(static_cast<size_t>(stride) * (info_.height + 1));
+  uint8_t* destination[4] = {scratch_.data(), nullptr, nullptr, nullptr};
+  const int destination_stride[4] = {stride, 0, 0, 0};
   sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination,
             destination_stride);
+  for (int y = 0; y < info_.height; ++y)
+    std::memcpy(rgb.data() + static_cast<size_t>(y) * row_bytes,
+                scratch_.data() + static_cast<size_t>(y) * stride, row_bytes);
 }
 
 Decoder::Decoder(const std::filesystem::path& path, DecoderOptions options)

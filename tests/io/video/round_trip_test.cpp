@@ -95,5 +95,32 @@ INSTANTIATE_TEST_SUITE_P(Codecs, VideoOtherCodecs,
                                            OtherCodec{"libvpx-vp9", "vp9.mkv", "vp9"}),
                          [](const auto& info) { return std::string(info.param.codec); });
 
+// CALVIN's 200x200 and 84x84 cameras: widths swscale's SIMD converter does not divide, which
+// must neither write past the caller's buffer nor lose the last pixels of a row.
+class VideoOddWidths : public TempDirTest, public ::testing::WithParamInterface<int> {};
+
+TEST_P(VideoOddWidths, DecodesIntoExactlySizedBuffers) {
+  const int side = GetParam();
+  const auto path = dir_ / "odd.mp4";
+  video::WriterOptions options;
+  options.encoder = "libx264";
+  write_synthetic_video(path, side, side, 3, options);
+  video::Decoder decoder(path);
+  const size_t bytes = static_cast<size_t>(side) * side * 3;
+  constexpr size_t kGuard = 4096;
+  constexpr uint8_t kSentinel = 0xA5;
+  for (int i = 0; i < 3; ++i) {
+    std::vector<uint8_t> buffer(bytes + kGuard, kSentinel);
+    decoder.frame_at(i / 30.0, std::span<uint8_t>(buffer.data(), bytes));
+    EXPECT_TRUE(std::all_of(buffer.begin() + bytes, buffer.end(),
+                            [](uint8_t b) { return b == kSentinel; }))
+        << side << "x" << side << " frame " << i << " wrote past its buffer";
+    buffer.resize(bytes);
+    EXPECT_GE(psnr(buffer, synthetic_frame(side, side, i)), 30.0) << side << " frame " << i;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Sizes, VideoOddWidths, ::testing::Values(84, 200, 66, 128));
+
 }  // namespace
 }  // namespace fibertune::testing

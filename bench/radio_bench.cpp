@@ -1,0 +1,110 @@
+#include "bench/radio_bench.h"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <functional>
+
+#include <nlohmann/json.hpp>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "models/radio.h"
+#include "nn/runtime.h"
+
+namespace fibertune {
+namespace {
+
+double seconds(const std::function<void()>& f) {
+  const auto start = std::chrono::steady_clock::now();
+  f();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+double median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+// Matrix-multiply FLOPs (2 per multiply-add) of one encode: patch embedding, then per block
+// qkv, q k^T, probs v, the output projection and the MLP. Norms, softmax and GELU are not
+// counted: the floor is the GEMM work.
+double encode_flops(const RadioOptions& o, int64_t batch, int64_t patches) {
+  const double b = batch, n = patches, t = patches + o.num_prefix_tokens(), d = o.width, m = o.mlp_dim;
+  const double embed = 2 * b * n * (3.0 * o.patch_size * o.patch_size) * d;
+  const double block = 2 * b * (t * d * 3 * d + 2 * t * t * d + t * d * d + 2 * t * d * m);
+  return embed + o.depth * block;
+}
+
+// GEMM rate at the model's MLP shape, [B T, D] x [D, M], in GFLOP/s.
+double gemm_rate(const RadioOptions& o, int64_t rows, int repeat) {
+  const auto a = torch::randn({rows, o.width});
+  const auto w = torch::randn({o.width, o.mlp_dim});
+  torch::Tensor out = torch::matmul(a, w);  // warm-up
+  std::vector<double> times;
+  // Enough multiplies per timing that a tiny shape is not all call overhead.
+  const int inner = std::max<int>(1, static_cast<int>(2e8 / (2.0 * rows * o.width * o.mlp_dim)));
+  for (int r = 0; r < repeat; ++r)
+    times.push_back(seconds([&] {
+                      for (int i = 0; i < inner; ++i) out = torch::matmul(a, w);
+                    }) /
+                    inner);
+  return 2.0 * rows * o.width * o.mlp_dim / median(times) / 1e9;
+}
+
+}  // namespace
+
+std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
+  check(options.batch >= 1 && options.repeat >= 1 && options.size >= 1,
+        "model bench-teacher: --batch, --repeat and --size must be positive");
+  std::vector<RadioBenchRow> rows;
+  for (const auto& name : options.variants) {
+    const auto o = radio_options(name);
+    check(options.size % o.patch_size == 0, "model bench-teacher: --size ", options.size,
+          " is not a multiple of ", name, "'s patch size ", o.patch_size);
+    torch::manual_seed(0);
+    Radio radio(o);
+    const auto images = torch::rand({options.batch, 3, options.size, options.size});
+    radio->encode(images);  // warm-up: first-touch of weights and the allocator
+    std::vector<double> times;
+    for (int r = 0; r < options.repeat; ++r) times.push_back(seconds([&] { radio->encode(images); }));
+    const int64_t patches = radio->num_tokens(options.size, options.size);
+    RadioBenchRow row;
+    row.variant = name;
+    row.batch = options.batch;
+    row.size = options.size;
+    row.tokens = patches;
+    row.encode_s = median(times);
+    row.gflop = encode_flops(o, options.batch, patches) / 1e9;
+    row.gflops = row.gflop / row.encode_s;
+    row.gemm_gflops = gemm_rate(o, options.batch * (patches + o.num_prefix_tokens()), options.repeat);
+    row.floor_s = row.gflop / row.gemm_gflops;
+    row.over_floor = row.encode_s / row.floor_s;
+    rows.push_back(row);
+  }
+
+  std::printf("RADIO teacher encode, %d x %d, batch %d, median of %d (%s)\n", options.size, options.size,
+              options.batch, options.repeat, runtime_summary().c_str());
+  std::printf("%-11s %7s %10s %9s %9s %10s %10s %8s\n", "variant", "tokens", "encode_ms", "GFLOP",
+              "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor");
+  for (const auto& r : rows)
+    std::printf("%-11s %7lld %10.2f %9.3f %9.1f %10.1f %10.2f %8.2f\n", r.variant.c_str(), r.tokens,
+                r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor);
+  for (size_t i = 1; i < rows.size(); ++i)
+    std::printf("%s / %s encode time: %.1fx\n", rows[i].variant.c_str(), rows[0].variant.c_str(),
+                rows[i].encode_s / rows[0].encode_s);
+
+  if (!options.json_path.empty()) {
+    nlohmann::ordered_json j = nlohmann::ordered_json::array();
+    for (const auto& r : rows)
+      j.push_back({{"variant", r.variant}, {"batch", r.batch}, {"size", r.size}, {"tokens", r.tokens},
+                   {"encode_s", r.encode_s}, {"gflop", r.gflop}, {"gflops", r.gflops},
+                   {"gemm_gflops", r.gemm_gflops}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor}});
+    write_file_atomically(options.json_path, j.dump(2) + "\n");
+  }
+  return rows;
+}
+
+}  // namespace fibertune

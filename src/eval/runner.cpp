@@ -1,0 +1,221 @@
+#include "eval/runner.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <memory>
+#include <optional>
+
+#include "core/error.h"
+#include "eval/wilson.h"
+#include "io/video/writer.h"
+
+namespace fibertune::eval {
+namespace {
+
+uint64_t fnv1a(const std::string& s) {
+  uint64_t h = 0xcbf29ce484222325ull;
+  for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ull;
+  return h;
+}
+
+uint64_t mix(uint64_t z) {
+  // SplitMix64's finaliser.
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+nlohmann::json counts_json(const StageCounts& c) {
+  nlohmann::json j;
+  j["trials"] = c.trials;
+  const std::pair<const char*, int64_t> stages[] = {
+      {"contact", c.contact}, {"lift", c.lift}, {"success", c.success}};
+  for (const auto& [name, k] : stages) {
+    const Interval ci = wilson_interval(k, c.trials);
+    j[name] = {{"count", k},
+               {"rate", c.trials ? static_cast<double>(k) / c.trials : 0.0},
+               {"wilson95", {ci.lo, ci.hi}}};
+  }
+  return j;
+}
+
+std::string cell(int64_t k, int64_t n) {
+  const Interval ci = wilson_interval(k, n);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%lld/%lld (%.1f%%) [%.1f, %.1f]", static_cast<long long>(k),
+                static_cast<long long>(n), n ? 100.0 * k / n : 0.0, 100 * ci.lo, 100 * ci.hi);
+  return buf;
+}
+
+// Front and wrist images side by side, [H, 2W, 3].
+std::vector<uint8_t> side_by_side(const sim::Observation& obs, int& width, int& height) {
+  const auto front = obs.images.find("front"), wrist = obs.images.find("wrist");
+  check(front != obs.images.end() && wrist != obs.images.end() &&
+            front->second.height == wrist->second.height,
+        "eval: rollout video needs front and wrist images of equal height");
+  const auto& a = front->second;
+  const auto& b = wrist->second;
+  width = a.width + b.width;
+  height = a.height;
+  std::vector<uint8_t> out(static_cast<size_t>(width) * height * 3);
+  for (int y = 0; y < height; ++y) {
+    std::copy_n(a.rgb.data() + static_cast<size_t>(y) * a.width * 3, a.width * 3,
+                out.data() + static_cast<size_t>(y) * width * 3);
+    std::copy_n(b.rgb.data() + static_cast<size_t>(y) * b.width * 3, b.width * 3,
+                out.data() + static_cast<size_t>(y) * width * 3 + a.width * 3);
+  }
+  return out;
+}
+
+}  // namespace
+
+uint64_t trial_seed(uint64_t base, const std::string& condition, int64_t trial) {
+  return mix(mix(base + 0x9E3779B97F4A7C15ull) ^ fnv1a(condition) ^
+             mix(static_cast<uint64_t>(trial) + 1));
+}
+
+void StageCounts::add(const TrialResult& t) {
+  ++trials;
+  contact += t.first_step.contact >= 0;
+  lift += t.first_step.lift >= 0;
+  success += t.first_step.success >= 0;
+}
+
+nlohmann::json EvalReport::to_json() const {
+  nlohmann::json j;
+  j["policy"] = policy;
+  j["env"] = env;
+  j["seed"] = options.seed;
+  j["trials_per_condition"] = options.trials_per_condition;
+  j["replan_steps"] = options.replan_steps;
+  j["conditions"] = options.conditions;
+  j["held_out"] = options.held_out;
+  for (const auto& [name, c] : per_condition) j["per_condition"][name] = counts_json(c);
+  j["all"] = counts_json(all);
+  j["in_distribution"] = counts_json(in_distribution);
+  j["held_out_pooled"] = counts_json(held_out);
+  auto& list = j["trials"] = nlohmann::json::array();
+  for (const auto& t : trials) {
+    nlohmann::json r = {{"condition", t.condition},
+                        {"trial", t.trial},
+                        {"seed", t.seed},
+                        {"steps", t.steps},
+                        {"first_contact_step", t.first_step.contact},
+                        {"first_lift_step", t.first_step.lift},
+                        {"first_success_step", t.first_step.success},
+                        {"failure", t.failure}};
+    if (!t.video.empty()) r["video"] = t.video;
+    list.push_back(r);
+  }
+  return j;
+}
+
+std::string EvalReport::table() const {
+  std::string out;
+  char line[512];
+  std::snprintf(line, sizeof line, "%-14s %-8s %-30s %-30s %-30s\n", "condition", "split",
+                "contact", "lift", "task success");
+  out += line;
+  const auto row = [&](const std::string& name, const std::string& split, const StageCounts& c) {
+    std::snprintf(line, sizeof line, "%-14s %-8s %-30s %-30s %-30s\n", name.c_str(),
+                  split.c_str(), cell(c.contact, c.trials).c_str(), cell(c.lift, c.trials).c_str(),
+                  cell(c.success, c.trials).c_str());
+    out += line;
+  };
+  for (const auto& name : options.conditions) {
+    const bool ood = std::find(options.held_out.begin(), options.held_out.end(), name) !=
+                     options.held_out.end();
+    const auto it = per_condition.find(name);
+    if (it != per_condition.end()) row(name, ood ? "OOD" : "ID", it->second);
+  }
+  row("all", "", all);
+  if (in_distribution.trials) row("ID colours", "ID", in_distribution);
+  if (held_out.trials) row("held-out", "OOD", held_out);
+  return out;
+}
+
+EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& options,
+                          const std::string& env_name) {
+  check(!options.conditions.empty(), "eval: no conditions to evaluate");
+  check(options.trials_per_condition >= 1, "eval: trials per condition must be >= 1, got ",
+        options.trials_per_condition);
+  check(options.replan_steps >= 1, "eval: replan steps must be >= 1, got ", options.replan_steps);
+  check(options.videos_per_condition >= 0, "eval: videos per condition must be >= 0");
+  const auto known = env.conditions();
+  for (const auto& c : options.conditions)
+    check(std::find(known.begin(), known.end(), c) != known.end(), "eval: unknown condition '",
+          c, "' for env ", env_name);
+  for (const auto& c : options.held_out)
+    check(std::find(options.conditions.begin(), options.conditions.end(), c) !=
+              options.conditions.end(),
+          "eval: held-out condition '", c, "' is not among the evaluated conditions");
+
+  EvalReport report;
+  report.policy = policy.name();
+  report.env = env_name;
+  report.options = options;
+  report.options.progress = nullptr;
+  const int64_t total =
+      static_cast<int64_t>(options.conditions.size()) * options.trials_per_condition;
+  const int action_dim = env.action_dim();
+  int64_t finished = 0;
+  for (const auto& condition : options.conditions) {
+    env.set_condition(condition);
+    const bool ood = std::find(options.held_out.begin(), options.held_out.end(), condition) !=
+                     options.held_out.end();
+    for (int64_t trial = 0; trial < options.trials_per_condition; ++trial) {
+      TrialResult result;
+      result.condition = condition;
+      result.trial = trial;
+      result.seed = trial_seed(options.seed, condition, trial);
+      const bool record = trial < options.videos_per_condition && !options.video_dir.empty();
+      env.set_render(policy.needs_images() || record);
+      policy.reset(result.seed);
+      sim::Observation obs = env.reset(result.seed);
+
+      std::optional<video::Writer> writer;
+      std::vector<uint8_t> frame;
+      const auto write_frame = [&](const sim::Observation& o) {
+        int w = 0, h = 0;
+        frame = side_by_side(o, w, h);
+        if (!writer) {
+          std::filesystem::create_directories(options.video_dir);
+          result.video = (options.video_dir / (condition + "_" + std::to_string(trial) + ".mp4"))
+                             .string();
+          video::WriterOptions vo;
+          vo.fps = static_cast<int>(std::lround(env.control_hz()));
+          writer.emplace(result.video, w, h, vo);
+        }
+        writer->write(frame);
+      };
+      if (record) write_frame(obs);
+
+      sim::StepResult step;
+      while (!step.done) {
+        torch::Tensor chunk = policy.sample_actions(obs).to(torch::kFloat32).contiguous();
+        check(chunk.dim() == 2 && chunk.size(0) >= 1 && chunk.size(1) == action_dim,
+              "eval: policy ", policy.name(), " returned actions of shape ", chunk.sizes(),
+              ", expected [horizon, ", action_dim, "]");
+        const int64_t n = std::min<int64_t>(options.replan_steps, chunk.size(0));
+        const float* a = chunk.data_ptr<float>();
+        for (int64_t i = 0; i < n && !step.done; ++i) {
+          step = env.step(std::span<const float>(a + i * action_dim, action_dim));
+          obs = std::move(step.observation);
+          if (record) write_frame(obs);
+        }
+      }
+      if (writer) writer->close();
+      result.first_step = env.stage_steps();
+      result.steps = obs.step;
+      result.failure = result.first_step.success >= 0 ? "" : step.failure;
+      report.per_condition[condition].add(result);
+      report.all.add(result);
+      (ood ? report.held_out : report.in_distribution).add(result);
+      report.trials.push_back(std::move(result));
+      if (options.progress) options.progress(++finished, total);
+    }
+  }
+  return report;
+}
+
+}  // namespace fibertune::eval

@@ -1,0 +1,46 @@
+#include "models/configs.h"
+
+#include "core/error.h"
+
+namespace fibertune {
+namespace {
+
+// ref: pi05_lerobot.md 1.1-1.3 (openpi gemma.py get_config, siglip.py So400m/14)
+Pi05Config full() {
+  Pi05Config c;
+  c.name = "pi05";
+  c.vision = SiglipOptions{};  // So400m/14 at 224: width 1152, depth 27, 16 heads, MLP 4304
+  c.language = GemmaOptions{};  // gemma_2b
+  c.expert = GemmaOptions{.width = 1024, .depth = 18, .heads = 8, .kv_heads = 1, .head_dim = 256,
+                          .mlp = 4096, .vocab = 0, .adarms_cond_dim = 1024};  // gemma_300m
+  return c;
+}
+
+// Small everywhere, but with pi0.5's structure intact: 8 query heads and one KV head (LeRobot and
+// openpi hard-code 8 heads in the shared-attention reshape), an expert narrower than the VLM,
+// two kinds of norms, a 50-step chunk of 32-wide actions and a hook inside the stack.
+Pi05Config tiny() {
+  Pi05Config c;
+  c.name = "pi05-tiny";
+  c.vision = SiglipOptions{.image_size = 64, .patch_size = 16, .width = 32, .depth = 2, .heads = 4, .mlp = 64};
+  c.language = GemmaOptions{.width = 64, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 128,
+                            .vocab = 512};
+  c.expert = GemmaOptions{.width = 32, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 64,
+                          .vocab = 0, .adarms_cond_dim = 32};
+  c.tokenizer_max_length = 24;
+  c.hook_layer = 2;
+  c.num_cameras = 2;
+  return c;
+}
+
+}  // namespace
+
+Pi05Config pi05_config(const std::string& name) {
+  if (name == "pi05") return full();
+  if (name == "pi05-tiny") return tiny();
+  fail("unknown pi0.5 config '", name, "' (known: pi05, pi05-tiny)");
+}
+
+std::vector<std::string> pi05_config_names() { return {"pi05", "pi05-tiny"}; }
+
+}  // namespace fibertune

@@ -1,0 +1,36 @@
+// Named model variants: the exact shapes of a published checkpoint, and tiny twins that run the
+// same code at sizes a CPU trains in milliseconds (tests, the embedded benchmark).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "models/gemma.h"
+#include "models/siglip.h"
+
+namespace fibertune {
+
+struct Pi05Config {
+  std::string name;
+  SiglipOptions vision;
+  GemmaOptions language;  // PaliGemma's Gemma (prefix)
+  GemmaOptions expert;    // the action expert (suffix), adaRMS conditioned on the flow time
+  int64_t tokenizer_max_length = 200;
+  int64_t chunk_size = 50;       // action horizon H
+  int64_t max_action_dim = 32;   // actions are zero-padded to this width
+  int64_t max_state_dim = 32;
+  int64_t num_inference_steps = 10;
+  double min_period = 4e-3;      // sin-cos time embedding periods. ref: pi05_lerobot.md 1.7
+  double max_period = 4.0;
+  int64_t hook_layer = 8;        // FiberTune hook: HF hidden_states[hook_layer] of the prefix
+  int64_t num_cameras = 3;       // camera slots the checkpoint was trained with (informational)
+};
+
+// "pi05": lerobot/pi05_base (SigLIP So400m/14 at 224, Gemma 2B, Gemma 300M expert).
+// "pi05-tiny": the same architecture with small widths and depths, 64 x 64 images.
+// Throws fibertune::Error naming the known variants for any other name.
+Pi05Config pi05_config(const std::string& name);
+std::vector<std::string> pi05_config_names();
+
+}  // namespace fibertune

@@ -1,0 +1,245 @@
+#include "models/weights.h"
+
+#include <fstream>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "io/safetensors.h"
+#include "nn/tensor_file.h"
+
+namespace fibertune {
+namespace {
+
+using Json = nlohmann::json;
+
+const std::string kEmbed = "paligemma_with_expert.paligemma.model.language_model.embed_tokens.weight";
+const std::string kLmHead = "paligemma_with_expert.paligemma.lm_head.weight";
+const std::string kExpertLmHead = "paligemma_with_expert.gemma_expert.lm_head.weight";
+const std::string kExpertPrefix = "paligemma_with_expert.gemma_expert.model.";
+
+// A tensor of the checkpoint, read only when copied.
+struct Source {
+  std::vector<int64_t> shape;
+  std::string dtype;
+  std::function<torch::Tensor()> read;
+};
+
+bool starts_with(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::string shape_text(const std::vector<int64_t>& shape) { return c10::str(torch::IntArrayRef(shape)); }
+
+// LeRobot's renames and prefix, applied to one checkpoint name.
+std::string canonical_name(std::string name) {
+  if (starts_with(name, "model.")) name = name.substr(6);
+  if (starts_with(name, "action_time_mlp_")) name = "time_mlp_" + name.substr(16);
+  return name;
+}
+
+// Why a checkpoint name is not copied, or "" when it should be.
+std::string ignore_reason(const std::string& name, bool has_embed) {
+  if (name == kExpertLmHead) return "the action expert's lm_head is unused by pi0.5";
+  if (name == kLmHead && has_embed) return "tied to embed_tokens, which the checkpoint also holds (that one is used)";
+  if (starts_with(name, "state_proj.")) return "pi0's state projection; pi0.5 has no state token";
+  if (starts_with(name, kExpertPrefix) && ends_with(name, "norm.weight"))
+    return "the expert's norms are adaRMS (dense only, no weight)";
+  return "";
+}
+
+std::string list_text(const std::vector<std::string>& items) {
+  constexpr size_t kShown = 40;
+  std::ostringstream out;
+  for (size_t i = 0; i < items.size() && i < kShown; ++i) out << (i ? ", " : "") << items[i];
+  if (items.size() > kShown) out << ", ... and " << items.size() - kShown << " more";
+  return out.str();
+}
+
+WeightsReport load_from_sources(Pi05Impl& model, std::map<std::string, Source> raw, const std::string& label) {
+  std::map<std::string, Source> sources;
+  std::set<std::string> dtypes;
+  for (auto& [name, src] : raw) {
+    dtypes.insert(src.dtype);
+    sources[canonical_name(name)] = std::move(src);
+  }
+  WeightsReport report;
+  for (const auto& d : dtypes) report.source_dtype += (report.source_dtype.empty() ? "" : "+") + d;
+  const bool has_embed = sources.count(kEmbed) > 0;
+  if (!has_embed && sources.count(kLmHead) > 0) {
+    sources[kEmbed] = sources[kLmHead];
+    sources.erase(kLmHead);
+  }
+  for (auto it = sources.begin(); it != sources.end();) {
+    const auto reason = ignore_reason(it->first, has_embed);
+    if (reason.empty()) {
+      ++it;
+      continue;
+    }
+    report.ignored.push_back(it->first + " (" + reason + ")");
+    it = sources.erase(it);
+  }
+
+  std::vector<std::string> missing, misshaped;
+  std::vector<std::pair<torch::Tensor, std::function<torch::Tensor()>>> copies;
+  for (auto& item : model.named_parameters(/*recurse=*/true)) {
+    const auto it = sources.find(item.key());
+    if (it == sources.end()) {
+      missing.push_back(item.key() == kEmbed ? kEmbed + " (or its tied " + kLmHead + ")" : item.key());
+      continue;
+    }
+    const auto expected = item.value().sizes().vec();
+    if (it->second.shape != expected) {
+      misshaped.push_back(item.key() + " expected " + shape_text(expected) + " got " + shape_text(it->second.shape));
+    } else {
+      copies.emplace_back(item.value(), it->second.read);
+    }
+    sources.erase(it);
+  }
+  std::vector<std::string> unexpected;
+  for (const auto& [name, src] : sources) unexpected.push_back(name);
+  if (!missing.empty() || !unexpected.empty() || !misshaped.empty()) {
+    std::ostringstream msg;
+    msg << label << ": not a " << model.config.name << " checkpoint:";
+    if (!missing.empty()) msg << " " << missing.size() << " missing [" << list_text(missing) << "];";
+    if (!unexpected.empty()) msg << " " << unexpected.size() << " unexpected [" << list_text(unexpected) << "];";
+    if (!misshaped.empty()) msg << " " << misshaped.size() << " mis-shaped [" << list_text(misshaped) << "];";
+    fail(msg.str());
+  }
+  torch::NoGradGuard no_grad;
+  for (auto& [param, read] : copies) param.copy_(read());
+  return report;
+}
+
+int64_t int_field(const Json& j, const char* key, int64_t fallback, const std::string& label) {
+  if (!j.contains(key) || j[key].is_null()) return fallback;
+  check(j[key].is_number_integer(), label, ": field '", key, "' must be an integer");
+  return j[key].get<int64_t>();
+}
+
+double number_field(const Json& j, const char* key, double fallback, const std::string& label) {
+  if (!j.contains(key) || j[key].is_null()) return fallback;
+  check(j[key].is_number(), label, ": field '", key, "' must be a number");
+  return j[key].get<double>();
+}
+
+}  // namespace
+
+WeightsReport load_pi05_weights(Pi05Impl& model, const std::filesystem::path& checkpoint) {
+  auto ckpt = std::make_shared<safetensors::Checkpoint>(safetensors::Checkpoint::open(checkpoint));
+  std::map<std::string, Source> sources;
+  for (const auto& name : ckpt->names()) {
+    const auto ref = ckpt->find(name);
+    const auto& info = *ref.info;
+    const auto dtype = info.dtype;
+    check(dtype == safetensors::DType::F32 || dtype == safetensors::DType::BF16 || dtype == safetensors::DType::F16 ||
+              dtype == safetensors::DType::F64,
+          ckpt->path().string(), ": tensor '", name, "' has dtype ", safetensors::dtype_name(dtype),
+          ", expected a float type");
+    // The view keeps the mapping alive; copy_ converts to the parameter's dtype and device.
+    sources[name] = {info.shape, std::string(safetensors::dtype_name(dtype)),
+                     [ckpt, ref] { return to_tensor(*ref.file, *ref.info, /*copy=*/false); }};
+  }
+  return load_from_sources(model, std::move(sources), ckpt->path().string());
+}
+
+WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, torch::Tensor>& tensors) {
+  std::map<std::string, Source> sources;
+  for (const auto& [name, t] : tensors) {
+    sources[name] = {t.sizes().vec(), std::string(c10::toString(t.scalar_type())), [t] { return t; }};
+  }
+  return load_from_sources(model, std::move(sources), "pi0.5 tensors");
+}
+
+std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
+                                                                          const torch::Tensor& expert_lm_head) {
+  std::vector<std::pair<std::string, torch::Tensor>> out;
+  for (auto& item : model.named_parameters(/*recurse=*/true)) {
+    out.emplace_back(item.key() == kEmbed ? kLmHead : item.key(), item.value().detach());
+  }
+  if (expert_lm_head.defined()) out.emplace_back(kExpertLmHead, expert_lm_head.detach());
+  return out;
+}
+
+Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
+  const std::string label = config_json.string();
+  std::ifstream in(config_json);
+  check(in.good(), label, ": cannot open the policy config");
+  Json j;
+  try {
+    j = Json::parse(in);
+  } catch (const Json::exception& e) {
+    fail(label, ": not valid JSON: ", e.what());
+  }
+  check(j.is_object(), label, ": the policy config must be a JSON object");
+  if (j.contains("type")) {
+    check(j["type"].is_string() && j["type"].get<std::string>() == "pi05", label, ": field 'type' is ",
+          j["type"].dump(), ", expected \"pi05\"");
+  }
+  Pi05Config c;
+  if (j.contains("fibertune_config")) {
+    check(j["fibertune_config"].is_string(), label, ": field 'fibertune_config' must be a string");
+    c = pi05_config(j["fibertune_config"].get<std::string>());
+  } else {
+    const auto variant = [&](const char* key, const char* fallback) {
+      if (!j.contains(key)) return std::string(fallback);
+      check(j[key].is_string(), label, ": field '", key, "' must be a string");
+      return j[key].get<std::string>();
+    };
+    const auto vlm = variant("paligemma_variant", "gemma_2b");
+    const auto expert = variant("action_expert_variant", "gemma_300m");
+    check(vlm == "gemma_2b" && expert == "gemma_300m", label, ": paligemma_variant '", vlm,
+          "' with action_expert_variant '", expert, "' is not supported (only gemma_2b + gemma_300m)");
+    c = pi05_config("pi05");
+  }
+  c.chunk_size = int_field(j, "chunk_size", c.chunk_size, label);
+  c.max_action_dim = int_field(j, "max_action_dim", c.max_action_dim, label);
+  c.max_state_dim = int_field(j, "max_state_dim", c.max_state_dim, label);
+  c.tokenizer_max_length = int_field(j, "tokenizer_max_length", c.tokenizer_max_length, label);
+  c.num_inference_steps = int_field(j, "num_inference_steps", c.num_inference_steps, label);
+  c.min_period = number_field(j, "min_period", c.min_period, label);
+  c.max_period = number_field(j, "max_period", c.max_period, label);
+  check(c.chunk_size > 0 && c.max_action_dim > 0 && c.num_inference_steps > 0, label,
+        ": chunk_size, max_action_dim and num_inference_steps must be positive");
+  return c;
+}
+
+void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, torch::ScalarType dtype,
+                       const torch::Tensor& expert_lm_head) {
+  check(dtype == torch::kFloat || dtype == torch::kBFloat16, dir.string(), ": export dtype must be F32 or BF16");
+  std::filesystem::create_directories(dir);
+  auto tensors = pi05_checkpoint_tensors(model, expert_lm_head);
+  for (auto& [name, t] : tensors) t = t.to(torch::kCPU, dtype).contiguous();
+  save_tensors(dir / "model.safetensors", tensors, {{"format", "pt"}});
+  const auto& c = model.config;
+  Json j = {{"type", "pi05"},
+            {"fibertune_config", c.name},
+            {"chunk_size", c.chunk_size},
+            {"n_action_steps", c.chunk_size},
+            {"max_action_dim", c.max_action_dim},
+            {"max_state_dim", c.max_state_dim},
+            {"tokenizer_max_length", c.tokenizer_max_length},
+            {"num_inference_steps", c.num_inference_steps},
+            {"min_period", c.min_period},
+            {"max_period", c.max_period},
+            {"dtype", dtype == torch::kBFloat16 ? "bfloat16" : "float32"}};
+  if (c.name == "pi05") {
+    j["paligemma_variant"] = "gemma_2b";
+    j["action_expert_variant"] = "gemma_300m";
+  }
+  write_file_atomically(dir / "config.json", j.dump(2) + "\n");
+}
+
+Pi05 load_pi05(const std::filesystem::path& dir, WeightsReport* report) {
+  const auto config = pi05_config_from_json(dir / "config.json");
+  Pi05 model(config);
+  auto r = load_pi05_weights(*model, dir);
+  if (report != nullptr) *report = std::move(r);
+  return model;
+}
+
+}  // namespace fibertune

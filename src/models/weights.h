@@ -1,0 +1,63 @@
+// Checkpoint name tables: pi0.5 in the lerobot/pi05_base layout.
+//
+// The layout is openpi's PyTorch module names without LeRobot's `model.` prefix (a checkpoint
+// saved by LeRobot after fine-tuning carries the prefix; both are accepted). Our module names
+// are the checkpoint's, so the table is the identity except for:
+//   - paligemma_with_expert.paligemma.lm_head.weight: the tied token embedding; pi05_base stores
+//     only this one, so it fills language_model.embed_tokens.weight. A checkpoint that also holds
+//     embed_tokens.weight (LeRobot after fine-tuning: the trained copy) uses that one and the
+//     lm_head is ignored.
+//   - paligemma_with_expert.gemma_expert.lm_head.weight: unused by pi0.5, ignored.
+//   - LeRobot's renames: action_time_mlp_{in,out} -> time_mlp_{in,out}; state_proj.* (pi0 only)
+//     and plain `.weight` keys of the expert's adaRMS norms are ignored.
+// ref: pi05_lerobot.md section 2; LeRobot PI05Policy._fix_pytorch_state_dict_keys
+#pragma once
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "models/configs.h"
+#include "models/pi05.h"
+
+namespace fibertune {
+
+// What a load did besides copying the tensors it expects: names it ignored (each with why).
+struct WeightsReport {
+  std::vector<std::string> ignored;
+  std::string source_dtype;  // the checkpoint's float dtype(s), e.g. "BF16" or "F32"
+};
+
+// Copies the checkpoint tensors (F32, BF16, F16 or F64; converted to each parameter's dtype and
+// device) into `model`. Every name the model expects must be present with its exact shape and
+// no unknown name may remain; otherwise one fibertune::Error lists every missing, unexpected
+// and mis-shaped name (shapes expected vs got).
+WeightsReport load_pi05_weights(Pi05Impl& model, const std::filesystem::path& checkpoint);
+// The same from tensors in memory (name -> tensor).
+WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, torch::Tensor>& tensors);
+
+// The checkpoint names and tensors of `model` in the pi05_base layout (the embedding as
+// paligemma.lm_head.weight), in module order. `expert_lm_head`, when defined, is written as the
+// expert's unused lm_head (pi05_base has one; see weights.cpp).
+std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
+                                                                          const torch::Tensor& expert_lm_head = {});
+
+// The named config a LeRobot config.json describes: "fibertune_config" when present (configs
+// we write), else pi05 for paligemma_variant gemma_2b + action_expert_variant gemma_300m (the
+// defaults when absent), with chunk_size, max_action_dim, max_state_dim, tokenizer_max_length,
+// num_inference_steps, min_period and max_period taken from the file. Throws fibertune::Error
+// naming the file and field for another "type" or unknown variants.
+Pi05Config pi05_config_from_json(const std::filesystem::path& config_json);
+
+// Writes `dir`/model.safetensors (pi05_checkpoint_tensors in `dtype`, F32 or BF16) and
+// `dir`/config.json (type pi05, the variant names and the fields above), atomically.
+void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, torch::ScalarType dtype,
+                       const torch::Tensor& expert_lm_head = {});
+
+// Loads `dir` (config.json + model.safetensors or its sharded index) into a new float32 model.
+Pi05 load_pi05(const std::filesystem::path& dir, WeightsReport* report = nullptr);
+
+}  // namespace fibertune

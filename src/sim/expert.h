@@ -1,0 +1,61 @@
+// The scripted pick-place expert: approach the block from above, grasp, lift, carry, place in
+// the box, release and retreat, by closed-form inverse kinematics on minimum-jerk tool paths.
+// It reads the simulator's ground truth (Observation::privileged), not the cameras, and its
+// phase durations are drawn from the episode seed so demonstrations do not all share one
+// timing. The recorder uses it for demonstrations, the evaluator as the ceiling policy.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "sim/env.h"
+#include "sim/kinematics.h"
+
+namespace fibertune::sim {
+
+struct ExpertOptions {
+  double control_hz = 30;
+  double timing_jitter = 0.2;   // each phase lasts nominal * U(1 - j, 1 + j)
+  double open_gripper = 45;     // LeRobot units (0 closed .. 100 open)
+  double approach_height = 0.06;  // tool point above the table before descending, m
+  double carry_height = 0.065;
+  double grasp_above_center = 0.004;  // tool point above the cube centre when closing
+  double release_clearance = 0.023;   // cube bottom above the box floor when opening
+  // Aim this far from the cube centre along the jaw's opening direction. The fixed pad's
+  // inner face is 1.5 mm beyond a 2.5 cm cube's face when the tool point is centred, so aim
+  // 3 mm toward the fixed jaw; closing then slides the cube against it.
+  double aim_offset = -0.003;
+};
+
+class ScriptedExpert {
+ public:
+  explicit ScriptedExpert(ExpertOptions options = {});
+
+  // Starts an episode: draws the phase durations from `seed`.
+  void reset(uint64_t seed);
+  // Joint targets (LeRobot units) for control steps obs.step .. obs.step + horizon - 1, from
+  // the observed joint state and ground truth; [horizon][6].
+  std::vector<std::array<float, 6>> plan(const Observation& obs, int horizon);
+  // Nominal episode length in control steps for the drawn durations.
+  int64_t planned_steps() const;
+
+ private:
+  enum Phase { kWait, kApproach, kDescend, kClose, kLift, kCarry, kLower, kRelease, kRetreat, kHold };
+  struct Anchors {
+    Vec3 start{}, above{}, grasp{}, lifted{}, over_box{}, release{}, retreat{};
+    double start_roll = 0, grasp_roll = 0;
+    double start_gripper = 0;
+  };
+  void update_anchors(const Observation& obs);
+  std::array<float, 6> target_at(int64_t step) const;
+
+  ExpertOptions options_;
+  std::array<int64_t, kHold + 1> phase_start_{};  // control step each phase begins
+  Anchors a_;
+  bool started_ = false;
+  // The last reachable joint solution, held if a tool target falls out of reach.
+  mutable std::array<double, 5> last_joints_{};
+};
+
+}  // namespace fibertune::sim

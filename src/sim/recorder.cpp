@@ -1,0 +1,137 @@
+#include "sim/recorder.h"
+
+#include <cstring>
+
+#include "core/error.h"
+#include "core/log.h"
+#include "data/lerobot_writer.h"
+#include "sim/rng.h"
+
+namespace fibertune::sim {
+namespace {
+
+uint64_t name_hash(const std::string& s) {
+  uint64_t h = 0xcbf29ce484222325ull;  // FNV-1a
+  for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ull;
+  return h;
+}
+
+std::vector<std::string> joint_feature_names() {
+  std::vector<std::string> names;
+  for (const char* j : kJointNames) names.push_back(std::string(j) + ".pos");
+  return names;
+}
+
+}  // namespace
+
+uint64_t demonstration_seed(uint64_t base, const std::string& color, int64_t attempt) {
+  return derive_seed(base, name_hash(color), static_cast<uint64_t>(attempt));
+}
+
+std::vector<FeatureSpec> demonstration_features(int width, int height) {
+  std::vector<FeatureSpec> f;
+  f.push_back({"observation.state", FeatureType::kFloat32, {kNumJoints}, joint_feature_names(), nullptr});
+  f.push_back({"action", FeatureType::kFloat32, {kNumJoints}, joint_feature_names(), nullptr});
+  for (const char* cam : {"observation.images.front", "observation.images.wrist"})
+    f.push_back({cam, FeatureType::kVideo, {height, width, 3}, {"height", "width", "channels"}, nullptr});
+  return f;
+}
+
+Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color,
+                       uint64_t seed, bool& success) {
+  env.set_condition(color);
+  env.set_render(true);
+  expert.reset(seed);
+  Observation obs = env.reset(seed);
+  std::vector<std::vector<float>> states, actions;
+  std::vector<Image> front, wrist;
+  StepResult step;
+  while (!step.done) {
+    const auto a = expert.plan(obs, 1)[0];
+    states.push_back(obs.state);
+    actions.emplace_back(a.begin(), a.end());
+    front.push_back(std::move(obs.images.at("front")));
+    wrist.push_back(std::move(obs.images.at("wrist")));
+    step = env.step(a);
+    obs = std::move(step.observation);
+  }
+  success = env.stage_steps().success >= 0;
+
+  const int64_t t = static_cast<int64_t>(states.size());
+  Episode ep;
+  ep.task = env.task();
+  auto state = torch::empty({t, kNumJoints}, torch::kFloat32);
+  auto action = torch::empty({t, kNumJoints}, torch::kFloat32);
+  for (int64_t i = 0; i < t; ++i) {
+    std::memcpy(state.data_ptr<float>() + i * kNumJoints, states[i].data(), kNumJoints * sizeof(float));
+    std::memcpy(action.data_ptr<float>() + i * kNumJoints, actions[i].data(), kNumJoints * sizeof(float));
+  }
+  ep.features["observation.state"] = state;
+  ep.features["action"] = action;
+  const auto stack = [t](const std::vector<Image>& images) {
+    const int h = images.front().height, w = images.front().width;
+    auto out = torch::empty({t, h, w, 3}, torch::kUInt8);
+    for (int64_t i = 0; i < t; ++i)
+      std::memcpy(out.data_ptr<uint8_t>() + i * h * w * 3, images[i].rgb.data(), images[i].rgb.size());
+    return out;
+  };
+  ep.cameras["observation.images.front"] = stack(front);
+  ep.cameras["observation.images.wrist"] = stack(wrist);
+  return ep;
+}
+
+RecordSummary record_demonstrations(const RecordOptions& options) {
+  check(options.episodes >= 1, "sim record: --episodes must be >= 1, got ", options.episodes);
+  check(!options.colors.empty(), "sim record: no colours given");
+  check(!options.out.empty(), "sim record: no output folder given");
+  check(options.max_attempts_per_episode >= 1, "sim record: max attempts must be >= 1");
+  check(options.steps_after_success >= 0, "sim record: steps after success must be >= 0");
+  PickPlaceOptions env_options = options.env;
+  env_options.render = true;
+  env_options.steps_after_success = options.steps_after_success;
+  for (const auto& c : options.colors) find_color(env_options.palette, c);
+  PickPlaceEnv env(env_options);
+  ExpertOptions expert_options = options.expert;
+  expert_options.control_hz = env.control_hz();
+  ScriptedExpert expert(expert_options);
+
+  LeRobotWriterOptions wo;
+  wo.fps = env.control_hz();
+  wo.robot_type = "so101_follower";
+  wo.video = options.video;
+  wo.video.fps = static_cast<int>(std::lround(env.control_hz()));
+  LeRobotWriter writer(options.out,
+                       demonstration_features(env_options.scene.image_width,
+                                              env_options.scene.image_height),
+                       wo);
+  RecordSummary summary;
+  std::vector<int64_t> next_attempt(options.colors.size(), 0);
+  for (int64_t e = 0; e < options.episodes; ++e) {
+    const size_t c = static_cast<size_t>(e) % options.colors.size();
+    const std::string& color = options.colors[c];
+    bool success = false;
+    for (int64_t tries = 0;; ++tries) {
+      check(tries < options.max_attempts_per_episode, "sim record: the expert failed ",
+            options.max_attempts_per_episode, " attempts in a row for colour ", color,
+            " (episode ", e, ")");
+      // Per colour, attempts draw consecutive seeds, independent of the other colours.
+      const uint64_t seed = demonstration_seed(options.seed, color, next_attempt[c]++);
+      Episode ep = record_episode(env, expert, color, seed, success);
+      if (!success) {
+        ++summary.failed_attempts;
+        log_warn("sim record: expert failed episode ", e, " (", color, ", seed ", seed,
+                 "); retrying with the next seed");
+        continue;
+      }
+      writer.add_episode(ep);
+      summary.frames += ep.length();
+      break;
+    }
+    ++summary.episodes;
+    if (options.progress) options.progress(e + 1, options.episodes);
+  }
+  writer.finish();
+  return summary;
+}
+
+}  // namespace fibertune::sim

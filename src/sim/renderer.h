@@ -1,0 +1,42 @@
+// Offscreen RGB rendering of a MuJoCo model's fixed cameras on the CPU.
+#pragma once
+
+#include <mujoco/mujoco.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "sim/env.h"
+#include "sim/gl_context.h"
+
+namespace fibertune::sim {
+
+class Renderer {
+ public:
+  // Creates the GL context and MuJoCo's render context for `model`; images are width x height
+  // (at most the model's offwidth x offheight). Throws fibertune::Error naming the backend on
+  // a context that cannot be created.
+  Renderer(const mjModel* model, GlBackend backend, int width, int height);
+  ~Renderer();
+  Renderer(const Renderer&) = delete;
+  Renderer& operator=(const Renderer&) = delete;
+
+  // Renders fixed camera `camera_id` for the state in `data` into `out` (resized as needed),
+  // upright: MuJoCo reads rows bottom-up, so they are flipped here.
+  void render(const mjModel* model, mjData* data, int camera_id, Image& out);
+
+  int width() const { return width_; }
+  int height() const { return height_; }
+
+ private:
+  GlContext gl_;
+  int width_, height_;
+  mjvScene scene_;
+  mjvOption option_;
+  mjrContext context_;
+  std::vector<uint8_t> rows_;
+};
+
+}  // namespace fibertune::sim

@@ -1,0 +1,238 @@
+// Tests of the evaluation layer: Wilson intervals against the paper's reported values, and the
+// runner's chunking, replanning, seed pairing and counting on a scripted in-memory Env.
+#include <gtest/gtest.h>
+
+#include <map>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "core/error.h"
+#include "eval/runner.h"
+#include "eval/wilson.h"
+
+namespace fibertune::eval {
+namespace {
+
+TEST(Wilson, MatchesThePapersIntervals) {
+  // ref: paper Table C.5 (SO-101 rows), percentages to one decimal.
+  const struct {
+    int64_t k, n;
+    double lo, hi;
+  } rows[] = {{120, 128, 88.2, 96.8}, {124, 128, 92.2, 98.8}, {104, 128, 73.6, 87.1},
+              {106, 128, 75.3, 88.4}, {93, 128, 64.4, 79.6},  {100, 128, 70.2, 84.4},
+              {78, 96, 72.3, 87.8},   {80, 96, 74.6, 89.5},   {15, 32, 30.9, 63.6},
+              {20, 32, 45.3, 77.1}};
+  for (const auto& r : rows) {
+    const Interval ci = wilson_interval(r.k, r.n);
+    EXPECT_NEAR(100 * ci.lo, r.lo, 0.051) << r.k << "/" << r.n;
+    EXPECT_NEAR(100 * ci.hi, r.hi, 0.051) << r.k << "/" << r.n;
+  }
+}
+
+TEST(Wilson, EdgesAndErrors) {
+  const Interval none = wilson_interval(0, 32);
+  EXPECT_DOUBLE_EQ(none.lo, 0);
+  EXPECT_NEAR(none.hi, 0.1072, 1e-4);  // z^2 / (n + z^2)
+  const Interval all = wilson_interval(32, 32);
+  EXPECT_NEAR(all.lo, 1 - 0.1072, 1e-4);
+  EXPECT_DOUBLE_EQ(all.hi, 1);
+  const Interval empty = wilson_interval(0, 0);
+  EXPECT_EQ(empty.lo, 0);
+  EXPECT_EQ(empty.hi, 1);
+  EXPECT_THROW(wilson_interval(5, 4), Error);
+  EXPECT_THROW(wilson_interval(-1, 4), Error);
+}
+
+// An Env whose outcome is scripted by the seed: stages are reached at fixed steps when the
+// seed's low bits say so. Records every reset seed and every action.
+class ScriptedEnv : public sim::Env {
+ public:
+  std::vector<std::string> conditions() const override { return {"a", "b", "c"}; }
+  void set_condition(const std::string& c) override { condition_ = c; }
+  sim::Observation reset(uint64_t seed) override {
+    seeds.push_back({condition_, seed});
+    seed_ = seed;
+    step_ = 0;
+    stages_ = {};
+    return observe();
+  }
+  sim::StepResult step(std::span<const float> action) override {
+    actions.emplace_back(action.begin(), action.end());
+    sim::StepResult r;
+    if (step_ == 2 && (seed_ & 1)) stages_.contact = step_;
+    if (step_ == 4 && (seed_ & 1) && (seed_ & 2)) stages_.lift = step_;
+    if (step_ == 6 && (seed_ & 1) && (seed_ & 2) && (seed_ & 4)) stages_.success = step_;
+    ++step_;
+    r.done = stages_.success >= 0 || step_ >= max_steps();
+    if (r.done && stages_.success < 0) r.failure = "time limit";
+    r.stages = {stages_.contact >= 0, stages_.lift >= 0, stages_.success >= 0};
+    r.observation = observe();
+    return r;
+  }
+  int action_dim() const override { return 2; }
+  double control_hz() const override { return 30; }
+  int64_t max_steps() const override { return 12; }
+  const sim::StageSteps& stage_steps() const override { return stages_; }
+  void set_render(bool) override {}
+  std::vector<std::string> camera_names() const override { return {}; }
+
+  std::vector<std::pair<std::string, uint64_t>> seeds;
+  std::vector<std::vector<float>> actions;
+
+ private:
+  sim::Observation observe() const {
+    sim::Observation o;
+    o.step = step_;
+    o.state = {static_cast<float>(step_), 0};
+    return o;
+  }
+  std::string condition_ = "a";
+  uint64_t seed_ = 0;
+  int64_t step_ = 0;
+  sim::StageSteps stages_;
+};
+
+// Returns chunks whose actions are (query step, index in chunk).
+class CountingPolicy : public Policy {
+ public:
+  explicit CountingPolicy(int horizon) : horizon_(horizon) {}
+  std::string name() const override { return "counting"; }
+  void reset(uint64_t) override {}
+  torch::Tensor sample_actions(const sim::Observation& obs) override {
+    ++queries;
+    auto t = torch::empty({horizon_, 2});
+    for (int i = 0; i < horizon_; ++i) {
+      t[i][0] = static_cast<float>(obs.step);
+      t[i][1] = static_cast<float>(i);
+    }
+    return t;
+  }
+  bool needs_images() const override { return false; }
+  int queries = 0;
+
+ private:
+  int horizon_;
+};
+
+TEST(Runner, ExecutesTheFirstNActionsOfEachChunk) {
+  ScriptedEnv env;
+  CountingPolicy policy(8);
+  RunnerOptions o;
+  o.conditions = {"a"};
+  o.trials_per_condition = 1;
+  o.replan_steps = 3;
+  run_evaluation(env, policy, o, "scripted");
+  ASSERT_GE(env.actions.size(), 6u);
+  for (size_t t = 0; t < env.actions.size(); ++t) {
+    EXPECT_EQ(env.actions[t][0], static_cast<float>(t / 3 * 3)) << t;  // queried at 0, 3, 6, ...
+    EXPECT_EQ(env.actions[t][1], static_cast<float>(t % 3)) << t;
+  }
+  // A chunk shorter than replan_steps is used whole.
+  ScriptedEnv env2;
+  CountingPolicy short_policy(2);
+  run_evaluation(env2, short_policy, o, "scripted");
+  EXPECT_EQ(env2.actions[2][0], 2.0f);
+  EXPECT_EQ(env2.actions[2][1], 0.0f);
+}
+
+TEST(Runner, SeedsArePairedAcrossPoliciesAndIndependentOfConditionOrder) {
+  ScriptedEnv e1, e2;
+  CountingPolicy p1(1), p2(5);
+  RunnerOptions o;
+  o.conditions = {"a", "b", "c"};
+  o.trials_per_condition = 4;
+  o.seed = 99;
+  run_evaluation(e1, p1, o, "scripted");
+  o.conditions = {"c", "a", "b"};
+  o.replan_steps = 2;
+  run_evaluation(e2, p2, o, "scripted");
+  std::set<std::pair<std::string, uint64_t>> s1(e1.seeds.begin(), e1.seeds.end()),
+      s2(e2.seeds.begin(), e2.seeds.end());
+  EXPECT_EQ(s1, s2);
+  EXPECT_EQ(s1.size(), 12u);  // all distinct
+  EXPECT_EQ(trial_seed(99, "a", 0), e1.seeds[0].second);
+  EXPECT_NE(trial_seed(99, "a", 0), trial_seed(100, "a", 0));
+}
+
+TEST(Runner, CountsStagesPerConditionAndPooled) {
+  ScriptedEnv env;
+  CountingPolicy policy(4);
+  RunnerOptions o;
+  o.conditions = {"a", "b", "c"};
+  o.held_out = {"c"};
+  o.trials_per_condition = 16;
+  o.seed = 5;
+  const auto report = run_evaluation(env, policy, o, "scripted");
+  // Expected counts from the seeds the runner used (the env's scripted rule).
+  std::map<std::string, StageCounts> expect;
+  for (const auto& [c, seed] : env.seeds) {
+    auto& e = expect[c];
+    ++e.trials;
+    e.contact += (seed & 1) != 0;
+    e.lift += (seed & 3) == 3;
+    e.success += (seed & 7) == 7;
+  }
+  int64_t total_success = 0, id_success = 0;
+  for (const auto& c : o.conditions) {
+    const auto& got = report.per_condition.at(c);
+    EXPECT_EQ(got.trials, 16);
+    EXPECT_EQ(got.contact, expect[c].contact) << c;
+    EXPECT_EQ(got.lift, expect[c].lift) << c;
+    EXPECT_EQ(got.success, expect[c].success) << c;
+    total_success += got.success;
+    if (c != "c") id_success += got.success;
+  }
+  EXPECT_EQ(report.all.trials, 48);
+  EXPECT_EQ(report.all.success, total_success);
+  EXPECT_EQ(report.in_distribution.trials, 32);
+  EXPECT_EQ(report.in_distribution.success, id_success);
+  EXPECT_EQ(report.held_out.trials, 16);
+  // Trials record first stage steps and failures.
+  for (const auto& t : report.trials) {
+    if (t.first_step.success >= 0) {
+      EXPECT_EQ(t.first_step.success, 6);
+      EXPECT_TRUE(t.failure.empty());
+    } else {
+      EXPECT_EQ(t.failure, "time limit");
+      EXPECT_EQ(t.steps, 12);
+    }
+  }
+  const auto j = report.to_json();
+  EXPECT_EQ(j["all"]["trials"], 48);
+  const Interval ci = wilson_interval(report.all.success, 48);
+  EXPECT_DOUBLE_EQ(j["all"]["success"]["wilson95"][0].get<double>(), ci.lo);
+  EXPECT_EQ(j["trials"].size(), 48u);
+  EXPECT_NE(report.table().find("held-out"), std::string::npos);
+}
+
+TEST(Runner, RejectsBadChunksAndOptions) {
+  class BadPolicy : public CountingPolicy {
+   public:
+    BadPolicy() : CountingPolicy(1) {}
+    torch::Tensor sample_actions(const sim::Observation&) override { return torch::zeros({3}); }
+  };
+  ScriptedEnv env;
+  BadPolicy bad;
+  RunnerOptions o;
+  o.conditions = {"a"};
+  o.trials_per_condition = 1;
+  try {
+    run_evaluation(env, bad, o, "scripted");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("expected [horizon, 2]"), std::string::npos) << e.what();
+  }
+  CountingPolicy good(1);
+  o.conditions = {"zzz"};
+  EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
+  o.conditions = {"a"};
+  o.held_out = {"b"};
+  EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
+  o.held_out = {};
+  o.replan_steps = 0;
+  EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
+}
+
+}  // namespace
+}  // namespace fibertune::eval

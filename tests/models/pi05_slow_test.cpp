@@ -1,0 +1,154 @@
+// Slow pi0.5 checks (label `slow`): the tiny twin overfits one batch with fresh flow draws, and a
+// randomly initialised full-size pi05 written in the lerobot/pi05_base layout (bf16) loads
+// strictly, trains its action expert for one step with the hook and samples once.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "../io/test_support.h"
+#include "pi05_support.h"
+
+namespace fibertune {
+namespace {
+
+TEST(Pi05Slow, TinyOverfitsOneBatch) {
+  torch::manual_seed(0);
+  const auto& ref = testing::pi05_reference();
+  auto model = testing::reference_pi05();
+  const auto obs = ref.observation();
+  // A smooth chunk (a ramp per dim), the kind of target a real policy fits.
+  const auto steps = torch::linspace(-1, 1, 50).view({1, 50, 1});
+  auto actions = torch::zeros({2, 50, 32});
+  actions.narrow(2, 0, 7).copy_(steps * torch::linspace(0.5, 1.5, 7).view({1, 1, 7}) *
+                                torch::tensor({1.0F, -1.0F}).view({2, 1, 1}));
+  torch::optim::AdamW opt(model->parameters(), torch::optim::AdamWOptions(3e-3).weight_decay(0.01));
+  auto gen = make_generator(1);
+  constexpr int kSteps = 300;
+  double first = 0, last = 0;
+  for (int i = 0; i < kSteps; ++i) {
+    const auto out = model->forward_train(obs, actions, 7, {false}, gen);
+    opt.zero_grad();
+    out.task_loss.backward();
+    opt.step();
+    const double loss = out.task_loss.item<double>();
+    if (i < 20) first += loss / 20;
+    if (i >= kSteps - 20) last += loss / 20;
+  }
+  EXPECT_LT(last, 0.25 * first) << "mean loss of the first 20 steps " << first << ", last 20 " << last;
+
+  auto g1 = make_generator(5), g2 = make_generator(5);
+  const auto sampled = model->sample_actions(obs, g1);
+  EXPECT_TRUE(torch::equal(sampled, model->sample_actions(obs, g2)));
+  const auto err = (sampled.narrow(2, 0, 7) - actions.narrow(2, 0, 7)).pow(2).mean().item<double>();
+  const auto scale = actions.narrow(2, 0, 7).pow(2).mean().item<double>();
+  EXPECT_LT(err, 0.5 * scale) << "sampled chunk mse " << err << " vs signal " << scale;
+}
+
+// MemAvailable from /proc/meminfo in GiB (0 if unknown).
+double available_gib() {
+  std::ifstream in("/proc/meminfo");
+  std::string key;
+  double kib = 0;
+  while (in >> key) {
+    if (key == "MemAvailable:") {
+      in >> kib;
+      break;
+    }
+    in.ignore(1 << 10, '\n');
+  }
+  return kib / (1024.0 * 1024.0);
+}
+
+class Pi05Full : public testing::TempDirTest {};
+
+// On the CPU this needs about 18 GiB (a float32 model plus the mapped bf16 checkpoint) and a
+// few minutes of compute; the parameter counts are checked against pi05_lerobot.md section 2.
+TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
+  const double gib = available_gib();
+  if (gib < 19.0) GTEST_SKIP() << "needs about 19 GiB of available memory for the full pi05, have " << gib;
+  const auto dir = dir_ / "pi05_random";
+  {
+    Pi05 model(pi05_config("pi05"));
+    model->to(torch::kBFloat16);  // in place, one tensor at a time: the float32 copy goes away
+    const auto expert_lm_head = (torch::randn({257152, 1024}) * 0.02).to(torch::kBFloat16);
+    save_pi05_lerobot(*model, dir, torch::kBFloat16, expert_lm_head);
+  }
+  {
+    // The file against the reference's key table and counts.
+    const auto file = safetensors::File::open(dir / "model.safetensors");
+    std::map<std::string, double> millions;
+    for (const auto& t : file.tensors()) {
+      EXPECT_EQ(t.dtype, safetensors::DType::BF16) << t.name;
+      std::string part = "heads";
+      if (t.name.find("vision_tower") != std::string::npos) part = "siglip";
+      else if (t.name.find("multi_modal_projector") != std::string::npos) part = "projector";
+      else if (t.name.find("paligemma.lm_head") != std::string::npos) part = "embedding";
+      else if (t.name.find("language_model") != std::string::npos) part = "gemma";
+      else if (t.name.find("gemma_expert.lm_head") != std::string::npos) part = "expert_lm_head";
+      else if (t.name.find("gemma_expert") != std::string::npos) part = "expert";
+      millions[part] += static_cast<double>(t.numel()) / 1e6;
+    }
+    EXPECT_NEAR(millions["siglip"], 412.4, 0.1);
+    EXPECT_NEAR(millions["projector"], 2.4, 0.1);
+    EXPECT_NEAR(millions["gemma"] + millions["embedding"], 2508.5, 0.1);
+    EXPECT_NEAR(millions["embedding"], 526.6, 0.1);
+    // 18 layers x 23.6M + the final-norm dense 3.1M: section 2's 427.9M includes that dense (its
+    // "113M adaRMS denses" are the 36 per-layer ones).
+    EXPECT_NEAR(millions["expert"], 427.9, 0.1);
+    EXPECT_NEAR(millions["expert_lm_head"], 263.3, 0.1);
+    EXPECT_NEAR(millions["heads"], 2.2, 0.1);
+    const auto shape = [&](const std::string& name) { return file.at(name).shape; };
+    const std::string lm = "paligemma_with_expert.paligemma.model.language_model.layers.17.";
+    const std::string ex = "paligemma_with_expert.gemma_expert.model.layers.17.";
+    EXPECT_EQ(shape(lm + "self_attn.k_proj.weight"), (std::vector<int64_t>{256, 2048}));
+    EXPECT_EQ(shape(lm + "mlp.gate_proj.weight"), (std::vector<int64_t>{16384, 2048}));
+    EXPECT_EQ(shape(ex + "self_attn.q_proj.weight"), (std::vector<int64_t>{2048, 1024}));
+    EXPECT_EQ(shape(ex + "self_attn.o_proj.weight"), (std::vector<int64_t>{1024, 2048}));
+    EXPECT_EQ(shape(ex + "post_attention_layernorm.dense.weight"), (std::vector<int64_t>{3072, 1024}));
+    EXPECT_EQ(shape("paligemma_with_expert.paligemma.model.vision_tower.vision_model.embeddings.patch_embedding.weight"),
+              (std::vector<int64_t>{1152, 3, 14, 14}));
+    EXPECT_EQ(shape("paligemma_with_expert.paligemma.lm_head.weight"), (std::vector<int64_t>{257152, 2048}));
+  }
+  WeightsReport report;
+  auto model = load_pi05(dir, &report);  // throws on any missing / unexpected / mis-shaped name
+  EXPECT_EQ(report.source_dtype, "BF16");
+  ASSERT_EQ(report.ignored.size(), 1U);
+  EXPECT_NE(report.ignored[0].find("gemma_expert.lm_head"), std::string::npos);
+  model->set_frozen(/*freeze_vision_encoder=*/false, /*train_expert_only=*/true);
+
+  // Batch 1: three camera slots (the last empty), 200 prompt slots with 40 used.
+  auto gen = make_generator(11);
+  Pi05Observation obs;
+  obs.images = torch::rand({1, 3, 3, 224, 224}, gen) * 2 - 1;
+  obs.images[0][2].fill_(-1);
+  obs.image_masks = torch::tensor({true, true, false}).view({1, 3});
+  obs.tokens = torch::randint(3, 257152, {1, 200}, gen);
+  obs.token_masks = torch::arange(200).lt(40).view({1, 200});
+  const auto actions = torch::randn({1, 50, 32}, gen);
+  const auto out = model->forward_train(obs, actions, 7, {true, 8, 0}, gen);
+  EXPECT_EQ(out.hooked.sizes(), torch::IntArrayRef({1, 256, 2048}));
+  ASSERT_TRUE(std::isfinite(out.task_loss.item<double>()));
+  out.task_loss.backward();
+  // A fresh adaRMS dense is zero, so every residual gate is 0: the gates' denses and the heads get
+  // gradient, the gated branches (q/k/v/o, MLP) get exactly zero until the gates open.
+  for (const auto* p : {&model->expert().layer(0).input_layernorm->dense->weight,
+                        &model->expert().layer(17).post_attention_layernorm->dense->weight,
+                        &model->expert().norm->dense->weight, &model->action_in_proj->weight,
+                        &model->action_out_proj->weight}) {
+    ASSERT_TRUE(p->grad().defined());
+    EXPECT_TRUE(torch::isfinite(p->grad()).all().item<bool>());
+    EXPECT_GT(p->grad().abs().max().item<double>(), 0.0);
+  }
+  const auto& q = model->expert().layer(0).self_attn->q_proj->weight;
+  ASSERT_TRUE(q.grad().defined());
+  EXPECT_EQ(q.grad().abs().max().item<double>(), 0.0);
+  EXPECT_FALSE(model->language_model().layer(0).self_attn->q_proj->weight.grad().defined());
+
+  const auto sampled = model->sample_actions(obs, gen);
+  EXPECT_EQ(sampled.sizes(), torch::IntArrayRef({1, 50, 32}));
+  EXPECT_TRUE(torch::isfinite(sampled).all().item<bool>());
+}
+
+}  // namespace
+}  // namespace fibertune

@@ -1,0 +1,100 @@
+// The recorder's output read back with LeRobotDataset and checked by the dataset verifier, and
+// the CLI's record / verify / eval round trip.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "data/lerobot_dataset.h"
+#include "data/lerobot_verify.h"
+#include "sim/recorder.h"
+#include "../io/test_support.h"
+
+namespace fibertune::sim {
+namespace {
+
+using RecordTest = fibertune::testing::TempDirTest;
+
+int run(const std::string& command) {
+  const int status = std::system((command + " >/dev/null 2>&1").c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST_F(RecordTest, DatasetReadsBackAndVerifies) {
+  RecordOptions o;
+  o.episodes = 2;
+  o.colors = {"yellow", "purple"};
+  o.seed = 7;
+  o.out = dir_ / "demo";
+  o.env.scene.image_width = o.env.scene.image_height = 64;
+  o.steps_after_success = 3;
+  o.video.preset = "12";
+  const auto summary = record_demonstrations(o);
+  EXPECT_EQ(summary.episodes, 2);
+
+  const auto report = verify_lerobot_dataset(o.out);
+  for (const auto& p : report.problems) ADD_FAILURE() << p;
+  EXPECT_TRUE(report.ok());
+
+  const auto ds = LeRobotDataset::open(o.out);
+  EXPECT_EQ(ds->num_episodes(), 2);
+  EXPECT_EQ(ds->num_frames(), summary.frames);
+  EXPECT_EQ(ds->info().robot_type, "so101_follower");
+  EXPECT_DOUBLE_EQ(ds->info().fps, 30);
+  const auto cams = ds->camera_keys();
+  EXPECT_EQ(cams, (std::vector<std::string>{"observation.images.front", "observation.images.wrist"}));
+  const auto first = ds->get(0, {}, cams);
+  EXPECT_EQ(first.task, "pick up the yellow block and place it in the box");
+  EXPECT_EQ(first.cameras.at("observation.images.front").sizes(), (std::vector<int64_t>{64, 64, 3}));
+  const auto second = ds->get(ds->episodes()[1].from, {}, {});
+  EXPECT_EQ(second.task, "pick up the purple block and place it in the box");
+
+  // The stored numbers are the episode's: replay episode 0 and compare state and action.
+  PickPlaceOptions eo = o.env;
+  eo.render = true;
+  eo.steps_after_success = o.steps_after_success;
+  PickPlaceEnv env(eo);
+  ScriptedExpert expert;
+  bool success = false;
+  const Episode ep =
+      record_episode(env, expert, "yellow", demonstration_seed(7, "yellow", 0), success);
+  ASSERT_TRUE(success);
+  ASSERT_EQ(ep.length(), ds->episodes()[0].to - ds->episodes()[0].from);
+  for (int64_t t : {int64_t{0}, ep.length() / 2, ep.length() - 1}) {
+    const auto s = ds->get(t, {}, {});
+    EXPECT_TRUE(torch::equal(s.features.at("observation.state").flatten(),
+                             ep.features.at("observation.state")[t]))
+        << "frame " << t;
+    EXPECT_TRUE(torch::equal(s.features.at("action").flatten(), ep.features.at("action")[t]));
+  }
+}
+
+TEST_F(RecordTest, CommandLineRecordVerifyAndEval) {
+  const std::string cli = FIBERTUNE_CLI_PATH;
+  const auto out = (dir_ / "cli_demo").string();
+  ASSERT_EQ(run(cli + " sim record --episodes 1 --size 64 --video-preset 12 --out " + out), 0);
+  EXPECT_EQ(run(cli + " dataset verify " + out), 0);
+  EXPECT_NE(run(cli + " sim record --episodes 1 --out " + out), 0);  // exists: refused
+
+  const auto eval_dir = (dir_ / "eval").string();
+  ASSERT_EQ(run(cli + " eval --policy expert --env pickplace --colors yellow,green --trials-per-color 1 "
+                      "--videos 1 --out " + eval_dir),
+            0);
+  std::ifstream in(dir_ / "eval" / "eval.json");
+  const auto j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["all"]["trials"], 2);
+  EXPECT_EQ(j["in_distribution"]["trials"], 1);
+  EXPECT_EQ(j["held_out_pooled"]["trials"], 1);
+  EXPECT_EQ(j["per_condition"]["green"]["success"]["count"], 1);
+  EXPECT_TRUE(std::filesystem::exists(dir_ / "eval" / "videos" / "green_0.mp4"));
+  EXPECT_TRUE(j.contains("provenance"));
+  // Learned policies are not part of this build: one clear refusal.
+  EXPECT_NE(run(cli + " eval --checkpoint /nonexistent"), 0);
+}
+
+}  // namespace
+}  // namespace fibertune::sim

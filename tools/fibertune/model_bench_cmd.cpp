@@ -1,0 +1,21 @@
+// `fibertune model bench`: pi0.5 train-step and sampling latency (bench/model_bench.h).
+#include "bench/model_bench.h"
+#include "commands.h"
+#include "core/error.h"
+
+namespace fibertune::cli {
+
+void register_model_bench(CLI::App& app, Action& action) {
+  auto* model = app.get_subcommand("model");
+  static ModelBenchOptions bench;
+  auto* b = model->add_subcommand("bench", "Time the pi0.5 training step and sample_actions (random weights)");
+  b->add_option("--config", bench.config, "Named config: pi05-tiny, pi05")->capture_default_str();
+  b->add_option("--batch", bench.batch, "Batch size")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--cameras", bench.cameras, "Camera slots per sample")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--repeat", bench.repeat, "Timed repeats per row (median reported)")
+      ->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
+  b->callback([&action] { action = [] { run_model_bench(bench); }; });
+}
+
+}  // namespace fibertune::cli
