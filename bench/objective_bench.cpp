@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
+#include "bench/timing.h"
 #include "core/error.h"
 #include "nn/linalg.h"
 #include "nn/runtime.h"
@@ -35,16 +36,8 @@ const Shape& find_shape(const std::string& name) {
   fail("unknown bench shape '", name, "' (expected pi05 or openvla-oft)");
 }
 
-double seconds(const std::function<void()>& f) {
-  const auto start = std::chrono::steady_clock::now();
-  f();
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-double median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using bench::median;
+using bench::seconds;
 
 double max_rel_diff(const torch::Tensor& a, const torch::Tensor& b) {
   const double scale = std::max(b.abs().max().item<double>(), 1e-30);

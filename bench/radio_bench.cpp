@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
+#include "bench/timing.h"
 #include "core/error.h"
 #include "models/radio.h"
 #include "nn/runtime.h"
@@ -17,16 +18,8 @@
 namespace fibertune {
 namespace {
 
-double seconds(const std::function<void()>& f) {
-  const auto start = std::chrono::steady_clock::now();
-  f();
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-double median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
+using bench::median;
+using bench::seconds;
 
 // Matrix-multiply FLOPs (2 per multiply-add) of one encode: patch embedding, then per block
 // qkv, q k^T, probs v, the output projection and the MLP. Norms, softmax and GELU are not
