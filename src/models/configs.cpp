@@ -24,7 +24,7 @@ Pi05Config tiny() {
   c.name = "pi05-tiny";
   c.vision = SiglipOptions{.image_size = 64, .patch_size = 16, .width = 32, .depth = 2, .heads = 4, .mlp = 64};
   c.language = GemmaOptions{.width = 64, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 128,
-                            .vocab = 512};
+                            .vocab = 768};  // assets/tokenizer/tiny.model
   c.expert = GemmaOptions{.width = 32, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 64,
                           .vocab = 0, .adarms_cond_dim = 32};
   c.tokenizer_max_length = 24;

@@ -181,8 +181,8 @@ TEST(Pi05, BadInputsAreOneLineErrors) {
             std::string::npos);
   obs = f.obs;
   obs.tokens = obs.tokens.clone();
-  obs.tokens[0][0] = 512;
-  EXPECT_NE(error_of([&] { f.model->forward_train(obs, f.actions, 7, {}, f.sample); }).find("token ids must lie in [0, 512)"),
+  obs.tokens[0][0] = 768;
+  EXPECT_NE(error_of([&] { f.model->forward_train(obs, f.actions, 7, {}, f.sample); }).find("token ids must lie in [0, 768)"),
             std::string::npos);
   obs = f.obs;
   obs.image_masks = obs.image_masks.to(torch::kLong);

@@ -77,7 +77,7 @@ TEST_F(Pi05Weights, LeRobotVariantsAreAcceptedAndReported) {
   }
   const auto trained = torch::randn_like(w.at("model." + kLmHead));
   w["model." + kEmbed] = trained;
-  w["model." + kExpertLmHead] = torch::zeros({512, 32});
+  w["model." + kExpertLmHead] = torch::zeros({768, 32});
   w["model.state_proj.weight"] = torch::zeros({32, 32});
   w["model.paligemma_with_expert.gemma_expert.model.layers.0.input_layernorm.weight"] = torch::zeros({32});
   Pi05 model(pi05_config("pi05-tiny"));
@@ -95,7 +95,7 @@ TEST_F(Pi05Weights, LeRobotVariantsAreAcceptedAndReported) {
 
 TEST_F(Pi05Weights, ExportRoundTripsBitExactly) {
   auto model = testing::reference_pi05();
-  const auto lm_head = torch::randn({512, 32});
+  const auto lm_head = torch::randn({768, 32});
   for (const auto dtype : {torch::kFloat, torch::kBFloat16}) {
     const auto dir = dir_ / (dtype == torch::kFloat ? "f32" : "bf16");
     save_pi05_lerobot(*model, dir, dtype, lm_head);
