@@ -118,6 +118,8 @@ void register_dataset(CLI::App& app, Action& action) {
   b->add_option("--frames", bench.frames, "Frames per camera")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--size", bench.size, "Frame width and height (even)")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--python", bench.python, "Python interpreter with PyAV")->capture_default_str();
+  b->add_option("--workers", bench.workers, "Loader-style worker threads, each with a single-threaded decoder (0: one per hardware thread)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_video_bench(bench); }; });
 
