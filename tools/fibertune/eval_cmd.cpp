@@ -2,6 +2,8 @@
 // printing and writing per-colour and pooled contact / lift / success counts with Wilson 95%
 // intervals (the paper's Table 2 layout). Only the scripted expert is available in this build:
 // learned policies (--checkpoint) need the model and trainer layers.
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
@@ -69,10 +71,11 @@ void run_eval(const EvalArgs& a) {
     ro.videos_per_condition = a.videos;
     ro.video_dir = std::filesystem::path(a.out) / "videos";
   }
-  ro.progress = [](int64_t done, int64_t total) {
-    std::fprintf(stderr, "\reval: %lld/%lld trials", static_cast<long long>(done),
-                 static_cast<long long>(total));
-    if (done == total) std::fprintf(stderr, "\n");
+  // A progress line rewritten in place on a terminal; in a log, one line at the end.
+  ro.progress = [tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
+    if (!tty && done != total) return;
+    std::fprintf(stderr, "%seval: %lld/%lld trials%s", tty ? "\r" : "", static_cast<long long>(done),
+                 static_cast<long long>(total), done == total ? "\n" : "");
   };
   const auto report = eval::run_evaluation(env, policy, ro, a.env);
   nlohmann::json j = report.to_json();
