@@ -10,12 +10,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
-#include <functional>
 #include <string>
 #include <string_view>
-#include <vector>
-
-#include "core/error.h"
 
 namespace fibertune::testing {
 
@@ -86,19 +82,6 @@ inline bool supports_sparse_files(const std::filesystem::path& dir) {
   const bool sparse = write_with_hole(probe, "x", uint64_t{64} << 20, "y");
   std::filesystem::remove(probe);
   return sparse;
-}
-
-// Runs `action`, which must throw a one-line fibertune::Error containing every one of `parts`.
-inline void expect_error(const std::function<void()>& action, const std::vector<std::string>& parts) {
-  try {
-    action();
-    ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
-  } catch (const Error& error) {
-    const std::string message = error.what();
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-    for (const auto& part : parts)
-      EXPECT_NE(message.find(part), std::string::npos) << "'" << part << "' not in: " << message;
-  }
 }
 
 }  // namespace fibertune::testing
