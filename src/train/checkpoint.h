@@ -1,0 +1,107 @@
+// Training checkpoints, in LeRobot's layout so that a checkpoint's policy is directly loadable
+// by the user's stack (ref: lerobot utils/train_utils.py save_checkpoint):
+//
+//   RUN/checkpoints/
+//     000500/
+//       pretrained_model/          the policy as Policy::save_pretrained writes it (pi0.5:
+//         config.json              LeRobot's config.json + model.safetensors, original names)
+//         model.safetensors
+//         fibertune_processor.json  what inference needs besides weights (PolicyProcessor)
+//       training_state/
+//         training_step.json       step, loader position, seeds, metrics of the last step
+//         optimizer_state.safetensors   AdamW::state()
+//         objective_state.safetensors   Objective::state() (probe, adapter); absent for baseline
+//     last -> 000500               symlink to the newest complete checkpoint
+//
+// A checkpoint is written into `<step>.partial/` and renamed into place when complete, then
+// `last` is repointed with an atomic rename; an interrupted write leaves the previous
+// checkpoint and `last` intact. Older checkpoints beyond keep_last are removed only after the
+// new one is in place.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "data/loader.h"
+#include "data/normalize.h"
+#include "models/policy.h"
+
+namespace fibertune {
+
+// What turns robot observations into policy inputs and policy outputs into robot actions,
+// besides the weights: the dataset's camera keys, widths and normalisation. Saved next to the
+// weights so that eval and serve reproduce the training preprocessing exactly.
+struct PolicyProcessor {
+  PolicyOptions policy;              // architecture config name, tokenizer, prompt options
+  std::vector<CameraSlot> cameras;   // policy slot -> dataset camera key
+  int64_t image_size = 0;
+  std::string state_key = "observation.state";
+  std::string action_key = "action";
+  int64_t state_dim = 0;             // the dataset's widths (before zero padding)
+  int64_t action_dim = 0;
+  NormMode state_norm = NormMode::kQuantiles;
+  NormMode action_norm = NormMode::kQuantiles;
+  FeatureStats state_stats;          // the statistics the run normalised with
+  FeatureStats action_stats;
+  double fps = 0;                    // the dataset's control rate
+  std::string robot_type;
+};
+
+nlohmann::json to_json(const PolicyProcessor& processor);
+// Throws fibertune::Error naming `origin` and the field that is missing or malformed.
+PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin);
+
+// The run's position and bookkeeping at a checkpoint.
+struct TrainingProgress {
+  int64_t step = 0;                  // optimiser steps completed
+  LoaderState loader;                // where the data stream resumes
+  int64_t samples_seen = 0;          // global samples consumed
+  uint64_t seed = 0;                 // the run seed (flow noise streams derive from it)
+  nlohmann::json metrics;            // the last logged metrics (informational)
+};
+
+nlohmann::json to_json(const TrainingProgress& progress);
+TrainingProgress training_progress_from_json(const nlohmann::json& json, const std::string& origin);
+
+struct CheckpointWrite {
+  Policy* policy = nullptr;                                 // required
+  const PolicyProcessor* processor = nullptr;               // required
+  const std::map<std::string, torch::Tensor>* optimizer = nullptr;  // AdamW::state()
+  const std::map<std::string, torch::Tensor>* objective = nullptr;  // Objective::state(); may be null
+  TrainingProgress progress;
+};
+
+// Writes RUN/checkpoints/<step, 6 digits>/ as above, repoints `last`, then removes all but the
+// newest keep_last checkpoints (keep_last <= 0 keeps all). Returns the checkpoint directory.
+// Throws fibertune::Error naming the path on any I/O failure (nothing complete is removed).
+std::filesystem::path write_checkpoint(const std::filesystem::path& run_dir, const CheckpointWrite& what,
+                                       int keep_last);
+
+// The checkpoint directory `path` names: a run directory (its checkpoints/last), a
+// checkpoints/ directory (its last), a step directory, or a step's pretrained_model/. Throws
+// fibertune::Error naming the path when none of these holds a complete checkpoint.
+std::filesystem::path resolve_checkpoint(const std::filesystem::path& path);
+
+struct CheckpointRead {
+  std::filesystem::path dir;                               // the step directory
+  std::filesystem::path pretrained_model;                  // dir / "pretrained_model"
+  PolicyProcessor processor;
+  TrainingProgress progress;
+  std::map<std::string, torch::Tensor> optimizer;          // empty when not requested
+  std::map<std::string, torch::Tensor> objective;          // empty when absent or not requested
+};
+
+// Reads a checkpoint's metadata and, with `training_state`, the optimiser and objective
+// tensors (CPU). The policy weights are loaded by the caller through make_policy with
+// PolicyOptions::pretrained = pretrained_model. Throws fibertune::Error naming the file.
+CheckpointRead read_checkpoint(const std::filesystem::path& path, bool training_state = true);
+
+}  // namespace fibertune

@@ -1,0 +1,112 @@
+// The training engine: fine-tunes a Policy on a LeRobot dataset with the task loss alone
+// (variant baseline) or with FiberTune's terms (paper Eq. 8), under a controlled protocol: the
+// same init, data order and budget for every variant of one seed.
+//
+// One optimiser step = grad_accum micro-batches of data.batch_size samples on each of
+// world_size ranks. For each micro-batch:
+//   policy.forward_train(batch, hook) -> task loss L_task, hooked tokens R [B, T, d]
+//   teacher.encode(hooked camera image) -> Z [B, T_t, d_t], paired to T
+//   objective.compute(R, Z, A, step) -> weighted aux loss (probe updated on this micro-batch,
+//       paper Appendix B.4: "computed on each forward micro-batch")
+//   backward((L_task + aux) / grad_accum)
+// then gradients are averaged over ranks, clipped, and AdamW steps at the schedule's rate.
+// The probe target A [B, k] is the first action of the chunk (normalised, real dims).
+//
+// The flow-matching draw of micro-batch m of step s on rank r comes from a generator seeded
+// with derive_key({seed, kFlow, s, m, r}): no generator state needs saving, and a resumed run
+// draws exactly what the uninterrupted run would have. Together with the loader's resumable
+// order, the checkpointed optimiser and objective state and the saved weights, resuming from a
+// checkpoint reproduces the uninterrupted run's parameters bit for bit (on the same machine and
+// thread count).
+//
+// Outputs in train.output_dir: config.toml (resolved), run.json (seed, git revision, library
+// versions, command line), metrics.jsonl (one JSON object per logged step: step, lr, task
+// loss, aux terms, lambda_align/rank, rho_aux, H_shape, grad norm, samples/s), checkpoints/.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/config.h"
+#include "data/loader.h"
+#include "models/policy.h"
+#include "models/teacher.h"
+#include "objective/objective.h"
+#include "train/adamw.h"
+#include "train/distributed.h"
+#include "train/lr_schedule.h"
+
+namespace fibertune {
+
+// Dataset and preprocessing (TOML keys `data.*`, next to the LoaderOptions keys).
+struct TrainDataOptions {
+  std::filesystem::path dataset;     // data.dataset: a LeRobot v2.1/v3.0 directory
+  // data.camera_keys: dataset camera keys filling the policy's slots in order ("" = an empty
+  // slot); empty: every dataset camera in order.
+  std::vector<std::string> camera_keys;
+  // data.val_fraction: share of episodes held out (data/split.h); 0 trains on all.
+  double val_fraction = 0;
+  LoaderOptions loader;              // batch size, workers, seed, norms, horizon, ...
+  bool augment = false;              // data.augment: openpi's training augmentation
+};
+
+struct TrainOptions {
+  std::filesystem::path output_dir;  // train.output_dir: the run directory (required)
+  int64_t steps = 6000;              // train.steps: optimiser steps (paper Table B.4)
+  int64_t grad_accum = 4;            // train.grad_accum: micro-batches per step
+  uint64_t seed = 1000;              // train.seed: init, data order, flow noise
+  std::string device = "cpu";        // train.device: "cpu", "cuda", "cuda:N" (N = local rank by default)
+  int64_t log_every = 10;            // train.log_every: steps between metrics lines
+  int64_t save_every = 1000;         // train.save_every: steps between checkpoints (and at the end)
+  int keep_last = 2;                 // train.keep_last: checkpoints kept (0: all)
+  // train.resume: continue from output_dir's last checkpoint when one exists (the default: a
+  // re-run of an interrupted command resumes). false with an existing checkpoint is an error
+  // naming it, so a run never silently overwrites another.
+  bool resume = true;
+  PolicyHook hook;                   // hook.layer, hook.camera
+  PolicyOptions policy;
+  TeacherOptions teacher;
+  ObjectiveOptions objective;        // objective.variant, objective.preset, coefficients, probe
+  AdamWOptions optim;
+  LrScheduleOptions schedule;
+  TrainDataOptions data;
+  DistributedOptions distributed;
+};
+
+// Binds every field above to its TOML key with its help line (one place for the whole tree).
+void bind_train_options(Config& config, TrainOptions& options);
+
+struct StepMetrics {
+  int64_t step = 0;
+  double lr = 0;
+  double task_loss = 0;
+  double aux_weighted = 0;            // 0 for baseline
+  double align = std::nan(""), rank = std::nan("");
+  double lambda_align = 0, lambda_rank = 0;
+  double rho_aux = std::nan("");      // Appendix B.5
+  double h_shape = std::nan("");
+  double grad_norm = 0;
+  double samples_per_s = 0;
+  nlohmann::json to_json() const;
+};
+
+struct TrainResult {
+  int64_t steps_done = 0;             // total optimiser steps in the run directory
+  int64_t resumed_from = 0;           // 0 for a fresh run
+  std::filesystem::path last_checkpoint;
+  std::vector<StepMetrics> logged;    // the metrics lines of this invocation
+};
+
+// Runs (or resumes) training. `on_step` is called on rank 0 after each logged step. Throws
+// fibertune::Error on any configuration or data problem before the first step (naming the key
+// or file), and on a non-finite loss (naming the step; the last checkpoint stays intact).
+TrainResult train(const TrainOptions& options, const std::function<void(const StepMetrics&)>& on_step = {});
+
+}  // namespace fibertune
