@@ -1,10 +1,16 @@
 # Measurements shipped as `fibertune ... bench` subcommands (one run, side by side, same threads).
-add_library(fibertune_bench STATIC model_bench.cpp objective_bench.cpp radio_bench.cpp video_bench.cpp)
+add_library(fibertune_bench STATIC model_bench.cpp objective_bench.cpp optim_bench.cpp radio_bench.cpp
+  train_bench.cpp video_bench.cpp)
 target_include_directories(fibertune_bench PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(fibertune_bench PUBLIC fibertune_ml fibertune_models fibertune_data fibertune_video)
+target_link_libraries(fibertune_bench PUBLIC fibertune_ml fibertune_models fibertune_data fibertune_video fibertune_train)
 target_precompile_headers(fibertune_bench REUSE_FROM fibertune_ml)
 # The simulator benchmark exists only when the simulator does (sim_cmd.cpp checks the same).
 if(TARGET fibertune_sim)
   target_sources(fibertune_bench PRIVATE sim_bench.cpp)
   target_link_libraries(fibertune_bench PUBLIC fibertune_sim fibertune_eval)
 endif()
+# Gradient all-reduce on local Gloo ranks, bucketed vs per tensor: build/bench/distributed_bench.
+add_executable(distributed_bench distributed_bench.cpp)
+target_include_directories(distributed_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(distributed_bench PRIVATE fibertune_train)
+target_precompile_headers(distributed_bench REUSE_FROM fibertune_ml)

@@ -17,6 +17,12 @@ endif()
 if(NOT CLI11_INCLUDE)
   message(FATAL_ERROR "fibertune: CLI/CLI.hpp not found (Debian: libcli11-dev)")
 endif()
+# toml++ (run configuration, src/core/config.cpp only) is header-only too.
+find_path(TOMLPLUSPLUS_INCLUDE toml++/toml.h HINTS ${FIBERTUNE_HEADERS_DIR})
+if(NOT TOMLPLUSPLUS_INCLUDE)
+  message(FATAL_ERROR "fibertune: toml++/toml.h not found (Debian: libtomlplusplus-dev; header-only, "
+                      "so a copy of its include folder can be given with -DFIBERTUNE_HEADERS_DIR)")
+endif()
 add_library(fibertune_headers INTERFACE)
 target_include_directories(fibertune_headers SYSTEM INTERFACE ${NLOHMANN_JSON_INCLUDE} ${CLI11_INCLUDE})
 

@@ -26,6 +26,9 @@ message(STATUS "fibertune: safetensors fuzzer built with ${FIBERTUNE_CLANGXX}")
 
 set(src_dir ${CMAKE_CURRENT_SOURCE_DIR}/../src)
 file(GLOB core_sources CONFIGURE_DEPENDS ${src_dir}/core/*.cpp)
+# config.cpp compiles toml++ (~15 s of clang per harness) and only config_fuzz needs it;
+# assets.cpp needs the source tree's path (set in src/CMakeLists.txt) and no harness uses it.
+list(FILTER core_sources EXCLUDE REGEX "/core/(config|assets)\\.cpp$")
 file(GLOB core_headers CONFIGURE_DEPENDS ${src_dir}/core/*.h)
 
 # fibertune_add_fuzzer(NAME <name> SOURCES <harness + library sources> [DEFINES <-D...>]
@@ -106,3 +109,11 @@ fibertune_add_fuzzer(NAME parquet_fuzz
   DEFINES ${parquet_defines}
   LIBS ${parquet_libs}
   SEEDS ${CMAKE_CURRENT_BINARY_DIR}/parquet_seeds)
+
+# The run configuration: TOML documents and key=value overrides (toml++ underneath); seeds are
+# small documents and override lists. Each input must load or fail with fibertune::Error, and
+# whatever loads must survive to_toml() and back unchanged.
+fibertune_add_fuzzer(NAME config_fuzz
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/config_fuzz.cpp ${src_dir}/core/config.cpp
+  DEFINES -idirafter ${TOMLPLUSPLUS_INCLUDE}
+  SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/config_seeds)

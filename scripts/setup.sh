@@ -11,6 +11,8 @@ packages=(
   build-essential cmake ninja-build pkg-config git
   libtorch-dev libopenblas-dev          # LibTorch 1.13 and a fast BLAS/LAPACK under it
   nlohmann-json3-dev libcli11-dev       # header-only: JSON, command line
+  libtomlplusplus-dev                   # header-only: TOML run configs (src/core/config.cpp)
+  libgloo-dev                           # Gloo headers for c10d's CPU backend (src/train/distributed)
   libsnappy-dev libzstd-dev zlib1g-dev  # parquet page codecs, npz
   libavformat-dev libavcodec-dev libavutil-dev libswscale-dev  # video (dav1d, SVT-AV1, x264)
   python3-av                            # PyAV, the reference in `fibertune dataset bench`

@@ -3,13 +3,19 @@
 # <torch/torch.h>.
 
 add_library(fibertune_base STATIC
+  core/assets.cpp
   core/atomic_file.cpp
+  core/config.cpp
   core/log.cpp
   core/mapped_file.cpp
   io/safetensors.cpp
 )
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads)
+target_include_directories(fibertune_base SYSTEM PRIVATE ${TOMLPLUSPLUS_INCLUDE})
+# The source tree's assets/, the fallback when FIBERTUNE_ASSETS is unset (core/assets.h).
+set_source_files_properties(core/assets.cpp PROPERTIES
+  COMPILE_DEFINITIONS "FIBERTUNE_SOURCE_ASSETS_DIR=\"${PROJECT_SOURCE_DIR}/assets\"")
 
 # File formats with optional system libraries (codecs, FFmpeg): one torch-free library each,
 # switched off with a one-line message when their packages are absent.

@@ -13,7 +13,8 @@
 // A key a source names but nothing bound is an error naming the source and the key (with the
 // closest bound key when one is near), so a typo never silently leaves a default in place. A
 // value of the wrong type is an error naming the source, the key, the expected type and the
-// value. Bound fields must outlive the Config.
+// value. Bound fields must outlive the Config; a moved-from Config may only be destroyed or
+// assigned to.
 #pragma once
 
 #include <cstdint>
@@ -40,9 +41,13 @@ class Config {
   void bind(const std::string& key, bool& field, const std::string& help);
   void bind(const std::string& key, int& field, const std::string& help);
   void bind(const std::string& key, int64_t& field, const std::string& help);
-  void bind(const std::string& key, uint64_t& field, const std::string& help);  // TOML integer >= 0
+  // A TOML integer >= 0, or a string of decimal digits: TOML integers are signed 64-bit, so
+  // to_toml() writes values above 2^63-1 as such a string.
+  void bind(const std::string& key, uint64_t& field, const std::string& help);
   void bind(const std::string& key, double& field, const std::string& help);    // integer accepted
   void bind(const std::string& key, std::string& field, const std::string& help);
+  // A TOML string, used as written (a relative path stays relative to the working directory,
+  // not to the file that set it).
   void bind(const std::string& key, std::filesystem::path& field, const std::string& help);
   void bind(const std::string& key, std::vector<std::string>& field, const std::string& help);
   void bind(const std::string& key, std::vector<int64_t>& field, const std::string& help);
@@ -72,12 +77,18 @@ class Config {
   void load_file(const std::filesystem::path& path);
   // The same for TOML text; `origin` names it in errors.
   void load_string(std::string_view toml, const std::string& origin);
-  // One `key=value` override. The value is read as a TOML value (42, 1e-4, true, "text",
-  // [1, 2]); a bare word that is not a TOML value is taken as a string (`--policy.name=pi05`),
-  // and a comma-separated list of bare words fills a list field. Throws naming the override.
+  // One `key=value` override (a leading "--" is ignored). The value is read as a TOML value
+  // (42, 1e-4, true, "text", [1, 2]); a bare word that is not a TOML value is taken as a
+  // string (`--policy.name=pi05`), and a comma-separated list of bare words fills a list field
+  // (`--data.camera_keys=top,wrist`, `--x.ids=1,2`; an empty value, an empty list). A string,
+  // path or enum field takes the text as typed when it is not a quoted TOML string
+  // (`--run.tag=2024` is "2024"), and a list field takes a lone element as a one-element list.
+  // Throws naming the override: malformed, unknown key (with the closest bound key), or a
+  // value of the wrong type.
   void set(std::string_view assignment);
 
-  // Whether `key` was set by a file or an override (not just its default).
+  // Whether `key` was set by a file or an override (not just its default); false for a key
+  // that is not bound.
   bool was_set(std::string_view key) const;
   std::vector<std::string> keys() const;  // bound keys, in bind order
 
@@ -85,11 +96,14 @@ class Config {
   // first key part, each key preceded by its help line as a comment. load_string(to_toml())
   // into identically bound defaults reproduces every value exactly (doubles round-trip).
   std::string to_toml() const;
-  // One line per key: key, type, default (the value at bind time), help.
+  // One line per key, in bind order, columns aligned: key, type, default (the value at bind
+  // time, as TOML), help.
   std::string help() const;
 
+ public:
+  struct Entry;  // one bound key (defined in config.cpp)
+
  private:
-  struct Entry;
   void bind_choice(const std::string& key, std::vector<std::string> choices,
                    std::function<std::string()> get, std::function<void(const std::string&)> set,
                    const std::string& help);

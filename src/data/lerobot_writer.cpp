@@ -27,17 +27,6 @@ size_t element_size(const FeatureSpec& f) {
   return torch::elementSize(feature_scalar_type(f.type));
 }
 
-// The size so far of the file a video::Writer is writing to `target`: its temporary file
-// beside the target (core/atomic_file.h names it ".<name>.tmp.<pid>.<n>"), or 0 if not found.
-double in_progress_size_mb(const fs::path& target) {
-  std::error_code ec;
-  const std::string prefix = "." + target.filename().string() + ".tmp.";
-  uintmax_t size = 0;
-  for (const auto& entry : fs::directory_iterator(target.parent_path(), ec))
-    if (entry.path().filename().string().rfind(prefix, 0) == 0) size = std::max(size, entry.file_size(ec));
-  return static_cast<double>(size) / kBytesPerMb;
-}
-
 // LeRobot's codec names in the video info block.
 std::string codec_of_encoder(const std::string& encoder) {
   if (encoder == "libsvtav1" || encoder == "libaom-av1" || encoder == "librav1e") return "av1";
@@ -346,7 +335,7 @@ class LeRobotWriter::Impl {
     if (v.writer && v.frames > 0) {
       // ref: _save_episode_video: a new file once this episode would take the file past the
       // limit; the episode's size is predicted from the file's bytes per frame so far.
-      const double size = in_progress_size_mb(v.target);
+      const double size = static_cast<double>(v.writer->bytes_written()) / kBytesPerMb;
       const double predicted = size / static_cast<double>(v.frames) * static_cast<double>(length);
       if (size + predicted >= options_.video_files_size_in_mb) {
         v.writer->close();

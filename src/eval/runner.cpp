@@ -39,14 +39,6 @@ nlohmann::json counts_json(const StageCounts& c) {
   return j;
 }
 
-std::string cell(int64_t k, int64_t n) {
-  const Interval ci = wilson_interval(k, n);
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%lld/%lld (%.1f%%) [%.1f, %.1f]", static_cast<long long>(k),
-                static_cast<long long>(n), n ? 100.0 * k / n : 0.0, 100 * ci.lo, 100 * ci.hi);
-  return buf;
-}
-
 // Front and wrist images side by side, [H, 2W, 3].
 std::vector<uint8_t> side_by_side(const sim::Observation& obs, int& width, int& height) {
   const auto front = obs.images.find("front"), wrist = obs.images.find("wrist");
@@ -118,8 +110,8 @@ std::string EvalReport::table() const {
   out += line;
   const auto row = [&](const std::string& name, const std::string& split, const StageCounts& c) {
     std::snprintf(line, sizeof line, "%-14s %-8s %-30s %-30s %-30s\n", name.c_str(),
-                  split.c_str(), cell(c.contact, c.trials).c_str(), cell(c.lift, c.trials).c_str(),
-                  cell(c.success, c.trials).c_str());
+                  split.c_str(), format_rate(c.contact, c.trials).c_str(), format_rate(c.lift, c.trials).c_str(),
+                  format_rate(c.success, c.trials).c_str());
     out += line;
   };
   for (const auto& name : options.conditions) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "core/error.h"
 
@@ -18,6 +19,15 @@ Interval wilson_interval(int64_t successes, int64_t trials, double z) {
   const double centre = (p + z2 / (2 * n)) / denom;
   const double half = z / denom * std::sqrt(p * (1 - p) / n + z2 / (4 * n * n));
   return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+std::string format_rate(int64_t k, int64_t n) {
+  const Interval ci = wilson_interval(k, n);
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "%lld/%lld (%.1f%%) [%.1f, %.1f]", static_cast<long long>(k),
+                static_cast<long long>(n), n ? 100.0 * static_cast<double>(k) / static_cast<double>(n) : 0.0,
+                100 * ci.lo, 100 * ci.hi);
+  return buf;
 }
 
 }  // namespace fibertune::eval

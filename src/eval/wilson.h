@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 
 namespace fibertune::eval {
 
@@ -18,5 +19,9 @@ struct Interval {
 // proportions in [0, 1]. trials == 0 gives [0, 1]. Throws fibertune::Error if successes is
 // negative or exceeds trials.
 Interval wilson_interval(int64_t successes, int64_t trials, double z = kZ95);
+
+// "k/n (pct%) [lo, hi]" with the Wilson 95% interval in percent, one decimal: the cell format
+// of the evaluation tables.
+std::string format_rate(int64_t successes, int64_t trials);
 
 }  // namespace fibertune::eval

@@ -3,8 +3,11 @@ add_library(fibertune_models STATIC
   configs.cpp
   gemma.cpp
   pi05.cpp
+  pi05_policy.cpp
   pi05_prompt.cpp
+  policy.cpp
   radio.cpp
+  radio_teacher.cpp
   siglip.cpp
   weights.cpp
   tokenizer.cpp

@@ -102,9 +102,17 @@ class Policy {
 };
 
 // A policy of options.name, initialised from options.pretrained or at random from init_seed,
-// with precision, freezing and checkpointing applied, on the CPU. Throws fibertune::Error for an
-// unknown name, a pretrained directory of another architecture, or weights that do not fit
-// (every problem in one message; see models/weights.h).
+// with precision, freezing and checkpointing applied, on the CPU. Random initialisation seeds
+// LibTorch's default CPU generator with init_seed for the construction and restores its state
+// after (models/seeded_init.h): the weights depend on the seed alone, and the caller's stream is
+// untouched; call it before any worker thread draws from that generator. The tokenizer is
+// options.tokenizer, or for the -tiny configs the shipped assets/tokenizer/tiny.model
+// (core/assets.h). A pretrained model is built in policy.dtype before its weights are copied in,
+// so each tensor is converted once (a mixed-precision checkpoint's float32 modules stay
+// bit-exact). Throws fibertune::Error for an unknown name or dtype, a missing tokenizer
+// (the full pi05 needs PaliGemma's by path), a pretrained directory of another variant (checked
+// from its config.json before any weights are read), or weights that do not fit (every problem
+// in one message; see models/weights.h).
 std::unique_ptr<Policy> make_policy(const PolicyOptions& options);
 
 }  // namespace fibertune

@@ -39,18 +39,25 @@ class Teacher {
   virtual ~Teacher() = default;
   virtual std::string name() const = 0;
   virtual int64_t dim() const = 0;  // d_t
-  // The token count for `image_size` inputs (a square grid).
+  // The side the teacher encodes at (teacher.image_size, or the policy's rounded down).
+  virtual int64_t resolution() const = 0;
+  // T_t of encode() for [B, 3, image_size, image_size] inputs (a square grid). Every input is
+  // resized to resolution() first, so this is (resolution() / patch)^2 for any positive size.
+  // Throws fibertune::Error for image_size < 1.
   virtual int64_t tokens(int64_t image_size) const = 0;
   // images [B, 3, S, S] float in [-1, 1] on the teacher's device -> [B, T_t, d_t] float32,
-  // computed without grad in eval mode. Throws fibertune::Error naming the tensor on a bad
-  // shape, dtype or device.
+  // computed without grad in eval mode. RADIO: (x + 1) / 2, then, when S != resolution(),
+  // bilinear resizing (align_corners false, antialiased when downscaling) in float32, then
+  // Radio::encode. Throws fibertune::Error naming the tensor on a bad shape, dtype or device.
   virtual torch::Tensor encode(const torch::Tensor& images) = 0;
   virtual void to(const torch::Device& device) = 0;
 };
 
-// A frozen RADIO teacher from options (weights loaded by models/radio.h's loader). Throws
-// fibertune::Error for an unknown name, an image size that is not a multiple of the patch size
-// or weights that do not fit.
+// A frozen RADIO teacher from options (weights loaded by models/radio.h's loader; without
+// weights, seeded from init_seed like make_policy, with a logged warning), in eval mode with
+// requires_grad off, on the CPU. Throws fibertune::Error for an unknown name or dtype, an image
+// size that is not a positive multiple of the patch size (or a policy_image_size below the
+// patch when teacher.image_size is 0), or weights that do not fit.
 std::unique_ptr<Teacher> make_teacher(const TeacherOptions& options, int64_t policy_image_size);
 
 }  // namespace fibertune

@@ -208,12 +208,20 @@ Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
   return c;
 }
 
-void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, torch::ScalarType dtype,
+void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, std::optional<torch::ScalarType> dtype,
                        const torch::Tensor& expert_lm_head) {
-  check(dtype == torch::kFloat || dtype == torch::kBFloat16, dir.string(), ": export dtype must be F32 or BF16");
-  std::filesystem::create_directories(dir);
+  const auto storable = [](torch::ScalarType t) { return t == torch::kFloat || t == torch::kBFloat16; };
+  if (dtype && !storable(*dtype)) fail(dir.string(), ": export dtype must be F32 or BF16, got ", c10::toString(*dtype));
   auto tensors = pi05_checkpoint_tensors(model, expert_lm_head);
-  for (auto& [name, t] : tensors) t = t.to(torch::kCPU, dtype).contiguous();
+  bool any_bf16 = false;
+  for (auto& [name, t] : tensors) {
+    const auto target = dtype.value_or(t.scalar_type());
+    check(storable(target), dir.string(), ": tensor '", name, "' is ", c10::toString(target),
+          ", expected F32 or BF16 (pass an export dtype to convert)");
+    any_bf16 = any_bf16 || target == torch::kBFloat16;
+    t = t.to(torch::kCPU, target).contiguous();
+  }
+  std::filesystem::create_directories(dir);
   save_tensors(dir / "model.safetensors", tensors, {{"format", "pt"}});
   const auto& c = model.config;
   Json j = {{"type", "pi05"},
@@ -226,7 +234,7 @@ void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, torch:
             {"num_inference_steps", c.num_inference_steps},
             {"min_period", c.min_period},
             {"max_period", c.max_period},
-            {"dtype", dtype == torch::kBFloat16 ? "bfloat16" : "float32"}};
+            {"dtype", any_bf16 ? "bfloat16" : "float32"}};
   if (c.name == "pi05") {
     j["paligemma_variant"] = "gemma_2b";
     j["action_expert_variant"] = "gemma_300m";

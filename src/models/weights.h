@@ -17,6 +17,7 @@
 
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -52,9 +53,13 @@ std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05I
 // naming the file and field for another "type" or unknown variants.
 Pi05Config pi05_config_from_json(const std::filesystem::path& config_json);
 
-// Writes `dir`/model.safetensors (pi05_checkpoint_tensors in `dtype`, F32 or BF16) and
-// `dir`/config.json (type pi05, the variant names and the fields above), atomically.
-void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, torch::ScalarType dtype,
+// Writes `dir`/model.safetensors (pi05_checkpoint_tensors) and `dir`/config.json (type pi05,
+// the variant names and the fields above), each file atomically. `dtype` kFloat or kBFloat16
+// converts every tensor; std::nullopt keeps each tensor's own dtype, so a mixed-precision model
+// (Pi05Impl::set_precision(kBFloat16): bf16 with LeRobot's float32 modules) saves and, through
+// load_pi05 + set_precision, reloads bit-exactly. config.json's "dtype" is then "bfloat16" when
+// any tensor is bf16. Throws fibertune::Error naming `dir` for another dtype (requested or held).
+void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, std::optional<torch::ScalarType> dtype,
                        const torch::Tensor& expert_lm_head = {});
 
 // Loads `dir` (config.json + model.safetensors or its sharded index) into a new float32 model.

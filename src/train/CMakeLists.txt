@@ -1,7 +1,20 @@
 # fibertune_train: the training engine (optimiser, schedules, checkpoints, data parallelism,
 # the trainer loop).
 add_library(fibertune_train STATIC
+  adamw.cpp
+  checkpoint.cpp
+  distributed.cpp
+  launch.cpp
   lr_schedule.cpp
+  train_config.cpp
+  trainer.cpp
 )
 target_link_libraries(fibertune_train PUBLIC fibertune_models fibertune_data fibertune_ml)
 target_precompile_headers(fibertune_train REUSE_FROM fibertune_ml)
+# The fused AdamW pass vectorises its sqrt only when sqrt need not set errno (v >= 0 always).
+set_source_files_properties(adamw.cpp PROPERTIES COMPILE_OPTIONS -fno-math-errno)
+# run.json records the revision (a per-file definition keeps the shared precompiled header).
+set_source_files_properties(trainer.cpp PROPERTIES
+  COMPILE_DEFINITIONS "FIBERTUNE_GIT_REVISION=\"${FIBERTUNE_GIT_REVISION}\"")
+# Data parallelism: which c10d backends this LibTorch offers (per-file definitions).
+include(c10d.cmake)

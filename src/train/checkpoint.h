@@ -13,10 +13,16 @@
 //         objective_state.safetensors   Objective::state() (probe, adapter); absent for baseline
 //     last -> 000500               symlink to the newest complete checkpoint
 //
-// A checkpoint is written into `<step>.partial/` and renamed into place when complete, then
-// `last` is repointed with an atomic rename; an interrupted write leaves the previous
-// checkpoint and `last` intact. Older checkpoints beyond keep_last are removed only after the
-// new one is in place.
+// A checkpoint is written into `<step>.partial/` (every directory fsynced) and renamed into
+// place when complete, then `last` (a relative symlink, so the run directory can move) is
+// repointed by renaming a fresh symlink over it; an interrupted write leaves the previous
+// checkpoint and `last` intact. Older checkpoints beyond keep_last, and `.partial` leftovers of
+// interrupted writes, are removed only after the new one is in place. Rewriting an existing
+// step replaces it with an atomic exchange where the filesystem has one.
+//
+// `fibertune export` (tools/fibertune/export_cmd.cpp) turns a checkpoint into a deployable
+// folder: pretrained_model/ is already LeRobot's layout, so export validates it by a full load,
+// converts the dtype and leaves the training state behind.
 #pragma once
 
 #include <torch/torch.h>
@@ -55,8 +61,14 @@ struct PolicyProcessor {
   std::string robot_type;
 };
 
+// {"format": "fibertune_processor", "version": 1, "policy": {...PolicyOptions}, "cameras":
+// [{"name", "key"}], ..., "state_norm": "QUANTILES", "state_stats": {"min": [...], ...}, ...}.
+// Statistics are written as nested lists of float64 (float32 statistics widen exactly) like
+// meta/stats.json, undefined ones left out; JSON has no NaN or infinity, so a non-finite
+// statistic throws fibertune::Error naming it.
 nlohmann::json to_json(const PolicyProcessor& processor);
-// Throws fibertune::Error naming `origin` and the field that is missing or malformed.
+// Throws fibertune::Error naming `origin` and the field that is missing or malformed (e.g.
+// "FILE.policy: missing field 'dtype'"). Statistics come back as float64 tensors.
 PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin);
 
 // The run's position and bookkeeping at a checkpoint.
@@ -74,20 +86,27 @@ TrainingProgress training_progress_from_json(const nlohmann::json& json, const s
 struct CheckpointWrite {
   Policy* policy = nullptr;                                 // required
   const PolicyProcessor* processor = nullptr;               // required
-  const std::map<std::string, torch::Tensor>* optimizer = nullptr;  // AdamW::state()
+  const std::map<std::string, torch::Tensor>* optimizer = nullptr;  // AdamW::state(); null: no file
   const std::map<std::string, torch::Tensor>* objective = nullptr;  // Objective::state(); may be null
   TrainingProgress progress;
 };
 
-// Writes RUN/checkpoints/<step, 6 digits>/ as above, repoints `last`, then removes all but the
-// newest keep_last checkpoints (keep_last <= 0 keeps all). Returns the checkpoint directory.
-// Throws fibertune::Error naming the path on any I/O failure (nothing complete is removed).
+// Writes RUN/checkpoints/<step, 6 digits>/ as above (the policy through save_pretrained with
+// each tensor in its own dtype, so a mixed-precision model resumes bit for bit), repoints
+// `last`, then removes all but the keep_last highest-numbered checkpoints, never the one just
+// written (keep_last <= 0 keeps all). Returns the checkpoint directory. Throws fibertune::Error
+// naming the path on any failure, after removing its own `.partial` directory (nothing
+// complete is removed, `last` is unchanged).
 std::filesystem::path write_checkpoint(const std::filesystem::path& run_dir, const CheckpointWrite& what,
                                        int keep_last);
 
 // The checkpoint directory `path` names: a run directory (its checkpoints/last), a
-// checkpoints/ directory (its last), a step directory, or a step's pretrained_model/. Throws
-// fibertune::Error naming the path when none of these holds a complete checkpoint.
+// checkpoints/ directory (its last), a step directory, or a step's pretrained_model/; returned
+// canonical (symlinks resolved). A step directory is complete when it holds
+// pretrained_model/config.json, pretrained_model/fibertune_processor.json and
+// training_state/training_step.json (written last). Throws fibertune::Error naming the path
+// when none of these holds a complete checkpoint, naming the missing file or the dangling
+// `last` where there is one.
 std::filesystem::path resolve_checkpoint(const std::filesystem::path& path);
 
 struct CheckpointRead {
@@ -95,7 +114,7 @@ struct CheckpointRead {
   std::filesystem::path pretrained_model;                  // dir / "pretrained_model"
   PolicyProcessor processor;
   TrainingProgress progress;
-  std::map<std::string, torch::Tensor> optimizer;          // empty when not requested
+  std::map<std::string, torch::Tensor> optimizer;          // empty when not requested or absent
   std::map<std::string, torch::Tensor> objective;          // empty when absent or not requested
 };
 

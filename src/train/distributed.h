@@ -36,7 +36,13 @@ struct ProcessPlacement {
   std::string master_addr = "127.0.0.1";
   int64_t master_port = 29500;
 };
+// LOCAL_RANK defaults to RANK (one node), MASTER_ADDR to 127.0.0.1, MASTER_PORT to 29500.
 ProcessPlacement placement_from_environment();
+
+// Whether collective backend `backend` ("gloo" or "nccl") is compiled into this build: Gloo
+// needs the Gloo headers at build time (Debian: libgloo-dev), NCCL a CUDA LibTorch built with
+// it. A world of one process needs neither.
+bool distributed_backend_available(const std::string& backend);
 
 class ProcessGroup {
  public:
@@ -53,15 +59,23 @@ class ProcessGroup {
   int64_t world_size() const { return placement_.world_size; }
   bool is_main() const { return placement_.rank == 0; }
 
-  // Copies rank 0's values into every rank's tensors, in place.
+  // Copies rank 0's values into every rank's tensors, in place (bitwise, any dense dtype, in
+  // flattened buckets). Every rank passes tensors of the same shapes and dtypes.
   void broadcast(std::vector<torch::Tensor>& tensors);
   // Replaces each defined gradient of `parameters` by its mean over the ranks, in flattened
-  // buckets of about bucket_bytes (one all-reduce per bucket, per dtype). Every rank must pass
-  // the same parameters with the same defined gradients.
+  // buckets of at most bucket_bytes (one all-reduce per bucket, per device and dtype; a larger
+  // tensor is a bucket of its own and is reduced in place). Gloo sums float16/bfloat16 buckets
+  // in float32. Every rank must pass the same parameters with the same defined gradients: one
+  // small all-reduce of a fingerprint (which gradients exist, their sizes and dtypes) checks
+  // that first, and a mismatch throws fibertune::Error on every rank. Undefined gradients stay
+  // undefined.
   void average_gradients(const std::vector<torch::Tensor>& parameters, int64_t bucket_bytes = 25 << 20);
-  // The mean over ranks of per-rank scalars (metrics), in one all-reduce.
+  // The mean over ranks of per-rank scalars (metrics), in one float64 all-reduce.
   std::vector<double> mean(const std::vector<double>& values);
+  // Returns once every rank has called it.
   void barrier();
+  // Collectives throw fibertune::Error naming the operation and the group's address when a peer
+  // fails or distributed.timeout_s passes.
 
  private:
   struct Impl;

@@ -27,8 +27,13 @@ bool is_launched_worker();
 // nproc_per_node times with the environment above, forwards SIGINT/SIGTERM to the workers,
 // stops the others when one fails, and returns the first non-zero exit status (0 when all
 // succeed). Worker output goes to this process's stdout/stderr, each line prefixed "[rank N] "
-// except rank 0's. Throws fibertune::Error on invalid options (naming them) or when a worker
-// cannot be started.
+// except rank 0's (whole lines; an unterminated last line is completed). Each worker runs in a
+// process group of its own (so a terminal's Ctrl-C reaches it once, through the launcher) and
+// gets SIGTERM if the launcher dies. Workers being stopped get SIGKILL after 10 s. A worker
+// killed by signal S counts as status 128 + S; a forwarded SIGINT/SIGTERM makes the result
+// 128 + that signal. Without OMP_NUM_THREADS in the environment, workers get
+// cores / nproc_per_node each (so CPU workers do not oversubscribe the cores). Throws
+// fibertune::Error on invalid options (naming them) or when a worker cannot be started.
 int launch_workers(const LaunchOptions& options, const std::vector<std::string>& argv);
 
 }  // namespace fibertune

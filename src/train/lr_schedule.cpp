@@ -28,9 +28,11 @@ LrScheduleOptions resolve_schedule(LrScheduleOptions options, int64_t total_step
 double learning_rate(const LrScheduleOptions& o, int64_t step) {
   const auto w = static_cast<double>(o.warmup_steps);
   if (step < o.warmup_steps) {
-    // Linear from peak / (W + 1) at step 0 to peak at step W.
+    // Linear from peak / (W + 1) at step 0 to peak at step W. Step 0 returns the start factor
+    // itself, as LeRobot does: (start - 1) * 1 + 1 would lose its low bits to cancellation.
     const double start = 1.0 / (w + 1.0);
-    const double frac = 1.0 - static_cast<double>(std::max<int64_t>(step, 0)) / w;
+    if (step <= 0) return o.peak_lr * start;
+    const double frac = 1.0 - static_cast<double>(step) / w;
     return o.peak_lr * ((start - 1.0) * frac + 1.0);
   }
   if (o.kind == LrScheduleKind::kConstant) return o.peak_lr;

@@ -9,7 +9,10 @@
 //   objective.compute(R, Z, A, step) -> weighted aux loss (probe updated on this micro-batch,
 //       paper Appendix B.4: "computed on each forward micro-batch")
 //   backward((L_task + aux) / grad_accum)
-// then gradients are averaged over ranks, clipped, and AdamW steps at the schedule's rate.
+// then gradients are averaged over ranks, clipped, and AdamW steps at the schedule's rate:
+//   lr(s) = optim.lr * learning_rate(resolve_schedule(schedule, steps), s) / schedule.peak_lr
+// (LeRobot's rule: the scheduler is a factor on the optimiser's rate; the two peaks agree in
+// the defaults and every preset, and then lr(s) is the schedule's value).
 // The probe target A [B, k] is the first action of the chunk (normalised, real dims).
 //
 // The flow-matching draw of micro-batch m of step s on rank r comes from a generator seeded
@@ -22,6 +25,10 @@
 // Outputs in train.output_dir: config.toml (resolved), run.json (seed, git revision, library
 // versions, command line), metrics.jsonl (one JSON object per logged step: step, lr, task
 // loss, aux terms, lambda_align/rank, rho_aux, H_shape, grad norm, samples/s), checkpoints/.
+// `step` in metrics is the 0-based index of the optimiser step; step 0 and every multiple of
+// log_every are logged, and the last step. A checkpoint of N completed steps holds steps
+// 0 .. N-1; resuming from it drops metrics lines with step >= N (written after it by the
+// interrupted run) before appending.
 #pragma once
 
 #include <cmath>
@@ -51,10 +58,16 @@ struct TrainDataOptions {
   // data.camera_keys: dataset camera keys filling the policy's slots in order ("" = an empty
   // slot); empty: every dataset camera in order.
   std::vector<std::string> camera_keys;
-  // data.val_fraction: share of episodes held out (data/split.h); 0 trains on all.
+  // data.val_fraction: share of episodes held out (data/split.h, keyed by data.seed); 0 trains
+  // on all. The held-out episode indices are recorded in run.json; the loop itself computes no
+  // validation loss.
   double val_fraction = 0;
-  LoaderOptions loader;              // batch size, workers, seed, norms, horizon, ...
-  bool augment = false;              // data.augment: openpi's training augmentation
+  // batch size, workers, seed, norms, ... The trainer sets image_size, action_horizon and the
+  // maximum widths from the policy, the cameras from camera_keys, the episodes from the split,
+  // the statistics from the dataset and world_size / rank from the process group: those are
+  // not configuration keys.
+  LoaderOptions loader;
+  AugmentOptions augment;            // data.augment.*: openpi's training augmentation
 };
 
 struct TrainOptions {
@@ -70,10 +83,15 @@ struct TrainOptions {
   // re-run of an interrupted command resumes). false with an existing checkpoint is an error
   // naming it, so a run never silently overwrites another.
   bool resume = true;
+  // train.preset: a protocol preset of paper Table B.4 (objective/schedule.h) applied before the
+  // explicit keys (see apply_protocol_preset in train/train_config.h); empty: none.
+  std::string preset;
+  // The invoking command line, recorded in run.json (not a configuration key).
+  std::vector<std::string> command_line;
   PolicyHook hook;                   // hook.layer, hook.camera
   PolicyOptions policy;
   TeacherOptions teacher;
-  ObjectiveOptions objective;        // objective.variant, objective.preset, coefficients, probe
+  ObjectiveOptions objective;        // objective.variant, coefficients, probe (presets: train.preset)
   AdamWOptions optim;
   LrScheduleOptions schedule;
   TrainDataOptions data;

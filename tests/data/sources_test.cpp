@@ -28,21 +28,10 @@ namespace {
 
 namespace fs = std::filesystem;
 using testing::TempDirTest;
+using testing::expect_error;
 
 const fs::path kFixtures = fs::path(FIBERTUNE_TEST_DATA_DIR) / "sources";
 const fs::path kLiberoFixture = kFixtures / "libero" / "pick_up_the_red_block_demo.hdf5";
-
-void expect_error(const std::function<void()>& action, const std::vector<std::string>& parts) {
-  try {
-    action();
-    ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
-  } catch (const Error& error) {
-    const std::string message = error.what();
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-    for (const auto& part : parts)
-      EXPECT_NE(message.find(part), std::string::npos) << "'" << part << "' not in: " << message;
-  }
-}
 
 // ---------------------------------------------------------------------------------------
 // LIBERO

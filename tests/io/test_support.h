@@ -1,4 +1,5 @@
-// Helpers shared by the safetensors tests: a per-test temporary directory and raw file bytes.
+// Helpers shared by the tests: a per-test temporary directory, raw file bytes and matching of
+// one-line fibertune::Error messages.
 #pragma once
 
 #include <fcntl.h>
@@ -10,10 +11,29 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <string>
 #include <string_view>
+#include <vector>
+
+#include "core/error.h"
 
 namespace fibertune::testing {
+
+// Runs `action`, which must throw a one-line fibertune::Error containing every one of `parts`.
+inline void expect_error(const std::function<void()>& action,
+                         const std::vector<std::string>& parts) {
+  try {
+    action();
+    ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
+  } catch (const Error& error) {
+    const std::string message = error.what();
+    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
+    for (const std::string& part : parts) {
+      EXPECT_NE(message.find(part), std::string::npos) << "'" << part << "' not in: " << message;
+    }
+  }
+}
 
 // Gives each test an empty directory of its own, removed afterwards.
 class TempDirTest : public ::testing::Test {

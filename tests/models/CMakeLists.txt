@@ -2,7 +2,7 @@
 
 # The RADIO teacher, the SentencePiece tokenizer and the pi0.5 prompt.
 fibertune_add_test(NAME teacher_test LABEL unit
-  SOURCES radio_test.cpp tokenizer_test.cpp pi05_prompt_test.cpp
+  SOURCES radio_test.cpp teacher_test.cpp tokenizer_test.cpp pi05_prompt_test.cpp
   LIBS fibertune_models)
 target_precompile_headers(teacher_test REUSE_FROM fibertune_ml)
 
@@ -18,6 +18,12 @@ fibertune_add_test(NAME pi05_test LABEL unit
   LIBS fibertune_models)
 target_precompile_headers(pi05_test REUSE_FROM fibertune_ml)
 
+# The Policy seam over pi0.5 on the tiny config, and core/assets.h.
+fibertune_add_test(NAME policy_test LABEL unit
+  SOURCES policy_test.cpp
+  LIBS fibertune_models)
+target_precompile_headers(policy_test REUSE_FROM fibertune_ml)
+
 fibertune_add_test(NAME model_cli_test LABEL unit
   SOURCES model_cli_test.cpp
   LIBS fibertune_ml)
@@ -26,5 +32,6 @@ add_dependencies(model_cli_test fibertune)
 
 fibertune_add_test(NAME pi05_slow_test LABEL slow
   SOURCES pi05_slow_test.cpp
-  LIBS fibertune_models)
+  LIBS fibertune_models fibertune_train)
 target_precompile_headers(pi05_slow_test REUSE_FROM fibertune_ml)
+add_dependencies(pi05_slow_test fibertune)  # the full-size export runs `fibertune export`

@@ -1,13 +1,21 @@
 // Slow pi0.5 checks (label `slow`): the tiny twin overfits one batch with fresh flow draws, and a
 // randomly initialised full-size pi05 written in the lerobot/pi05_base layout (bf16) loads
-// strictly, trains its action expert for one step with the hook and samples once.
+// strictly, trains its action expert for one step with the hook and samples once; and the full
+// pi05 in LeRobot's mixed precision goes through a training checkpoint and `fibertune export`
+// bit-exactly.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <set>
 
 #include "../io/test_support.h"
+#include "core/assets.h"
+#include "models/policy.h"
 #include "pi05_support.h"
+#include "train/checkpoint.h"
 
 namespace fibertune {
 namespace {
@@ -148,6 +156,71 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
   const auto sampled = model->sample_actions(obs, gen);
   EXPECT_EQ(sampled.sizes(), torch::IntArrayRef({1, 50, 32}));
   EXPECT_TRUE(torch::isfinite(sampled).all().item<bool>());
+}
+
+
+// A checkpoint of the full pi05 in LeRobot's mixed precision (bf16 with the float32 keep-list),
+// exported with --dtype keep: the export holds the checkpoint's tensors byte for byte and
+// reloads through load_pi05 to exactly their values. On the CPU, one process at a time holds
+// the float32 model (13 GiB, while it is built or reloaded) plus a mapped 7 GiB checkpoint
+// (clean file pages), about 7 minutes on 2 cores; about 15 GB go to the temporary directory.
+TEST_F(Pi05Full, CheckpointExportsBitExactly) {
+  const double gib = available_gib();
+  if (gib < 19.0) GTEST_SKIP() << "needs about 19 GiB of available memory for the full pi05, have " << gib;
+  const auto run = dir_ / "run";
+  const auto out = dir_ / "export";
+  {
+    PolicyProcessor processor;
+    processor.policy.name = "pi05";
+    processor.policy.init_seed = 3;
+    processor.policy.dtype = "bfloat16";
+    // Export never tokenizes; PaliGemma's tokenizer is not shipped, the tiny one fits any vocabulary.
+    processor.policy.tokenizer = asset_path("tokenizer/tiny.model");
+    processor.cameras = {{"base_0_rgb", "observation.images.front"}};
+    processor.image_size = 224;
+    processor.state_dim = processor.action_dim = 6;
+    auto policy = make_policy(processor.policy);
+    const std::map<std::string, torch::Tensor> optimizer = {{"step", torch::tensor(1, torch::kLong)}};
+    CheckpointWrite what;
+    what.policy = policy.get();
+    what.processor = &processor;
+    what.optimizer = &optimizer;
+    what.progress.step = 1;
+    write_checkpoint(run, what, 1);
+  }  // the policy is freed before the export process starts
+  const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " export --checkpoint " + run.string() + " --out " +
+                          out.string() + " --dtype keep >" + (dir_ / "stdout").string() + " 2>" +
+                          (dir_ / "stderr").string();
+  const int status = std::system(cmd.c_str());
+  ASSERT_EQ(WEXITSTATUS(status), 0) << testing::read_bytes(dir_ / "stderr");
+
+  {
+    const auto source = safetensors::File::open(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors");
+    const auto exported = safetensors::File::open(out / "model.safetensors");
+    ASSERT_EQ(source.tensors().size(), exported.tensors().size());
+    std::set<safetensors::DType> dtypes;
+    for (const auto& t : source.tensors()) {
+      const auto* u = exported.find(t.name);
+      ASSERT_NE(u, nullptr) << t.name;
+      EXPECT_EQ(t.dtype, u->dtype) << t.name;
+      EXPECT_EQ(t.shape, u->shape) << t.name;
+      const auto a = source.bytes(t), b = exported.bytes(*u);
+      EXPECT_TRUE(a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin())) << t.name;
+      dtypes.insert(t.dtype);
+    }
+    EXPECT_EQ(dtypes, (std::set<safetensors::DType>{safetensors::DType::F32, safetensors::DType::BF16}));
+  }  // unmapped: the reload below needs the memory
+
+  // The export's bytes are the checkpoint's (above); its reload holds exactly their values.
+  auto model = load_pi05(out);  // strict: every name and shape
+  const auto exported = safetensors::File::open(out / "model.safetensors");
+  int64_t compared = 0;
+  for (const auto& [name, tensor] : pi05_checkpoint_tensors(*model)) {
+    const auto& info = exported.at(name);
+    EXPECT_TRUE(torch::equal(tensor, to_tensor(exported, info, /*copy=*/false).to(torch::kFloat))) << name;
+    ++compared;
+  }
+  EXPECT_EQ(compared, static_cast<int64_t>(exported.tensors().size()));
 }
 
 }  // namespace

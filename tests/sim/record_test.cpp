@@ -92,7 +92,7 @@ TEST_F(RecordTest, CommandLineRecordVerifyAndEval) {
   EXPECT_EQ(j["per_condition"]["green"]["success"]["count"], 1);
   EXPECT_TRUE(std::filesystem::exists(dir_ / "eval" / "videos" / "green_0.mp4"));
   EXPECT_TRUE(j.contains("provenance"));
-  // Learned policies are not part of this build: one clear refusal.
+  // A checkpoint that does not exist is refused (the learned path: tests/eval/model_policy_test).
   EXPECT_NE(run(cli + " eval --checkpoint /nonexistent"), 0);
 }
 

@@ -155,8 +155,9 @@ TEST_F(CliTest, HelpForEverySubcommandAndPlannedOnesFailCleanly) {
     EXPECT_EQ(r.exit_code, 0) << sub << ": " << r.err;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub;
   }
-  expect_one_line_error(run("train"), "not available");
-  expect_one_line_error(run("export"), "not available");
+  expect_one_line_error(run("serve"), "not available");
+  expect_one_line_error(run("report"), "not available");
+  expect_one_line_error(run("demo --episodes 2 --out " + (dir_ / "demo").string()), "--episodes must be >= 3");
   expect_one_line_error(run("dataset info some/dir"), "some/dir");
   expect_one_line_error(run("no-such-command"), "no-such-command");
   expect_one_line_error(run("objective eval --in"), "--in");

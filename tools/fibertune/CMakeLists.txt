@@ -2,22 +2,33 @@ add_executable(fibertune
   main.cpp
   model_cmd.cpp
   model_bench_cmd.cpp
+  model_bench_optim_cmd.cpp
   dataset_cmd.cpp
   dataset_convert_cmd.cpp
+  demo_cmd.cpp
   diagnose_cmd.cpp
   eval_cmd.cpp
+  export_cmd.cpp
   objective_cmd.cpp
   planned.cpp
   sim_cmd.cpp
   tensor_dump.cpp
+  train_cmd.cpp
 )
-target_include_directories(fibertune PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR})
-target_link_libraries(fibertune PRIVATE fibertune_bench fibertune_models fibertune_ml)
+target_include_directories(fibertune PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}
+                           ${PROJECT_SOURCE_DIR})
+# `fibertune demo` trains with configs/pi05_tiny_pickplace.toml, built into the binary so that the
+# demo runs from any directory and the documented config is the one it uses.
+set(FIBERTUNE_DEMO_CONFIG ${PROJECT_SOURCE_DIR}/configs/pi05_tiny_pickplace.toml)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FIBERTUNE_DEMO_CONFIG})
+file(READ ${FIBERTUNE_DEMO_CONFIG} FIBERTUNE_DEMO_TOML)
+configure_file(demo_config.h.in ${CMAKE_CURRENT_BINARY_DIR}/demo_config.h @ONLY)
+target_link_libraries(fibertune PRIVATE fibertune_bench fibertune_train fibertune_models fibertune_ml)
 target_precompile_headers(fibertune REUSE_FROM fibertune_ml)
 # The pick-place benchmark (src/sim) is optional: sim_cmd.cpp and eval_cmd.cpp say so when absent.
 if(TARGET fibertune_sim)
   target_link_libraries(fibertune PRIVATE fibertune_sim_record fibertune_eval)
-  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp PROPERTIES COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
+  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp PROPERTIES COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
 else()
   target_link_libraries(fibertune PRIVATE fibertune_eval)
 endif()

@@ -18,8 +18,13 @@ void register_dataset(CLI::App& app, Action& action);
 void register_model(CLI::App& app, Action& action);
 // `model bench` (pi0.5 latency), added to the `model` subcommand (model_bench_cmd.cpp).
 void register_model_bench(CLI::App& app, Action& action);
+// `model bench-optim` (AdamW step), registered by register_model_bench (model_bench_optim_cmd.cpp).
+void register_model_bench_optim(CLI::App& app, Action& action);
 void register_sim(CLI::App& app, Action& action);
 void register_eval(CLI::App& app, Action& action);
+void register_train(CLI::App& app, Action& action);
+void register_export(CLI::App& app, Action& action);
+void register_demo(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
 // `dataset convert`, a subcommand of `dataset` (dataset_convert_cmd.cpp).

@@ -1,13 +1,17 @@
 // `fibertune eval`: evaluate a policy on the embedded pick-place benchmark with paired seeds,
 // printing and writing per-colour and pooled contact / lift / success counts with Wilson 95%
-// intervals (the paper's Table 2 layout). Only the scripted expert is available in this build:
-// learned policies (--checkpoint) need the model and trainer layers.
+// intervals (the paper's Table 2 layout). The policy is the scripted expert (--policy expert,
+// the benchmark's ceiling) or a trained checkpoint (--checkpoint DIR, eval/model_policy.h); the
+// report also times the policy's queries and the episodes.
+#include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -20,6 +24,7 @@
 
 #if FIBERTUNE_HAVE_SIM
 #include "eval/expert_policy.h"
+#include "eval/model_policy.h"
 #include "eval/runner.h"
 #include "sim/pickplace_env.h"
 #endif
@@ -30,7 +35,10 @@ namespace {
 struct EvalArgs {
   std::string policy = "expert";
   std::string env = "pickplace";
+  bool policy_given = false;  // --policy appeared on the command line
   std::string checkpoint;
+  std::string device = "cpu";
+  std::string dtype;
   int trials_per_color = 32;
   std::vector<std::string> colors = {"yellow", "orange", "purple", "green"};
   std::vector<std::string> held_out = {"green"};
@@ -45,20 +53,88 @@ struct EvalArgs {
   bool json = false;
 };
 
+#if FIBERTUNE_HAVE_SIM
+// This thread's CPU seconds: with --threads 1 the policy computes on the calling thread, so
+// this is its cost even on a machine shared with other work (where wall time is not).
+double thread_cpu_seconds() {
+  timespec t{};
+  ::clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+double median_ms(std::vector<double> seconds) {
+  if (seconds.empty()) return 0;
+  std::nth_element(seconds.begin(), seconds.begin() + seconds.size() / 2, seconds.end());
+  return 1e3 * seconds[seconds.size() / 2];
+}
+
+// Times every query of the policy it forwards to (the runner's loop around it is the env's).
+class TimedPolicy : public eval::Policy {
+ public:
+  explicit TimedPolicy(eval::Policy& inner) : inner_(inner) {}
+  std::string name() const override { return inner_.name(); }
+  void reset(uint64_t episode_seed) override { inner_.reset(episode_seed); }
+  torch::Tensor sample_actions(const sim::Observation& obs) override {
+    const auto start = std::chrono::steady_clock::now();
+    const double cpu_start = thread_cpu_seconds();
+    auto out = inner_.sample_actions(obs);
+    cpu_seconds_.push_back(thread_cpu_seconds() - cpu_start);
+    seconds_.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    return out;
+  }
+  bool needs_images() const override { return inner_.needs_images(); }
+
+  // Query count, total wall seconds, mean and median wall milliseconds, and the median of the
+  // calling thread's CPU milliseconds.
+  nlohmann::json summary() const {
+    double total = 0;
+    for (double s : seconds_) total += s;
+    const auto n = static_cast<double>(seconds_.size());
+    return {{"queries", seconds_.size()},
+            {"seconds", total},
+            {"mean_ms", seconds_.empty() ? 0.0 : 1e3 * total / n},
+            {"median_ms", median_ms(seconds_)},
+            {"median_thread_cpu_ms", median_ms(cpu_seconds_)}};
+  }
+
+ private:
+  eval::Policy& inner_;
+  std::vector<double> seconds_, cpu_seconds_;
+};
+#endif
+
 void run_eval(const EvalArgs& a) {
-  if (!a.checkpoint.empty() || a.policy != "expert")
-    fail("only --policy expert is available in this build: learned policies (--checkpoint) ",
-         "arrive with the model and trainer layers");
+  const bool learned = !a.checkpoint.empty();
+  check(!(learned && a.policy_given), "--checkpoint and --policy are mutually exclusive: --checkpoint DIR ",
+        "evaluates a trained policy, --policy expert the scripted expert");
+  check(learned || a.policy == "expert", "unknown --policy '", a.policy,
+        "' (available: expert; a trained policy is --checkpoint DIR)");
   check(a.env == "pickplace", "unknown --env '", a.env, "' (available: pickplace)");
 #if FIBERTUNE_HAVE_SIM
+  // The checkpoint first: a bad path fails before the renderer starts.
+  std::unique_ptr<eval::Policy> chosen;
+  int64_t horizon = a.horizon;
+  if (learned) {
+    auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype});
+    horizon = model->horizon();
+    chosen = std::move(model);
+  } else {
+    check(a.horizon >= 1, "--horizon must be >= 1");
+    chosen = std::make_unique<eval::ExpertPolicy>(a.horizon);
+  }
   sim::PickPlaceOptions eo;
   eo.scene.image_width = eo.scene.image_height = a.size;
   eo.scene.num_distractors = a.distractors;
   eo.renderer = sim::parse_gl_backend(a.renderer);
   eo.render = false;  // the runner turns rendering on when the policy or a video needs it
   sim::PickPlaceEnv env(eo);
-  check(a.horizon >= 1, "--horizon must be >= 1");
-  eval::ExpertPolicy policy(a.horizon);
+  if (learned) {
+    const auto& p = static_cast<eval::ModelPolicy&>(*chosen).processor();
+    check(p.action_dim == env.action_dim() && p.state_dim == static_cast<int64_t>(sim::kNumJoints), "checkpoint ",
+          chosen->name(), " was trained on state / action widths ", p.state_dim, " / ", p.action_dim, "; ", a.env,
+          " has ", sim::kNumJoints, " / ", env.action_dim());
+  }
+  TimedPolicy policy(*chosen);
   eval::RunnerOptions ro;
   ro.conditions = a.colors;
   ro.held_out.clear();
@@ -77,15 +153,26 @@ void run_eval(const EvalArgs& a) {
     std::fprintf(stderr, "%seval: %lld/%lld trials%s", tty ? "\r" : "", static_cast<long long>(done),
                  static_cast<long long>(total), done == total ? "\n" : "");
   };
+  const auto start = std::chrono::steady_clock::now();
   const auto report = eval::run_evaluation(env, policy, ro, a.env);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   nlohmann::json j = report.to_json();
-  j["provenance"] = {{"runtime", runtime_summary()},
-                     {"config",
-                      {{"policy", a.policy}, {"env", a.env}, {"trials_per_color", a.trials_per_color},
-                       {"colors", a.colors}, {"held_out", ro.held_out}, {"seed", a.seed},
-                       {"replan_steps", a.replan_steps}, {"horizon", a.horizon},
-                       {"size", a.size}, {"distractors", a.distractors}, {"renderer", a.renderer},
-                       {"control_hz", env.control_hz()}, {"max_steps", env.max_steps()}}}};
+  nlohmann::json config = {{"policy", learned ? "checkpoint" : a.policy}, {"env", a.env},
+                           {"trials_per_color", a.trials_per_color}, {"colors", a.colors},
+                           {"held_out", ro.held_out}, {"seed", a.seed}, {"replan_steps", a.replan_steps},
+                           {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors},
+                           {"renderer", a.renderer}, {"control_hz", env.control_hz()},
+                           {"max_steps", env.max_steps()}};
+  if (learned) {
+    config["checkpoint"] = chosen->name();
+    config["device"] = a.device;
+    config["dtype"] = a.dtype.empty() ? static_cast<eval::ModelPolicy&>(*chosen).processor().policy.dtype : a.dtype;
+  }
+  j["provenance"] = {{"runtime", runtime_summary()}, {"config", config}};
+  const auto episodes = static_cast<double>(report.trials.size());
+  j["timing"] = {{"seconds", seconds},
+                 {"episodes_per_second", seconds > 0 ? episodes / seconds : 0.0},
+                 {"policy", policy.summary()}};
   if (!a.out.empty()) {
     std::filesystem::create_directories(a.out);
     write_file_atomically(std::filesystem::path(a.out) / "eval.json", j.dump(2) + "\n");
@@ -96,6 +183,10 @@ void run_eval(const EvalArgs& a) {
     std::cout << "policy " << report.policy << " on " << report.env << ", "
               << a.trials_per_color << " trials per colour, seed " << a.seed << "\n"
               << report.table();
+    const auto& t = j["timing"];
+    std::printf("%.1f s, %.3f episodes/s; policy %lld queries, median %.2f ms (thread CPU %.2f ms)\n", seconds,
+                t["episodes_per_second"].get<double>(), static_cast<long long>(t["policy"]["queries"].get<int64_t>()),
+                t["policy"]["median_ms"].get<double>(), t["policy"]["median_thread_cpu_ms"].get<double>());
   }
 #else
   fail("'fibertune eval --env pickplace' is not available: the pick-place benchmark was not ",
@@ -109,11 +200,14 @@ void run_eval(const EvalArgs& a) {
 void register_eval(CLI::App& app, Action& action) {
   static EvalArgs args;
   auto* e = app.add_subcommand(
-      "eval", "Evaluate a policy on the embedded pick-place benchmark (only --policy expert in this build)");
-  e->add_option("--policy", args.policy, "Policy: expert (learned policies via --checkpoint come later)")
-      ->capture_default_str();
+      "eval", "Evaluate the scripted expert or a trained checkpoint on the embedded pick-place benchmark");
+  auto* policy = e->add_option("--policy", args.policy, "Policy: expert (a trained one: --checkpoint)")
+                     ->capture_default_str();
   e->add_option("--env", args.env, "Environment: pickplace")->capture_default_str();
-  e->add_option("--checkpoint", args.checkpoint, "A fine-tuned policy (not available in this build)");
+  e->add_option("--checkpoint", args.checkpoint,
+                "A trained policy: a run directory, its checkpoints/, a step directory or its pretrained_model/");
+  e->add_option("--device", args.device, "Device for --checkpoint: cpu, cuda, cuda:N")->capture_default_str();
+  e->add_option("--dtype", args.dtype, "Precision for --checkpoint: float32 or bfloat16 (default: the checkpoint's)");
   e->add_option("--trials-per-color", args.trials_per_color, "Trials per block colour")
       ->check(CLI::PositiveNumber)->capture_default_str();
   e->add_option("--colors", args.colors, "Block colours, comma-separated")->delimiter(',')
@@ -123,15 +217,20 @@ void register_eval(CLI::App& app, Action& action) {
   e->add_option("--seed", args.seed, "Base of the paired episode seeds")->capture_default_str();
   e->add_option("--replan-steps", args.replan_steps, "Actions executed per chunk before replanning")
       ->capture_default_str();
-  e->add_option("--horizon", args.horizon, "Expert chunk length")->capture_default_str();
+  e->add_option("--horizon", args.horizon, "Expert chunk length (a checkpoint uses its own)")->capture_default_str();
   e->add_option("--videos", args.videos, "Rollout videos saved per colour (with --out)")
       ->capture_default_str();
   e->add_option("--out", args.out, "Folder for eval.json and videos/");
-  e->add_option("--size", args.size, "Camera width and height")->capture_default_str();
+  e->add_option("--size", args.size,
+                "Camera width and height (for --checkpoint: the size its training data was recorded at)")
+      ->capture_default_str();
   e->add_option("--distractors", args.distractors, "Distractor cubes (0..4)")->capture_default_str();
   e->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   e->add_flag("--json", args.json, "Print the report as one JSON object");
-  e->callback([&action] { action = [] { run_eval(args); }; });
+  e->callback([&action, policy] {
+    args.policy_given = policy->count() > 0;
+    action = [] { run_eval(args); };
+  });
 }
 
 }  // namespace fibertune::cli

@@ -43,6 +43,9 @@ int main(int argc, char** argv) {
   fibertune::cli::register_model_bench(app, action);
   fibertune::cli::register_sim(app, action);
   fibertune::cli::register_eval(app, action);
+  fibertune::cli::register_train(app, action);
+  fibertune::cli::register_export(app, action);
+  fibertune::cli::register_demo(app, action);
   fibertune::cli::register_planned(app, action);
 
   try {

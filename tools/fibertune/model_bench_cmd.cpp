@@ -16,6 +16,7 @@ void register_model_bench(CLI::App& app, Action& action) {
       ->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_model_bench(bench); }; });
+  register_model_bench_optim(app, action);
 }
 
 }  // namespace fibertune::cli

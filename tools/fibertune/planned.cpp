@@ -14,10 +14,7 @@ void register_planned(CLI::App& app, Action& action) {
     const char* help;
   };
   static const std::vector<Planned> kPlanned = {
-      {"train", "Fine-tune a policy (baseline or FiberTune variant) on a dataset"},
-      {"demo", "Run the embedded benchmark comparison end to end"},
       {"serve", "Serve a policy over the openpi websocket protocol"},
-      {"export", "Export a fine-tuned policy in LeRobot format"},
       {"report", "Render the paper's tables and charts from run outputs"},
   };
   for (const auto& p : kPlanned) add_planned(app, p.name, p.help, action);

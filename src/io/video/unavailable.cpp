@@ -36,5 +36,6 @@ void Writer::write(std::span<const uint8_t>) { not_built({}); }
 void Writer::close() { not_built({}); }
 const std::string& Writer::encoder() const { not_built({}); }
 int64_t Writer::frames_written() const { not_built({}); }
+int64_t Writer::bytes_written() const { not_built({}); }
 
 }  // namespace fibertune::video

@@ -1,7 +1,9 @@
 #include "io/video/writer.h"
 
+#include <algorithm>
 #include <new>
 #include <string_view>
+#include <system_error>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -37,6 +39,7 @@ class Writer::Impl {
   void close();
   const std::string& encoder() const { return encoder_name_; }
   int64_t frames_written() const { return frames_; }
+  int64_t bytes_written() const;
 
  private:
   void open_encoder(const AVCodec* encoder, const WriterOptions& options);
@@ -58,6 +61,9 @@ class Writer::Impl {
   PacketPtr packet_ = make_packet();
   SwsContextPtr sws_;
   int64_t frames_ = 0;
+  // The furthest write position seen: a muxer may seek back to patch a size field, so the
+  // current position alone can understate what the file holds.
+  int64_t bytes_ = 0;
   State state_ = State::kOpen;
 };
 
@@ -107,6 +113,7 @@ Writer::Impl::Impl(const std::filesystem::path& path, int width, int height, Wri
          error_text(rc));
   rc = avformat_write_header(format_.get(), nullptr);
   if (rc < 0) fail(name_, ": cannot write the container header: ", error_text(rc));
+  bytes_ = std::max<int64_t>(bytes_, avio_tell(format_->pb));
 
   sws_.reset(sws_getContext(width_, height_, AV_PIX_FMT_RGB24, width_, height_, AV_PIX_FMT_YUV420P,
                             SWS_BICUBIC | SWS_ACCURATE_RND, nullptr, nullptr, nullptr));
@@ -180,9 +187,14 @@ void Writer::Impl::close() {
   encode(nullptr);
   int rc = av_write_trailer(format_.get());
   if (rc < 0) fail(name_, ": cannot finish the container: ", error_text(rc));
+  bytes_ = std::max<int64_t>(bytes_, avio_tell(format_->pb));
   rc = avio_closep(&format_->pb);
   if (rc < 0) fail(name_, ": cannot finish writing (disk full?): ", error_text(rc));
   temporary_.commit();
+  // The closed file is the authority (the trailer may have been written at a seek).
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(temporary_.target(), ec);
+  if (!ec) bytes_ = static_cast<int64_t>(size);
   state_ = State::kClosed;
 }
 
@@ -206,7 +218,14 @@ void Writer::Impl::encode(const AVFrame* frame) {
     packet_->stream_index = stream_->index;
     rc = av_interleaved_write_frame(format_.get(), packet_.get());  // leaves packet_ blank
     if (rc < 0) fail(name_, ": cannot write to ", temporary_.path().string(), ": ", error_text(rc));
+    bytes_ = std::max<int64_t>(bytes_, avio_tell(format_->pb));
   }
+}
+
+int64_t Writer::Impl::bytes_written() const {
+  if (state_ != State::kClosed && format_ && format_->pb)
+    return std::max<int64_t>(bytes_, avio_tell(format_->pb));
+  return bytes_;
 }
 
 Writer::Writer(const std::filesystem::path& path, int width, int height, WriterOptions options)
@@ -219,5 +238,6 @@ void Writer::write(std::span<const uint8_t> rgb) { impl_->write(rgb); }
 void Writer::close() { impl_->close(); }
 const std::string& Writer::encoder() const { return impl_->encoder(); }
 int64_t Writer::frames_written() const { return impl_->frames_written(); }
+int64_t Writer::bytes_written() const { return impl_->bytes_written(); }
 
 }  // namespace fibertune::video

@@ -59,6 +59,10 @@ class Writer {
   // The encoder in use (after any fallback), e.g. "libsvtav1".
   const std::string& encoder() const;
   int64_t frames_written() const;
+  // The bytes the muxer has written so far: the furthest position it has reached in the
+  // (temporary) file, counting what FFmpeg still buffers; after close(), the size of the
+  // final file. Frames the encoder still holds back (its lookahead) are not in it yet.
+  int64_t bytes_written() const;
 
  private:
   class Impl;

@@ -21,22 +21,10 @@ namespace {
 
 namespace fs = std::filesystem;
 using fibertune::testing::TempDirTest;
+using fibertune::testing::expect_error;
 
 const fs::path kLiberoFixture = fs::path(FIBERTUNE_TEST_DATA_DIR) / "sources" / "libero" /
                                 "pick_up_the_red_block_demo.hdf5";
-
-// Runs `action`, which must throw a one-line fibertune::Error containing every one of `parts`.
-void expect_error(const std::function<void()>& action, const std::vector<std::string>& parts) {
-  try {
-    action();
-    ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
-  } catch (const Error& error) {
-    const std::string message = error.what();
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-    for (const auto& part : parts)
-      EXPECT_NE(message.find(part), std::string::npos) << "'" << part << "' not in: " << message;
-  }
-}
 
 class Hdf5Test : public TempDirTest {
  protected:

@@ -5,13 +5,12 @@
 
 #include <cstddef>
 #include <filesystem>
-#include <functional>
 #include <string>
 #include <string_view>
 #include <vector>
 
-#include "core/error.h"
 #include "io/numpy/dtype.h"
+#include "../test_support.h"
 
 namespace fibertune::numpy::testing {
 
@@ -40,19 +39,7 @@ inline double fixture_value(DType dtype, int i) {
   return 0;
 }
 
-// Runs `action`, which must throw a one-line fibertune::Error containing every one of `parts`.
-inline void expect_error(const std::function<void()>& action,
-                         const std::vector<std::string>& parts) {
-  try {
-    action();
-    ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
-  } catch (const Error& error) {
-    const std::string message = error.what();
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-    for (const std::string& part : parts) {
-      EXPECT_NE(message.find(part), std::string::npos) << "'" << part << "' not in: " << message;
-    }
-  }
-}
+// One-line error matching, shared with the other tests' helpers.
+using fibertune::testing::expect_error;
 
 }  // namespace fibertune::numpy::testing

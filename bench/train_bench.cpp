@@ -1,0 +1,155 @@
+#include "bench/train_bench.h"
+
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <iomanip>
+#include <map>
+#include <sstream>
+
+#include "bench/timing.h"
+#include "core/log.h"
+#include "data/episode.h"
+#include "data/lerobot_dataset.h"
+#include "data/lerobot_info.h"
+#include "data/lerobot_writer.h"
+#include "data/loader.h"
+#include "nn/runtime.h"
+#include "train/trainer.h"
+
+namespace fibertune::bench {
+namespace {
+
+namespace fs = std::filesystem;
+
+const char* kFront = "observation.images.front";
+const char* kWrist = "observation.images.wrist";
+
+// Four episodes of 40 frames with a front and a wrist camera at the policy's 64 x 64.
+void write_bench_dataset(const fs::path& dir) {
+  std::vector<FeatureSpec> features = {
+      {"observation.state", FeatureType::kFloat32, {6}, {}, nullptr},
+      {"action", FeatureType::kFloat32, {6}, {}, nullptr},
+      {kFront, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
+      {kWrist, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
+  };
+  LeRobotWriter writer(dir, features, {});
+  for (int64_t e = 0; e < 4; ++e) {
+    const int64_t n = 40;
+    Episode ep;
+    ep.task = "pick up the block";
+    auto t = torch::arange(n, torch::kFloat).view({n, 1}) / n;
+    auto j = torch::arange(6, torch::kFloat).view({1, 6});
+    ep.features["observation.state"] = torch::sin(t * 3 + j + e).contiguous();
+    ep.features["action"] = torch::cos(t * 2 + j - e).contiguous();
+    for (const char* key : {kFront, kWrist}) {
+      auto frames = torch::full({n, 64, 64, 3}, 60 + 30 * e, torch::kByte);
+      for (int64_t i = 0; i < n; ++i) frames[i].slice(0, i, i + 16).slice(1, 2 * e, 2 * e + 16).fill_(220);
+      ep.cameras[key] = frames;
+    }
+    writer.add_episode(ep);
+  }
+  writer.finish();
+}
+
+}  // namespace
+
+nlohmann::json run_train_bench(const TrainBenchOptions& options) {
+  const fs::path work = options.work_dir.empty()
+                            ? fs::temp_directory_path() / ("fibertune_train_bench_" + std::to_string(::getpid()))
+                            : options.work_dir;
+  fs::remove_all(work);
+  fs::create_directories(work);
+  const fs::path dataset = work / "dataset";
+  write_bench_dataset(dataset);
+
+  const auto quiet = log_level();
+  nlohmann::json rows = nlohmann::json::array(), ratios = nlohmann::json::array();
+  std::map<int, double> loader_s;
+  for (int threads : options.threads) {
+    configure_threads(threads);
+    std::map<std::string, double> median_of;
+    for (const Variant variant : {Variant::kBaseline, Variant::kFiberTune}) {
+      TrainOptions o;
+      const std::string name(variant_name(variant));
+      o.output_dir = work / ("run_" + name + "_" + std::to_string(threads));
+      o.steps = options.warmup_steps + options.steps;
+      o.grad_accum = options.grad_accum;
+      o.log_every = 1;
+      o.save_every = o.steps + 1;  // only the final checkpoint, after the timed steps
+      o.data.dataset = dataset;
+      o.data.loader.batch_size = options.batch_size;
+      o.data.loader.num_workers = 0;
+      o.policy.name = options.policy;
+      o.teacher.name = options.teacher;
+      o.objective.variant = variant;
+      o.objective.adapter_hidden = options.adapter_hidden;
+      o.objective.schedule.warmup_steps = 0;  // the terms are computed from step 0
+      std::vector<double> step_s;
+      set_log_level(LogLevel::kError);
+      train(o, [&](const StepMetrics& m) {
+        if (m.step >= options.warmup_steps && m.samples_per_s > 0)
+          step_s.push_back(static_cast<double>(options.batch_size * options.grad_accum) / m.samples_per_s);
+      });
+      set_log_level(quiet);
+      double mean = 0;
+      for (double s : step_s) mean += s / static_cast<double>(step_s.size());
+      const double med = median(step_s);
+      median_of[name] = med;
+      rows.push_back({{"threads", threads},
+                      {"variant", name},
+                      {"median_step_s", med},
+                      {"mean_step_s", mean},
+                      {"samples_per_s", static_cast<double>(options.batch_size * options.grad_accum) / med}});
+      fs::remove_all(o.output_dir);
+    }
+    ratios.push_back({{"threads", threads}, {"fibertune_over_baseline", median_of["fibertune"] / median_of["baseline"]}});
+
+    // The loader's share of a step: the same batches, decoded inline, without the model.
+    std::shared_ptr<const LeRobotDataset> source = LeRobotDataset::open(dataset);
+    LoaderOptions lo;
+    lo.batch_size = options.batch_size;
+    lo.num_workers = 0;
+    lo.image_size = 64;
+    lo.cameras = {{kFront, kFront}, {kWrist, kWrist}};
+    lo.stats = source->stats();
+    Loader loader(source, lo);
+    std::vector<double> batch_s;
+    for (int64_t i = 0; i < options.warmup_steps + options.steps; ++i)
+      batch_s.push_back(seconds([&] { loader.next(); }));
+    loader_s[threads] = median(batch_s);
+  }
+  fs::remove_all(work);
+  nlohmann::json loader = nlohmann::json::object();
+  for (const auto& [t, s] : loader_s) loader[std::to_string(t)] = s;
+  return {{"policy", options.policy},
+          {"teacher", options.teacher},
+          {"batch_size", options.batch_size},
+          {"grad_accum", options.grad_accum},
+          {"adapter_hidden", options.adapter_hidden},
+          {"timed_steps", options.steps},
+          {"runtime", runtime_summary()},
+          {"rows", rows},
+          {"ratios", ratios},
+          {"loader_batch_s", loader}};
+}
+
+std::string format_train_bench(const nlohmann::json& r) {
+  std::ostringstream out;
+  out << "train bench: " << r["policy"].get<std::string>() << ", batch " << r["batch_size"] << " x accum "
+      << r["grad_accum"] << ", adapter h " << r["adapter_hidden"] << ", median of " << r["timed_steps"] << " steps (loader inline)\n";
+  out << std::left << std::setw(9) << "threads" << std::setw(11) << "variant" << std::setw(14) << "s/step"
+      << "samples/s\n";
+  for (const auto& row : r["rows"])
+    out << std::left << std::setw(9) << row["threads"].get<int>() << std::setw(11)
+        << row["variant"].get<std::string>() << std::setw(14) << std::setprecision(4)
+        << row["median_step_s"].get<double>() << std::setprecision(4) << row["samples_per_s"].get<double>() << "\n";
+  for (const auto& ratio : r["ratios"])
+    out << "threads " << ratio["threads"].get<int>() << ": fibertune / baseline = " << std::setprecision(3)
+        << ratio["fibertune_over_baseline"].get<double>() << "; loader alone "
+        << r["loader_batch_s"][std::to_string(ratio["threads"].get<int>())].get<double>() << " s/batch\n";
+  return out.str();
+}
+
+}  // namespace fibertune::bench

@@ -1,0 +1,134 @@
+#include "eval/compare.h"
+
+#include <algorithm>
+#include <cstdio>
+#include <map>
+#include <tuple>
+
+#include "core/error.h"
+#include "eval/wilson.h"
+
+namespace fibertune::eval {
+namespace {
+
+const std::vector<std::string> kStages = {"contact", "lift", "success"};
+
+bool reached(const TrialResult& t, const std::string& stage) {
+  if (stage == "contact") return t.first_step.contact >= 0;
+  if (stage == "lift") return t.first_step.lift >= 0;
+  if (stage == "success") return t.first_step.success >= 0;
+  fail("eval: unknown stage '", stage, "' (known: contact, lift, success)");
+}
+
+int64_t count(const StageCounts& c, const std::string& stage) {
+  return stage == "contact" ? c.contact : stage == "lift" ? c.lift : c.success;
+}
+
+void check_comparable(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels) {
+  check(!reports.empty(), "eval compare: no reports");
+  check(labels.size() == reports.size(), "eval compare: ", labels.size(), " labels for ", reports.size(),
+        " reports");
+  const auto& first = reports.front();
+  for (size_t i = 1; i < reports.size(); ++i) {
+    const auto& r = reports[i];
+    check(r.options.conditions == first.options.conditions && r.options.seed == first.options.seed &&
+              r.options.trials_per_condition == first.options.trials_per_condition &&
+              r.options.held_out == first.options.held_out,
+          "eval compare: '", labels[i], "' was evaluated on other conditions, trials or seeds than '",
+          labels[0], "'; only paired evaluations are compared");
+  }
+}
+
+}  // namespace
+
+PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
+                           const std::vector<std::string>& conditions) {
+  std::map<std::tuple<std::string, int64_t, uint64_t>, const TrialResult*> by_key;
+  for (const auto& t : second.trials) by_key[{t.condition, t.trial, t.seed}] = &t;
+  PairedCounts out;
+  for (const auto& a : first.trials) {
+    if (!conditions.empty() && std::find(conditions.begin(), conditions.end(), a.condition) == conditions.end())
+      continue;
+    const auto it = by_key.find({a.condition, a.trial, a.seed});
+    if (it == by_key.end()) continue;
+    const bool x = reached(a, stage), y = reached(*it->second, stage);
+    ++out.pairs;
+    if (x && y) ++out.both;
+    else if (x) ++out.only_first;
+    else if (y) ++out.only_second;
+    else ++out.neither;
+  }
+  return out;
+}
+
+std::string comparison_table(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels) {
+  check_comparable(reports, labels);
+  const auto& options = reports.front().options;
+  const auto is_held_out = [&](const std::string& c) {
+    return std::find(options.held_out.begin(), options.held_out.end(), c) != options.held_out.end();
+  };
+  std::string out;
+  char line[256];
+  for (const auto& stage : kStages) {
+    std::snprintf(line, sizeof line, "%s\n", stage == "success" ? "task success" : stage.c_str());
+    out += line;
+    std::snprintf(line, sizeof line, "  %-12s %-4s", "condition", "");
+    out += line;
+    for (const auto& label : labels) {
+      std::snprintf(line, sizeof line, " %-28s", label.c_str());
+      out += line;
+    }
+    out += "\n";
+    const auto row = [&](const std::string& name, const std::string& split, auto&& counts_of) {
+      std::snprintf(line, sizeof line, "  %-12s %-4s", name.c_str(), split.c_str());
+      out += line;
+      for (const auto& r : reports) {
+        const StageCounts& c = counts_of(r);
+        std::snprintf(line, sizeof line, " %-28s", format_rate(count(c, stage), c.trials).c_str());
+        out += line;
+      }
+      out += "\n";
+    };
+    for (const auto& condition : options.conditions)
+      row(condition, is_held_out(condition) ? "OOD" : "ID", [&](const EvalReport& r) -> const StageCounts& {
+        static const StageCounts kEmpty;
+        const auto it = r.per_condition.find(condition);
+        return it == r.per_condition.end() ? kEmpty : it->second;
+      });
+    const bool split = !options.held_out.empty() && options.held_out.size() < options.conditions.size();
+    if (split) {
+      row("ID colours", "ID", [](const EvalReport& r) -> const StageCounts& { return r.in_distribution; });
+      row("held-out", "OOD", [](const EvalReport& r) -> const StageCounts& { return r.held_out; });
+    }
+    row("all", "", [](const EvalReport& r) -> const StageCounts& { return r.all; });
+    if (reports.size() == 2) {
+      const auto p = paired_counts(reports[0], reports[1], stage);
+      std::snprintf(line, sizeof line,
+                    "  paired over %lld trials: both %lld, only %s %lld, only %s %lld, neither %lld\n",
+                    static_cast<long long>(p.pairs), static_cast<long long>(p.both), labels[0].c_str(),
+                    static_cast<long long>(p.only_first), labels[1].c_str(),
+                    static_cast<long long>(p.only_second), static_cast<long long>(p.neither));
+      out += line;
+    }
+    out += "\n";
+  }
+  return out;
+}
+
+nlohmann::json comparison_json(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels) {
+  check_comparable(reports, labels);
+  nlohmann::json j;
+  j["labels"] = labels;
+  j["reports"] = nlohmann::json::array();
+  for (const auto& r : reports) j["reports"].push_back(r.to_json());
+  if (reports.size() == 2) {
+    for (const auto& stage : kStages) {
+      const auto p = paired_counts(reports[0], reports[1], stage);
+      j["paired"][stage] = {{"pairs", p.pairs}, {"both", p.both}, {"only_first", p.only_first},
+                            {"only_second", p.only_second}, {"neither", p.neither}};
+    }
+  }
+  return j;
+}
+
+}  // namespace fibertune::eval

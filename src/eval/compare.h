@@ -1,0 +1,37 @@
+// Side-by-side comparison of policies evaluated on the same paired trials (the controlled
+// protocol: every policy meets the same initial states). ref: paper Table 2 (SO-101 contact,
+// lift and task success per block colour for Baseline and FiberTune, with Wilson intervals).
+#pragma once
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "eval/runner.h"
+
+namespace fibertune::eval {
+
+// Paired outcomes of one stage for two policies over the trials both ran with the same seed.
+struct PairedCounts {
+  int64_t pairs = 0;
+  int64_t both = 0, only_first = 0, only_second = 0, neither = 0;
+};
+
+// Pairs trials by (condition, trial, seed); `stage` is "contact", "lift" or "success".
+// Throws fibertune::Error for another stage name.
+PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
+                           const std::vector<std::string>& conditions = {});
+
+// One block per stage (contact, lift, task success): a row per condition, then the pooled
+// in-distribution and held-out rows, a column per report (labelled by `labels`), each cell
+// "k/n (pct%) [lo, hi]"; for two reports a closing line per stage with the paired outcomes.
+// Throws fibertune::Error when the labels do not match the reports or the reports were not
+// run on the same conditions and seeds (their numbers would not be comparable).
+std::string comparison_table(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels);
+
+// The same as JSON: {"labels": [...], "reports": [EvalReport::to_json...], "paired": {...}}.
+nlohmann::json comparison_json(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels);
+
+}  // namespace fibertune::eval

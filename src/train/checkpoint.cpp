@@ -1,0 +1,459 @@
+#include "train/checkpoint.h"
+
+#include <fcntl.h>
+#include <stdio.h>  // renameat2 (glibc >= 2.28)
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <system_error>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "data/stats.h"
+#include "nn/tensor_file.h"
+
+namespace fibertune {
+namespace {
+
+namespace fs = std::filesystem;
+using Json = nlohmann::json;
+
+constexpr int kProcessorVersion = 1;
+constexpr const char* kProcessorFormat = "fibertune_processor";
+
+// ---- JSON field access: every error names the file (origin) and the field ----------------
+
+const Json& field(const Json& object, const char* key, const std::string& where) {
+  check(object.is_object(), where, ": expected a JSON object, got ", object.type_name());
+  const auto it = object.find(key);
+  check(it != object.end(), where, ": missing field '", key, "'");
+  return *it;
+}
+
+std::string where_in(const std::string& where, const char* key) { return where + "." + key; }
+
+std::string get_string(const Json& object, const char* key, const std::string& where) {
+  const auto& v = field(object, key, where);
+  check(v.is_string(), where_in(where, key), ": expected a string, got ", v.dump());
+  return v.get<std::string>();
+}
+
+bool get_bool(const Json& object, const char* key, const std::string& where) {
+  const auto& v = field(object, key, where);
+  check(v.is_boolean(), where_in(where, key), ": expected true or false, got ", v.dump());
+  return v.get<bool>();
+}
+
+int64_t get_count(const Json& object, const char* key, const std::string& where) {
+  const auto& v = field(object, key, where);
+  check(v.is_number_integer() && (v.is_number_unsigned() || v.get<int64_t>() >= 0) &&
+            v.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max()),
+        where_in(where, key), ": expected a non-negative integer, got ", v.dump());
+  return v.get<int64_t>();
+}
+
+uint64_t get_u64(const Json& object, const char* key, const std::string& where) {
+  const auto& v = field(object, key, where);
+  check(v.is_number_integer() && (v.is_number_unsigned() || v.get<int64_t>() >= 0),
+        where_in(where, key), ": expected a non-negative integer, got ", v.dump());
+  return v.get<uint64_t>();
+}
+
+double get_number(const Json& object, const char* key, const std::string& where) {
+  const auto& v = field(object, key, where);
+  check(v.is_number(), where_in(where, key), ": expected a number, got ", v.dump());
+  return v.get<double>();
+}
+
+// ---- statistics as JSON lists (the meta/stats.json convention of data/stats.h) ------------
+
+// A float64 copy of `t` as nested lists. JSON has no NaN or infinity (they would be written
+// as null and come back as an error), so those are refused here, naming the statistic.
+Json json_from_tensor(const torch::Tensor& t, const std::string& where) {
+  const auto x = t.detach().to(torch::kCPU, torch::kDouble).contiguous();
+  check(torch::isfinite(x).all().item<bool>(), where, ": statistics must be finite to be saved as JSON");
+  std::function<Json(const torch::Tensor&)> walk = [&](const torch::Tensor& v) -> Json {
+    if (v.dim() == 0) return v.item<double>();
+    Json out = Json::array();
+    for (int64_t i = 0; i < v.size(0); ++i) out.push_back(walk(v[i]));
+    return out;
+  };
+  return walk(x);
+}
+
+// Nested lists of numbers -> float64 tensor; the shape is read off the nesting.
+torch::Tensor tensor_from_json(const Json& value, const std::string& where) {
+  std::vector<int64_t> shape;
+  const Json* probe = &value;
+  while (probe->is_array()) {
+    shape.push_back(static_cast<int64_t>(probe->size()));
+    if (probe->empty()) break;
+    probe = &probe->front();
+  }
+  std::vector<double> flat;
+  std::function<void(const Json&, size_t)> walk = [&](const Json& v, size_t depth) {
+    if (depth == shape.size()) {
+      check(v.is_number(), where, ": expected a number, got ", v.dump());
+      flat.push_back(v.get<double>());
+      return;
+    }
+    check(v.is_array() && static_cast<int64_t>(v.size()) == shape[depth], where,
+          ": expected a rectangular list of numbers (", shape[depth], " entries at depth ", depth, ")");
+    for (const auto& item : v) walk(item, depth + 1);
+  };
+  walk(value, 0);
+  return torch::tensor(flat, torch::kDouble).reshape(shape);
+}
+
+Json stats_to_json(const FeatureStats& stats, const std::string& where) {
+  Json out = Json::object();
+  for (const auto& name : stat_names()) {
+    const auto& t = stat_by_name(stats, name);
+    if (t.defined()) out[name] = json_from_tensor(t, where + "." + name);
+  }
+  return out;
+}
+
+FeatureStats stats_from_json(const Json& json, const std::string& where) {
+  check(json.is_object(), where, ": expected an object of statistics, got ", json.type_name());
+  FeatureStats stats;
+  for (const auto& name : stat_names()) {
+    const auto it = json.find(name);
+    if (it != json.end()) stat_by_name(stats, name) = tensor_from_json(*it, where + "." + name);
+  }
+  return stats;
+}
+
+NormMode get_norm_mode(const Json& object, const char* key, const std::string& where) {
+  const auto name = get_string(object, key, where);
+  try {
+    return parse_norm_mode(name);
+  } catch (const std::exception& e) {
+    fail(where_in(where, key), ": ", e.what());
+  }
+}
+
+// ---- files -------------------------------------------------------------------------------
+
+Json read_json_file(const fs::path& path) {
+  std::ifstream in(path);
+  check(in.good(), path.string(), ": cannot open");
+  try {
+    return Json::parse(in);
+  } catch (const Json::parse_error& e) {
+    fail(path.string(), ": invalid JSON (", e.what(), ")");
+  }
+}
+
+// fsync of a directory, so that the entries created or renamed in it are on disk before the
+// rename that publishes them.
+void sync_directory(const fs::path& dir) {
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd < 0) fail(dir.string(), ": cannot open the directory for fsync: ", std::strerror(errno));
+  const int error = ::fsync(fd) == 0 ? 0 : errno;
+  ::close(fd);
+  if (error != 0) fail(dir.string(), ": fsync failed: ", std::strerror(error));
+}
+
+void sync_tree(const fs::path& dir) {
+  for (const auto& entry : fs::recursive_directory_iterator(dir))
+    if (entry.is_directory() && !entry.is_symlink()) sync_directory(entry.path());
+  sync_directory(dir);
+}
+
+// LeRobot's step directory name: zero-padded to 6 digits (ref: lerobot utils/train_utils.py
+// get_step_identifier), wider only when the step needs it.
+std::string step_name(int64_t step) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%06lld", static_cast<long long>(step));
+  return buffer;
+}
+
+// A step directory's name (all digits) -> its step; nothing for anything else.
+std::optional<int64_t> parse_step_name(const std::string& name) {
+  if (name.empty() || name.size() > 18) return std::nullopt;
+  if (!std::all_of(name.begin(), name.end(), [](char c) { return c >= '0' && c <= '9'; }))
+    return std::nullopt;
+  return std::stoll(name);
+}
+
+constexpr const char* kPretrained = "pretrained_model";
+constexpr const char* kTrainingState = "training_state";
+constexpr const char* kProcessorFile = "fibertune_processor.json";
+constexpr const char* kProgressFile = "training_step.json";
+constexpr const char* kOptimizerFile = "optimizer_state.safetensors";
+constexpr const char* kObjectiveFile = "objective_state.safetensors";
+
+// The first file a complete step directory lacks; empty when it has them all.
+std::string missing_part(const fs::path& dir) {
+  for (const fs::path& part : {fs::path(kPretrained) / "config.json", fs::path(kPretrained) / kProcessorFile,
+                              fs::path(kTrainingState) / kProgressFile})
+    if (!fs::is_regular_file(dir / part)) return part.string();
+  return {};
+}
+
+// The step directory a `last` symlink names, or an error naming the link.
+fs::path follow_last(const fs::path& last) {
+  std::error_code ec;
+  const auto target = fs::read_symlink(last, ec);
+  const fs::path step = ec ? last : last.parent_path() / target;  // a plain directory is accepted too
+  check(fs::is_directory(step), last.string(), ": points to ", step.string(), ", which does not exist");
+  const auto missing = missing_part(step);
+  check(missing.empty(), last.string(), ": points to ", step.string(), ", which lacks ", missing);
+  return fs::canonical(step);
+}
+
+// Moves `from` onto `to` when `to` already exists: an atomic exchange where the filesystem has
+// one (the old directory ends up at `from`, removed by the caller), otherwise rename aside.
+void replace_directory(const fs::path& from, const fs::path& to) {
+#ifdef RENAME_EXCHANGE
+  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_EXCHANGE) == 0) {
+    fs::remove_all(from);
+    return;
+  }
+#endif
+  const fs::path aside = to.string() + ".old";
+  fs::remove_all(aside);
+  fs::rename(to, aside);
+  fs::rename(from, to);
+  fs::remove_all(aside);
+}
+
+// Every step directory under `checkpoints`, by step.
+std::vector<std::pair<int64_t, fs::path>> step_directories(const fs::path& checkpoints) {
+  std::vector<std::pair<int64_t, fs::path>> steps;
+  for (const auto& entry : fs::directory_iterator(checkpoints)) {
+    if (entry.is_symlink() || !entry.is_directory()) continue;
+    if (const auto step = parse_step_name(entry.path().filename().string())) steps.emplace_back(*step, entry.path());
+  }
+  std::sort(steps.begin(), steps.end());
+  return steps;
+}
+
+}  // namespace
+
+// ---- PolicyProcessor -----------------------------------------------------------------------
+
+nlohmann::json to_json(const PolicyProcessor& p) {
+  const auto& o = p.policy;
+  Json cameras = Json::array();
+  for (const auto& c : p.cameras) cameras.push_back({{"name", c.name}, {"key", c.key}});
+  return {{"format", kProcessorFormat},
+          {"version", kProcessorVersion},
+          {"policy",
+           {{"name", o.name},
+            {"pretrained", o.pretrained.string()},
+            {"init_seed", o.init_seed},
+            {"tokenizer", o.tokenizer.string()},
+            {"dtype", o.dtype},
+            {"freeze_vision_encoder", o.freeze_vision_encoder},
+            {"train_expert_only", o.train_expert_only},
+            {"gradient_checkpointing", o.gradient_checkpointing},
+            {"discrete_state", o.discrete_state}}},
+          {"cameras", cameras},
+          {"image_size", p.image_size},
+          {"state_key", p.state_key},
+          {"action_key", p.action_key},
+          {"state_dim", p.state_dim},
+          {"action_dim", p.action_dim},
+          {"state_norm", std::string(norm_mode_name(p.state_norm))},
+          {"action_norm", std::string(norm_mode_name(p.action_norm))},
+          {"state_stats", stats_to_json(p.state_stats, "state_stats")},
+          {"action_stats", stats_to_json(p.action_stats, "action_stats")},
+          {"fps", p.fps},
+          {"robot_type", p.robot_type}};
+}
+
+PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin) {
+  check(json.is_object(), origin, ": expected a JSON object, got ", json.type_name());
+  const auto format = get_string(json, "format", origin);
+  check(format == kProcessorFormat, origin, ".format: expected '", kProcessorFormat, "', got '", format, "'");
+  const auto version = get_count(json, "version", origin);
+  check(version == kProcessorVersion, origin, ".version: this build reads version ", kProcessorVersion,
+        ", the file has ", version);
+  PolicyProcessor p;
+  const auto& policy = field(json, "policy", origin);
+  const auto pw = origin + ".policy";
+  p.policy.name = get_string(policy, "name", pw);
+  p.policy.pretrained = get_string(policy, "pretrained", pw);
+  p.policy.init_seed = get_u64(policy, "init_seed", pw);
+  p.policy.tokenizer = get_string(policy, "tokenizer", pw);
+  p.policy.dtype = get_string(policy, "dtype", pw);
+  p.policy.freeze_vision_encoder = get_bool(policy, "freeze_vision_encoder", pw);
+  p.policy.train_expert_only = get_bool(policy, "train_expert_only", pw);
+  p.policy.gradient_checkpointing = get_bool(policy, "gradient_checkpointing", pw);
+  p.policy.discrete_state = get_bool(policy, "discrete_state", pw);
+  const auto& cameras = field(json, "cameras", origin);
+  check(cameras.is_array(), origin, ".cameras: expected a list, got ", cameras.type_name());
+  for (size_t i = 0; i < cameras.size(); ++i) {
+    const auto cw = origin + ".cameras[" + std::to_string(i) + "]";
+    p.cameras.push_back({get_string(cameras[i], "name", cw), get_string(cameras[i], "key", cw)});
+  }
+  p.image_size = get_count(json, "image_size", origin);
+  p.state_key = get_string(json, "state_key", origin);
+  p.action_key = get_string(json, "action_key", origin);
+  p.state_dim = get_count(json, "state_dim", origin);
+  p.action_dim = get_count(json, "action_dim", origin);
+  p.state_norm = get_norm_mode(json, "state_norm", origin);
+  p.action_norm = get_norm_mode(json, "action_norm", origin);
+  p.state_stats = stats_from_json(field(json, "state_stats", origin), origin + ".state_stats");
+  p.action_stats = stats_from_json(field(json, "action_stats", origin), origin + ".action_stats");
+  p.fps = get_number(json, "fps", origin);
+  p.robot_type = get_string(json, "robot_type", origin);
+  return p;
+}
+
+// ---- TrainingProgress ----------------------------------------------------------------------
+
+nlohmann::json to_json(const TrainingProgress& progress) {
+  // `step` first-level, as LeRobot's training_step.json has it.
+  return {{"step", progress.step},
+          {"loader", to_json(progress.loader)},
+          {"samples_seen", progress.samples_seen},
+          {"seed", progress.seed},
+          {"metrics", progress.metrics.is_null() ? Json::object() : progress.metrics}};
+}
+
+TrainingProgress training_progress_from_json(const nlohmann::json& json, const std::string& origin) {
+  check(json.is_object(), origin, ": expected a JSON object, got ", json.type_name());
+  TrainingProgress p;
+  p.step = get_count(json, "step", origin);
+  try {
+    p.loader = loader_state_from_json(field(json, "loader", origin));
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    if (message.rfind(origin, 0) == 0) throw;  // already names the file
+    fail(origin, ".loader: ", message);
+  }
+  p.samples_seen = get_count(json, "samples_seen", origin);
+  p.seed = get_u64(json, "seed", origin);
+  const auto it = json.find("metrics");
+  p.metrics = it == json.end() ? Json::object() : *it;
+  return p;
+}
+
+// ---- write ---------------------------------------------------------------------------------
+
+fs::path write_checkpoint(const fs::path& run_dir, const CheckpointWrite& what, int keep_last) {
+  check(what.policy != nullptr, "write_checkpoint: no policy given");
+  check(what.processor != nullptr, "write_checkpoint: no policy processor given");
+  check(what.progress.step >= 0, "write_checkpoint: negative step ", what.progress.step);
+  const fs::path checkpoints = run_dir / "checkpoints";
+  const std::string name = step_name(what.progress.step);
+  const fs::path final_dir = checkpoints / name;
+  const fs::path partial = checkpoints / (name + ".partial");
+  // Checked before anything is written: rename(2) cannot put a symlink over a directory.
+  check(!fs::is_directory(fs::symlink_status(checkpoints / "last")), (checkpoints / "last").string(),
+        ": is a directory, not the symlink to the newest checkpoint");
+  try {
+    fs::create_directories(checkpoints);
+    fs::remove_all(partial);  // an earlier interrupted write of this step
+    fs::create_directories(partial / kTrainingState);
+
+    // Each tensor in its own dtype: a mixed-precision model resumes bit for bit.
+    what.policy->save_pretrained(partial / kPretrained, std::nullopt);
+    write_file_atomically(partial / kPretrained / kProcessorFile,
+                          to_json(*what.processor).dump(2) + "\n");
+    const auto save_map = [&](const fs::path& path, const std::map<std::string, torch::Tensor>& state) {
+      std::vector<std::pair<std::string, torch::Tensor>> tensors(state.begin(), state.end());
+      save_tensors(path, tensors, {{"format", "pt"}});
+    };
+    if (what.optimizer != nullptr) save_map(partial / kTrainingState / kOptimizerFile, *what.optimizer);
+    if (what.objective != nullptr) save_map(partial / kTrainingState / kObjectiveFile, *what.objective);
+    // training_step.json last: its presence marks the directory complete (missing_part).
+    write_file_atomically(partial / kTrainingState / kProgressFile, to_json(what.progress).dump(2) + "\n");
+    sync_tree(partial);
+
+    if (fs::exists(fs::symlink_status(final_dir))) replace_directory(partial, final_dir);
+    else fs::rename(partial, final_dir);
+    sync_directory(checkpoints);
+
+    // `last`: a fresh symlink renamed over the old one (rename(2) replaces it atomically).
+    const fs::path last = checkpoints / "last";
+    const fs::path last_tmp = checkpoints / (".last.tmp." + std::to_string(::getpid()));
+    fs::remove(last_tmp);
+    fs::create_directory_symlink(name, last_tmp);
+    fs::rename(last_tmp, last);
+    sync_directory(checkpoints);
+  } catch (const fs::filesystem_error& e) {
+    std::error_code ignored;
+    fs::remove_all(partial, ignored);  // frees the space; `last` and older checkpoints are untouched
+    fail(final_dir.string(), ": cannot write the checkpoint: ", e.what());
+  } catch (...) {
+    std::error_code ignored;
+    fs::remove_all(partial, ignored);
+    throw;
+  }
+
+  // Pruning only once the new checkpoint and `last` are in place. Leftover `.partial`
+  // directories of other steps are incomplete by construction (one writer per run) and go too.
+  try {
+    for (const auto& entry : fs::directory_iterator(checkpoints)) {
+      const auto file = entry.path().filename().string();
+      if (file.size() > 8 && file.compare(file.size() - 8, 8, ".partial") == 0 && !entry.is_symlink())
+        fs::remove_all(entry.path());
+    }
+    if (keep_last > 0) {
+      auto steps = step_directories(checkpoints);
+      const size_t keep = static_cast<size_t>(keep_last);
+      for (size_t i = 0; i + keep < steps.size(); ++i)
+        if (steps[i].second != final_dir) fs::remove_all(steps[i].second);
+    }
+  } catch (const fs::filesystem_error& e) {
+    fail(checkpoints.string(), ": cannot remove old checkpoints: ", e.what());
+  }
+  return final_dir;
+}
+
+// ---- resolve and read ----------------------------------------------------------------------
+
+fs::path resolve_checkpoint(const fs::path& path) {
+  const auto status = fs::status(path);
+  check(fs::exists(status), path.string(), ": no such checkpoint (the path does not exist)");
+  check(fs::is_directory(status), path.string(), ": expected a checkpoint directory, found a file");
+  if (path.filename() == kPretrained || (path.filename().empty() && path.parent_path().filename() == kPretrained)) {
+    const auto step = fs::canonical(path).parent_path();
+    const auto missing = missing_part(step);
+    check(missing.empty(), path.string(), ": a pretrained_model/ directory outside a complete checkpoint (",
+          step.string(), " lacks ", missing, ")");
+    return step;
+  }
+  if (fs::exists(fs::symlink_status(path / "last"))) return follow_last(path / "last");
+  if (fs::exists(fs::symlink_status(path / "checkpoints" / "last"))) return follow_last(path / "checkpoints" / "last");
+  if (fs::is_directory(path / kPretrained) || fs::is_directory(path / kTrainingState)) {
+    const auto missing = missing_part(path);
+    check(missing.empty(), path.string(), ": incomplete checkpoint, it lacks ", missing);
+    return fs::canonical(path);
+  }
+  if (fs::is_directory(path / "checkpoints"))
+    fail(path.string(), ": the run has no complete checkpoint yet (checkpoints/last is missing)");
+  fail(path.string(), ": not a checkpoint (expected a run directory with checkpoints/last, a checkpoints/ "
+       "directory with last, a step directory with pretrained_model/ and training_state/, or a "
+       "step's pretrained_model/)");
+}
+
+CheckpointRead read_checkpoint(const fs::path& path, bool training_state) {
+  CheckpointRead read;
+  read.dir = resolve_checkpoint(path);
+  read.pretrained_model = read.dir / kPretrained;
+  const auto processor_path = read.pretrained_model / kProcessorFile;
+  read.processor = policy_processor_from_json(read_json_file(processor_path), processor_path.string());
+  const auto progress_path = read.dir / kTrainingState / kProgressFile;
+  read.progress = training_progress_from_json(read_json_file(progress_path), progress_path.string());
+  if (training_state) {
+    const auto optimizer = read.dir / kTrainingState / kOptimizerFile;
+    if (fs::exists(optimizer)) read.optimizer = load_tensors(optimizer);
+    const auto objective = read.dir / kTrainingState / kObjectiveFile;
+    if (fs::exists(objective)) read.objective = load_tensors(objective);
+  }
+  return read;
+}
+
+}  // namespace fibertune

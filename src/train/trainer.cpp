@@ -1,0 +1,422 @@
+// The training loop (train/trainer.h).
+#include "train/trainer.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <ctime>
+#include <fstream>
+#include <iomanip>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/atomic_file.h"
+#include "core/error.h"
+#include "core/log.h"
+#include "data/lerobot_dataset.h"
+#include "data/sampler.h"
+#include "data/split.h"
+#include "nn/runtime.h"
+#include "train/checkpoint.h"
+
+#ifndef FIBERTUNE_GIT_REVISION
+#define FIBERTUNE_GIT_REVISION "unknown"
+#endif
+
+namespace fibertune {
+namespace fs = std::filesystem;
+
+nlohmann::json StepMetrics::to_json() const {
+  // NaN (a quantity the variant does not compute) is written as null.
+  const auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  return {{"step", step},
+          {"lr", lr},
+          {"task_loss", num(task_loss)},
+          {"aux_weighted", num(aux_weighted)},
+          {"align", num(align)},
+          {"rank", num(rank)},
+          {"lambda_align", lambda_align},
+          {"lambda_rank", lambda_rank},
+          {"rho_aux", num(rho_aux)},
+          {"h_shape", num(h_shape)},
+          {"grad_norm", num(grad_norm)},
+          {"samples_per_s", samples_per_s}};
+}
+
+namespace {
+
+void validate(const TrainOptions& o) {
+  check(!o.output_dir.empty(), "train.output_dir: the run directory is required");
+  check(!o.data.dataset.empty(), "data.dataset: the dataset directory is required");
+  check(o.steps >= 1, "train.steps must be >= 1, got ", o.steps);
+  check(o.grad_accum >= 1, "train.grad_accum must be >= 1, got ", o.grad_accum);
+  check(o.log_every >= 1, "train.log_every must be >= 1, got ", o.log_every);
+  check(o.save_every >= 1, "train.save_every must be >= 1, got ", o.save_every);
+  check(o.keep_last >= 0, "train.keep_last must be >= 0, got ", o.keep_last);
+  check(o.data.val_fraction >= 0 && o.data.val_fraction < 1, "data.val_fraction must be in [0, 1), got ",
+        o.data.val_fraction);
+}
+
+torch::Device resolve_device(const std::string& name, int64_t local_rank) {
+  if (name == "cpu") return torch::kCPU;
+  check(name == "cuda" || name.rfind("cuda:", 0) == 0, "train.device: expected cpu, cuda or cuda:N, got '", name, "'");
+  check(torch::cuda::is_available(), "train.device '", name, "': CUDA is not available in this build or on this machine");
+  if (name == "cuda") return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(local_rank));
+  try {
+    return torch::Device(name);
+  } catch (const c10::Error&) {
+    fail("train.device: malformed device '", name, "'");
+  }
+}
+
+std::string utc_now() {
+  const auto t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  std::ostringstream out;
+  out << std::put_time(&tm, "%Y-%m-%dT%H:%M:%SZ");
+  return out.str();
+}
+
+// The camera slots: data.camera_keys in order, or every dataset camera. A slot is named by its
+// dataset key (LeRobot's pi0.5 names its image features so); "" becomes an empty slot.
+std::vector<CameraSlot> camera_slots(const TrainDataOptions& data, const FrameSource& source, int64_t max_cameras) {
+  std::vector<CameraSlot> slots;
+  const auto keys = data.camera_keys.empty() ? source.camera_keys() : data.camera_keys;
+  const auto available = source.camera_keys();
+  for (size_t i = 0; i < keys.size(); ++i) {
+    if (keys[i].empty()) {
+      slots.push_back({"empty_camera_" + std::to_string(i), ""});
+      continue;
+    }
+    check(std::find(available.begin(), available.end(), keys[i]) != available.end(), "data.camera_keys: the dataset ",
+          data.dataset.string(), " has no camera '", keys[i], "'");
+    slots.push_back({keys[i], keys[i]});
+  }
+  check(!slots.empty(), "data.camera_keys: the dataset ", data.dataset.string(), " has no camera, and the policy needs one");
+  check(static_cast<int64_t>(slots.size()) <= max_cameras, "data.camera_keys: ", slots.size(),
+        " cameras, but the policy has ", max_cameras, " camera slots");
+  return slots;
+}
+
+// Rewrites metrics.jsonl keeping the lines of steps before `step` (a resumed run repeats the
+// later ones).
+void truncate_metrics(const fs::path& path, int64_t step) {
+  if (!fs::exists(path)) return;
+  std::ifstream in(path);
+  std::string line, kept;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(line);
+    } catch (const nlohmann::json::exception&) {
+      break;  // a line cut by the interruption ends the usable log
+    }
+    if (!j.contains("step") || !j["step"].is_number_integer() || j["step"].get<int64_t>() >= step) break;
+    kept += line + "\n";
+  }
+  write_file_atomically(path, kept);
+}
+
+nlohmann::json read_json_or_null(const fs::path& path) {
+  if (!fs::exists(path)) return nullptr;
+  std::ifstream in(path);
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception&) {
+    return nullptr;
+  }
+}
+
+}  // namespace
+
+TrainResult train(const TrainOptions& options, const std::function<void(const StepMetrics&)>& on_step) {
+  validate(options);
+  const auto started = utc_now();
+  const ProcessPlacement placement = placement_from_environment();
+  const torch::Device device = resolve_device(options.device, placement.local_rank);
+  ProcessGroup group(placement, options.distributed, device);
+  const bool main_rank = group.is_main();
+  const fs::path run_dir = options.output_dir;
+
+  // Resume or refuse before anything heavy happens.
+  std::optional<CheckpointRead> resumed;
+  const fs::path last_link = run_dir / "checkpoints" / "last";
+  if (fs::exists(last_link)) {
+    check(options.resume, "train.resume=false, but ", run_dir.string(), " already holds the checkpoint ",
+          fs::canonical(last_link).string(), " (remove it, pick another train.output_dir, or resume)");
+    resumed = read_checkpoint(resolve_checkpoint(run_dir), /*training_state=*/true);
+    check(resumed->progress.seed == options.seed, "train.seed ", options.seed, " differs from the seed ",
+          resumed->progress.seed, " of the checkpoint ", resumed->dir.string());
+  }
+  const int64_t start_step = resumed ? resumed->progress.step : 0;
+
+  // Data.
+  std::shared_ptr<const LeRobotDataset> dataset = LeRobotDataset::open(options.data.dataset);
+  EpisodeSplit split;
+  if (options.data.val_fraction > 0) {
+    SplitOptions split_options;
+    split_options.validation_fraction = options.data.val_fraction;
+    split_options.seed = options.data.loader.seed;
+    split = split_episodes(dataset->episodes(), split_options);
+  }
+
+  // Policy (from the checkpoint's weights on resume), on the device.
+  PolicyOptions policy_options = options.policy;
+  if (resumed) policy_options.pretrained = resumed->pretrained_model;
+  std::unique_ptr<Policy> policy = make_policy(policy_options);
+  policy->to(device);
+  policy->module().train();
+
+  LoaderOptions loader_options = options.data.loader;
+  loader_options.world_size = group.world_size();
+  loader_options.rank = group.rank();
+  loader_options.episodes = split.train;
+  loader_options.cameras = camera_slots(options.data, *dataset, policy->max_cameras());
+  loader_options.image_size = policy->image_size();
+  loader_options.action_horizon = policy->horizon();
+  loader_options.max_state_dim = policy->max_state_dim();
+  loader_options.max_action_dim = policy->max_action_dim();
+  loader_options.stats = dataset->stats();
+  if (options.data.augment.enabled) loader_options.image_transform = openpi_augment_transform(options.data.augment);
+  Loader loader(dataset, loader_options,
+                resumed ? std::optional<LoaderState>(resumed->progress.loader) : std::nullopt);
+
+  // The objective and, for the aligning variants, the teacher.
+  const VariantSpec spec = variant_spec(options.objective.variant);
+  PolicyHook hook = options.hook;
+  hook.enabled = spec.any();
+  if (spec.any()) {
+    check(hook.camera >= 0 && hook.camera < static_cast<int64_t>(loader_options.cameras.size()), "hook.camera ",
+          hook.camera, " is not one of the ", loader_options.cameras.size(), " camera slots");
+    check(!loader_options.cameras[hook.camera].key.empty(), "hook.camera ", hook.camera,
+          " is an empty camera slot; the objective needs a real camera");
+  }
+  std::unique_ptr<Teacher> teacher;
+  if (spec.needs_teacher()) {
+    teacher = make_teacher(options.teacher, policy->image_size());
+    teacher->to(device);
+  }
+  std::optional<Objective> objective;
+  if (spec.any()) {
+    const auto [tokens, token_dim] = policy->hook_shape(hook);
+    (void)tokens;
+    objective.emplace(options.objective, token_dim, teacher ? teacher->dim() : 0, loader.action_dim(), device);
+    if (resumed) objective->load_state(resumed->objective);
+  }
+
+  // Optimiser and schedule.
+  AdamW optimizer(policy->trainable_parameters(), options.optim);
+  if (resumed) optimizer.load_state(resumed->optimizer);
+  std::vector<torch::Tensor> trainable;
+  for (const auto& [name, p] : optimizer.parameters()) trainable.push_back(p);
+  if (!resumed && group.world_size() > 1) {
+    // Every rank starts from rank 0's weights (a resumed run loads the same files everywhere).
+    std::vector<torch::Tensor> state;
+    for (auto& p : policy->module().parameters()) state.push_back(p);
+    for (auto& b : policy->module().buffers()) state.push_back(b);
+    torch::NoGradGuard no_grad;
+    group.broadcast(state);
+  }
+  const LrScheduleOptions schedule = resolve_schedule(options.schedule, options.steps);
+  const auto lr_at = [&](int64_t step) {
+    return options.optim.lr * learning_rate(schedule, step) / schedule.peak_lr;
+  };
+
+  // What inference needs besides the weights.
+  PolicyProcessor processor;
+  processor.policy = options.policy;
+  processor.policy.pretrained.clear();
+  processor.cameras = loader_options.cameras;
+  processor.image_size = loader_options.image_size;
+  processor.state_key = loader_options.state_key;
+  processor.action_key = loader_options.action_key;
+  processor.state_dim = loader.state_dim();
+  processor.action_dim = loader.action_dim();
+  processor.state_norm = loader_options.state_norm;
+  processor.action_norm = loader_options.action_norm;
+  if (auto it = loader_options.stats.find(processor.state_key); it != loader_options.stats.end())
+    processor.state_stats = it->second;
+  if (auto it = loader_options.stats.find(processor.action_key); it != loader_options.stats.end())
+    processor.action_stats = it->second;
+  processor.fps = dataset->info().fps;
+  processor.robot_type = dataset->info().robot_type;
+
+  // Run files.
+  const fs::path metrics_path = run_dir / "metrics.jsonl";
+  if (main_rank) {
+    fs::create_directories(run_dir);
+    TrainOptions copy = options;
+    Config resolved;
+    bind_train_options(resolved, copy);
+    write_file_atomically(run_dir / "config.toml", resolved.to_toml());
+
+    nlohmann::json run = read_json_or_null(run_dir / "run.json");
+    if (!resumed || !run.is_object()) run = nlohmann::json::object();
+    run["seed"] = options.seed;
+    run["data_seed"] = options.data.loader.seed;
+    run["git_revision"] = FIBERTUNE_GIT_REVISION;
+    run["libtorch"] = std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
+                      std::to_string(TORCH_VERSION_PATCH);
+    run["runtime"] = runtime_summary();
+    run["world_size"] = group.world_size();
+    run["variant"] = std::string(variant_name(options.objective.variant));
+    run["train_episodes"] = split.train;
+    run["validation_episodes"] = split.validation;
+    if (!run.contains("invocations")) run["invocations"] = nlohmann::json::array();
+    run["invocations"].push_back(
+        {{"command_line", options.command_line}, {"start_time", started}, {"resumed_from", start_step}});
+    write_file_atomically(run_dir / "run.json", run.dump(2) + "\n");
+    if (resumed)
+      truncate_metrics(metrics_path, start_step);
+    else
+      write_file_atomically(metrics_path, "");
+  }
+  std::ofstream metrics_out;
+  if (main_rank) {
+    metrics_out.open(metrics_path, std::ios::app);
+    check(metrics_out.good(), "cannot append to ", metrics_path.string());
+  }
+
+  TrainResult result;
+  result.resumed_from = start_step;
+  result.steps_done = start_step;
+  if (resumed) result.last_checkpoint = resumed->dir;
+  // Rank 0 speaks for the run; the other ranks report only problems.
+  if (main_rank && start_step > 0)
+    log_info("train: resuming ", run_dir.string(), " at step ", start_step, " of ", options.steps);
+  else if (main_rank)
+    log_info("train: ", variant_name(options.objective.variant), " run of ", options.steps, " steps into ",
+             run_dir.string(), " (", group.world_size(), " x ", loader_options.batch_size, " x ",
+             options.grad_accum, " samples per step)");
+  if (main_rank && start_step >= options.steps)
+    log_warn("train: ", run_dir.string(), " already has ", start_step, " steps (train.steps ", options.steps,
+             "); nothing to do");
+
+  const int64_t samples_per_step = group.world_size() * loader_options.batch_size * options.grad_accum;
+  int64_t saved_step = start_step;
+  nlohmann::json last_metrics = resumed ? resumed->progress.metrics : nlohmann::json(nullptr);
+  const auto save = [&](int64_t completed) {
+    group.barrier();
+    if (main_rank) {
+      const auto optimizer_state = optimizer.state();
+      const auto objective_state = objective ? objective->state() : std::map<std::string, torch::Tensor>{};
+      CheckpointWrite what;
+      what.policy = policy.get();
+      what.processor = &processor;
+      what.optimizer = &optimizer_state;
+      what.objective = objective ? &objective_state : nullptr;
+      what.progress.step = completed;
+      what.progress.loader = loader.state();
+      what.progress.samples_seen = completed * samples_per_step;
+      what.progress.seed = options.seed;
+      what.progress.metrics = last_metrics;
+      result.last_checkpoint = write_checkpoint(run_dir, what, options.keep_last);
+      log_info("train: checkpoint ", result.last_checkpoint.string());
+    } else {
+      result.last_checkpoint = run_dir / "checkpoints" / "last";
+    }
+    group.barrier();
+    saved_step = completed;
+  };
+
+  bool out_of_data = false;
+  for (int64_t step = start_step; step < options.steps; ++step) {
+    const auto t0 = std::chrono::steady_clock::now();
+    optimizer.zero_grad();
+    double task_sum = 0, aux_sum = 0, align_sum = 0, rank_sum = 0, rho_sum = 0, h_sum = 0;
+    double lambda_align = 0, lambda_rank = 0;
+    for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
+      auto next = loader.next();
+      if (!next) {
+        out_of_data = true;
+        break;
+      }
+      const Batch batch = next->to(device, loader_options.pin_memory);
+      // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
+      auto generator = at::make_generator<at::CPUGeneratorImpl>(
+          derive_key({options.seed, static_cast<uint64_t>(RngStream::kFlow), static_cast<uint64_t>(step),
+                      static_cast<uint64_t>(micro), static_cast<uint64_t>(group.rank())}));
+      PolicyTrainOutput out = policy->forward_train(batch, hook, generator);
+      torch::Tensor loss = out.task_loss;
+      const double task = out.task_loss.item<double>();
+      double aux = 0;
+      if (objective) {
+        torch::Tensor teacher_tokens;
+        if (teacher) teacher_tokens = teacher->encode(batch.images.select(1, hook.camera));
+        // The probe target: the first action of the chunk, normalised, in its real width.
+        const auto target = batch.actions.select(1, 0).narrow(-1, 0, batch.action_dim).to(torch::kFloat);
+        AuxTerms terms = objective->compute(out.hooked, teacher_tokens, target, step);
+        loss = loss + terms.weighted.to(loss.scalar_type());
+        aux = terms.weighted.item<double>();
+        if (terms.losses.align.defined()) align_sum += terms.losses.align.item<double>();
+        if (terms.losses.rank.defined()) rank_sum += terms.losses.rank.item<double>();
+        rho_sum += Objective::pressure(terms, task);
+        h_sum += terms.h_shape;
+        lambda_align = terms.lambda_align;
+        lambda_rank = terms.lambda_rank;
+      }
+      check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
+            micro, ": task ", task, ", aux ", aux, ")",
+            result.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
+                                                                 result.last_checkpoint.string() + " is intact");
+      (loss / static_cast<double>(options.grad_accum)).backward();
+      task_sum += task;
+      aux_sum += aux;
+    }
+    if (out_of_data) {
+      if (main_rank) log_info("train: the loader's data.epochs (", loader_options.epochs, ") ran out at step ", step);
+      break;
+    }
+    group.average_gradients(trainable);
+    const double grad_norm = optimizer.clip_gradients();
+    const double lr = lr_at(step);
+    optimizer.step(lr);
+    result.steps_done = step + 1;
+
+    const double n = static_cast<double>(options.grad_accum);
+    auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n});
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const bool log_now = step % options.log_every == 0 || step + 1 == options.steps;
+    if (log_now) {
+      StepMetrics m;
+      m.step = step;
+      m.lr = lr;
+      m.task_loss = means[0];
+      m.aux_weighted = means[1];
+      m.lambda_align = lambda_align;
+      m.lambda_rank = lambda_rank;
+      if (spec.align) m.align = means[2];
+      if (spec.rank) {
+        m.rank = means[3];
+        m.h_shape = means[5];
+      }
+      if (spec.any()) m.rho_aux = means[4];
+      m.grad_norm = grad_norm;
+      m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step) / seconds : 0;
+      last_metrics = m.to_json();
+      result.logged.push_back(m);
+      if (main_rank) {
+        metrics_out << last_metrics.dump() << "\n";
+        metrics_out.flush();
+        std::ostringstream line;
+        line << std::setprecision(4) << "step " << step << "/" << options.steps << "  lr " << lr << "  loss "
+             << m.task_loss;
+        if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
+        line << "  grad " << grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
+        log_info(line.str());
+        if (on_step) on_step(m);
+      }
+    }
+    if ((step + 1) % options.save_every == 0) save(step + 1);
+  }
+  if (result.steps_done > saved_step) save(result.steps_done);
+  return result;
+}
+
+}  // namespace fibertune

@@ -1,0 +1,413 @@
+// The training loop end to end on the tiny pi0.5 and the random tiny RADIO teacher, on a small
+// synthetic LeRobot v3.0 dataset: run files, exact resumption, the controlled comparison's
+// shared step 0, refusals, the command line, presets and the shipped example configs.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "data/episode.h"
+#include "data/lerobot_info.h"
+#include "data/lerobot_writer.h"
+#include "models/tokenizer.h"
+#include "train/train_config.h"
+#include "train/trainer.h"
+
+namespace fibertune {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kFront = "observation.images.front";
+const std::string kWrist = "observation.images.wrist";
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::vector<nlohmann::json> jsonl(const fs::path& p) {
+  std::vector<nlohmann::json> out;
+  std::ifstream in(p);
+  std::string line;
+  while (std::getline(in, line))
+    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
+template <typename Call>
+std::string error_of(Call&& call) {
+  try {
+    call();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// [T, 64, 64, 3] uint8: a gradient with a square that moves with the frame and the episode.
+torch::Tensor pictures(int64_t episode, int64_t length, int64_t shift) {
+  std::vector<torch::Tensor> frames;
+  for (int64_t i = 0; i < length; ++i) {
+    auto img = torch::full({64, 64, 3}, 40 + 20 * episode + shift, torch::kByte);
+    img.select(2, 0) += torch::arange(64, torch::kByte).view({1, 64}).expand({64, 64}) * 2;
+    const int64_t x = (3 * i + 7 * episode + shift) % 48, y = (2 * i + shift) % 48;
+    img.slice(0, y, y + 16).slice(1, x, x + 16).fill_(230);
+    frames.push_back(img);
+  }
+  return torch::stack(frames);
+}
+
+// Three episodes of 16 frames: state [6], action [6] (smooth functions of time, so the policy
+// has something to fit), a front and a wrist camera at 64 x 64.
+void write_dataset(const fs::path& dir) {
+  std::vector<FeatureSpec> features = {
+      {"observation.state", FeatureType::kFloat32, {6}, {}, nullptr},
+      {"action", FeatureType::kFloat32, {6}, {}, nullptr},
+      {kFront, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
+      {kWrist, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
+  };
+  LeRobotWriterOptions options;
+  options.fps = 10;
+  options.robot_type = "so101";
+  LeRobotWriter writer(dir, features, options);
+  for (int64_t e = 0; e < 3; ++e) {
+    const int64_t n = 16;
+    Episode ep;
+    ep.task = e % 2 == 0 ? "pick up the red block" : "pick up the blue block";
+    auto t = torch::arange(n, torch::kFloat).view({n, 1}) / n;
+    auto j = torch::arange(6, torch::kFloat).view({1, 6});
+    ep.features["observation.state"] = torch::sin(t * 3 + j + e).contiguous();
+    ep.features["action"] = torch::cos(t * 2 + j * 0.5 - e).contiguous();
+    ep.cameras[kFront] = pictures(e, n, 0);
+    ep.cameras[kWrist] = pictures(e, n, 11);
+    writer.add_episode(ep);
+  }
+  writer.finish();
+}
+
+class TrainerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = fs::temp_directory_path() / ("fibertune_trainer_test_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    fs::create_directories(root_);
+    if (!Tokenizer::available()) return;
+    write_dataset(root_ / "dataset");
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+
+  void SetUp() override {
+    if (!Tokenizer::available()) GTEST_SKIP() << "built without SentencePiece (Debian: libsentencepiece-dev)";
+#ifndef FIBERTUNE_TEST_HAVE_VIDEO
+    GTEST_SKIP() << "fibertune_video was built without FFmpeg";
+#endif
+  }
+
+  // pi05-tiny from a random init with the random radio-tiny teacher: batch 2 x accumulation 2,
+  // no loader threads, a log line and every second step a checkpoint.
+  static TrainOptions tiny(const std::string& run) {
+    TrainOptions o;
+    o.output_dir = root_ / run;
+    o.steps = 4;
+    o.grad_accum = 2;
+    o.seed = 7;
+    o.log_every = 1;
+    o.save_every = 2;
+    o.keep_last = 0;
+    o.data.dataset = root_ / "dataset";
+    o.data.loader.batch_size = 2;
+    o.data.loader.num_workers = 0;
+    o.data.loader.seed = 5;
+    o.policy.name = "pi05-tiny";
+    o.policy.init_seed = 3;
+    o.teacher.name = "radio-tiny";
+    o.objective.variant = Variant::kFiberTune;
+    o.objective.adapter_hidden = 64;
+    o.objective.schedule.warmup_steps = 0;  // the terms act from step 0
+    o.objective.schedule.lambda_align = 0.1;
+    o.objective.schedule.lambda_rank = 0.05;
+    o.optim.lr = 1e-3;
+    o.schedule.peak_lr = 1e-3;
+    o.schedule.decay_lr = 1e-4;
+    o.schedule.warmup_steps = 1;
+    o.schedule.decay_steps = 4;
+    // The schedule must not depend on train.steps, since the resume test stops a run early by
+    // asking for fewer steps (an interrupted run keeps its steps and needs no such care).
+    o.schedule.scale_to_steps = false;
+    return o;
+  }
+
+  // Run A of the resume test (4 steps straight), trained once for the tests that read it.
+  static const TrainResult& run_a() {
+    static const TrainResult result = train(tiny("a"));
+    return result;
+  }
+
+  static fs::path root_;
+};
+
+fs::path TrainerTest::root_;
+
+TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
+  const auto& a = run_a();
+  const fs::path dir = root_ / "a";
+  EXPECT_EQ(a.steps_done, 4);
+  EXPECT_EQ(a.resumed_from, 0);
+  ASSERT_EQ(a.logged.size(), 4u);
+  const auto lines = jsonl(dir / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  for (int64_t s = 0; s < 4; ++s) {
+    const auto& m = lines[s];
+    EXPECT_EQ(m["step"].get<int64_t>(), s);
+    for (const char* key : {"lr", "task_loss", "aux_weighted", "align", "rank", "lambda_align", "lambda_rank",
+                            "rho_aux", "h_shape", "grad_norm", "samples_per_s"}) {
+      ASSERT_TRUE(m[key].is_number()) << key << " at step " << s << ": " << m.dump();
+      EXPECT_TRUE(std::isfinite(m[key].get<double>())) << key;
+    }
+    EXPECT_GT(m["task_loss"].get<double>(), 0);
+    EXPECT_GT(m["rho_aux"].get<double>(), 0);
+    EXPECT_DOUBLE_EQ(m["lambda_align"].get<double>(), 0.1);
+    EXPECT_DOUBLE_EQ(m["task_loss"].get<double>(), a.logged[s].task_loss);
+  }
+  // The LR schedule: warm-up from peak / 2 at step 0, then the cosine to the floor at step 4.
+  EXPECT_DOUBLE_EQ(lines[0]["lr"].get<double>(), 0.5e-3);
+  EXPECT_DOUBLE_EQ(lines[1]["lr"].get<double>(), 1e-3 * (0.1 + 0.9 * 0.5 * (1 + std::cos(M_PI / 4))));
+
+  for (const char* step : {"000002", "000004"}) {
+    EXPECT_TRUE(fs::exists(dir / "checkpoints" / step / "pretrained_model" / "model.safetensors")) << step;
+    EXPECT_TRUE(fs::exists(dir / "checkpoints" / step / "training_state" / "optimizer_state.safetensors")) << step;
+    EXPECT_TRUE(fs::exists(dir / "checkpoints" / step / "training_state" / "objective_state.safetensors")) << step;
+  }
+  EXPECT_EQ(fs::canonical(dir / "checkpoints" / "last"), fs::canonical(dir / "checkpoints" / "000004"));
+  EXPECT_EQ(fs::canonical(a.last_checkpoint), fs::canonical(dir / "checkpoints" / "000004"));
+
+  // config.toml is the resolved run: read back through the same bindings it gives the options.
+  TrainOptions back;
+  Config config;
+  bind_train_options(config, back);
+  config.load_file(dir / "config.toml");
+  EXPECT_EQ(back.steps, 4);
+  EXPECT_EQ(back.grad_accum, 2);
+  EXPECT_EQ(back.data.loader.batch_size, 2);
+  EXPECT_EQ(back.objective.variant, Variant::kFiberTune);
+  EXPECT_DOUBLE_EQ(back.objective.schedule.lambda_rank, 0.05);
+  EXPECT_EQ(back.data.dataset, root_ / "dataset");
+
+  const auto run = nlohmann::json::parse(slurp(dir / "run.json"));
+  EXPECT_EQ(run["seed"].get<uint64_t>(), 7u);
+  EXPECT_TRUE(run["git_revision"].is_string());
+  EXPECT_NE(run["runtime"].get<std::string>().find("LibTorch"), std::string::npos);
+  ASSERT_EQ(run["invocations"].size(), 1u);
+  EXPECT_TRUE(run["invocations"][0]["start_time"].is_string());
+}
+
+TEST_F(TrainerTest, ResumeReproducesTheUninterruptedRunBitForBit) {
+  run_a();
+  auto b = tiny("b");
+  b.steps = 2;
+  const auto first = train(b);
+  EXPECT_EQ(first.steps_done, 2);
+  b.steps = 4;
+  const auto second = train(b);
+  EXPECT_EQ(second.resumed_from, 2);
+  EXPECT_EQ(second.steps_done, 4);
+  ASSERT_EQ(second.logged.size(), 2u);
+  EXPECT_EQ(second.logged[0].step, 2);
+  EXPECT_EQ(second.logged[0].task_loss, run_a().logged[2].task_loss);
+  EXPECT_EQ(second.logged[1].task_loss, run_a().logged[3].task_loss);
+  EXPECT_EQ(second.logged[1].grad_norm, run_a().logged[3].grad_norm);
+
+  const fs::path ca = root_ / "a" / "checkpoints" / "000004", cb = root_ / "b" / "checkpoints" / "000004";
+  for (const char* file : {"pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors",
+                           "training_state/objective_state.safetensors"}) {
+    const auto x = slurp(ca / file), y = slurp(cb / file);
+    EXPECT_FALSE(x.empty()) << file;
+    EXPECT_TRUE(x == y) << file << " differs between the straight and the resumed run";
+  }
+  // The resumed run's metrics continue the first invocation's lines, one per step.
+  const auto lines = jsonl(root_ / "b" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  for (int64_t s = 0; s < 4; ++s) EXPECT_EQ(lines[s]["step"].get<int64_t>(), s);
+  const auto run = nlohmann::json::parse(slurp(root_ / "b" / "run.json"));
+  ASSERT_EQ(run["invocations"].size(), 2u);
+  EXPECT_EQ(run["invocations"][1]["resumed_from"].get<int64_t>(), 2);
+}
+
+TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
+  auto o = tiny("baseline");
+  o.objective.variant = Variant::kBaseline;
+  o.steps = 1;
+  const auto base = train(o);
+  const auto run = nlohmann::json::parse(slurp(root_ / "baseline" / "run.json"));
+  EXPECT_EQ(run["variant"].get<std::string>(), "baseline");
+  EXPECT_TRUE(run["validation_episodes"].empty());
+  ASSERT_EQ(base.logged.size(), 1u);
+  // Same init, data and flow draws: the task loss of step 0 is the same number.
+  EXPECT_EQ(base.logged[0].task_loss, run_a().logged[0].task_loss);
+  EXPECT_EQ(base.logged[0].aux_weighted, 0);
+  EXPECT_EQ(base.logged[0].lambda_align, 0);
+  EXPECT_TRUE(std::isnan(base.logged[0].rho_aux));
+  const auto lines = jsonl(root_ / "baseline" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 1u);
+  for (const char* key : {"align", "rank", "rho_aux", "h_shape"}) EXPECT_TRUE(lines[0][key].is_null()) << key;
+  EXPECT_FALSE(fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" /
+                          "objective_state.safetensors"));
+  // The fibertune run's weights moved differently from the baseline's after the same step 0.
+  EXPECT_NE(base.logged[0].grad_norm, run_a().logged[0].grad_norm);
+}
+
+TEST_F(TrainerTest, RefusesToOverwriteAndNamesBadSettings) {
+  run_a();
+  auto o = tiny("a");
+  o.resume = false;
+  const auto e = error_of([&] { train(o); });
+  EXPECT_NE(e.find("train.resume=false"), std::string::npos) << e;
+  EXPECT_NE(e.find("000004"), std::string::npos) << e;
+
+  TrainOptions options;
+  const auto bad = error_of([&] { resolve_train_options({{ConfigSource::Kind::kOverride, "optim.lrr=1"}}, options); });
+  EXPECT_NE(bad.find("optim.lrr"), std::string::npos) << bad;
+  const fs::path file = root_ / "bad.toml";
+  std::ofstream(file) << "[objective]\nvariant = \"fibretune\"\n";
+  const auto bad_variant = error_of([&] { resolve_train_options({{ConfigSource::Kind::kFile, file.string()}}, options); });
+  EXPECT_NE(bad_variant.find("objective.variant"), std::string::npos) << bad_variant;
+  EXPECT_NE(bad_variant.find("bad.toml"), std::string::npos) << bad_variant;
+
+  auto missing = tiny("missing");
+  missing.data.dataset = root_ / "no_dataset";
+  EXPECT_NE(error_of([&] { train(missing); }).find("no_dataset"), std::string::npos);
+  auto camera = tiny("camera");
+  camera.data.camera_keys = {"observation.images.top"};
+  EXPECT_NE(error_of([&] { train(camera); }).find("observation.images.top"), std::string::npos);
+}
+
+TEST_F(TrainerTest, HoldsOutValidationEpisodesAndStopsAtTheEpochLimit) {
+  auto o = tiny("split");
+  o.objective.variant = Variant::kBaseline;
+  o.data.val_fraction = 0.34;  // one of the three episodes
+  o.data.loader.epochs = 1;    // 32 frames / batch 2 = 16 batches = 8 steps of 2 micro-batches
+  o.steps = 100;
+  o.log_every = 100;
+  const auto result = train(o);
+  EXPECT_EQ(result.steps_done, 8);
+  const auto run = nlohmann::json::parse(slurp(root_ / "split" / "run.json"));
+  ASSERT_EQ(run["validation_episodes"].size(), 1u);
+  ASSERT_EQ(run["train_episodes"].size(), 2u);
+  EXPECT_NE(run["validation_episodes"][0], run["train_episodes"][0]);
+  EXPECT_NE(run["validation_episodes"][0], run["train_episodes"][1]);
+  EXPECT_TRUE(fs::exists(root_ / "split" / "checkpoints" / "000008"));
+}
+
+TEST_F(TrainerTest, NonFiniteLossNamesTheStep) {
+  auto o = tiny("nan");
+  o.steps = 3;
+  o.save_every = 1;
+  o.optim.lr = 1e30;  // the first update blows the weights up
+  o.optim.weight_decay = 0;
+  const auto e = error_of([&] { train(o); });
+  EXPECT_NE(e.find("non-finite loss at step 1"), std::string::npos) << e;
+  EXPECT_NE(e.find("000001"), std::string::npos) << e;
+  EXPECT_TRUE(fs::exists(root_ / "nan" / "checkpoints" / "000001" / "pretrained_model" / "model.safetensors"));
+}
+
+TEST_F(TrainerTest, CommandLineWritesARunDirectory) {
+  const fs::path config = root_ / "cli.toml", run = root_ / "cli_run";
+  std::ofstream(config) << "[train]\noutput_dir = \"" << run.string() << "\"\nsteps = 50\ngrad_accum = 1\n"
+                        << "log_every = 1\n[data]\ndataset = \"" << (root_ / "dataset").string()
+                        << "\"\nbatch_size = 2\nnum_workers = 0\n[objective]\nvariant = \"baseline\"\n";
+  const auto out = root_ / "cli.out";
+  const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 train --config " + config.string() +
+                          " --train.steps=2 --policy.init_seed=4 >" + out.string() + " 2>&1";
+  const int status = std::system(cmd.c_str());
+  ASSERT_EQ(WEXITSTATUS(status), 0) << slurp(out);
+  EXPECT_NE(slurp(out).find("trained 2 steps"), std::string::npos) << slurp(out);
+  EXPECT_EQ(jsonl(run / "metrics.jsonl").size(), 2u);
+  EXPECT_TRUE(fs::exists(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"));
+  const auto toml = slurp(run / "config.toml");
+  EXPECT_NE(toml.find("steps = 2"), std::string::npos) << toml;
+  EXPECT_NE(toml.find("init_seed = 4"), std::string::npos) << toml;
+  const auto info = nlohmann::json::parse(slurp(run / "run.json"));
+  const auto argv = info["invocations"][0]["command_line"].dump();
+  EXPECT_NE(argv.find("--train.steps=2"), std::string::npos) << argv;
+
+  const std::string typo = std::string(FIBERTUNE_CLI_PATH) + " train --config " + config.string() +
+                           " --train.stepz=2 >" + out.string() + " 2>&1";
+  EXPECT_NE(WEXITSTATUS(std::system(typo.c_str())), 0);
+  EXPECT_NE(slurp(out).find("train.steps"), std::string::npos) << slurp(out);
+}
+
+// Presets and the example configs need no dataset or tokenizer: resolution only.
+TEST(TrainConfig, PresetAppliesUnderExplicitKeys) {
+  TrainOptions o;
+  const fs::path file = fs::temp_directory_path() / ("fibertune_preset_" + std::to_string(::getpid()) + ".toml");
+  std::ofstream(file) << "[optim]\nlr = 1e-4\n";
+  // The preset is named last, yet the file's optim.lr and the override's batch size win.
+  Config config = resolve_train_options({{ConfigSource::Kind::kFile, file.string()},
+                                         {ConfigSource::Kind::kOverride, "data.batch_size=4"},
+                                         {ConfigSource::Kind::kOverride, "train.preset=so101-pi05"}},
+                                        o);
+  fs::remove(file);
+  const auto& row = protocol_preset("so101-pi05");
+  EXPECT_EQ(o.preset, "so101-pi05");
+  EXPECT_EQ(o.data.loader.batch_size, 4);
+  EXPECT_EQ(o.grad_accum, row.accumulation);
+  EXPECT_EQ(o.steps, row.steps);
+  EXPECT_DOUBLE_EQ(o.optim.lr, 1e-4);
+  EXPECT_DOUBLE_EQ(o.schedule.peak_lr, row.lr_peak);
+  EXPECT_DOUBLE_EQ(o.schedule.decay_lr, row.lr_final);
+  EXPECT_EQ(o.schedule.warmup_steps, row.lr_warmup_steps);
+  EXPECT_EQ(o.schedule.decay_steps, row.steps);
+  EXPECT_DOUBLE_EQ(o.objective.schedule.lambda_align, row.aux.lambda_align);
+  EXPECT_EQ(o.objective.schedule.warmup_steps, row.aux.warmup_steps);
+  EXPECT_EQ(o.objective.schedule.decay_start, row.aux.decay_start);
+  EXPECT_TRUE(config.was_set("optim.lr"));
+  EXPECT_FALSE(config.was_set("train.steps"));
+
+  TrainOptions oft;
+  resolve_train_options({{ConfigSource::Kind::kOverride, "train.preset=libero-oft-general"}}, oft);
+  EXPECT_EQ(oft.schedule.kind, LrScheduleKind::kConstant);
+  EXPECT_EQ(oft.grad_accum, 1);
+  EXPECT_EQ(oft.objective.schedule.decay_end, 20000);
+
+  TrainOptions bad;
+  const auto e = error_of([&] { resolve_train_options({{ConfigSource::Kind::kOverride, "train.preset=so-101"}}, bad); });
+  EXPECT_NE(e.find("train.preset"), std::string::npos) << e;
+  EXPECT_NE(e.find("so101-pi05"), std::string::npos) << e;
+}
+
+TEST(TrainConfig, ExampleConfigsResolve) {
+  const fs::path configs = fs::path(FIBERTUNE_TEST_DATA_DIR).parent_path().parent_path() / "configs";
+  TrainOptions libero;
+  resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_libero.toml").string()}}, libero);
+  EXPECT_EQ(libero.policy.name, "pi05");
+  EXPECT_EQ(libero.policy.dtype, "bfloat16");
+  EXPECT_EQ(libero.preset, "libero-pi05-adapted");
+  EXPECT_EQ(libero.steps, 6000);
+  EXPECT_EQ(libero.teacher.name, "radio-l");
+  EXPECT_EQ(libero.objective.variant, Variant::kFiberTune);
+  EXPECT_EQ(libero.device, "cuda");
+
+  TrainOptions tiny;
+  resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_tiny_pickplace.toml").string()}}, tiny);
+  EXPECT_EQ(tiny.policy.name, "pi05-tiny");
+  EXPECT_TRUE(tiny.policy.pretrained.empty());
+  EXPECT_EQ(tiny.teacher.name, "radio-tiny");
+  EXPECT_EQ(tiny.device, "cpu");
+  EXPECT_FALSE(tiny.data.dataset.empty());
+}
+
+}  // namespace
+}  // namespace fibertune
