@@ -1,5 +1,8 @@
 #include "io/video/writer.h"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <algorithm>
 #include <new>
 #include <string_view>
@@ -22,6 +25,30 @@ constexpr std::string_view kX264 = "libx264";
 constexpr std::string_view kX265 = "libx265";
 constexpr int kSvtAv1Crf = 30;  // LeRobot's default
 constexpr int kX264Crf = 23;    // x264's own default, the usual "visually transparent" point
+
+// SVT-AV1 raises the calling thread to SCHED_FIFO priority 99 when the process runs as root,
+// and threads created from it later inherit that: a training loop started in the same process
+// (`fibertune demo` records, then trains) then runs its loader and compute threads as
+// real-time threads that starve one another. Each call into the encoder restores the caller's
+// own policy afterwards.
+class KeepThreadScheduling {
+ public:
+  KeepThreadScheduling() { saved_ = pthread_getschedparam(pthread_self(), &policy_, &param_) == 0; }
+  ~KeepThreadScheduling() {
+    int policy = 0;
+    sched_param param{};
+    if (saved_ && pthread_getschedparam(pthread_self(), &policy, &param) == 0 &&
+        (policy != policy_ || param.sched_priority != param_.sched_priority))
+      pthread_setschedparam(pthread_self(), policy_, &param_);
+  }
+  KeepThreadScheduling(const KeepThreadScheduling&) = delete;
+  KeepThreadScheduling& operator=(const KeepThreadScheduling&) = delete;
+
+ private:
+  bool saved_ = false;
+  int policy_ = 0;
+  sched_param param_{};
+};
 
 std::optional<int> default_crf(std::string_view encoder) {
   if (encoder == kSvtAv1) return kSvtAv1Crf;
@@ -149,7 +176,10 @@ void Writer::Impl::open_encoder(const AVCodec* encoder, const WriterOptions& opt
   if (!options.preset.empty()) av_dict_set(&settings, "preset", options.preset.c_str(), 0);
   // x265 prints a screenful of settings per file at its own info level, whatever FFmpeg's.
   if (encoder_name_ == kX265) av_dict_set(&settings, "x265-params", "log-level=error", 0);
-  const int rc = avcodec_open2(codec_.get(), encoder, &settings);
+  const int rc = [&] {
+    const KeepThreadScheduling keep;
+    return avcodec_open2(codec_.get(), encoder, &settings);
+  }();
   // avcodec_open2 leaves behind the settings the encoder does not know.
   const AVDictionaryEntry* unknown = av_dict_get(settings, "", nullptr, AV_DICT_IGNORE_SUFFIX);
   const std::string unknown_key = unknown != nullptr ? unknown->key : "";
@@ -201,6 +231,7 @@ void Writer::Impl::close() {
 // Sends `frame` (null: the end of the stream) and writes out every packet the encoder has
 // ready.
 void Writer::Impl::encode(const AVFrame* frame) {
+  const KeepThreadScheduling keep;
   int rc = avcodec_send_frame(codec_.get(), frame);
   if (rc < 0)
     fail(name_, ": the ", encoder_name_, " encoder failed at frame ", frames_, ": ",
