@@ -30,8 +30,9 @@ torch::Tensor shaped(const torch::Tensor& stat, int64_t sample_dims) {
   return sample_dims == 4 ? stat.reshape({-1, 1, 1}) : stat;
 }
 
-// Nested JSON lists of numbers -> tensor; the shape is read off the nesting.
-torch::Tensor tensor_from_json(const Json& value, const std::string& where) {
+}  // namespace
+
+torch::Tensor stat_tensor_from_json(const Json& value, const std::string& where) {
   std::vector<int64_t> shape;
   const Json* probe = &value;
   while (probe->is_array()) {
@@ -54,15 +55,13 @@ torch::Tensor tensor_from_json(const Json& value, const std::string& where) {
   return torch::tensor(flat, torch::kDouble).reshape(shape);
 }
 
-Json json_from_tensor(const torch::Tensor& t) {
+Json stat_tensor_to_json(const torch::Tensor& t) {
   const auto x = t.to(torch::kDouble).contiguous();
   if (x.dim() == 0) return x.item<double>();
   Json out = Json::array();
-  for (int64_t i = 0; i < x.size(0); ++i) out.push_back(json_from_tensor(x[i]));
+  for (int64_t i = 0; i < x.size(0); ++i) out.push_back(stat_tensor_to_json(x[i]));
   return out;
 }
-
-}  // namespace
 
 const std::vector<std::string>& stat_names() {
   static const std::vector<std::string> kNames = {"min", "max", "mean", "std", "count",
@@ -157,7 +156,7 @@ StatsTable read_stats_json(const std::filesystem::path& path) {
     for (const auto& name : stat_names()) {
       const auto it = entry.find(name);
       if (it == entry.end()) continue;
-      stat_by_name(stats, name) = tensor_from_json(*it, path.string() + ": '" + feature + "' " + name);
+      stat_by_name(stats, name) = stat_tensor_from_json(*it, path.string() + ": '" + feature + "' " + name);
     }
     table.emplace(feature, std::move(stats));
   }
@@ -170,7 +169,7 @@ void write_stats_json(const std::filesystem::path& path, const StatsTable& stats
     Json entry = Json::object();
     for (const auto& name : stat_names()) {
       const auto& t = stat_by_name(s, name);
-      if (t.defined()) entry[name] = json_from_tensor(t);
+      if (t.defined()) entry[name] = stat_tensor_to_json(t);
     }
     root[feature] = std::move(entry);
   }

@@ -9,6 +9,8 @@
 
 #include <torch/torch.h>
 
+#include <nlohmann/json.hpp>
+
 #include <filesystem>
 #include <map>
 #include <string>
@@ -30,6 +32,12 @@ FeatureStats compute_stats(const torch::Tensor& samples);
 // pooling counts, means and variances exactly; quantiles as the count-weighted mean of the
 // per-episode quantiles, an approximation (the one LeRobot's aggregate_stats makes).
 FeatureStats aggregate_stats(const std::vector<FeatureStats>& parts);
+
+// Nested JSON lists of numbers (any depth) -> a float64 tensor of that shape (a number -> a
+// 0-dim tensor). Throws fibertune::Error naming `where` for a non-number or a ragged list.
+torch::Tensor stat_tensor_from_json(const nlohmann::json& value, const std::string& where);
+// A float64 copy of `t` as nested JSON lists (a 0-dim tensor as a number).
+nlohmann::json stat_tensor_to_json(const torch::Tensor& t);
 
 // Reads meta/stats.json. Every number list becomes a float64 tensor of the list's nested shape;
 // an entry that is not a rectangular list of numbers is a one-line error naming the file,

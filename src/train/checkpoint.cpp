@@ -77,39 +77,9 @@ double get_number(const Json& object, const char* key, const std::string& where)
 // A float64 copy of `t` as nested lists. JSON has no NaN or infinity (they would be written
 // as null and come back as an error), so those are refused here, naming the statistic.
 Json json_from_tensor(const torch::Tensor& t, const std::string& where) {
-  const auto x = t.detach().to(torch::kCPU, torch::kDouble).contiguous();
+  const auto x = t.detach().to(torch::kCPU, torch::kDouble);
   check(torch::isfinite(x).all().item<bool>(), where, ": statistics must be finite to be saved as JSON");
-  std::function<Json(const torch::Tensor&)> walk = [&](const torch::Tensor& v) -> Json {
-    if (v.dim() == 0) return v.item<double>();
-    Json out = Json::array();
-    for (int64_t i = 0; i < v.size(0); ++i) out.push_back(walk(v[i]));
-    return out;
-  };
-  return walk(x);
-}
-
-// Nested lists of numbers -> float64 tensor; the shape is read off the nesting.
-torch::Tensor tensor_from_json(const Json& value, const std::string& where) {
-  std::vector<int64_t> shape;
-  const Json* probe = &value;
-  while (probe->is_array()) {
-    shape.push_back(static_cast<int64_t>(probe->size()));
-    if (probe->empty()) break;
-    probe = &probe->front();
-  }
-  std::vector<double> flat;
-  std::function<void(const Json&, size_t)> walk = [&](const Json& v, size_t depth) {
-    if (depth == shape.size()) {
-      check(v.is_number(), where, ": expected a number, got ", v.dump());
-      flat.push_back(v.get<double>());
-      return;
-    }
-    check(v.is_array() && static_cast<int64_t>(v.size()) == shape[depth], where,
-          ": expected a rectangular list of numbers (", shape[depth], " entries at depth ", depth, ")");
-    for (const auto& item : v) walk(item, depth + 1);
-  };
-  walk(value, 0);
-  return torch::tensor(flat, torch::kDouble).reshape(shape);
+  return stat_tensor_to_json(x);
 }
 
 Json stats_to_json(const FeatureStats& stats, const std::string& where) {
@@ -126,7 +96,7 @@ FeatureStats stats_from_json(const Json& json, const std::string& where) {
   FeatureStats stats;
   for (const auto& name : stat_names()) {
     const auto it = json.find(name);
-    if (it != json.end()) stat_by_name(stats, name) = tensor_from_json(*it, where + "." + name);
+    if (it != json.end()) stat_by_name(stats, name) = stat_tensor_from_json(*it, where + "." + name);
   }
   return stats;
 }
