@@ -35,6 +35,17 @@ inline void expect_error(const std::function<void()>& action,
   }
 }
 
+// The message of the fibertune::Error that `action` throws, or "(no fibertune::Error)" when it
+// throws none (so a substring check on the result fails with a readable value).
+inline std::string error_of(const std::function<void()>& action) {
+  try {
+    action();
+  } catch (const Error& error) {
+    return error.what();
+  }
+  return "(no fibertune::Error)";
+}
+
 // Gives each test an empty directory of its own, removed afterwards.
 class TempDirTest : public ::testing::Test {
  protected:

@@ -20,18 +20,11 @@
 namespace fibertune {
 namespace {
 
+using testing::error_of;
+
 const std::filesystem::path kSourceAssets = std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets";
 const std::filesystem::path kTinyTokenizer = kSourceAssets / "tokenizer" / "tiny.model";
 constexpr int64_t kStateDim = 6, kActionDim = 5;
-
-std::string error_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
 
 #define EXPECT_ERROR(stmt, text)                                                        \
   do {                                                                                  \

@@ -24,6 +24,8 @@
 namespace fibertune {
 namespace {
 
+using testing::error_of;
+
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
@@ -170,16 +172,6 @@ void expect_same_tensors(const std::map<std::string, torch::Tensor>& a,
     EXPECT_EQ(t.sizes(), u.sizes()) << name;
     EXPECT_TRUE(torch::equal(t, u)) << name;  // bit for bit (NaN-free values)
   }
-}
-
-template <typename F>
-std::string error_of(F&& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
 }
 
 #define EXPECT_ERROR_HAS(expr, ...)                                            \

@@ -7,6 +7,7 @@
 #include "train/launch.h"
 
 #include "core/error.h"
+#include "../io/test_support.h"
 
 #include <arpa/inet.h>
 #include <fcntl.h>
@@ -34,16 +35,9 @@
 namespace fibertune {
 namespace {
 
-using ::testing::HasSubstr;
+using testing::error_of;
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "<no fibertune::Error>";
-}
+using ::testing::HasSubstr;
 
 int free_port() {
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);

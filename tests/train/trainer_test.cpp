@@ -22,9 +22,12 @@
 #include "models/tokenizer.h"
 #include "train/train_config.h"
 #include "train/trainer.h"
+#include "../io/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::error_of;
 
 namespace fs = std::filesystem;
 
@@ -45,16 +48,6 @@ std::vector<nlohmann::json> jsonl(const fs::path& p) {
   while (std::getline(in, line))
     if (!line.empty()) out.push_back(nlohmann::json::parse(line));
   return out;
-}
-
-template <typename Call>
-std::string error_of(Call&& call) {
-  try {
-    call();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
 }
 
 // [T, 64, 64, 3] uint8: a gradient with a square that moves with the frame and the episode.
