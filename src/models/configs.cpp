@@ -33,14 +33,32 @@ Pi05Config tiny() {
   return c;
 }
 
+// The embedded benchmark's policy: pi05-tiny with a prompt that holds its state. pi0.5 reads
+// the state only as discretised bins in the prompt, one token a digit with the tiny tokenizer;
+// padded to pi05-tiny's 32 dimensions that is ~145 tokens, and its 24-token budget kept the task
+// and the first joint alone: the policy never saw most of the arm it commanded. Padded to 8,
+// "Task: pick up the yellow block and place it in the box, State: 131 97 200 45 160 12 128 128;
+// \nAction: " is 50-53 tokens with BOS, within 56. The rest is pi05-tiny's (a 4 x 4 grid of
+// 16-pixel patches at 64 x 64 a camera): a patch-8 tower (8 x 8 grid) trained 3-5x slower on 2
+// cores without a lower validation loss in the same steps.
+Pi05Config mini() {
+  Pi05Config c = tiny();
+  c.name = "pi05-mini";
+  c.tokenizer_max_length = 56;
+  c.max_state_dim = 8;
+  c.max_action_dim = 8;
+  return c;
+}
+
 }  // namespace
 
 Pi05Config pi05_config(const std::string& name) {
   if (name == "pi05") return full();
   if (name == "pi05-tiny") return tiny();
-  fail("unknown pi0.5 config '", name, "' (known: pi05, pi05-tiny)");
+  if (name == "pi05-mini") return mini();
+  fail("unknown pi0.5 config '", name, "' (known: pi05, pi05-tiny, pi05-mini)");
 }
 
-std::vector<std::string> pi05_config_names() { return {"pi05", "pi05-tiny"}; }
+std::vector<std::string> pi05_config_names() { return {"pi05", "pi05-tiny", "pi05-mini"}; }
 
 }  // namespace fibertune

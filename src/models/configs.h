@@ -28,7 +28,8 @@ struct Pi05Config {
 };
 
 // "pi05": lerobot/pi05_base (SigLIP So400m/14 at 224, Gemma 2B, Gemma 300M expert).
-// "pi05-tiny": the same architecture with small widths and depths, 64 x 64 images.
+// "pi05-tiny": the same architecture with small widths and depths, 64 x 64 images (parity tests).
+// "pi05-mini": the embedded benchmark's policy (patch 8, a prompt long enough for its state).
 // Throws fibertune::Error naming the known variants for any other name.
 Pi05Config pi05_config(const std::string& name);
 std::vector<std::string> pi05_config_names();

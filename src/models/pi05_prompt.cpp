@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 
 #include "core/error.h"
+#include "core/log.h"
 
 namespace fibertune {
 namespace {
@@ -26,6 +28,15 @@ const std::array<double, kBins>& edges() {
     return e;
   }();
   return table;
+}
+
+// Truncation is what LeRobot and openpi do, but a prompt cut before its state is a policy that
+// cannot see its own arm: say so, once a process.
+void warn_truncated(int64_t tokens, int64_t length) {
+  static std::atomic<bool> warned{false};
+  if (warned.exchange(true)) return;
+  log_warn("pi0.5 prompt: ", tokens, " tokens cut to the config's tokenizer_max_length ", length,
+           "; the text past it (the state, for a long task) is not seen by the policy");
 }
 
 }  // namespace
@@ -90,7 +101,9 @@ PromptTokens tokenize_pi05_prompts(const Tokenizer& tokenizer, const std::vector
       const auto newline = tokenizer.encode("\n", /*add_bos=*/false);
       ids.insert(ids.end(), newline.begin(), newline.end());
     }
-    const int64_t n = std::min<int64_t>(static_cast<int64_t>(ids.size()), length);
+    const auto count = static_cast<int64_t>(ids.size());
+    if (count > length) warn_truncated(count, length);
+    const int64_t n = std::min<int64_t>(count, length);
     for (int64_t i = 0; i < n; ++i) {
       tokens[b][i] = ids[i];
       mask[b][i] = true;

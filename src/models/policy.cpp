@@ -14,8 +14,6 @@
 namespace fibertune {
 namespace {
 
-bool is_tiny(const std::string& name) { return name.size() > 5 && name.compare(name.size() - 5, 5, "-tiny") == 0; }
-
 std::string known_policies() {
   std::string out;
   for (const auto& name : pi05_config_names()) out += (out.empty() ? "" : ", ") + name;
@@ -28,12 +26,16 @@ torch::ScalarType policy_dtype(const std::string& dtype) {
   fail("policy.dtype '", dtype, "' is not supported (known: float32, bfloat16)");
 }
 
+// The shipped tiny tokenizer's piece count (assets/tokenizer/README.md): the configs whose token
+// embedding has this many rows take it when policy.tokenizer is empty.
+constexpr int64_t kTinyTokenizerPieces = 768;
+
 Tokenizer pi05_tokenizer(const PolicyOptions& options) {
   if (!options.tokenizer.empty()) return Tokenizer::load(options.tokenizer);
-  check(is_tiny(options.name), "policy.tokenizer: ", options.name,
+  check(pi05_config(options.name).language.vocab == kTinyTokenizerPieces, "policy.tokenizer: ", options.name,
         " needs PaliGemma's SentencePiece tokenizer (tokenizer.model of google/paligemma-3b-pt-224, "
         "257,152 pieces); set policy.tokenizer to its path (the shipped tiny tokenizer only fits the "
-        "-tiny configs)");
+        "small configs: pi05-tiny, pi05-mini)");
   return Tokenizer::load(asset_path("tokenizer/tiny.model"));
 }
 

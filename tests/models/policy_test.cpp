@@ -275,7 +275,7 @@ TEST_F(PolicySeam, SavePretrainedKeepsMixedPrecisionBitExactly) {
 TEST_F(PolicySeam, ConstructionErrorsAreClear) {
   auto options = tiny_options();
   options.name = "pi0";
-  EXPECT_ERROR(make_policy(options), "policy.name: unknown policy 'pi0' (known: pi05, pi05-tiny)");
+  EXPECT_ERROR(make_policy(options), "policy.name: unknown policy 'pi0' (known: pi05, pi05-tiny, pi05-mini)");
 
   // A full-size pi05 checkpoint folder (config.json alone: the variant is checked first).
   std::filesystem::create_directories(dir_ / "pi05_base");
