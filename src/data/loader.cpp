@@ -15,6 +15,7 @@
 
 #include "core/error.h"
 #include "core/log.h"
+#include "data/delta_actions.h"
 #include "data/image_transforms.h"
 #include "data/sampler.h"
 #include "data/split.h"
@@ -283,8 +284,10 @@ void Loader::Impl::probe_features(int64_t first_frame) {
   check(action_dim_ <= o.max_action_dim, "loader: action '", o.action_key, "' has ", action_dim_,
         " values, more than max_action_dim ", o.max_action_dim);
 
+  check_delta_dims(o.delta_action_dims, action_dim_, state_dim_, "data.delta_action_dims");
+  const auto delta = to_delta_actions(action.to(torch::kFloat), state.to(torch::kFloat), o.delta_action_dims);
   for (const auto& [key, mode, probe] :
-       {std::tuple{o.state_key, o.state_norm, state}, std::tuple{o.action_key, o.action_norm, action}}) {
+       {std::tuple{o.state_key, o.state_norm, state}, std::tuple{o.action_key, o.action_norm, delta}}) {
     const auto it = o.stats.find(key);
     check(mode == NormMode::kIdentity || it != o.stats.end(), "loader: ", norm_mode_name(mode),
           " normalisation of '", key, "' needs its statistics (meta/stats.json), and none were given");
@@ -368,7 +371,7 @@ void Loader::Impl::fill(Batch& batch, int64_t slot, int64_t index, int64_t epoch
     if (!out.is_same(dst)) dst.copy_(out);
   }
 
-  // State [Ds] and actions [H, Da]: normalise, then pad. ref: lerobot processor_pi05.py
+  // State [Ds] and actions [H, Da]: offsets where asked, normalise, then pad. ref: lerobot processor_pi05.py
   // (NormalizerProcessorStep before padding), openpi transforms.PadStatesAndActions.
   const auto& state = sample_feature(sample, o.state_key);
   check(state.dim() == 1 && state.size(0) == state_dim_, "loader: frame ", index, ": state '", o.state_key,
@@ -379,8 +382,8 @@ void Loader::Impl::fill(Batch& batch, int64_t slot, int64_t index, int64_t epoch
   check(action.dim() == 2 && action.size(0) == o.action_horizon && action.size(1) == action_dim_, "loader: frame ",
         index, ": action '", o.action_key, "' has shape ", action.sizes(), ", expected [", o.action_horizon, ", ",
         action_dim_, "]");
-  batch.actions[slot].copy_(
-      pad_last_dim(normalizer_.normalize(o.action_key, action.to(torch::kFloat)), o.max_action_dim, o.action_key));
+  const auto chunk = to_delta_actions(action.to(torch::kFloat), state.to(torch::kFloat), o.delta_action_dims);
+  batch.actions[slot].copy_(pad_last_dim(normalizer_.normalize(o.action_key, chunk), o.max_action_dim, o.action_key));
   const auto pad = sample.is_pad.find(action_pad_key_);
   check(pad != sample.is_pad.end() && pad->second.numel() == o.action_horizon, "loader: frame ", index,
         ": the source returned no [", o.action_horizon, "] '", action_pad_key_, "' flags");

@@ -122,6 +122,10 @@ struct LoaderOptions {
   // pi0.5 default: QUANTILES for both).
   NormMode state_norm = NormMode::kQuantiles;
   NormMode action_norm = NormMode::kQuantiles;
+  // data.delta_action_dims: action dimensions given as offsets from the frame's state
+  // (data/delta_actions.h), before normalisation; `stats` must then hold the offsets'
+  // statistics under action_key (delta_action_stats). Empty: absolute actions.
+  std::vector<int64_t> delta_action_dims;
   // Statistics by feature key, e.g. read_stats_json(meta/stats.json) or LeRobotDataset::stats().
   StatsTable stats;
   // Optional per-sample image transform, e.g. openpi_augment_transform(data.augment); none by

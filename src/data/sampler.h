@@ -37,7 +37,7 @@ class SplitMix64 {
 
 // Random-stream identifiers, so that the order, the split and the augmentation draw from
 // unrelated streams even under one user seed.
-enum class RngStream : uint64_t { kOrder = 1, kSplit = 2, kAugment = 3, kFlow = 4 };
+enum class RngStream : uint64_t { kOrder = 1, kSplit = 2, kAugment = 3, kFlow = 4, kValidation = 5 };
 
 // A 64-bit key from a sequence of integers (seed, stream, epoch, ...): each part is mixed into
 // the running key, so keys of different tuples are unrelated.

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/log.h"
+#include "data/delta_actions.h"
 #include "data/image_transforms.h"
 #include "data/normalize.h"
 #include "data/sampler.h"
@@ -177,7 +178,10 @@ torch::Tensor ModelPolicy::sample_actions(const sim::Observation& obs) {
         policy_->config_name(), " returned actions of shape ", chunk.sizes(), ", expected [1, H, >= ",
         processor_.action_dim, "]");
   const auto actions = chunk[0].slice(1, 0, processor_.action_dim).to(torch::kCPU, torch::kFloat);
-  return unnormalize(actions, processor_.action_stats, processor_.action_norm, processor_.action_key).contiguous();
+  const auto raw = unnormalize(actions, processor_.action_stats, processor_.action_norm, processor_.action_key);
+  // Offsets back to targets, from the state this chunk was asked for. ref: openpi AbsoluteActions.
+  const auto state = torch::from_blob(const_cast<float*>(obs.state.data()), {processor_.state_dim}, torch::kFloat);
+  return to_absolute_actions(raw, state, processor_.delta_action_dims).contiguous();
 }
 
 }  // namespace fibertune::eval

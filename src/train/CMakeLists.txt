@@ -8,6 +8,7 @@ add_library(fibertune_train STATIC
   lr_schedule.cpp
   train_config.cpp
   trainer.cpp
+  validation.cpp
 )
 target_link_libraries(fibertune_train PUBLIC fibertune_models fibertune_data fibertune_ml)
 target_precompile_headers(fibertune_train REUSE_FROM fibertune_ml)

@@ -16,6 +16,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "data/delta_actions.h"
 #include "data/stats.h"
 #include "nn/tensor_file.h"
 
@@ -237,6 +238,7 @@ nlohmann::json to_json(const PolicyProcessor& p) {
           {"action_norm", std::string(norm_mode_name(p.action_norm))},
           {"state_stats", stats_to_json(p.state_stats, "state_stats")},
           {"action_stats", stats_to_json(p.action_stats, "action_stats")},
+          {"delta_action_dims", p.delta_action_dims},
           {"fps", p.fps},
           {"robot_type", p.robot_type}};
 }
@@ -275,6 +277,16 @@ PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std
   p.action_norm = get_norm_mode(json, "action_norm", origin);
   p.state_stats = stats_from_json(field(json, "state_stats", origin), origin + ".state_stats");
   p.action_stats = stats_from_json(field(json, "action_stats", origin), origin + ".action_stats");
+  // Absent in files written before offsets existed: absolute actions.
+  if (json.contains("delta_action_dims")) {
+    const auto& dims = json["delta_action_dims"];
+    check(dims.is_array(), origin, ".delta_action_dims: expected a list of integers, got ", dims.type_name());
+    for (const auto& d : dims) {
+      check(d.is_number_integer(), origin, ".delta_action_dims: expected integers, got ", d.dump());
+      p.delta_action_dims.push_back(d.get<int64_t>());
+    }
+    check_delta_dims(p.delta_action_dims, p.action_dim, p.state_dim, origin + ".delta_action_dims");
+  }
   p.fps = get_number(json, "fps", origin);
   p.robot_type = get_string(json, "robot_type", origin);
   return p;

@@ -56,7 +56,8 @@ struct PolicyProcessor {
   NormMode state_norm = NormMode::kQuantiles;
   NormMode action_norm = NormMode::kQuantiles;
   FeatureStats state_stats;          // the statistics the run normalised with
-  FeatureStats action_stats;
+  FeatureStats action_stats;         // of the offsets in delta_action_dims (data/delta_actions.h)
+  std::vector<int64_t> delta_action_dims;  // action dimensions predicted as offsets from the state
   double fps = 0;                    // the dataset's control rate
   std::string robot_type;
 };

@@ -43,6 +43,9 @@ void bind_run(Config& c, TrainOptions& o) {
   c.bind("train.seed", o.seed, "run seed: flow-matching noise and time draws");
   c.bind("train.device", o.device, "cpu, cuda or cuda:N (cuda: the local rank's GPU)");
   c.bind("train.log_every", o.log_every, "steps between metrics lines (step 0 and the last are logged too)");
+  c.bind("train.val_every", o.val_every,
+         "steps between validation task losses on data.val_fraction's episodes (0: off; the last step too)");
+  c.bind("train.val_batches", o.val_batches, "batches of the fixed validation set (drawn once, fixed noise)");
   c.bind("train.save_every", o.save_every, "steps between checkpoints (one is written at the end too)");
   c.bind("train.keep_last", o.keep_last, "checkpoints kept (0: all)");
   c.bind("train.resume", o.resume,
@@ -135,6 +138,9 @@ void bind_data(Config& c, TrainDataOptions& d) {
   c.bind("data.action_key", l.action_key, "dataset key of the action vector");
   c.bind_enum("data.state_norm", l.state_norm, norm_names(), "state normalisation");
   c.bind_enum("data.action_norm", l.action_norm, norm_names(), "action normalisation");
+  c.bind("data.delta_action_dims", l.delta_action_dims,
+         "action dimensions trained as offsets from the current state (openpi DeltaActions; e.g. the joints, "
+         "not the gripper); empty: absolute");
   auto& a = d.augment;
   c.bind("data.augment.enabled", a.enabled, "openpi's training augmentation");
   c.bind("data.augment.crop_scale", a.crop_scale, "crop side / image side (non-wrist cameras)");

@@ -17,11 +17,13 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/log.h"
+#include "data/delta_actions.h"
 #include "data/lerobot_dataset.h"
 #include "data/sampler.h"
 #include "data/split.h"
 #include "nn/runtime.h"
 #include "train/checkpoint.h"
+#include "train/validation.h"
 
 #ifndef FIBERTUNE_GIT_REVISION
 #define FIBERTUNE_GIT_REVISION "unknown"
@@ -44,7 +46,8 @@ nlohmann::json StepMetrics::to_json() const {
           {"rho_aux", num(rho_aux)},
           {"h_shape", num(h_shape)},
           {"grad_norm", num(grad_norm)},
-          {"samples_per_s", samples_per_s}};
+          {"samples_per_s", samples_per_s},
+          {"val_task_loss", num(val_task_loss)}};
 }
 
 namespace {
@@ -59,6 +62,9 @@ void validate(const TrainOptions& o) {
   check(o.keep_last >= 0, "train.keep_last must be >= 0, got ", o.keep_last);
   check(o.data.val_fraction >= 0 && o.data.val_fraction < 1, "data.val_fraction must be in [0, 1), got ",
         o.data.val_fraction);
+  check(o.val_every >= 0, "train.val_every must be >= 0, got ", o.val_every);
+  check(o.val_every == 0 || o.data.val_fraction > 0,
+        "train.val_every needs held-out episodes: set data.val_fraction > 0");
 }
 
 torch::Device resolve_device(const std::string& name, int64_t local_rank) {
@@ -183,9 +189,19 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   loader_options.max_state_dim = policy->max_state_dim();
   loader_options.max_action_dim = policy->max_action_dim();
   loader_options.stats = dataset->stats();
+  if (!loader_options.delta_action_dims.empty())
+    loader_options.stats[loader_options.action_key] =
+        delta_action_stats(*dataset, split.train, loader_options.state_key, loader_options.action_key,
+                           loader_options.action_horizon, loader_options.delta_action_dims);
   if (options.data.augment.enabled) loader_options.image_transform = openpi_augment_transform(options.data.augment);
   Loader loader(dataset, loader_options,
                 resumed ? std::optional<LoaderState>(resumed->progress.loader) : std::nullopt);
+  std::optional<ValidationSet> validation;
+  if (options.val_every > 0 && main_rank) {
+    LoaderOptions v = loader_options;
+    v.episodes = split.validation;
+    validation.emplace(dataset, v, options.val_batches, device);
+  }
 
   // The objective and, for the aligning variants, the teacher.
   const VariantSpec spec = variant_spec(options.objective.variant);
@@ -240,6 +256,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   processor.action_dim = loader.action_dim();
   processor.state_norm = loader_options.state_norm;
   processor.action_norm = loader_options.action_norm;
+  processor.delta_action_dims = loader_options.delta_action_dims;
   if (auto it = loader_options.stats.find(processor.state_key); it != loader_options.stats.end())
     processor.state_stats = it->second;
   if (auto it = loader_options.stats.find(processor.action_key); it != loader_options.stats.end())
@@ -382,7 +399,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     const double n = static_cast<double>(options.grad_accum);
     auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n});
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const bool log_now = step % options.log_every == 0 || step + 1 == options.steps;
+    const bool val_now = validation && (step % options.val_every == 0 || step + 1 == options.steps);
+    const bool log_now = step % options.log_every == 0 || step + 1 == options.steps || val_now;
     if (log_now) {
       StepMetrics m;
       m.step = step;
@@ -399,6 +417,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
       if (spec.any()) m.rho_aux = means[4];
       m.grad_norm = grad_norm;
       m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step) / seconds : 0;
+      if (val_now) m.val_task_loss = validation->task_loss(*policy, options.seed);
       last_metrics = m.to_json();
       result.logged.push_back(m);
       if (main_rank) {
@@ -408,6 +427,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         line << std::setprecision(4) << "step " << step << "/" << options.steps << "  lr " << lr << "  loss "
              << m.task_loss;
         if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
+        if (val_now) line << "  val " << m.val_task_loss;
         line << "  grad " << grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
         log_info(line.str());
         if (on_step) on_step(m);

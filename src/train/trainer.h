@@ -59,8 +59,8 @@ struct TrainDataOptions {
   // slot); empty: every dataset camera in order.
   std::vector<std::string> camera_keys;
   // data.val_fraction: share of episodes held out (data/split.h, keyed by data.seed); 0 trains
-  // on all. The held-out episode indices are recorded in run.json; the loop itself computes no
-  // validation loss.
+  // on all. The held-out episode indices are recorded in run.json; train.val_every logs the
+  // task loss on a fixed set of their frames (train/validation.h).
   double val_fraction = 0;
   // batch size, workers, seed, norms, ... The trainer sets image_size, action_horizon and the
   // maximum widths from the policy, the cameras from camera_keys, the episodes from the split,
@@ -77,6 +77,8 @@ struct TrainOptions {
   uint64_t seed = 1000;              // train.seed: init, data order, flow noise
   std::string device = "cpu";        // train.device: "cpu", "cuda", "cuda:N" (N = local rank by default)
   int64_t log_every = 10;            // train.log_every: steps between metrics lines
+  int64_t val_every = 0;             // train.val_every: steps between validation losses (0: off)
+  int64_t val_batches = 4;           // train.val_batches: batches in the fixed validation set
   int64_t save_every = 1000;         // train.save_every: steps between checkpoints (and at the end)
   int keep_last = 2;                 // train.keep_last: checkpoints kept (0: all)
   // train.resume: continue from output_dir's last checkpoint when one exists (the default: a
@@ -112,6 +114,7 @@ struct StepMetrics {
   double h_shape = std::nan("");
   double grad_norm = 0;
   double samples_per_s = 0;
+  double val_task_loss = std::nan("");  // train.val_every steps (validation.h)
   nlohmann::json to_json() const;
 };
 

@@ -287,6 +287,30 @@ TEST_F(ModelPolicyTest, ActionsAreUnnormalisedAndSeededPerEpisodeAndCall) {
   EXPECT_TRUE(torch::allclose(first, expected, 1e-5, 1e-4)) << (first - expected).abs().max();
 }
 
+TEST_F(ModelPolicyTest, OffsetActionsAreAddedToTheObservedState) {
+  // The same weights and statistics, trained as joint offsets (data.delta_action_dims): the
+  // returned targets are the absolute policy's output plus the observed state in those joints.
+  const auto& s = *g_shared;
+  PolicyProcessor p = s.processor;
+  p.delta_action_dims = {0, 1, 2, 3, 4};
+  auto policy = make_policy(p.policy);
+  CheckpointWrite w;
+  w.policy = policy.get();
+  w.processor = &p;
+  w.progress.step = 1;
+  const auto run = s.root / "run_delta";
+  write_checkpoint(run, w, 0);
+
+  const auto obs = replay(1).front();
+  ModelPolicy absolute(s.run), offsets(run);
+  absolute.reset(5);
+  offsets.reset(5);
+  const auto a = absolute.sample_actions(obs), d = offsets.sample_actions(obs);
+  auto state = torch::tensor(obs.state).clone();
+  state[5] = 0;  // the gripper stays absolute
+  EXPECT_TRUE(torch::allclose(d, a + state, 1e-5, 1e-4)) << (d - a - state).abs().max();
+}
+
 TEST_F(ModelPolicyTest, LoadErrorsAreOneLine) {
   const auto message = [](const fs::path& path, ModelPolicyOptions o = {}) {
     try {

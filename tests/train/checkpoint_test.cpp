@@ -108,6 +108,7 @@ PolicyProcessor some_processor() {
   p.action_norm = NormMode::kQuantiles;
   p.state_stats = some_stats(6, 0.7);
   p.action_stats = some_stats(7, -1.3);
+  p.delta_action_dims = {0, 1, 2, 3, 4};
   p.fps = 30;
   p.robot_type = "so101";
   return p;
@@ -158,6 +159,7 @@ void expect_same_processor(const PolicyProcessor& a, const PolicyProcessor& b) {
   EXPECT_EQ(a.action_norm, b.action_norm);
   expect_same_stats(a.state_stats, b.state_stats);
   expect_same_stats(a.action_stats, b.action_stats);
+  EXPECT_EQ(a.delta_action_dims, b.delta_action_dims);
   EXPECT_EQ(a.fps, b.fps);
   EXPECT_EQ(a.robot_type, b.robot_type);
 }
@@ -222,6 +224,12 @@ TEST(CheckpointJson, ProcessorErrorsNameFileAndField) {
   j = good;
   j["version"] = 99;
   EXPECT_ERROR_HAS(policy_processor_from_json(j, "ck/proc.json"), "ck/proc.json.version", "99");
+  j = good;
+  j["delta_action_dims"] = Json::array({0, 6});  // the state has 6 values
+  EXPECT_ERROR_HAS(policy_processor_from_json(j, "ck/proc.json"), "ck/proc.json.delta_action_dims", "dimension 6");
+  j = good;
+  j.erase("delta_action_dims");  // written before offsets existed: absolute actions
+  EXPECT_TRUE(policy_processor_from_json(j, "ck/proc.json").delta_action_dims.empty());
   j = good;
   j["format"] = "something";
   EXPECT_ERROR_HAS(policy_processor_from_json(j, "ck/proc.json"), "ck/proc.json.format");

@@ -17,9 +17,11 @@
 
 #include "core/error.h"
 #include "data/episode.h"
+#include "data/lerobot_dataset.h"
 #include "data/lerobot_info.h"
 #include "data/lerobot_writer.h"
 #include "models/tokenizer.h"
+#include "train/checkpoint.h"
 #include "train/train_config.h"
 #include "train/trainer.h"
 #include "../io/test_support.h"
@@ -302,6 +304,39 @@ TEST_F(TrainerTest, HoldsOutValidationEpisodesAndStopsAtTheEpochLimit) {
   EXPECT_NE(run["validation_episodes"][0], run["train_episodes"][0]);
   EXPECT_NE(run["validation_episodes"][0], run["train_episodes"][1]);
   EXPECT_TRUE(fs::exists(root_ / "split" / "checkpoints" / "000008"));
+}
+
+TEST_F(TrainerTest, ValidationLossAndJointOffsets) {
+  // train.val_every logs the task loss on fixed held-out batches: at step 0, every val_every
+  // steps and the last, identically for a rerun; data.delta_action_dims trains offsets and the
+  // checkpoint's processor carries the dimensions and the offsets' statistics.
+  auto o = tiny("val");
+  o.objective.variant = Variant::kBaseline;
+  o.data.val_fraction = 0.34;
+  o.val_every = 2;
+  o.val_batches = 2;
+  o.steps = 5;
+  o.data.loader.delta_action_dims = {0, 1, 2, 3, 4};
+  const auto first = train(o);
+  ASSERT_EQ(first.logged.size(), 5u);
+  for (const auto& m : first.logged) {
+    const bool due = m.step % 2 == 0 || m.step == 4;
+    EXPECT_EQ(std::isfinite(m.val_task_loss), due) << "step " << m.step;
+  }
+  o.output_dir = root_ / "val_again";
+  const auto second = train(o);
+  for (size_t i = 0; i < first.logged.size(); ++i)
+    if (std::isfinite(first.logged[i].val_task_loss))
+      EXPECT_EQ(first.logged[i].val_task_loss, second.logged[i].val_task_loss) << "step " << i;
+  const auto read = read_checkpoint(first.last_checkpoint, /*training_state=*/false);
+  EXPECT_EQ(read.processor.delta_action_dims, (std::vector<int64_t>{0, 1, 2, 3, 4}));
+  // The offsets' statistics, not the dataset's absolute ones (state and action differ here).
+  const auto absolute = LeRobotDataset::open(root_ / "dataset")->stats().at("action");
+  EXPECT_FALSE(torch::allclose(read.processor.action_stats.q99, absolute.q99));
+
+  auto bad = tiny("val_bad");
+  bad.val_every = 2;
+  EXPECT_NE(error_of([&] { train(bad); }).find("data.val_fraction"), std::string::npos);
 }
 
 TEST_F(TrainerTest, NonFiniteLossNamesTheStep) {

@@ -1,0 +1,51 @@
+#include "train/validation.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <utility>
+
+#include "core/error.h"
+#include "data/frame_source.h"
+#include "data/sampler.h"
+#include "models/policy.h"
+
+namespace fibertune {
+
+ValidationSet::ValidationSet(std::shared_ptr<const FrameSource> source, LoaderOptions options, int64_t batches,
+                             const torch::Device& device) {
+  check(batches >= 1, "train.val_batches must be >= 1, got ", batches);
+  // One pass in a fixed shuffled order on this thread: the set is the first `batches` batches.
+  options.world_size = 1;
+  options.rank = 0;
+  options.num_workers = 0;
+  options.epochs = 1;
+  options.drop_last = true;
+  options.image_transform = nullptr;  // validation sees what evaluation sees
+  Loader loader(std::move(source), options);
+  check(loader.batches_per_epoch() >= 1, "train.val_every: the validation episodes hold ", loader.frames_per_epoch(),
+        " frames, fewer than one batch of ", options.batch_size, " (raise data.val_fraction)");
+  while (static_cast<int64_t>(batches_.size()) < batches) {
+    auto next = loader.next();
+    if (!next) break;
+    batches_.push_back(next->to(device));
+  }
+}
+
+double ValidationSet::task_loss(Policy& policy, uint64_t seed) const {
+  torch::NoGradGuard no_grad;
+  double sum = 0;
+  for (size_t i = 0; i < batches_.size(); ++i) {
+    auto generator =
+        at::make_generator<at::CPUGeneratorImpl>(derive_key({seed, static_cast<uint64_t>(RngStream::kValidation), i}));
+    sum += policy.forward_train(batches_[i], PolicyHook{.enabled = false}, generator).task_loss.item<double>();
+  }
+  return sum / static_cast<double>(batches_.size());
+}
+
+int64_t ValidationSet::samples() const {
+  int64_t n = 0;
+  for (const auto& b : batches_) n += b.images.size(0);
+  return n;
+}
+
+}  // namespace fibertune

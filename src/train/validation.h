@@ -1,0 +1,38 @@
+// The validation task loss: the policy's flow-matching loss on a fixed set of held-out batches
+// (data.val_fraction's episodes), logged as metrics.jsonl's val_task_loss every
+// train.val_every steps. The batches are drawn once, in the loader's order for the run's data
+// seed, and each batch's flow noise and time come from a generator keyed by its position alone,
+// so the value moves only with the weights: two arms of a comparison and a resumed run see the
+// same set and the same noise.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "data/batch.h"
+#include "data/loader.h"
+
+namespace fibertune {
+
+class FrameSource;
+class Policy;
+
+class ValidationSet {
+ public:
+  // Reads `batches` batches of `options` (its episodes the validation split) onto `device`.
+  // Throws fibertune::Error when the episodes hold fewer frames than one batch.
+  ValidationSet(std::shared_ptr<const FrameSource> source, LoaderOptions options, int64_t batches,
+                const torch::Device& device);
+
+  // The mean task loss over the set, without gradients; `seed` keys the noise (the run seed).
+  double task_loss(Policy& policy, uint64_t seed) const;
+  int64_t samples() const;
+
+ private:
+  std::vector<Batch> batches_;
+};
+
+}  // namespace fibertune
