@@ -60,6 +60,14 @@ void look_at(mjModel* m, int cam, const std::array<double, 3>& pos,
 
 }  // namespace
 
+Layout parse_layout(const std::string& name) {
+  if (name == "standard") return Layout::kStandard;
+  if (name == "mirrored") return Layout::kMirrored;
+  fail("unknown layout '", name, "' (known: standard, mirrored)");
+}
+
+const char* layout_name(Layout layout) { return layout == Layout::kMirrored ? "mirrored" : "standard"; }
+
 float to_lerobot(int joint, double radians) {
   if (joint == kNumJoints - 1)
     return static_cast<float>((radians - kJointLower[joint]) /
@@ -163,11 +171,13 @@ void PickPlaceEnv::randomize(uint64_t seed) {
   // One stream per quantity, so adding a randomised quantity later does not move the others.
   Rng layout(derive_seed(seed, 1, 0)), look(derive_seed(seed, 2, 0)), arm(derive_seed(seed, 3, 0));
 
+  // The mirrored layout reflects the same draws, so a seed gives mirror-image episodes.
+  const double side = options_.layout == Layout::kMirrored ? -1.0 : 1.0;
   const double cube_x = layout.uniform(kCubeX[0], kCubeX[1]);
-  const double cube_y = layout.uniform(kCubeY[0], kCubeY[1]);
-  const double yaw = layout.uniform(-std::numbers::pi / 4, std::numbers::pi / 4);
+  const double cube_y = side * layout.uniform(kCubeY[0], kCubeY[1]);
+  const double yaw = side * layout.uniform(-std::numbers::pi / 4, std::numbers::pi / 4);
   const double box_x = layout.uniform(kBoxX[0], kBoxX[1]);
-  const double box_y = layout.uniform(kBoxY[0], kBoxY[1]);
+  const double box_y = side * layout.uniform(kBoxY[0], kBoxY[1]);
   model_->body_pos[3 * target_body_ + 0] = box_x;
   model_->body_pos[3 * target_body_ + 1] = box_y;
 
@@ -196,14 +206,14 @@ void PickPlaceEnv::randomize(uint64_t seed) {
     double x = 0, y = 0;
     for (int attempt = 0; attempt < 1000; ++attempt) {
       x = layout.uniform(kDistractorX[0], kDistractorX[1]);
-      y = layout.uniform(kDistractorY[0], kDistractorY[1]);
+      y = side * layout.uniform(kDistractorY[0], kDistractorY[1]);
       bool ok = std::max(std::abs(x - box_x), std::abs(y - box_y)) > kBoxInnerHalf + 0.035;
       for (const auto& p : placed) ok = ok && std::hypot(x - p[0], y - p[1]) > 0.07;
       if (ok) break;
     }
     placed.push_back({x, y});
     mjtNum* dq = data_->qpos + distractor_qpos_[i];
-    const double dyaw = layout.uniform(-std::numbers::pi / 4, std::numbers::pi / 4);
+    const double dyaw = side * layout.uniform(-std::numbers::pi / 4, std::numbers::pi / 4);
     dq[0] = x;
     dq[1] = y;
     dq[2] = kCubeHalf;

@@ -24,10 +24,20 @@ namespace fibertune::sim {
 
 class Renderer;
 
+// Where the block and the box are drawn. kStandard puts the block right of the arm (y < 0) and
+// the box left of it; kMirrored reflects both about the arm's vertical plane (y = 0), a
+// placement of the same task that demonstrations of the standard one never show.
+enum class Layout { kStandard, kMirrored };
+
+// "standard" / "mirrored"; throws fibertune::Error naming the known layouts otherwise.
+Layout parse_layout(const std::string& name);
+const char* layout_name(Layout layout);
+
 struct PickPlaceOptions {
   SceneOptions scene;
   std::vector<BlockColor> palette = default_palette();
   std::string color = "yellow";   // the block's colour (a palette name)
+  Layout layout = Layout::kStandard;
   double control_hz = 30;
   double episode_seconds = 10;    // the episode limit
   GlBackend renderer = GlBackend::kOsMesa;

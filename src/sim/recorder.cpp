@@ -1,6 +1,8 @@
 #include "sim/recorder.h"
 
+#include <cmath>
 #include <cstring>
+#include <numbers>
 
 #include "core/error.h"
 #include "core/log.h"
@@ -22,6 +24,34 @@ std::vector<std::string> joint_feature_names() {
   return names;
 }
 
+// The executed joints stray from the expert's targets by an Ornstein-Uhlenbeck process
+// (stationary std `std_deg` degrees, correlation time 0.4 s) while the recorded action stays the
+// expert's target, so the demonstrations show how to return to the plan from nearby states
+// (DART: Laskey et al. 2017, "DART: Noise Injection for Robust Imitation Learning"). The
+// gripper is never perturbed.
+class JointNoise {
+ public:
+  JointNoise(uint64_t seed, double std_deg, double control_hz)
+      : rng_(derive_seed(seed, 11, 0)), std_(std_deg), keep_(std::exp(-1.0 / (0.4 * control_hz))) {}
+  std::array<float, kNumJoints> apply(std::array<float, kNumJoints> action) {
+    if (std_ <= 0) return action;
+    for (int j = 0; j < kNumJoints - 1; ++j) {
+      state_[j] = keep_ * state_[j] + std::sqrt(1 - keep_ * keep_) * std_ * gaussian();
+      action[j] += static_cast<float>(state_[j]);
+    }
+    return action;
+  }
+
+ private:
+  double gaussian() {  // Box-Muller on two uniforms in (0, 1]
+    const double u = 1.0 - rng_.uniform(), v = rng_.uniform();
+    return std::sqrt(-2.0 * std::log(u)) * std::cos(2.0 * std::numbers::pi * v);
+  }
+  Rng rng_;
+  double std_, keep_;
+  std::array<double, kNumJoints> state_{};
+};
+
 }  // namespace
 
 uint64_t demonstration_seed(uint64_t base, const std::string& color, int64_t attempt) {
@@ -38,13 +68,14 @@ std::vector<FeatureSpec> demonstration_features(int width, int height) {
 }
 
 Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color,
-                       uint64_t seed, bool& success) {
+                       uint64_t seed, bool& success, double action_noise_deg) {
   env.set_condition(color);
   env.set_render(true);
   expert.reset(seed);
   Observation obs = env.reset(seed);
   std::vector<std::vector<float>> states, actions;
   std::vector<Image> front, wrist;
+  JointNoise noise(seed, action_noise_deg, env.control_hz());
   StepResult step;
   while (!step.done) {
     const auto a = expert.plan(obs, 1)[0];
@@ -52,7 +83,7 @@ Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::str
     actions.emplace_back(a.begin(), a.end());
     front.push_back(std::move(obs.images.at("front")));
     wrist.push_back(std::move(obs.images.at("wrist")));
-    step = env.step(a);
+    step = env.step(noise.apply(a));
     obs = std::move(step.observation);
   }
   success = env.stage_steps().success >= 0;
@@ -86,6 +117,8 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
   check(!options.out.empty(), "sim record: no output folder given");
   check(options.max_attempts_per_episode >= 1, "sim record: max attempts must be >= 1");
   check(options.steps_after_success >= 0, "sim record: steps after success must be >= 0");
+  check(options.action_noise_deg >= 0 && options.action_noise_deg <= 10, "sim record: action noise ",
+        options.action_noise_deg, " degrees: expected [0, 10]");
   PickPlaceOptions env_options = options.env;
   env_options.render = true;
   env_options.steps_after_success = options.steps_after_success;
@@ -116,7 +149,7 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
             " (episode ", e, ")");
       // Per colour, attempts draw consecutive seeds, independent of the other colours.
       const uint64_t seed = demonstration_seed(options.seed, color, next_attempt[c]++);
-      Episode ep = record_episode(env, expert, color, seed, success);
+      Episode ep = record_episode(env, expert, color, seed, success, options.action_noise_deg);
       if (!success) {
         ++summary.failed_attempts;
         log_warn("sim record: expert failed episode ", e, " (", color, ", seed ", seed,

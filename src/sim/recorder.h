@@ -31,6 +31,9 @@ struct RecordOptions {
   PickPlaceOptions env;     // render is forced on; steps_after_success as given here
   ExpertOptions expert;
   int steps_after_success = 15;   // frames kept after success (the arm retreating)
+  // Std (degrees) of the slowly varying noise added to the executed arm joints; the recorded
+  // action stays the expert's target (DART; recorder.cpp). 0: the expert's own motion.
+  double action_noise_deg = 0;
   int64_t max_attempts_per_episode = 5;
   video::WriterOptions video;
   std::function<void(int64_t done, int64_t total)> progress;
@@ -43,9 +46,10 @@ struct RecordSummary {
 };
 
 // Runs one expert episode of `color` from `seed` and returns it as an Episode; `success`
-// tells whether the expert completed the task. `env` must render.
+// tells whether the expert completed the task. `env` must render. With action_noise_deg > 0
+// the executed joints are perturbed (RecordOptions::action_noise_deg), seeded by `seed`.
 Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color,
-                       uint64_t seed, bool& success);
+                       uint64_t seed, bool& success, double action_noise_deg = 0);
 
 // Writes the dataset to options.out (atomically, via LeRobotWriter). Throws fibertune::Error
 // if the folder exists, an option is out of range, or the expert fails an episode

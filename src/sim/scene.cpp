@@ -41,6 +41,10 @@ std::vector<BlockColor> default_palette() {
       {"orange", {0.95f, 0.45f, 0.08f}, false},
       {"purple", {0.50f, 0.20f, 0.70f}, false},
       {"green", {0.15f, 0.70f, 0.25f}, true},
+      {"red", {0.85f, 0.12f, 0.10f}, false},
+      {"blue", {0.12f, 0.25f, 0.85f}, false},
+      {"cyan", {0.10f, 0.70f, 0.80f}, false},
+      {"pink", {0.95f, 0.35f, 0.65f}, false},
   };
 }
 

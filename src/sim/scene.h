@@ -52,7 +52,9 @@ struct BlockColor {
   bool held_out = false;
 };
 
-// The default palette: yellow, orange, purple (in distribution) and green (held out).
+// The default palette: the paper's yellow, orange, purple (in distribution) and green (held
+// out), then red, blue, cyan and pink, so that a source mixture and a pretrained teacher can
+// see eight hues. Distractors take the palette's colours that are not held out.
 std::vector<BlockColor> default_palette();
 
 // Looks `name` up in `palette`; throws fibertune::Error listing the known names otherwise.

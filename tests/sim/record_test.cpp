@@ -73,6 +73,30 @@ TEST_F(RecordTest, DatasetReadsBackAndVerifies) {
   }
 }
 
+TEST_F(RecordTest, ActionNoisePerturbsTheArmNotTheLabels) {
+  // DART: the executed joints stray (the states differ from a clean run's), the recorded
+  // actions are the expert's targets for the states it reached, and the gripper is untouched.
+  PickPlaceOptions eo;
+  eo.scene.image_width = eo.scene.image_height = 32;
+  PickPlaceEnv env(eo);
+  ScriptedExpert expert;
+  const uint64_t seed = demonstration_seed(7, "yellow", 0);
+  bool clean_ok = false, noisy_ok = false;
+  const Episode clean = record_episode(env, expert, "yellow", seed, clean_ok);
+  const Episode again = record_episode(env, expert, "yellow", seed, clean_ok, 0.0);
+  const Episode noisy = record_episode(env, expert, "yellow", seed, noisy_ok, 1.5);
+  ASSERT_TRUE(clean_ok);
+  EXPECT_TRUE(torch::equal(clean.features.at("observation.state"), again.features.at("observation.state")));
+  const auto& cs = clean.features.at("observation.state");
+  const auto& ns = noisy.features.at("observation.state");
+  const int64_t t = std::min<int64_t>(40, std::min(cs.size(0), ns.size(0)) - 1);
+  const double arm_gap = (cs[t].slice(0, 0, 5) - ns[t].slice(0, 0, 5)).abs().max().item<double>();
+  EXPECT_GT(arm_gap, 0.05) << "degrees at frame " << t;
+  EXPECT_LT(arm_gap, 10.0);
+  // The first label is the expert's target before any noise acted.
+  EXPECT_TRUE(torch::equal(clean.features.at("action")[0], noisy.features.at("action")[0]));
+}
+
 TEST_F(RecordTest, CommandLineRecordVerifyAndEval) {
   const std::string cli = FIBERTUNE_CLI_PATH;
   const auto out = (dir_ / "cli_demo").string();

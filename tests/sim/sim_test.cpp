@@ -350,7 +350,9 @@ TEST(SimScene, DistractorsAreOtherColoursAwayFromTheBlock) {
     const double* p = d->xpos + 3 * body;
     EXPECT_GT(std::hypot(p[0] - obs.privileged.cube_pos[0], p[1] - obs.privileged.cube_pos[1]), 0.07);
     EXPECT_NEAR(p[2], kCubeHalf, 2e-3);  // resting on the table
-    EXPECT_NE(m->geom_rgba[4 * geom], m->geom_rgba[4 * cube_geom]);  // not yellow
+    const float* a = m->geom_rgba + 4 * geom;
+    const float* b = m->geom_rgba + 4 * cube_geom;
+    EXPECT_FALSE(a[0] == b[0] && a[1] == b[1] && a[2] == b[2]) << name << " has the block's colour";
   }
 }
 
@@ -397,6 +399,32 @@ TEST(SimExpert, SucceedsOnEveryColour) {
       EXPECT_EQ(env.clipped_actions(), 0);
     }
   }
+}
+
+TEST(SimLayout, MirroredReflectsTheSameDrawsAndTheExpertSolvesIt) {
+  PickPlaceOptions standard = fast_options(), mirrored = fast_options();
+  mirrored.layout = Layout::kMirrored;
+  PickPlaceEnv a(standard), b(mirrored);
+  ScriptedExpert expert;
+  for (uint64_t seed = 200; seed < 203; ++seed) {
+    const Observation oa = a.reset(seed), ob = b.reset(seed);
+    EXPECT_NEAR(ob.privileged.cube_pos[0], oa.privileged.cube_pos[0], 1e-9);
+    EXPECT_NEAR(ob.privileged.cube_pos[1], -oa.privileged.cube_pos[1], 1e-9);
+    EXPECT_NEAR(ob.privileged.target_pos[1], -oa.privileged.target_pos[1], 1e-9);
+    EXPECT_LT(ob.privileged.cube_pos[1] * ob.privileged.target_pos[1], 0.0);  // opposite sides
+    expert.reset(seed);
+    Observation obs = ob;
+    StepResult r;
+    while (!r.done) {
+      r = b.step(expert.plan(obs, 1)[0]);
+      obs = r.observation;
+    }
+    EXPECT_GE(b.stage_steps().success, 0) << "mirrored seed " << seed << ": " << r.failure;
+    EXPECT_EQ(b.clipped_actions(), 0);
+  }
+  EXPECT_EQ(parse_layout("mirrored"), Layout::kMirrored);
+  EXPECT_STREQ(layout_name(Layout::kStandard), "standard");
+  EXPECT_THROW(parse_layout("left"), Error);
 }
 
 }  // namespace

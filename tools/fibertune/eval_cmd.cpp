@@ -49,6 +49,7 @@ struct EvalArgs {
   std::string out;
   int size = 128;
   int distractors = 0;
+  std::string layout = "standard";
   std::string renderer = "osmesa";
   bool json = false;
 };
@@ -125,6 +126,7 @@ void run_eval(const EvalArgs& a) {
   sim::PickPlaceOptions eo;
   eo.scene.image_width = eo.scene.image_height = a.size;
   eo.scene.num_distractors = a.distractors;
+  eo.layout = sim::parse_layout(a.layout);
   eo.renderer = sim::parse_gl_backend(a.renderer);
   eo.render = false;  // the runner turns rendering on when the policy or a video needs it
   sim::PickPlaceEnv env(eo);
@@ -160,7 +162,7 @@ void run_eval(const EvalArgs& a) {
   nlohmann::json config = {{"policy", learned ? "checkpoint" : a.policy}, {"env", a.env},
                            {"trials_per_color", a.trials_per_color}, {"colors", a.colors},
                            {"held_out", ro.held_out}, {"seed", a.seed}, {"replan_steps", a.replan_steps},
-                           {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors},
+                           {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors}, {"layout", a.layout},
                            {"renderer", a.renderer}, {"control_hz", env.control_hz()},
                            {"max_steps", env.max_steps()}};
   if (learned) {
@@ -225,6 +227,7 @@ void register_eval(CLI::App& app, Action& action) {
                 "Camera width and height (for --checkpoint: the size its training data was recorded at)")
       ->capture_default_str();
   e->add_option("--distractors", args.distractors, "Distractor cubes (0..4)")->capture_default_str();
+  e->add_option("--layout", args.layout, "Block and box placement: standard or mirrored")->capture_default_str();
   e->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   e->add_flag("--json", args.json, "Print the report as one JSON object");
   e->callback([&action, policy] {

@@ -29,6 +29,8 @@ struct RecordArgs {
   std::string out;
   int size = 128;
   int distractors = 0;
+  std::string layout = "standard";
+  double action_noise = 0;
   std::string renderer = "osmesa";
   std::string palette;
   int steps_after_success = 15;
@@ -50,6 +52,8 @@ void run_record(const RecordArgs& a) {
   o.out = a.out;
   o.env.scene.image_width = o.env.scene.image_height = a.size;
   o.env.scene.num_distractors = a.distractors;
+  o.env.layout = sim::parse_layout(a.layout);
+  o.action_noise_deg = a.action_noise;
   o.env.renderer = sim::parse_gl_backend(a.renderer);
   if (!a.palette.empty()) o.env.palette = sim::parse_palette(a.palette);
   o.steps_after_success = a.steps_after_success;
@@ -93,6 +97,10 @@ void register_sim(CLI::App& app, Action& action) {
   r->add_option("--out", record.out, "Dataset folder to create (must not exist)")->required();
   r->add_option("--size", record.size, "Camera width and height")->capture_default_str();
   r->add_option("--distractors", record.distractors, "Distractor cubes (0..4)")->capture_default_str();
+  r->add_option("--layout", record.layout, "Block and box placement: standard or mirrored")->capture_default_str();
+  r->add_option("--action-noise", record.action_noise,
+                "Std in degrees of the noise on the executed joints (the recorded actions stay the expert's)")
+      ->check(CLI::NonNegativeNumber)->capture_default_str();
   r->add_option("--renderer", record.renderer, "osmesa or egl")->capture_default_str();
   r->add_option("--palette", record.palette,
                 "Replace the palette: 'name=r,g,b[,heldout];...' (components in [0, 1])");
