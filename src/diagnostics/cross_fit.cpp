@@ -7,11 +7,16 @@
 
 namespace fibertune {
 
-torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& targets, double ridge) {
+torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& targets, double ridge,
+                              RidgeScale scale) {
+  check(ridge >= 0, "diagnostics: the probe ridge must be >= 0, got ", ridge);
   const auto r = pooled.to(torch::kDouble);
   const auto a = targets.to(torch::kDouble);
   auto s_rr = torch::mm(r.t(), r);
-  const double delta = std::max(ridge * s_rr.trace().item<double>() / static_cast<double>(r.size(1)), 1e-12);
+  const double scaled =
+      scale == RidgeScale::kRelative ? ridge * s_rr.trace().item<double>() / static_cast<double>(r.size(1)) : ridge;
+  // The floor keeps the Cholesky factorisation defined for rank-deficient features.
+  const double delta = std::max(scaled, 1e-12);
   s_rr.diagonal().add_(delta);
   return torch::cholesky_solve(torch::mm(r.t(), a), torch::linalg_cholesky(s_rr)).t().contiguous();
 }
@@ -35,10 +40,11 @@ Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor
     const int64_t begin = f * n / options.folds, end = (f + 1) * n / options.folds;
     torch::Tensor w;
     if (options.folds == 1) {
-      w = fit_ridge_probe(pooled, actions, options.ridge);
+      w = fit_ridge_probe(pooled, actions, options.ridge, options.ridge_scale);
     } else {
       const auto train = torch::cat({torch::arange(0, begin), torch::arange(end, n)}).to(tokens.device());
-      w = fit_ridge_probe(pooled.index_select(0, train), actions.index_select(0, train), options.ridge);
+      w = fit_ridge_probe(pooled.index_select(0, train), actions.index_select(0, train), options.ridge,
+                          options.ridge_scale);
     }
     const auto held = tokens.slice(0, begin, end);
     residual.slice(0, begin, end).copy_(RidgeFilter(w.to(tokens.scalar_type()), options.eta).residual(held));

@@ -14,10 +14,18 @@
 
 namespace fibertune {
 
+// How the diagnostic probe's ridge is scaled. The paper does not fix it; relative keeps the
+// probe's shrinkage independent of the feature scale, absolute matches a fixed delta.
+enum class RidgeScale {
+  kRelative,  // delta = ridge * tr(S_rr) / d
+  kAbsolute,  // delta = ridge
+};
+
 struct DiagnosticOptions {
   int64_t folds = 4;
   double eta = 1e-4;     // ridge of the filter built from each fold's probe (Eq. 5)
-  double ridge = 1e-3;   // probe regularisation, delta = ridge * tr(S_rr) / d
+  double ridge = 1e-3;   // probe regularisation (see ridge_scale)
+  RidgeScale ridge_scale = RidgeScale::kRelative;
 };
 
 struct Diagnostics {
@@ -33,7 +41,9 @@ struct Diagnostics {
 Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor& teacher,
                                 const torch::Tensor& actions, const DiagnosticOptions& options = {});
 
-// No-bias ridge probe W [k, d] fitted to pooled [n, d] -> targets [n, k] in float64.
-torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& targets, double ridge);
+// No-bias ridge probe W [k, d] fitted to pooled [n, d] -> targets [n, k] in float64, with
+// S_rr + delta I for S_rr = pooled^T pooled and delta from `ridge` under `scale`.
+torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& targets, double ridge,
+                              RidgeScale scale = RidgeScale::kRelative);
 
 }  // namespace fibertune

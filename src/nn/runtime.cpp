@@ -18,19 +18,20 @@ extern "C" void openblas_set_num_threads(int);
 
 namespace fibertune {
 
-int configure_threads(int threads) {
+int configure_threads(int threads, int blas_threads) {
   if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  if (blas_threads <= 0) blas_threads = threads;
   torch::set_num_threads(threads);
 #if FIBERTUNE_HAVE_OPENBLAS
-  openblas_set_num_threads(threads);
+  openblas_set_num_threads(blas_threads);
 #endif
-  log_debug("threads: ", threads);
+  log_debug("threads: ", threads, " (BLAS ", blas_threads, ")");
   return threads;
 }
 
-int configure_runtime(int threads) {
+int configure_runtime(int threads, int blas_threads) {
   install_caching_cpu_allocator();
-  return configure_threads(threads);
+  return configure_threads(threads, blas_threads);
 }
 
 std::string runtime_summary() {

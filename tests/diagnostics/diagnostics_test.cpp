@@ -74,5 +74,20 @@ TEST(CrossFitDiagnostics, RidgeProbeSolvesLeastSquares) {
   EXPECT_LT((w - j).abs().max().item<double>(), 1e-6);
 }
 
+TEST(CrossFitDiagnostics, RidgeScaleRelativeIsScaleFreeAbsoluteIsFixed) {
+  torch::manual_seed(4);
+  const auto r = torch::randn({40, 8}, kF64), a = torch::randn({40, 2}, kF64);
+  const double ridge = 0.5;
+  // Relative: features scaled by 10 give the same predictions (W scaled by 1/10).
+  const auto w = fit_ridge_probe(r, a, ridge, RidgeScale::kRelative);
+  const auto w10 = fit_ridge_probe(r * 10, a, ridge, RidgeScale::kRelative);
+  EXPECT_LT((w10 * 10 - w).abs().max().item<double>(), 1e-10);
+  // Absolute with delta = ridge * tr(S) / d is the relative probe; on scaled features it is not.
+  const double delta = ridge * torch::mm(r.t(), r).trace().item<double>() / 8;
+  EXPECT_LT((fit_ridge_probe(r, a, delta, RidgeScale::kAbsolute) - w).abs().max().item<double>(), 1e-10);
+  EXPECT_GT((fit_ridge_probe(r * 10, a, delta, RidgeScale::kAbsolute) * 10 - w).abs().max().item<double>(), 1e-3);
+  EXPECT_THROW(fit_ridge_probe(r, a, -1.0), Error);
+}
+
 }  // namespace
 }  // namespace fibertune

@@ -142,6 +142,18 @@ TEST_F(CliTest, DiagnoseJson) {
                           "full_token_effective_rank", "h_shape", "probe_r2"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_GT(j["residual_cka"].get<double>(), j["full_token_cka"].get<double>());
+  EXPECT_EQ(j["settings"]["probe_ridge_scale"], "relative");
+
+  // The diagnostic probe's ridge is the user's to set; a strong one leaves more action in the
+  // residual.
+  const auto strong = run("diagnose --features " + (dir_ / "f.safetensors").string() +
+                          " --json --probe-ridge 1e3 --probe-ridge-scale absolute");
+  ASSERT_EQ(strong.exit_code, 0) << strong.err;
+  const auto js = nlohmann::json::parse(strong.out);
+  EXPECT_EQ(js["settings"]["probe_ridge"], 1e3);
+  EXPECT_LT(js["probe_r2"].get<double>(), j["probe_r2"].get<double>());
+  expect_one_line_error(run("diagnose --features " + (dir_ / "f.safetensors").string() + " --probe-ridge-scale log"),
+                        "--probe-ridge-scale");
   save_tensors(dir_ / "bad.safetensors", {{"in.tokens", tokens}, {"in.teacher", teacher}});
   expect_one_line_error(run("diagnose --features " + (dir_ / "bad.safetensors").string()), "in.actions");
 }

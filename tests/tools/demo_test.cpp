@@ -26,12 +26,13 @@ struct Run {
   std::string out, err;
 };
 
-Run run_cli(const std::filesystem::path& dir, const std::string& args) {
+// `combined`: stderr into the stdout file, as `demo > log 2>&1` would write it.
+Run run_cli(const std::filesystem::path& dir, const std::string& args, bool combined = false) {
   const auto out = dir / "stdout", err = dir / "stderr";
-  const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 2 " + args + " >" + out.string() + " 2>" +
-                          err.string();
+  const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 2 " + args + " >" + out.string() +
+                          (combined ? " 2>&1" : " 2>" + err.string());
   const int status = std::system(cmd.c_str());
-  return {WEXITSTATUS(status), slurp(out), slurp(err)};
+  return {WEXITSTATUS(status), slurp(out), combined ? std::string() : slurp(err)};
 }
 
 TEST(Demo, RecordsTrainsEvaluatesAndResumes) {
@@ -60,9 +61,19 @@ TEST(Demo, RecordsTrainsEvaluatesAndResumes) {
   EXPECT_NE(table.find("FiberTune"), std::string::npos);
 
   // A rerun reuses the demonstrations, finds both runs complete, and re-evaluates identically.
-  const auto second = run_cli(dir, args);
-  ASSERT_EQ(second.exit_code, 0) << second.err;
-  EXPECT_NE(second.out.find("reusing the demonstrations"), std::string::npos) << second.out;
+  // Its stage lines (stdout) and the trainer's log lines (stderr) reach one log file in the
+  // order they were written.
+  const auto second = run_cli(dir, args, /*combined=*/true);
+  ASSERT_EQ(second.exit_code, 0) << second.out;
+  const auto reusing = second.out.find("reusing the demonstrations");
+  const auto training = second.out.find("demo: training baseline");
+  const auto nothing = second.out.find("nothing to do");
+  const auto trained = second.out.find("demo: baseline trained");
+  ASSERT_NE(reusing, std::string::npos) << second.out;
+  ASSERT_NE(nothing, std::string::npos) << second.out;
+  EXPECT_LT(reusing, training) << second.out;
+  EXPECT_LT(training, nothing) << second.out;
+  EXPECT_LT(nothing, trained) << second.out;
   const auto again = nlohmann::json::parse(slurp(out / "report.json"));
   EXPECT_EQ(again.at("paired"), report.at("paired"));
   for (size_t i = 0; i < 2; ++i)

@@ -26,6 +26,9 @@ int report(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Stage lines on stdout and progress and log lines on stderr keep their order in a log file:
+  // a pipe would otherwise hold stdout back in a full buffer until exit.
+  std::setvbuf(stdout, nullptr, _IOLBF, BUFSIZ);
   CLI::App app{"fibertune: fine-tune VLA robot policies with the FiberTune objective", "fibertune"};
   app.require_subcommand(1);
   app.failure_message([](const CLI::App*, const CLI::Error& e) {
@@ -34,6 +37,8 @@ int main(int argc, char** argv) {
   int threads = 0;
   app.add_option("--threads", threads, "LibTorch/BLAS threads (0: all hardware threads)")
       ->capture_default_str();
+  int blas_threads = 0;
+  app.add_option("--blas-threads", blas_threads, "OpenBLAS threads (0: as --threads)")->capture_default_str();
 
   fibertune::cli::Action action;
   fibertune::cli::register_objective(app, action);
@@ -60,7 +65,7 @@ int main(int argc, char** argv) {
     return report(e.what());
   }
   try {
-    fibertune::configure_runtime(threads);
+    fibertune::configure_runtime(threads, blas_threads);
     if (action) action();
     return 0;
   } catch (const c10::Error& e) {
