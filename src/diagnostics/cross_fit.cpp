@@ -68,4 +68,34 @@ Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor
   return out;
 }
 
+Decodability linear_decodability(const torch::Tensor& features, const torch::Tensor& labels, int64_t folds,
+                                 double ridge, RidgeScale scale) {
+  torch::NoGradGuard no_grad;
+  check(features.dim() == 2 && labels.dim() == 1 && labels.size(0) == features.size(0),
+        "decodability: features must be [N, d] and labels [N], got ", features.sizes(), " and ", labels.sizes());
+  const auto keep = labels.ge(0);
+  const auto x = features.index({keep}).to(torch::kDouble);
+  const auto y = labels.index({keep}).to(torch::kLong);
+  const int64_t n = x.size(0);
+  check(folds >= 2 && folds <= n, "decodability: folds must be in [2, N = ", n, "], got ", folds);
+  const int64_t classes = y.max().item<int64_t>() + 1;
+  const auto one_hot = torch::one_hot(y, classes).to(torch::kDouble);
+  int64_t correct = 0;
+  for (int64_t f = 0; f < folds; ++f) {
+    const int64_t begin = f * n / folds, end = (f + 1) * n / folds;
+    const auto train = torch::cat({torch::arange(0, begin), torch::arange(end, n)});
+    const auto xt = x.index_select(0, train), yt = one_hot.index_select(0, train);
+    // Centring stands in for a bias: the class scores are then offsets from the mean.
+    const auto mx = xt.mean(0, true), my = yt.mean(0, true);
+    const auto w = fit_ridge_probe(xt - mx, yt - my, ridge, scale);  // [C, d]
+    const auto scores = torch::mm(x.slice(0, begin, end) - mx, w.t()) + my;
+    correct += scores.argmax(1).eq(y.slice(0, begin, end)).sum().item<int64_t>();
+  }
+  Decodability out;
+  out.samples = n;
+  out.accuracy = static_cast<double>(correct) / static_cast<double>(n);
+  out.chance = torch::bincount(y).max().item<double>() / static_cast<double>(n);
+  return out;
+}
+
 }  // namespace fibertune

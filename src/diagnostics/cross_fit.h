@@ -46,4 +46,17 @@ Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor
 torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& targets, double ridge,
                               RidgeScale scale = RidgeScale::kRelative);
 
+// Linear decodability of a label (e.g. the block colour) from features [N, d]: a ridge
+// classifier (one-hot targets, centred features, argmax), cross-fit over `folds` contiguous
+// folds like the probe above, so frames of one episode stay in one fold. labels [N] int64 in
+// [0, C); rows with a negative label are left out. Returns the held-out accuracy in [0, 1] and
+// the majority-class rate of the same rows (the chance level it must beat).
+struct Decodability {
+  double accuracy = 0;
+  double chance = 0;
+  int64_t samples = 0;
+};
+Decodability linear_decodability(const torch::Tensor& features, const torch::Tensor& labels, int64_t folds,
+                                 double ridge = 1e-3, RidgeScale scale = RidgeScale::kRelative);
+
 }  // namespace fibertune

@@ -4,6 +4,7 @@
 # FIBERTUNE_HAVE_SIM records which).
 add_library(fibertune_eval STATIC
   compare.cpp
+  features.cpp
   model_policy.cpp
   runner.cpp
   wilson.cpp

@@ -74,6 +74,25 @@ TEST(CrossFitDiagnostics, RidgeProbeSolvesLeastSquares) {
   EXPECT_LT((w - j).abs().max().item<double>(), 1e-6);
 }
 
+TEST(CrossFitDiagnostics, LinearDecodabilitySeparatesClassesAndReportsChance) {
+  torch::manual_seed(5);
+  const int64_t n = 120;
+  const auto labels = torch::arange(n) % 3;  // interleaved, so every fold holds each class
+  const auto centres = torch::randn({3, 10}, kF64) * 3;
+  const auto x = centres.index_select(0, labels) + torch::randn({n, 10}, kF64) * 0.3;
+  const auto d = linear_decodability(x, labels, 4);
+  EXPECT_EQ(d.samples, n);
+  EXPECT_GT(d.accuracy, 0.95);
+  EXPECT_NEAR(d.chance, 1.0 / 3, 1e-12);
+  // Features unrelated to the label decode at about chance.
+  EXPECT_LT(linear_decodability(torch::randn({n, 10}, kF64), labels, 4).accuracy, 0.6);
+  // Rows labelled -1 are left out.
+  auto partial = labels.clone();
+  partial.slice(0, 0, 30).fill_(-1);
+  EXPECT_EQ(linear_decodability(x, partial, 4).samples, 90);
+  EXPECT_THROW(linear_decodability(x, labels, 1), Error);
+}
+
 TEST(CrossFitDiagnostics, RidgeScaleRelativeIsScaleFreeAbsoluteIsFixed) {
   torch::manual_seed(4);
   const auto r = torch::randn({40, 8}, kF64), a = torch::randn({40, 2}, kF64);

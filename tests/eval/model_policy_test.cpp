@@ -27,6 +27,7 @@
 #include "data/image_transforms.h"
 #include "data/lerobot_dataset.h"
 #include "data/loader.h"
+#include "eval/features.h"
 #include "eval/model_policy.h"
 #include "models/tokenizer.h"
 #include "sim/expert.h"
@@ -375,6 +376,51 @@ TEST_F(ModelPolicyTest, CommandLineRefusesBadInvocations) {
   EXPECT_NE(both.exit_code, 0);
   EXPECT_NE(both.err.find("mutually exclusive"), std::string::npos) << both.err;
   EXPECT_EQ(std::count(both.err.begin(), both.err.end(), '\n'), 1) << both.err;
+}
+
+TEST_F(ModelPolicyTest, FeaturesOfACheckpointOnDatasetFrames) {
+  // The hooked tokens, paired teacher tokens, first normalised actions and colour labels of
+  // evenly spaced frames; the same frames give the same features.
+  const auto& s = *g_shared;
+  FeatureOptions o;
+  o.max_frames = 8;
+  o.colors = {"orange", "yellow"};
+  const auto f = extract_features(s.run, s.dataset, o);
+  const int64_t n = f.tokens.size(0);
+  ASSERT_GE(n, 4);
+  ASSERT_LE(n, 8);
+  EXPECT_EQ(f.tokens.dim(), 3);
+  EXPECT_EQ(f.tokens.size(1), 16);  // pi05-tiny: a 4 x 4 grid a camera
+  EXPECT_EQ(f.teacher.sizes().slice(0, 2), f.tokens.sizes().slice(0, 2));
+  EXPECT_EQ(f.actions.sizes(), (std::vector<int64_t>{n, 6}));
+  EXPECT_TRUE(torch::equal(f.colors, torch::ones({n}, torch::kLong)));  // "yellow", the second word
+  EXPECT_TRUE(f.frames.diff().gt(1).all().item<bool>());                 // spread, in order
+  const auto again = extract_features(s.run, s.dataset, o);
+  EXPECT_TRUE(torch::equal(f.tokens, again.tokens));
+  EXPECT_TRUE(torch::equal(f.teacher, again.teacher));
+  o.hook.camera = 5;
+  EXPECT_THROW(extract_features(s.run, s.dataset, o), Error);
+}
+
+TEST_F(ModelPolicyTest, CommandLineDiagnosesACheckpoint) {
+  const auto dump = g_shared->root / "features.safetensors";
+  const auto r = run_cli("diagnose --checkpoint " + g_shared->run.string() + " --dataset " + g_shared->dataset.string() +
+                         " --max-frames 12 --folds 2 --json --dump " + dump.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j.contains("color_decodability")) << r.out;
+  EXPECT_EQ(j["color_decodability"]["frames_per_color"]["yellow"], j["samples"]);
+  // The dump is a valid --features input and gives the same diagnostics.
+  const auto again = run_cli("diagnose --features " + dump.string() + " --folds 2 --json");
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  const auto k = nlohmann::json::parse(again.out);
+  EXPECT_EQ(k["residual_cka"], j["residual_cka"]);
+  EXPECT_EQ(k["probe_r2"], j["probe_r2"]);
+  const auto lone = run_cli("diagnose --checkpoint " + g_shared->run.string());
+  EXPECT_NE(lone.exit_code, 0);
+  EXPECT_NE(lone.err.find("--dataset"), std::string::npos) << lone.err;
+  const auto both = run_cli("diagnose --checkpoint " + g_shared->run.string() + " --features " + dump.string());
+  EXPECT_NE(both.err.find("not both"), std::string::npos) << both.err;
 }
 
 }  // namespace

@@ -1,5 +1,8 @@
-// `fibertune diagnose`: the paper's representation diagnostics for dumped features.
+// `fibertune diagnose`: the paper's representation diagnostics (Section 4.4, Table 3), for
+// dumped features (--features) or for a checkpoint's hooked tokens on dataset frames
+// (--checkpoint with --dataset), with the colour decodability of the tokens and the teacher's.
 #include <cstdio>
+#include <optional>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -7,6 +10,8 @@
 #include "commands.h"
 #include "core/error.h"
 #include "diagnostics/cross_fit.h"
+#include "eval/features.h"
+#include "nn/tensor_file.h"
 #include "tensor_dump.h"
 
 namespace fibertune::cli {
@@ -14,9 +19,13 @@ namespace {
 
 struct DiagnoseSettings {
   std::string features;
+  std::string checkpoint;
+  std::string dataset;
+  std::string dump;
   bool json = false;
   std::string ridge_scale = "relative";
   DiagnosticOptions options;
+  eval::FeatureOptions extract;
 };
 
 RidgeScale parse_ridge_scale(const std::string& name) {
@@ -25,15 +34,51 @@ RidgeScale parse_ridge_scale(const std::string& name) {
   fail("diagnose: --probe-ridge-scale '", name, "' (expected relative or absolute)");
 }
 
+// --features FILE: tokens, teacher and actions as another stack dumped them.
+eval::FeatureSet read_features(const std::string& path) {
+  const TensorDump dump(path);
+  eval::FeatureSet f;
+  f.tokens = dump.get("in.tokens", {-1, -1, -1}, "[N, T, d]");
+  const int64_t n = f.tokens.size(0), t = f.tokens.size(1);
+  f.teacher = dump.get("in.teacher", {n, t, -1}, "[N, T, d_t]").to(f.tokens.scalar_type());
+  f.actions = dump.get("in.actions", {n, -1}, "[N, k]").to(f.tokens.scalar_type());
+  return f;
+}
+
+// Colour decodability from all of a frame's tokens, flattened [N, T * d]: the block is a few
+// pixels of one patch, which a mean over tokens would dilute.
+nlohmann::ordered_json decodability_json(const eval::FeatureSet& f, const DiagnoseSettings& s) {
+  const auto flat = [](const torch::Tensor& x) { return x.reshape({x.size(0), -1}); };
+  const auto folds = std::max<int64_t>(2, s.options.folds);
+  const auto tokens = linear_decodability(flat(f.tokens), f.colors, folds, s.options.ridge, s.options.ridge_scale);
+  const auto teacher = linear_decodability(flat(f.teacher), f.colors, folds, s.options.ridge, s.options.ridge_scale);
+  auto per_class = nlohmann::ordered_json::object();
+  for (size_t c = 0; c < f.color_names.size(); ++c)
+    per_class[f.color_names[c]] = f.colors.eq(static_cast<int64_t>(c)).sum().item<int64_t>();
+  return {{"tokens", tokens.accuracy},
+          {"teacher", teacher.accuracy},
+          {"chance", tokens.chance},
+          {"samples", tokens.samples},
+          {"frames_per_color", per_class}};
+}
+
+void write_dump(const std::string& path, const eval::FeatureSet& f) {
+  std::vector<std::pair<std::string, torch::Tensor>> items = {
+      {"in.tokens", f.tokens}, {"in.teacher", f.teacher}, {"in.actions", f.actions}};
+  if (f.colors.defined()) items.push_back({"in.colors", f.colors});
+  if (f.frames.defined()) items.push_back({"in.frames", f.frames});
+  save_tensors(path, items);
+}
+
 void run_diagnose(DiagnoseSettings s) {
   s.options.ridge_scale = parse_ridge_scale(s.ridge_scale);
-  const TensorDump dump(s.features);
-  const auto tokens = dump.get("in.tokens", {-1, -1, -1}, "[N, T, d]");
-  const int64_t n = tokens.size(0), t = tokens.size(1);
-  const auto teacher = dump.get("in.teacher", {n, t, -1}, "[N, T, d_t]").to(tokens.scalar_type());
-  const auto actions = dump.get("in.actions", {n, -1}, "[N, k]").to(tokens.scalar_type());
-  const auto r = compute_diagnostics(tokens, teacher, actions, s.options);
-  const nlohmann::ordered_json j = {
+  check(s.features.empty() != s.checkpoint.empty(), "diagnose: give --features FILE or --checkpoint RUN, not both");
+  check(s.checkpoint.empty() || !s.dataset.empty(), "diagnose: --checkpoint needs --dataset DIR (the frames to read)");
+  const eval::FeatureSet f =
+      s.checkpoint.empty() ? read_features(s.features) : eval::extract_features(s.checkpoint, s.dataset, s.extract);
+  if (!s.dump.empty()) write_dump(s.dump, f);
+  const auto r = compute_diagnostics(f.tokens, f.teacher, f.actions, s.options);
+  nlohmann::ordered_json j = {
       {"residual_cka", r.residual_cka},
       {"residual_effective_rank", r.residual_effective_rank},
       {"full_token_cka", r.full_token_cka},
@@ -41,29 +86,62 @@ void run_diagnose(DiagnoseSettings s) {
       {"h_shape", r.h_shape},
       {"probe_r2", r.probe_r2},
   };
+  std::optional<nlohmann::ordered_json> colors;
+  if (f.colors.defined() && f.colors.ge(0).sum().item<int64_t>() >= 2) colors = decodability_json(f, s);
+  const int64_t n = f.tokens.size(0), t = f.tokens.size(1);
   if (s.json) {
-    auto with_settings = j;
-    with_settings["settings"] = {{"folds", s.options.folds},
-                                 {"eta", s.options.eta},
-                                 {"probe_ridge", s.options.ridge},
-                                 {"probe_ridge_scale", s.ridge_scale}};
-    std::printf("%s\n", with_settings.dump().c_str());
+    auto out = j;
+    if (colors) out["color_decodability"] = *colors;
+    out["samples"] = n;
+    out["tokens"] = t;
+    out["settings"] = {{"folds", s.options.folds},
+                       {"eta", s.options.eta},
+                       {"probe_ridge", s.options.ridge},
+                       {"probe_ridge_scale", s.ridge_scale}};
+    std::printf("%s\n", out.dump().c_str());
     return;
   }
   std::printf("samples N = %lld, tokens T = %lld, probe folds = %lld, probe ridge = %g (%s)\n",
               static_cast<long long>(n), static_cast<long long>(t), static_cast<long long>(s.options.folds),
               s.options.ridge, s.ridge_scale.c_str());
   for (const auto& [key, value] : j.items()) std::printf("  %-26s %.6g\n", key.c_str(), value.get<double>());
+  if (colors) {
+    std::printf("  colour decodability (linear probe on the flattened tokens, %lld frames, chance %.3f):\n",
+                static_cast<long long>((*colors)["samples"].get<int64_t>()), (*colors)["chance"].get<double>());
+    std::printf("    %-24s %.3f\n    %-24s %.3f\n", "policy tokens", (*colors)["tokens"].get<double>(),
+                "teacher tokens", (*colors)["teacher"].get<double>());
+  }
 }
 
 }  // namespace
 
 void register_diagnose(CLI::App& app, Action& action) {
   static DiagnoseSettings s;
+  s.extract.colors = {"yellow", "orange", "purple", "green", "red", "blue", "cyan", "pink"};
   auto* sub = app.add_subcommand("diagnose",
-                                 "Residual CKA, effective rank and probe R^2 of dumped features "
-                                 "(in.tokens [N,T,d], in.teacher [N,T,d_t], in.actions [N,k])");
-  sub->add_option("--features", s.features, "safetensors file with the features")->required();
+                                 "Residual CKA, effective rank, probe R^2 and colour decodability of dumped "
+                                 "features (in.tokens [N,T,d], in.teacher [N,T,d_t], in.actions [N,k]) or of a "
+                                 "checkpoint's hooked tokens on dataset frames");
+  sub->add_option("--features", s.features, "safetensors file with the features");
+  sub->add_option("--checkpoint", s.checkpoint, "a training run or checkpoint (RUN, RUN/checkpoints/N)");
+  sub->add_option("--dataset", s.dataset, "with --checkpoint: the LeRobot dataset whose frames to read");
+  sub->add_option("--episodes", s.extract.episodes, "with --checkpoint: dataset episodes (default: all)")
+      ->delimiter(',');
+  sub->add_option("--max-frames", s.extract.max_frames, "with --checkpoint: frames kept, evenly spaced")
+      ->capture_default_str();
+  sub->add_option("--hook-layer", s.extract.hook.layer, "with --checkpoint: layer (-1: the policy's default)")
+      ->capture_default_str();
+  sub->add_option("--hook-camera", s.extract.hook.camera, "with --checkpoint: camera slot")->capture_default_str();
+  sub->add_option("--teacher", s.extract.teacher.name, "with --checkpoint: teacher (radio-l, radio-tiny)")
+      ->capture_default_str();
+  sub->add_option("--teacher-weights", s.extract.teacher.weights,
+                  "with --checkpoint: the teacher's safetensors (empty: random weights, a plumbing check)");
+  sub->add_option("--teacher-size", s.extract.teacher.image_size, "with --checkpoint: teacher input side (0: auto)")
+      ->capture_default_str();
+  sub->add_option("--colors", s.extract.colors, "with --checkpoint: colour words to find in the tasks")
+      ->delimiter(',');
+  sub->add_option("--device", s.extract.device, "with --checkpoint: cpu, cuda, cuda:N")->capture_default_str();
+  sub->add_option("--dump", s.dump, "write the features (in.tokens, in.teacher, in.actions, in.colors) here");
   sub->add_flag("--json", s.json, "Print one JSON object instead of a table");
   sub->add_option("--folds", s.options.folds, "Cross-fit folds of the diagnostic probe (1: in-sample)")
       ->check(CLI::PositiveNumber)->capture_default_str();
