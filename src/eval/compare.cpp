@@ -1,6 +1,7 @@
 #include "eval/compare.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <map>
 #include <tuple>
@@ -39,7 +40,47 @@ void check_comparable(const std::vector<EvalReport>& reports, const std::vector<
   }
 }
 
+// P(X <= k) for X ~ Binomial(n, 1/2), summed in log space (n is a trial count, small).
+double binomial_half_cdf(int64_t k, int64_t n) {
+  double sum = 0;
+  for (int64_t i = 0; i <= k; ++i)
+    sum += std::exp(std::lgamma(n + 1.0) - std::lgamma(i + 1.0) - std::lgamma(n - i + 1.0) - n * std::log(2.0));
+  return sum;
+}
+
+std::string difference_line(const PairedDifference& d) {
+  char line[192];
+  std::snprintf(line, sizeof line, "%+.1f pp [%+.1f, %+.1f], McNemar p = %.3g%s", 100 * d.difference,
+                100 * d.interval.lo, 100 * d.interval.hi, d.p_value, d.resolved ? "" : ": no difference resolved");
+  return line;
+}
+
 }  // namespace
+
+PairedDifference paired_difference(const PairedCounts& c, double z) {
+  check(c.pairs >= 1 && c.both + c.only_first + c.only_second + c.neither == c.pairs,
+        "eval compare: paired counts must be non-negative and sum to the pairs");
+  const double n = static_cast<double>(c.pairs);
+  const double p1 = static_cast<double>(c.both + c.only_first) / n, p2 = static_cast<double>(c.both + c.only_second) / n;
+  const Interval w1 = wilson_interval(c.both + c.only_first, c.pairs, z);
+  const Interval w2 = wilson_interval(c.both + c.only_second, c.pairs, z);
+  // phi of the 2 x 2 table (0 when a margin is empty). ref: Newcombe 1998, Stat Med 17:2635, method 10.
+  const double margins = static_cast<double>(c.both + c.only_first) * static_cast<double>(c.only_second + c.neither) *
+                         static_cast<double>(c.both + c.only_second) * static_cast<double>(c.only_first + c.neither);
+  const double phi =
+      margins > 0 ? (static_cast<double>(c.both) * static_cast<double>(c.neither) -
+                     static_cast<double>(c.only_first) * static_cast<double>(c.only_second)) / std::sqrt(margins)
+                  : 0.0;
+  const auto spread = [phi](double a, double b) { return std::sqrt(std::max(0.0, a * a - 2 * phi * a * b + b * b)); };
+  PairedDifference d;
+  d.difference = p2 - p1;
+  d.interval = {d.difference - spread(p2 - w2.lo, w1.hi - p1), d.difference + spread(p1 - w1.lo, w2.hi - p2)};
+  const int64_t discordant = c.only_first + c.only_second;
+  d.p_value = discordant == 0 ? 1.0
+                              : std::min(1.0, 2 * binomial_half_cdf(std::min(c.only_first, c.only_second), discordant));
+  d.resolved = d.interval.lo > 0 || d.interval.hi < 0;
+  return d;
+}
 
 PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
                            const std::vector<std::string>& conditions) {
@@ -109,6 +150,7 @@ std::string comparison_table(const std::vector<EvalReport>& reports, const std::
                     static_cast<long long>(p.only_first), labels[1].c_str(),
                     static_cast<long long>(p.only_second), static_cast<long long>(p.neither));
       out += line;
+      if (p.pairs > 0) out += "  " + labels[1] + " - " + labels[0] + ": " + difference_line(paired_difference(p)) + "\n";
     }
     out += "\n";
   }
@@ -126,6 +168,12 @@ nlohmann::json comparison_json(const std::vector<EvalReport>& reports, const std
       const auto p = paired_counts(reports[0], reports[1], stage);
       j["paired"][stage] = {{"pairs", p.pairs}, {"both", p.both}, {"only_first", p.only_first},
                             {"only_second", p.only_second}, {"neither", p.neither}};
+      if (p.pairs == 0) continue;
+      const auto d = paired_difference(p);
+      j["paired"][stage]["difference"] = d.difference;
+      j["paired"][stage]["newcombe95"] = {d.interval.lo, d.interval.hi};
+      j["paired"][stage]["mcnemar_p"] = d.p_value;
+      j["paired"][stage]["resolved"] = d.resolved;
     }
   }
   return j;

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "eval/runner.h"
+#include "eval/wilson.h"
 
 namespace fibertune::eval {
 
@@ -19,6 +20,19 @@ struct PairedCounts {
   int64_t both = 0, only_first = 0, only_second = 0, neither = 0;
 };
 
+// The second policy's rate minus the first's over paired trials, (only_second - only_first) /
+// pairs, with Newcombe's interval for paired proportions (1998, method 10: the two Wilson
+// intervals combined with the pairs' phi correlation) and the exact two-sided McNemar p-value
+// (a sign test on the discordant pairs). `resolved` is false when the interval covers 0: the
+// comparison then reports "no difference resolved".
+struct PairedDifference {
+  double difference = 0;
+  Interval interval;
+  double p_value = 1;
+  bool resolved = false;
+};
+PairedDifference paired_difference(const PairedCounts& counts, double z = kZ95);
+
 // Pairs trials by (condition, trial, seed); `stage` is "contact", "lift" or "success".
 // Throws fibertune::Error for another stage name.
 PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
@@ -26,7 +40,8 @@ PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, co
 
 // One block per stage (contact, lift, task success): a row per condition, then the pooled
 // in-distribution and held-out rows, a column per report (labelled by `labels`), each cell
-// "k/n (pct%) [lo, hi]"; for two reports a closing line per stage with the paired outcomes.
+// "k/n (pct%) [lo, hi]"; for two reports closing lines per stage with the paired outcomes and
+// the paired difference (second minus first) with its interval and p-value.
 // Throws fibertune::Error when the labels do not match the reports or the reports were not
 // run on the same conditions and seeds (their numbers would not be comparable).
 std::string comparison_table(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels);

@@ -69,9 +69,38 @@ TEST(Compare, TableHasEveryRowAndCell) {
   EXPECT_NE(table.find("paired over 8 trials: both 1, only Baseline 1, only FiberTune 2, neither 4"),
             std::string::npos)
       << table;
+  // 1 of 8 more: far from resolved.
+  EXPECT_NE(table.find("FiberTune - Baseline: +12.5 pp"), std::string::npos) << table;
+  EXPECT_NE(table.find("no difference resolved"), std::string::npos) << table;
   const auto j = comparison_json({base, ft}, {"Baseline", "FiberTune"});
   EXPECT_EQ(j["paired"]["success"]["only_second"], 2);
+  EXPECT_DOUBLE_EQ(j["paired"]["success"]["difference"].get<double>(), 0.125);
+  EXPECT_EQ(j["paired"]["success"]["resolved"], false);
   EXPECT_EQ(j["reports"].size(), 2u);
+}
+
+TEST(Compare, PairedDifferenceMatchesNewcombesExample) {
+  // Newcombe (1998), Stat Med 17:2635, Table II: 36 pairs both, 12 first only, 2 second only,
+  // none neither; method 10 gives 0.0569 .. 0.3404 for the first minus the second, so the second minus
+  // the first is -0.2 in [-0.3404, -0.0569]. McNemar exact: 2 P(X <= 2), X ~ Bin(14, 1/2).
+  const auto d = paired_difference({.pairs = 50, .both = 36, .only_first = 12, .only_second = 2, .neither = 0});
+  EXPECT_NEAR(d.difference, -0.2, 1e-12);
+  EXPECT_NEAR(d.interval.lo, -0.3404, 5e-5);
+  EXPECT_NEAR(d.interval.hi, -0.0569, 5e-5);
+  EXPECT_NEAR(d.p_value, 2.0 * (1 + 14 + 91) / 16384, 1e-12);
+  EXPECT_TRUE(d.resolved);
+  // Swapping the policies mirrors the interval.
+  const auto m = paired_difference({.pairs = 50, .both = 36, .only_first = 2, .only_second = 12, .neither = 0});
+  EXPECT_NEAR(m.interval.lo, 0.0569, 5e-5);
+  EXPECT_NEAR(m.interval.hi, 0.3404, 5e-5);
+  // No discordant pairs: no difference, p = 1, an interval around 0.
+  const auto same = paired_difference({.pairs = 10, .both = 4, .only_first = 0, .only_second = 0, .neither = 6});
+  EXPECT_EQ(same.difference, 0);
+  EXPECT_EQ(same.p_value, 1);
+  EXPECT_FALSE(same.resolved);
+  EXPECT_LT(same.interval.lo, 0);
+  EXPECT_GT(same.interval.hi, 0);
+  EXPECT_THROW(paired_difference({.pairs = 3, .both = 1}), Error);
 }
 
 TEST(Compare, RefusesUnpairedReports) {
