@@ -377,13 +377,26 @@ std::vector<float> PickPlaceEnv::joint_state() const {
   return s;
 }
 
-Image PickPlaceEnv::render(const std::string& camera) {
-  if (!renderer_) build_renderer();
+int PickPlaceEnv::camera_id(const std::string& camera) const {
   const int id = camera == "front" ? front_cam_ : camera == "wrist" ? wrist_cam_ : -1;
   check(id >= 0, "pick-place env: no camera '", camera, "' (cameras: front, wrist)");
+  return id;
+}
+
+Image PickPlaceEnv::render(const std::string& camera) {
+  const int id = camera_id(camera);
+  if (!renderer_) build_renderer();
   Image image;
   renderer_->render(model_, data_, id, image);
   return image;
+}
+
+std::vector<int> PickPlaceEnv::segment(const std::string& camera) {
+  const int id = camera_id(camera);
+  if (!renderer_) build_renderer();
+  std::vector<int> geoms;
+  renderer_->segment(model_, data_, id, geoms);
+  return geoms;
 }
 
 Observation PickPlaceEnv::observe() {

@@ -83,11 +83,15 @@ class PickPlaceEnv : public Env {
   void forward();
   // Renders camera `name` of the current state.
   Image render(const std::string& camera);
+  // The model geom id seen at each pixel of camera `name` (Renderer::segment), -1 for none.
+  std::vector<int> segment(const std::string& camera);
+  int cube_geom() const { return cube_geom_; }
   // The current joint state in LeRobot units.
   std::vector<float> joint_state() const;
 
  private:
   void build_renderer();
+  int camera_id(const std::string& camera) const;
   Observation observe();
   void randomize(uint64_t seed);
   void physics_step(bool& contact_seen);

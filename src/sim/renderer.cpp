@@ -37,7 +37,7 @@ Renderer::~Renderer() {
   mjv_freeScene(&scene_);
 }
 
-void Renderer::render(const mjModel* model, mjData* data, int camera_id, Image& out) {
+void Renderer::draw(const mjModel* model, mjData* data, int camera_id) {
   check(camera_id >= 0 && camera_id < model->ncam, "renderer: no camera with id ", camera_id);
   gl_.make_current();
   mjr_setBuffer(mjFB_OFFSCREEN, &context_);
@@ -48,14 +48,40 @@ void Renderer::render(const mjModel* model, mjData* data, int camera_id, Image& 
   mjv_updateScene(model, data, &option_, nullptr, &camera, mjCAT_ALL, &scene_);
   const mjrRect viewport = {0, 0, width_, height_};
   mjr_render(viewport, &scene_, &context_);
-  const size_t row = static_cast<size_t>(width_) * 3;
-  rows_.resize(row * height_);
+  rows_.resize(static_cast<size_t>(width_) * 3 * height_);
   mjr_readPixels(rows_.data(), nullptr, viewport, &context_);
+}
+
+void Renderer::render(const mjModel* model, mjData* data, int camera_id, Image& out) {
+  draw(model, data, camera_id);
+  const size_t row = static_cast<size_t>(width_) * 3;
   out.width = width_;
   out.height = height_;
   out.rgb.resize(rows_.size());
   for (int y = 0; y < height_; ++y)
     std::memcpy(out.rgb.data() + row * y, rows_.data() + row * (height_ - 1 - y), row);
+}
+
+void Renderer::segment(const mjModel* model, mjData* data, int camera_id, std::vector<int>& geoms) {
+  scene_.flags[mjRND_SEGMENT] = scene_.flags[mjRND_IDCOLOR] = 1;
+  try {
+    draw(model, data, camera_id);
+  } catch (...) {
+    scene_.flags[mjRND_SEGMENT] = scene_.flags[mjRND_IDCOLOR] = 0;
+    throw;
+  }
+  scene_.flags[mjRND_SEGMENT] = scene_.flags[mjRND_IDCOLOR] = 0;
+  geoms.assign(static_cast<size_t>(width_) * height_, -1);
+  for (int y = 0; y < height_; ++y) {
+    const uint8_t* src = rows_.data() + static_cast<size_t>(width_) * 3 * (height_ - 1 - y);
+    for (int x = 0; x < width_; ++x, src += 3) {
+      // The colour encodes the scene geom's index + 1 (0: nothing drawn).
+      const int segid = (src[0] | src[1] << 8 | src[2] << 16) - 1;
+      if (segid < 0 || segid >= scene_.ngeom) continue;
+      const mjvGeom& g = scene_.geoms[segid];
+      if (g.objtype == mjOBJ_GEOM) geoms[static_cast<size_t>(y) * width_ + x] = g.objid;
+    }
+  }
 }
 
 }  // namespace fibertune::sim

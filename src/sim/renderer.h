@@ -27,6 +27,11 @@ class Renderer {
   // upright: MuJoCo reads rows bottom-up, so they are flipped here.
   void render(const mjModel* model, mjData* data, int camera_id, Image& out);
 
+  // The geom seen at each pixel of the same view, upright, [height * width] row-major: its id
+  // in the model, or -1 where no geom is (the sky). Rendered with MuJoCo's segmentation
+  // colours (mjRND_SEGMENT + mjRND_IDCOLOR: unlit, one exact colour per scene geom).
+  void segment(const mjModel* model, mjData* data, int camera_id, std::vector<int>& geoms);
+
   int width() const { return width_; }
   int height() const { return height_; }
 
@@ -37,6 +42,8 @@ class Renderer {
   mjvOption option_;
   mjrContext context_;
   std::vector<uint8_t> rows_;
+
+  void draw(const mjModel* model, mjData* data, int camera_id);
 };
 
 }  // namespace fibertune::sim

@@ -312,6 +312,39 @@ TEST(SimRender, CubeHasItsColourAtItsProjectedPixelAndImagesAreUpright) {
   }
 }
 
+TEST(SimRender, SegmentationNamesTheGeomAtEachPixel) {
+  // The cube's projected top is the cube geom, the sky is no geom, every other id is a model
+  // geom, and the cube covers the pixels whose colour is the cube's.
+  PickPlaceEnv env(fast_options(true));
+  const Observation obs = env.reset(11);
+  const int cam = mj_name2id(env.model(), mjOBJ_CAMERA, "front");
+  const auto geoms = env.segment("front");
+  const Image& img = obs.images.at("front");
+  ASSERT_EQ(geoms.size(), static_cast<size_t>(img.width) * img.height);
+  const double top[3] = {obs.privileged.cube_pos[0], obs.privileged.cube_pos[1],
+                         obs.privileged.cube_pos[2] + kCubeHalf * 0.9};
+  const auto px = project(env.model(), env.data(), cam, top, img.width, img.height);
+  const auto at = [&](long u, long v) { return geoms[static_cast<size_t>(v) * img.width + u]; };
+  EXPECT_EQ(at(std::lround(px[0]), std::lround(px[1])), env.cube_geom());
+  EXPECT_EQ(at(2, 2), -1);  // the sky, as in the RGB test above
+  int64_t cube_pixels = 0, yellow = 0;
+  for (size_t i = 0; i < geoms.size(); ++i) {
+    EXPECT_GE(geoms[i], -1);
+    EXPECT_LT(geoms[i], env.model()->ngeom);
+    if (geoms[i] != env.cube_geom()) continue;
+    ++cube_pixels;
+    const uint8_t* rgb = img.rgb.data() + 3 * i;  // the yellow block: red and green over blue
+    yellow += rgb[0] > rgb[2] + 40 && rgb[1] > rgb[2] + 40;
+  }
+  EXPECT_GE(yellow, cube_pixels * 9 / 10) << yellow << " of " << cube_pixels;
+  EXPECT_GT(cube_pixels, 4);
+  EXPECT_LT(cube_pixels, img.width * img.height / 20);
+  // Segmentation leaves the colour rendering as it was.
+  const Image again = env.render("front");
+  EXPECT_EQ(again.rgb, img.rgb);
+  EXPECT_THROW(env.segment("top"), Error);
+}
+
 TEST(SimRender, EglBackendRendersTheSameScene) {
   // MuJoCo binds to one GL platform per process; ctest runs each test in its own process, a
   // direct run of the whole binary has already loaded OSMesa.
