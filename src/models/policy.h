@@ -38,7 +38,7 @@ struct PolicyTrainOutput {
 
 // Construction settings (TOML keys `policy.*`; bound in train/train_config.cpp).
 struct PolicyOptions {
-  // policy.name: a named config of models/configs.h ("pi05", "pi05-tiny").
+  // policy.name: a named config of models/configs.h ("pi05", "pi05-tiny", "pi05-mini").
   std::string name = "pi05-tiny";
   // policy.pretrained: a LeRobot-format directory (config.json + model.safetensors, e.g.
   // lerobot/pi05_base) to start from; empty: random initialisation from policy.init_seed (for
