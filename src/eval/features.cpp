@@ -77,8 +77,7 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
   policy->module().eval();
   PolicyHook hook = options.hook;
   hook.enabled = true;
-  const auto [hook_tokens, hook_dim] = policy->hook_shape(hook);
-  (void)hook_dim;
+  const int64_t hook_tokens = policy->hook_shape(hook).first;
   auto teacher = make_teacher(options.teacher, policy->image_size());
   const torch::Device device(options.device);
   if (!device.is_cpu()) {

@@ -42,10 +42,4 @@ double ValidationSet::task_loss(Policy& policy, uint64_t seed) const {
   return sum / static_cast<double>(batches_.size());
 }
 
-int64_t ValidationSet::samples() const {
-  int64_t n = 0;
-  for (const auto& b : batches_) n += b.images.size(0);
-  return n;
-}
-
 }  // namespace fibertune

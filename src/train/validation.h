@@ -29,7 +29,6 @@ class ValidationSet {
 
   // The mean task loss over the set, without gradients; `seed` keys the noise (the run seed).
   double task_loss(Policy& policy, uint64_t seed) const;
-  int64_t samples() const;
 
  private:
   std::vector<Batch> batches_;
