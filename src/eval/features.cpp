@@ -98,7 +98,9 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
     for (int64_t i = 0; i < batch->size(); ++i, ++seen)
       if (seen % stride == 0) keep.push_back(i);
     if (keep.empty()) continue;
-    const Batch b = rows_of(*batch, keep).to(device);
+    Batch b = rows_of(*batch, keep).to(device);
+    for (const auto& task : b.tasks) colors.push_back(color_of(task, options.colors));
+    if (!options.prompt.empty()) std::fill(b.tasks.begin(), b.tasks.end(), options.prompt);
     // The flow noise only enters the task loss, not the hooked tokens; fixed for repeatability.
     auto generator = at::make_generator<at::CPUGeneratorImpl>(
         derive_key({0x6469616775ull, static_cast<uint64_t>(batch_index++)}));
@@ -108,7 +110,6 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
     teacher_tokens.push_back(pair_teacher_tokens(z, hook_tokens).to(torch::kCPU, torch::kFloat));
     actions.push_back(b.actions.select(1, 0).narrow(-1, 0, b.action_dim).to(torch::kCPU, torch::kFloat));
     frames.push_back(b.indices.to(torch::kCPU));
-    for (const auto& task : b.tasks) colors.push_back(color_of(task, options.colors));
   }
   check(!tokens.empty(), "diagnose: ", dataset.string(), ": the selected episodes hold no frames");
   FeatureSet f;

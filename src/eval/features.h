@@ -29,6 +29,11 @@ struct FeatureOptions {
   PolicyHook hook;                // layer (-1: the policy's default) and camera slot
   TeacherOptions teacher;         // empty weights: a random teacher (a warning says so)
   std::vector<std::string> colors;  // labels: the first of these words in a frame's task
+  // When set, the policy reads this instruction instead of each frame's task (the labels still
+  // come from the task). pi0.5's prefix attends both ways, so the image tokens at the hook also
+  // see the prompt; a prompt without the colour word makes colour decodability a measure of
+  // what the tokens took from the image.
+  std::string prompt;
   int64_t batch_size = 16;
   std::string device = "cpu";
 };

@@ -102,6 +102,43 @@ nlohmann::json EvalReport::to_json() const {
   return j;
 }
 
+EvalReport EvalReport::from_json(const nlohmann::json& j, const std::string& label) {
+  const auto field = [&](const nlohmann::json& at, const char* key) -> const nlohmann::json& {
+    check(at.is_object() && at.contains(key), label, ": eval report has no field '", key, "'");
+    return at[key];
+  };
+  EvalReport r;
+  try {
+    r.policy = field(j, "policy").get<std::string>();
+    r.env = field(j, "env").get<std::string>();
+    r.options.seed = field(j, "seed").get<uint64_t>();
+    r.options.trials_per_condition = field(j, "trials_per_condition").get<int>();
+    r.options.replan_steps = field(j, "replan_steps").get<int>();
+    r.options.conditions = field(j, "conditions").get<std::vector<std::string>>();
+    r.options.held_out = field(j, "held_out").get<std::vector<std::string>>();
+    for (const auto& t : field(j, "trials")) {
+      TrialResult result;
+      result.condition = field(t, "condition").get<std::string>();
+      result.trial = field(t, "trial").get<int64_t>();
+      result.seed = field(t, "seed").get<uint64_t>();
+      result.steps = field(t, "steps").get<int64_t>();
+      result.first_step = {field(t, "first_contact_step").get<int64_t>(), field(t, "first_lift_step").get<int64_t>(),
+                           field(t, "first_success_step").get<int64_t>()};
+      result.failure = field(t, "failure").get<std::string>();
+      if (t.contains("video")) result.video = t["video"].get<std::string>();
+      const auto& held = r.options.held_out;
+      const bool ood = std::find(held.begin(), held.end(), result.condition) != held.end();
+      r.per_condition[result.condition].add(result);
+      r.all.add(result);
+      (ood ? r.held_out : r.in_distribution).add(result);
+      r.trials.push_back(std::move(result));
+    }
+  } catch (const nlohmann::json::exception& e) {
+    fail(label, ": eval report field of the wrong type (", e.what(), ")");
+  }
+  return r;
+}
+
 std::string EvalReport::table() const {
   std::string out;
   char line[512];

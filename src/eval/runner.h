@@ -63,6 +63,10 @@ struct EvalReport {
   // The report as JSON: counts, rates and Wilson 95% intervals per condition and pooled, and
   // every trial's first stage steps.
   nlohmann::json to_json() const;
+  // The report to_json wrote (e.g. `fibertune eval --out DIR`'s eval.json), with its counts
+  // recomputed from the trials. Throws fibertune::Error naming `label` and the field that is
+  // missing or of the wrong type.
+  static EvalReport from_json(const nlohmann::json& json, const std::string& label);
   // A text table in the paper's layout: one row per condition and pooled rows, each stage as
   // "k/n (pct%) [lo, hi]".
   std::string table() const;

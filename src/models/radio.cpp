@@ -199,6 +199,11 @@ int64_t RadioImpl::num_tokens(int64_t height, int64_t width) const {
 }
 
 torch::Tensor RadioImpl::encode(const torch::Tensor& images, RadioTrace* trace) {
+  torch::NoGradGuard no_grad;
+  return features(images, trace);
+}
+
+torch::Tensor RadioImpl::features(const torch::Tensor& images, RadioTrace* trace) {
   const int64_t p = options_.patch_size;
   check(images.defined() && images.dim() == 4 && images.size(1) == 3,
         "radio encode: images must be [B, 3, H, W], got ",
@@ -209,7 +214,6 @@ torch::Tensor RadioImpl::encode(const torch::Tensor& images, RadioTrace* trace) 
   check(images.size(2) % p == 0 && images.size(3) % p == 0 && images.size(2) > 0 && images.size(3) > 0,
         "radio encode: H and W must be positive multiples of the patch size ", p, ", got ",
         images.size(2), " x ", images.size(3));
-  torch::NoGradGuard no_grad;
   const auto dtype = model->patch_generator->pos_embed.scalar_type();
   const auto device = model->patch_generator->pos_embed.device();
   // ref: radio/input_conditioner.py InputConditioner.forward, then cast to the model dtype.

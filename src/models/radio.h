@@ -166,6 +166,9 @@ struct RadioImpl : torch::nn::Module {
   // -> spatial features [B, (H/p)(W/p), D], row-major over the patch grid, prefix tokens
   // dropped. Runs without gradients. Throws naming the expected shape on other input.
   torch::Tensor encode(const torch::Tensor& images, RadioTrace* trace = nullptr);
+  // encode() with autograd, for pretraining a teacher (the parameters' requires_grad decides
+  // what trains); the module stays in eval mode (RADIO's blocks have no dropout here).
+  torch::Tensor features(const torch::Tensor& images, RadioTrace* trace = nullptr);
   torch::Tensor forward(const torch::Tensor& images) { return encode(images); }
 
   const RadioOptions& options() const { return options_; }

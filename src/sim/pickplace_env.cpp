@@ -198,9 +198,12 @@ void PickPlaceEnv::randomize(uint64_t seed) {
   rgba[3] = 1;
 
   // Distractors: other in-distribution colours, away from the block, the box and each other.
-  std::vector<const BlockColor*> others;
-  for (const auto& c : options_.palette)
-    if (c.name != block.name && !c.held_out) others.push_back(&c);
+  std::vector<int> others;  // palette indices
+  for (size_t k = 0; k < options_.palette.size(); ++k) {
+    const auto& c = options_.palette[k];
+    if (c.name != block.name && !c.held_out) others.push_back(static_cast<int>(k));
+  }
+  distractor_color_.assign(distractor_body_.size(), -1);
   std::vector<std::array<double, 2>> placed = {{cube_x, cube_y}};
   for (size_t i = 0; i < distractor_body_.size(); ++i) {
     double x = 0, y = 0;
@@ -221,8 +224,9 @@ void PickPlaceEnv::randomize(uint64_t seed) {
     dq[4] = dq[5] = 0;
     dq[6] = std::sin(dyaw / 2);
     const int geom = model_->body_geomadr[distractor_body_[i]];
-    const Rgb c = others.empty() ? Rgb{0.5f, 0.5f, 0.5f}
-                                 : others[static_cast<size_t>(layout.next() % others.size())]->rgb;
+    if (!others.empty()) distractor_color_[i] = others[static_cast<size_t>(layout.next() % others.size())];
+    const Rgb c = distractor_color_[i] < 0 ? Rgb{0.5f, 0.5f, 0.5f}
+                                           : options_.palette[static_cast<size_t>(distractor_color_[i])].rgb;
     model_->geom_rgba[4 * geom + 0] = c.r;
     model_->geom_rgba[4 * geom + 1] = c.g;
     model_->geom_rgba[4 * geom + 2] = c.b;
@@ -397,6 +401,27 @@ std::vector<int> PickPlaceEnv::segment(const std::string& camera) {
   std::vector<int> geoms;
   renderer_->segment(model_, data_, id, geoms);
   return geoms;
+}
+
+std::vector<uint8_t> PickPlaceEnv::scene_classes(const std::string& camera) {
+  const std::vector<int> geoms = segment(camera);
+  // Class by body: the block, each distractor, the box, the arm (every body below `base`).
+  std::vector<uint8_t> body_class(static_cast<size_t>(model_->nbody), kTableClass);
+  const int base = id_of(model_, mjOBJ_BODY, "base");
+  for (int b = 1; b < model_->nbody; ++b)
+    if (model_->body_rootid[b] == base) body_class[static_cast<size_t>(b)] = kArmClass;
+  body_class[static_cast<size_t>(target_body_)] = kBoxClass;
+  const auto& palette = options_.palette;
+  const auto block = std::find_if(palette.begin(), palette.end(),
+                                  [&](const BlockColor& c) { return c.name == options_.color; });
+  body_class[static_cast<size_t>(cube_body_)] = static_cast<uint8_t>(kFirstColorClass + (block - palette.begin()));
+  for (size_t i = 0; i < distractor_body_.size(); ++i)
+    body_class[static_cast<size_t>(distractor_body_[i])] =
+        distractor_color_[i] < 0 ? kTableClass : static_cast<uint8_t>(kFirstColorClass + distractor_color_[i]);
+  std::vector<uint8_t> classes(geoms.size(), kNothingClass);
+  for (size_t i = 0; i < geoms.size(); ++i)
+    if (geoms[i] >= 0) classes[i] = body_class[static_cast<size_t>(model_->geom_bodyid[geoms[i]])];
+  return classes;
 }
 
 Observation PickPlaceEnv::observe() {

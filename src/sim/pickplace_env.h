@@ -50,6 +50,11 @@ struct PickPlaceOptions {
   StageThresholds thresholds;
 };
 
+// Semantic classes of PickPlaceEnv::scene_classes, one per pixel: what a pretrained teacher's
+// patch tokens should tell apart. Blocks (the task's and the distractors) take the class of
+// their colour: kFirstColorClass + the colour's palette index.
+enum SceneClass : uint8_t { kNothingClass = 0, kTableClass = 1, kArmClass = 2, kBoxClass = 3, kFirstColorClass = 4 };
+
 class PickPlaceEnv : public Env {
  public:
   // Builds the scene and (when rendering) the renderer. Throws fibertune::Error on bad options
@@ -86,6 +91,12 @@ class PickPlaceEnv : public Env {
   // The model geom id seen at each pixel of camera `name` (Renderer::segment), -1 for none.
   std::vector<int> segment(const std::string& camera);
   int cube_geom() const { return cube_geom_; }
+  // The SceneClass at each pixel of camera `name` (row-major, width x height of the scene):
+  // nothing, the table (and every world geom), the arm, the box, or a block's colour.
+  std::vector<uint8_t> scene_classes(const std::string& camera);
+  // kFirstColorClass + palette size.
+  int num_scene_classes() const { return kFirstColorClass + static_cast<int>(options_.palette.size()); }
+  const std::vector<BlockColor>& palette() const { return options_.palette; }
   // The current joint state in LeRobot units.
   std::vector<float> joint_state() const;
 
@@ -106,6 +117,7 @@ class PickPlaceEnv : public Env {
   int cube_body_ = -1, target_body_ = -1, cube_geom_ = -1, fixed_pad_ = -1, moving_pad_ = -1;
   int tcp_site_ = -1, front_cam_ = -1, wrist_cam_ = -1, cube_qpos_ = -1, cube_dof_ = -1;
   std::vector<int> joint_qpos_, distractor_body_, distractor_qpos_;
+  std::vector<int> distractor_color_;  // palette index of each distractor's colour (-1: grey)
   // Episode state.
   int64_t step_ = 0;
   bool done_ = true;

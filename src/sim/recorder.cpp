@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <memory>
 #include <numbers>
 
 #include "core/error.h"
@@ -123,16 +124,26 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
   env_options.render = true;
   env_options.steps_after_success = options.steps_after_success;
   for (const auto& c : options.colors) find_color(env_options.palette, c);
-  PickPlaceEnv env(env_options);
+  // One scene per distractor count (the count is part of the MJCF).
+  std::vector<int> counts = options.distractor_counts;
+  if (counts.empty()) counts.push_back(env_options.scene.num_distractors);
+  std::vector<std::unique_ptr<PickPlaceEnv>> envs;
+  for (int n : counts) {
+    check(n >= 0 && n <= 4, "sim record: distractor count ", n, ": expected 0..4");
+    PickPlaceOptions o = env_options;
+    o.scene.num_distractors = n;
+    envs.push_back(std::make_unique<PickPlaceEnv>(o));
+  }
+  const PickPlaceEnv& first = *envs.front();
   ExpertOptions expert_options = options.expert;
-  expert_options.control_hz = env.control_hz();
+  expert_options.control_hz = first.control_hz();
   ScriptedExpert expert(expert_options);
 
   LeRobotWriterOptions wo;
-  wo.fps = env.control_hz();
+  wo.fps = first.control_hz();
   wo.robot_type = "so101_follower";
   wo.video = options.video;
-  wo.video.fps = static_cast<int>(std::lround(env.control_hz()));
+  wo.video.fps = static_cast<int>(std::lround(first.control_hz()));
   LeRobotWriter writer(options.out,
                        demonstration_features(env_options.scene.image_width,
                                               env_options.scene.image_height),
@@ -142,6 +153,7 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
   for (int64_t e = 0; e < options.episodes; ++e) {
     const size_t c = static_cast<size_t>(e) % options.colors.size();
     const std::string& color = options.colors[c];
+    PickPlaceEnv& env = *envs[static_cast<size_t>(e) / options.colors.size() % envs.size()];
     bool success = false;
     for (int64_t tries = 0;; ++tries) {
       check(tries < options.max_attempts_per_episode, "sim record: the expert failed ",

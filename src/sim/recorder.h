@@ -29,6 +29,10 @@ struct RecordOptions {
   uint64_t seed = 0;
   std::filesystem::path out;
   PickPlaceOptions env;     // render is forced on; steps_after_success as given here
+  // Distractor cubes per episode, in turn for each colour (episode e has colour
+  // colors[e % C] and distractor_counts[(e / C) % size]), so every colour sees every count;
+  // empty: env.scene.num_distractors for all. A mixture of scene variants in one dataset.
+  std::vector<int> distractor_counts;
   ExpertOptions expert;
   int steps_after_success = 15;   // frames kept after success (the arm retreating)
   // Std (degrees) of the slowly varying noise added to the executed arm joints; the recorded

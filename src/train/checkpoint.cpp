@@ -421,8 +421,18 @@ fs::path resolve_checkpoint(const fs::path& path) {
        "step's pretrained_model/)");
 }
 
+bool is_policy_folder(const fs::path& path) {
+  return fs::is_regular_file(path / "config.json") && fs::is_regular_file(path / kProcessorFile);
+}
+
 CheckpointRead read_checkpoint(const fs::path& path, bool training_state) {
   CheckpointRead read;
+  if (!training_state && is_policy_folder(path) && path.filename() != kPretrained) {
+    read.dir = read.pretrained_model = fs::canonical(path);
+    const auto processor_path = read.dir / kProcessorFile;
+    read.processor = policy_processor_from_json(read_json_file(processor_path), processor_path.string());
+    return read;
+  }
   read.dir = resolve_checkpoint(path);
   read.pretrained_model = read.dir / kPretrained;
   const auto processor_path = read.pretrained_model / kProcessorFile;

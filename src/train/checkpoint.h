@@ -121,7 +121,13 @@ struct CheckpointRead {
 
 // Reads a checkpoint's metadata and, with `training_state`, the optimiser and objective
 // tensors (CPU). The policy weights are loaded by the caller through make_policy with
-// PolicyOptions::pretrained = pretrained_model. Throws fibertune::Error naming the file.
+// PolicyOptions::pretrained = pretrained_model. Without `training_state`, `path` may also be a
+// policy folder (what `fibertune export` writes and assets/ ships: config.json,
+// model.safetensors and fibertune_processor.json side by side); dir and pretrained_model are
+// then that folder and progress stays default. Throws fibertune::Error naming the file.
 CheckpointRead read_checkpoint(const std::filesystem::path& path, bool training_state = true);
+
+// Whether `path` is such a policy folder (config.json and fibertune_processor.json in it).
+bool is_policy_folder(const std::filesystem::path& path);
 
 }  // namespace fibertune

@@ -10,6 +10,7 @@
 #include "core/error.h"
 #include "eval/runner.h"
 #include "eval/wilson.h"
+#include "../io/test_support.h"
 
 namespace fibertune::eval {
 namespace {
@@ -204,6 +205,17 @@ TEST(Runner, CountsStagesPerConditionAndPooled) {
   EXPECT_DOUBLE_EQ(j["all"]["success"]["wilson95"][0].get<double>(), ci.lo);
   EXPECT_EQ(j["trials"].size(), 48u);
   EXPECT_NE(report.table().find("held-out"), std::string::npos);
+
+  // Read back from its JSON, the report is the same: counts, trials and table.
+  const auto back = EvalReport::from_json(j, "eval.json");
+  EXPECT_EQ(back.to_json(), j);
+  EXPECT_EQ(back.table(), report.table());
+  auto broken = j;
+  broken["trials"][3].erase("seed");
+  fibertune::testing::expect_error([&] { EvalReport::from_json(broken, "eval.json"); }, {"eval.json", "'seed'"});
+  broken = j;
+  broken["trials"][0]["steps"] = "many";
+  fibertune::testing::expect_error([&] { EvalReport::from_json(broken, "eval.json"); }, {"eval.json", "wrong type"});
 }
 
 TEST(Runner, RejectsBadChunksAndOptions) {

@@ -398,6 +398,14 @@ TEST_F(ModelPolicyTest, FeaturesOfACheckpointOnDatasetFrames) {
   const auto again = extract_features(s.run, s.dataset, o);
   EXPECT_TRUE(torch::equal(f.tokens, again.tokens));
   EXPECT_TRUE(torch::equal(f.teacher, again.teacher));
+  // Another instruction changes the hooked tokens (the prefix attends both ways) but not the
+  // labels, which come from the frames' tasks, nor the teacher's tokens of the same images.
+  o.prompt = "pick up the block and place it in the box";
+  const auto neutral = extract_features(s.run, s.dataset, o);
+  EXPECT_TRUE(torch::equal(neutral.colors, f.colors));
+  EXPECT_TRUE(torch::equal(neutral.teacher, f.teacher));
+  EXPECT_FALSE(torch::equal(neutral.tokens, f.tokens));
+  o.prompt.clear();
   o.hook.camera = 5;
   EXPECT_THROW(extract_features(s.run, s.dataset, o), Error);
 }
@@ -410,6 +418,12 @@ TEST_F(ModelPolicyTest, CommandLineDiagnosesACheckpoint) {
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_TRUE(j.contains("color_decodability")) << r.out;
   EXPECT_EQ(j["color_decodability"]["frames_per_color"]["yellow"], j["samples"]);
+  // --json-out writes the same object to a file.
+  const auto file = g_shared->root / "diagnostics.json";
+  const auto saved = run_cli("diagnose --checkpoint " + g_shared->run.string() + " --dataset " +
+                             g_shared->dataset.string() + " --max-frames 12 --folds 2 --json-out " + file.string());
+  ASSERT_EQ(saved.exit_code, 0) << saved.err;
+  EXPECT_EQ(nlohmann::json::parse(testing::read_bytes(file)), j);
   // The dump is a valid --features input and gives the same diagnostics.
   const auto again = run_cli("diagnose --features " + dump.string() + " --folds 2 --json");
   ASSERT_EQ(again.exit_code, 0) << again.err;

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 #include <limits>
+#include <map>
 #include <numbers>
 #include <string>
 #include <vector>
@@ -343,6 +344,50 @@ TEST(SimRender, SegmentationNamesTheGeomAtEachPixel) {
   const Image again = env.render("front");
   EXPECT_EQ(again.rgb, img.rgb);
   EXPECT_THROW(env.segment("top"), Error);
+}
+
+TEST(SimRender, SceneClassesLabelBlocksByColourAndEveryPartByRole) {
+  // The task block's pixels carry its colour's class, each distractor's pixels its own colour's
+  // class, the sky is nothing, and the arm, the box and the table all appear.
+  PickPlaceOptions o = fast_options(true);
+  o.scene.num_distractors = 2;
+  PickPlaceEnv env(o);
+  env.set_condition("cyan");
+  env.reset(5);
+  const auto geoms = env.segment("front");
+  const auto classes = env.scene_classes("front");
+  ASSERT_EQ(classes.size(), geoms.size());
+  const auto palette = default_palette();
+  EXPECT_EQ(env.num_scene_classes(), kFirstColorClass + static_cast<int>(palette.size()));
+  const mjModel* m = env.model();
+  const auto colour_class = [&](int geom) {
+    const float* rgba = m->geom_rgba + 4 * geom;
+    for (size_t k = 0; k < palette.size(); ++k)
+      if (palette[k].rgb.r == rgba[0] && palette[k].rgb.g == rgba[1] && palette[k].rgb.b == rgba[2])
+        return static_cast<int>(kFirstColorClass + k);
+    return -1;
+  };
+  std::map<int, int64_t> count;
+  for (size_t i = 0; i < classes.size(); ++i) {
+    ++count[classes[i]];
+    ASSERT_LT(classes[i], env.num_scene_classes());
+    if (geoms[i] < 0) {
+      EXPECT_EQ(classes[i], kNothingClass);
+      continue;
+    }
+    const std::string body = mj_id2name(m, mjOBJ_BODY, m->geom_bodyid[geoms[i]]);
+    if (body == "cube" || body.rfind("distractor", 0) == 0) {
+      EXPECT_EQ(classes[i], colour_class(geoms[i])) << body;
+    }
+  }
+  const int cyan = kFirstColorClass + 6;
+  ASSERT_EQ(palette[6].name, "cyan");
+  EXPECT_GT(count[cyan], 4);
+  for (int c : {int(kNothingClass), int(kTableClass), int(kArmClass), int(kBoxClass)}) EXPECT_GT(count[c], 0) << c;
+  int64_t distractor_pixels = 0;
+  for (const auto& [c, n] : count)
+    if (c >= kFirstColorClass && c != cyan) distractor_pixels += n;
+  EXPECT_GT(distractor_pixels, 4);
 }
 
 TEST(SimRender, EglBackendRendersTheSameScene) {

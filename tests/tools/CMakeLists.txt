@@ -5,7 +5,7 @@ target_precompile_headers(cli_test REUSE_FROM fibertune_ml)
 add_dependencies(cli_test fibertune)
 # `fibertune demo` end to end (needs the simulator).
 if(TARGET fibertune_sim)
-  fibertune_add_test(NAME demo_test LABEL slow
+  fibertune_add_test(NAME demo_test LABEL unit
     SOURCES demo_test.cpp)
   add_dependencies(demo_test fibertune)
 endif()

@@ -531,6 +531,17 @@ TEST_F(ExportCli, Float32AndBfloat16ReloadBitExactly) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   expect_reload_matches(*policy, out, torch::kBFloat16);
   EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout"}));
+
+  // The exported folder is a policy folder: read for inference it is its own checkpoint.
+  EXPECT_TRUE(is_policy_folder(out));
+  const auto read = read_checkpoint(out, /*training_state=*/false);
+  EXPECT_EQ(read.dir, fs::canonical(out));
+  EXPECT_EQ(read.pretrained_model, fs::canonical(out));
+  expect_same_processor(processor_, read.processor);
+  EXPECT_EQ(read.progress.step, 0);
+  // Training state is never read from one (resuming needs a checkpoint).
+  EXPECT_NE(testing::error_of([&] { read_checkpoint(out, /*training_state=*/true); }).find("not a checkpoint"),
+            std::string::npos);
 }
 
 TEST_F(ExportCli, KeepPreservesMixedPrecisionBytes) {

@@ -428,13 +428,23 @@ TEST(TrainConfig, ExampleConfigsResolve) {
   EXPECT_EQ(libero.objective.variant, Variant::kFiberTune);
   EXPECT_EQ(libero.device, "cuda");
 
+  // The embedded benchmark: the fine-tune starts from the shipped base and teacher; the base
+  // itself trains from scratch on the task loss.
   TrainOptions tiny;
-  resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_tiny_pickplace.toml").string()}}, tiny);
-  EXPECT_EQ(tiny.policy.name, "pi05-tiny");
-  EXPECT_TRUE(tiny.policy.pretrained.empty());
+  resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_mini_pickplace.toml").string()}}, tiny);
+  EXPECT_EQ(tiny.policy.name, "pi05-mini");
+  EXPECT_EQ(tiny.policy.pretrained, "assets/pi05_mini_sim_base");
   EXPECT_EQ(tiny.teacher.name, "radio-tiny");
+  EXPECT_EQ(tiny.teacher.weights, "assets/radio_tiny_sim.safetensors");
+  EXPECT_EQ(tiny.objective.variant, Variant::kFiberTune);
+  EXPECT_EQ(tiny.data.delta_action_dims, (std::vector<int64_t>{0, 1, 2, 3, 4}));
   EXPECT_EQ(tiny.device, "cpu");
-  EXPECT_FALSE(tiny.data.dataset.empty());
+  TrainOptions base;
+  resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_mini_source.toml").string()}}, base);
+  EXPECT_EQ(base.policy.name, "pi05-mini");
+  EXPECT_TRUE(base.policy.pretrained.empty());
+  EXPECT_EQ(base.objective.variant, Variant::kBaseline);
+  EXPECT_EQ(base.data.delta_action_dims, tiny.data.delta_action_dims);
 }
 
 }  // namespace

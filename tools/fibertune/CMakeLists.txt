@@ -6,6 +6,7 @@ add_executable(fibertune
   dataset_cmd.cpp
   dataset_convert_cmd.cpp
   demo_cmd.cpp
+  demo_pretrain_cmd.cpp
   diagnose_cmd.cpp
   eval_cmd.cpp
   export_cmd.cpp
@@ -17,18 +18,22 @@ add_executable(fibertune
 )
 target_include_directories(fibertune PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}
                            ${PROJECT_SOURCE_DIR})
-# `fibertune demo` trains with configs/pi05_tiny_pickplace.toml, built into the binary so that the
+# `fibertune demo` trains with configs/pi05_mini_pickplace.toml, built into the binary so that the
 # demo runs from any directory and the documented config is the one it uses.
-set(FIBERTUNE_DEMO_CONFIG ${PROJECT_SOURCE_DIR}/configs/pi05_tiny_pickplace.toml)
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FIBERTUNE_DEMO_CONFIG})
+set(FIBERTUNE_DEMO_CONFIG ${PROJECT_SOURCE_DIR}/configs/pi05_mini_pickplace.toml)
+set(FIBERTUNE_BASE_CONFIG ${PROJECT_SOURCE_DIR}/configs/pi05_mini_source.toml)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FIBERTUNE_DEMO_CONFIG} ${FIBERTUNE_BASE_CONFIG})
 file(READ ${FIBERTUNE_DEMO_CONFIG} FIBERTUNE_DEMO_TOML)
+file(READ ${FIBERTUNE_BASE_CONFIG} FIBERTUNE_BASE_TOML)
 configure_file(demo_config.h.in ${CMAKE_CURRENT_BINARY_DIR}/demo_config.h @ONLY)
 target_link_libraries(fibertune PRIVATE fibertune_bench fibertune_train fibertune_models fibertune_ml)
 target_precompile_headers(fibertune REUSE_FROM fibertune_ml)
 # The pick-place benchmark (src/sim) is optional: sim_cmd.cpp and eval_cmd.cpp say so when absent.
 if(TARGET fibertune_sim)
-  target_link_libraries(fibertune PRIVATE fibertune_sim_record fibertune_eval)
-  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp PROPERTIES COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
+  target_sources(fibertune PRIVATE demo_stages.cpp)
+  target_link_libraries(fibertune PRIVATE fibertune_sim_record fibertune_eval fibertune_pretrain fibertune_report)
+  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp demo_pretrain_cmd.cpp PROPERTIES
+                              COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
 else()
   target_link_libraries(fibertune PRIVATE fibertune_eval)
 endif()

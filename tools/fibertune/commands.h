@@ -25,6 +25,8 @@ void register_eval(CLI::App& app, Action& action);
 void register_train(CLI::App& app, Action& action);
 void register_export(CLI::App& app, Action& action);
 void register_demo(CLI::App& app, Action& action);
+// `demo pretrain`, a subcommand of `demo` (demo_pretrain_cmd.cpp).
+void register_demo_pretrain(CLI::App& demo, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
 // `dataset convert`, a subcommand of `dataset` (dataset_convert_cmd.cpp).

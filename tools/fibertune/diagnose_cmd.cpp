@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "core/atomic_file.h"
 #include "core/error.h"
 #include "diagnostics/cross_fit.h"
 #include "eval/features.h"
@@ -22,6 +23,7 @@ struct DiagnoseSettings {
   std::string checkpoint;
   std::string dataset;
   std::string dump;
+  std::string json_out;
   bool json = false;
   std::string ridge_scale = "relative";
   DiagnosticOptions options;
@@ -89,7 +91,7 @@ void run_diagnose(DiagnoseSettings s) {
   std::optional<nlohmann::ordered_json> colors;
   if (f.colors.defined() && f.colors.ge(0).sum().item<int64_t>() >= 2) colors = decodability_json(f, s);
   const int64_t n = f.tokens.size(0), t = f.tokens.size(1);
-  if (s.json) {
+  if (s.json || !s.json_out.empty()) {
     auto out = j;
     if (colors) out["color_decodability"] = *colors;
     out["samples"] = n;
@@ -98,7 +100,8 @@ void run_diagnose(DiagnoseSettings s) {
                        {"eta", s.options.eta},
                        {"probe_ridge", s.options.ridge},
                        {"probe_ridge_scale", s.ridge_scale}};
-    std::printf("%s\n", out.dump().c_str());
+    if (!s.json_out.empty()) write_file_atomically(s.json_out, out.dump(2) + "\n");
+    if (s.json) std::printf("%s\n", out.dump().c_str());
     return;
   }
   std::printf("samples N = %lld, tokens T = %lld, probe folds = %lld, probe ridge = %g (%s)\n",
@@ -140,9 +143,13 @@ void register_diagnose(CLI::App& app, Action& action) {
       ->capture_default_str();
   sub->add_option("--colors", s.extract.colors, "with --checkpoint: colour words to find in the tasks")
       ->delimiter(',');
+  sub->add_option("--prompt", s.extract.prompt,
+                  "with --checkpoint: the instruction the policy reads instead of each frame's task (labels still "
+                  "come from the task)");
   sub->add_option("--device", s.extract.device, "with --checkpoint: cpu, cuda, cuda:N")->capture_default_str();
   sub->add_option("--dump", s.dump, "write the features (in.tokens, in.teacher, in.actions, in.colors) here");
   sub->add_flag("--json", s.json, "Print one JSON object instead of a table");
+  sub->add_option("--json-out", s.json_out, "Write the JSON object to this file (atomically) instead of a table");
   sub->add_option("--folds", s.options.folds, "Cross-fit folds of the diagnostic probe (1: in-sample)")
       ->check(CLI::PositiveNumber)->capture_default_str();
   sub->add_option("--eta", s.options.eta, "Ridge eta of the residual filter")->capture_default_str();

@@ -28,7 +28,7 @@ struct RecordArgs {
   uint64_t seed = 0;
   std::string out;
   int size = 128;
-  int distractors = 0;
+  std::vector<int> distractors = {0};
   std::string layout = "standard";
   double action_noise = 0;
   std::string renderer = "osmesa";
@@ -51,7 +51,7 @@ void run_record(const RecordArgs& a) {
   o.seed = a.seed;
   o.out = a.out;
   o.env.scene.image_width = o.env.scene.image_height = a.size;
-  o.env.scene.num_distractors = a.distractors;
+  o.distractor_counts = a.distractors;
   o.env.layout = sim::parse_layout(a.layout);
   o.action_noise_deg = a.action_noise;
   o.env.renderer = sim::parse_gl_backend(a.renderer);
@@ -96,7 +96,10 @@ void register_sim(CLI::App& app, Action& action) {
   r->add_option("--seed", record.seed, "Base seed of the episode seeds")->capture_default_str();
   r->add_option("--out", record.out, "Dataset folder to create (must not exist)")->required();
   r->add_option("--size", record.size, "Camera width and height")->capture_default_str();
-  r->add_option("--distractors", record.distractors, "Distractor cubes (0..4)")->capture_default_str();
+  r->add_option("--distractors", record.distractors,
+                "Distractor cubes (0..4); a list (0,1) takes each count in turn for every colour")
+      ->delimiter(',')
+      ->capture_default_str();
   r->add_option("--layout", record.layout, "Block and box placement: standard or mirrored")->capture_default_str();
   r->add_option("--action-noise", record.action_noise,
                 "Std in degrees of the noise on the executed joints (the recorded actions stay the expert's)")

@@ -3,7 +3,7 @@
 // (train/train_config.h); with --nproc-per-node > 1 the command starts one worker process per
 // device (train/launch.h), each of which runs the same command as one data-parallel rank.
 //
-//   fibertune train --config configs/pi05_tiny_pickplace.toml --train.output_dir=runs/ft
+//   fibertune train --config configs/pi05_mini_pickplace.toml --train.output_dir=runs/ft
 //   fibertune train --config run.toml --objective.variant=baseline --print-config
 #include <fstream>
 #include <iostream>

@@ -1,0 +1,102 @@
+#include "pretrain/scene_set.h"
+
+#include <algorithm>
+#include <cstring>
+#include <memory>
+
+#include "core/error.h"
+#include "data/image_transforms.h"
+#include "sim/expert.h"
+#include "sim/pickplace_env.h"
+#include "sim/rng.h"
+
+namespace fibertune::pretrain {
+namespace {
+
+constexpr uint64_t kFrameStream = 0x7363656e65ull;  // "scene"
+
+// Class fractions per patch of a render_size^2 class map, [G * G, C].
+torch::Tensor patch_fractions(const std::vector<uint8_t>& classes, int size, int64_t grid, int64_t num_classes) {
+  auto out = torch::zeros({grid * grid, num_classes}, torch::kFloat32);
+  auto acc = out.accessor<float, 2>();
+  const int64_t cell = size / grid;
+  for (int64_t y = 0; y < size; ++y)
+    for (int64_t x = 0; x < size; ++x)
+      acc[(y / cell) * grid + x / cell][classes[static_cast<size_t>(y * size + x)]] += 1.0f;
+  return out / static_cast<float>(cell * cell);
+}
+
+}  // namespace
+
+SceneSet SceneSet::slice(int64_t begin, int64_t end) const {
+  SceneSet s = *this;
+  s.images = images.slice(0, begin, end);
+  s.labels = labels.slice(0, begin, end);
+  s.color = color.slice(0, begin, end);
+  s.block_xy = block_xy.slice(0, begin, end);
+  s.distractors = distractors.slice(0, begin, end);
+  return s;
+}
+
+SceneSet render_scene_set(const SceneSetOptions& o) {
+  check(o.scenes >= 1, "scene set: scenes must be >= 1, got ", o.scenes);
+  check(o.grid >= 1 && o.render_size % o.grid == 0, "scene set: render size ", o.render_size,
+        " is not a multiple of the patch grid ", o.grid);
+  check(!o.distractor_counts.empty(), "scene set: no distractor counts given");
+  // One scene per (layout, distractor count): both are construction options.
+  std::vector<std::unique_ptr<sim::PickPlaceEnv>> envs;
+  for (const auto layout : {sim::Layout::kStandard, sim::Layout::kMirrored}) {
+    for (int n : o.distractor_counts) {
+      sim::PickPlaceOptions eo;
+      eo.scene.image_width = eo.scene.image_height = o.render_size;
+      eo.scene.num_distractors = n;
+      eo.layout = layout;
+      eo.renderer = o.renderer;
+      eo.render = false;  // frames are rendered explicitly, only the chosen ones
+      envs.push_back(std::make_unique<sim::PickPlaceEnv>(eo));
+    }
+  }
+  const size_t counts = o.distractor_counts.size();
+  const auto& palette = envs.front()->palette();
+  const int64_t colors = static_cast<int64_t>(palette.size());
+  SceneSet set;
+  set.num_classes = envs.front()->num_scene_classes();
+  for (const auto& c : palette) set.colors.push_back(c.name);
+  auto rgb = torch::empty({o.scenes, o.render_size, o.render_size, 3}, torch::kUInt8);
+  set.labels = torch::empty({o.scenes, o.grid * o.grid, set.num_classes}, torch::kFloat32);
+  set.color = torch::empty({o.scenes}, torch::kInt64);
+  set.block_xy = torch::empty({o.scenes, 2}, torch::kFloat32);
+  set.distractors = torch::empty({o.scenes}, torch::kInt64);
+
+  sim::ScriptedExpert expert;
+  for (int64_t i = 0; i < o.scenes; ++i) {
+    const int64_t c = i % colors;
+    const size_t layout = static_cast<size_t>(i / colors) % 2;
+    const size_t count = static_cast<size_t>(i / (2 * colors)) % counts;
+    auto& env = *envs[layout * counts + count];
+    env.set_condition(palette[static_cast<size_t>(c)].name);
+    const uint64_t seed = sim::derive_seed(o.seed, kFrameStream, static_cast<uint64_t>(i));
+    expert.reset(seed);
+    sim::Observation obs = env.reset(seed);
+    sim::Rng pick(sim::derive_seed(seed, 1, 0));
+    const int64_t last = std::max<int64_t>(1, expert.planned_steps());
+    const int64_t frame = static_cast<int64_t>(pick.uniform() * static_cast<double>(last));
+    for (int64_t t = 0; t < frame; ++t) {
+      const auto step = env.step(expert.plan(obs, 1)[0]);
+      obs = step.observation;
+      if (step.done) break;
+    }
+    const sim::Image image = env.render("front");
+    std::memcpy(rgb[i].data_ptr<uint8_t>(), image.rgb.data(), image.rgb.size());
+    set.labels[i] = patch_fractions(env.scene_classes("front"), o.render_size, o.grid, set.num_classes);
+    set.color[i] = c;
+    set.distractors[i] = o.distractor_counts[count];
+    set.block_xy[i][0] = static_cast<float>(obs.privileged.cube_pos[0]);
+    set.block_xy[i][1] = static_cast<float>(obs.privileged.cube_pos[1]);
+    if (o.progress) o.progress(i + 1, o.scenes);
+  }
+  set.images = pi05_image_preprocess(rgb, o.image_size);
+  return set;
+}
+
+}  // namespace fibertune::pretrain

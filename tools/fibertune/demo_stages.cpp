@@ -1,0 +1,124 @@
+#include "demo_stages.h"
+
+#include <fcntl.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <map>
+#include <iostream>
+
+#include "core/error.h"
+#include "eval/model_policy.h"
+#include "train/train_config.h"
+
+namespace fibertune::cli::demo {
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+std::function<void(int64_t, int64_t)> progress_line(const std::string& what) {
+  return [what, tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
+    if (!tty && done != total) return;
+    std::fprintf(stderr, "%sdemo: %s %lld/%lld%s", tty ? "\r" : "", what.c_str(), static_cast<long long>(done),
+                 static_cast<long long>(total), done == total ? "\n" : "");
+  };
+}
+
+nlohmann::json read_json_or_empty(const std::filesystem::path& path) {
+  if (!std::filesystem::exists(path)) return nlohmann::json::object();
+  std::ifstream in(path);
+  check(in.good(), path.string(), ": cannot open");
+  try {
+    return nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    fail(path.string(), ": not JSON (", e.what(), ")");
+  }
+}
+
+void record_stage(sim::RecordOptions o) {
+  if (std::filesystem::exists(o.out / "meta" / "info.json")) {
+    std::cout << "demo: reusing the demonstrations in " << o.out.string() << "\n";
+    return;
+  }
+  o.progress = progress_line("recording episode");
+  const auto start = std::chrono::steady_clock::now();
+  const auto s = sim::record_demonstrations(o);
+  std::printf("demo: recorded %lld episodes (%lld frames, %lld failed expert attempts re-drawn) in %.0f s\n",
+              static_cast<long long>(s.episodes), static_cast<long long>(s.frames),
+              static_cast<long long>(s.failed_attempts), seconds_since(start));
+}
+
+TrainResult train_stage(const std::filesystem::path& config, const std::vector<std::string>& overrides,
+                        const std::string& label) {
+  std::vector<ConfigSource> sources = {{ConfigSource::Kind::kFile, config.string()}};
+  for (const auto& s : overrides) sources.push_back({ConfigSource::Kind::kOverride, s});
+  TrainOptions options;
+  resolve_train_options(sources, options);
+  std::cout << "demo: training " << label << " (" << options.steps << " steps of " << options.data.loader.batch_size
+            << " x " << options.grad_accum << " samples)\n";
+  const auto start = std::chrono::steady_clock::now();
+  auto result = train(options);
+  std::printf("demo: %s trained to step %lld in %.0f s\n", label.c_str(), static_cast<long long>(result.steps_done),
+              seconds_since(start));
+  return result;
+}
+
+eval::EvalReport evaluate_stage(const std::filesystem::path& checkpoint, sim::PickPlaceOptions env_options,
+                                eval::RunnerOptions options, const std::string& label) {
+  eval::ModelPolicy policy(checkpoint, eval::ModelPolicyOptions{});
+  env_options.render = false;  // the runner renders when the policy needs images
+  sim::PickPlaceEnv env(env_options);
+  options.progress = progress_line("evaluating " + label + ", trial");
+  return eval::run_evaluation(env, policy, options);
+}
+
+void run_parallel(const std::vector<Child>& children) {
+  std::vector<char> self(4096, '\0');
+  const ssize_t n = ::readlink("/proc/self/exe", self.data(), self.size() - 1);
+  check(n > 0, "demo: cannot find this executable (/proc/self/exe)");
+  const auto start = std::chrono::steady_clock::now();
+  std::map<pid_t, size_t> running;
+  for (size_t i = 0; i < children.size(); ++i) {
+    const auto& c = children[i];
+    std::vector<std::string> argv = {self.data()};
+    argv.insert(argv.end(), c.args.begin(), c.args.end());
+    std::vector<char*> raw;
+    for (auto& a : argv) raw.push_back(a.data());
+    raw.push_back(nullptr);
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
+    pid_t pid = 0;
+    const int rc = ::posix_spawn(&pid, self.data(), &actions, nullptr, raw.data(), environ);
+    posix_spawn_file_actions_destroy(&actions);
+    check(rc == 0, "demo: cannot start ", c.label, ": ", std::strerror(rc));
+    running[pid] = i;
+  }
+  std::string failed;
+  while (!running.empty()) {
+    int status = 0;
+    const pid_t pid = ::waitpid(-1, &status, 0);
+    if (pid < 0) {
+      check(errno == EINTR, "demo: waitpid failed: ", std::strerror(errno));
+      continue;
+    }
+    const auto it = running.find(pid);
+    if (it == running.end()) continue;
+    const auto& c = children[it->second];
+    running.erase(it);
+    const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
+    std::printf("demo: %s %s after %.0f s (log: %s)\n", c.label.c_str(), ok ? "finished" : "FAILED",
+                seconds_since(start), c.log.c_str());
+    if (!ok && failed.empty()) failed = c.label + " failed; see " + c.log.string();
+  }
+  check(failed.empty(), "demo: ", failed);
+}
+
+}  // namespace fibertune::cli::demo

@@ -1,0 +1,55 @@
+// The stages `fibertune demo` and `fibertune demo pretrain` share: recording demonstrations,
+// training from a config file with overrides, and evaluating a checkpoint on paired trials.
+// Each stage resumes: a finished dataset is reused, training continues from its last
+// checkpoint. Only built with the simulator.
+#pragma once
+
+#include <chrono>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "eval/runner.h"
+#include "sim/pickplace_env.h"
+#include "sim/recorder.h"
+#include "train/trainer.h"
+
+namespace fibertune::cli::demo {
+
+double seconds_since(std::chrono::steady_clock::time_point start);
+
+// A progress line rewritten in place on a terminal; in a log, only the last one.
+std::function<void(int64_t, int64_t)> progress_line(const std::string& what);
+
+// The JSON object in `path`, or an empty object when the file does not exist. Throws
+// fibertune::Error naming the file when it is not JSON.
+nlohmann::json read_json_or_empty(const std::filesystem::path& path);
+
+// Records `options` into options.out unless a finished dataset is already there.
+void record_stage(sim::RecordOptions options);
+
+// Trains the config `config` with `overrides` (KEY=VALUE, in order) and returns the result.
+TrainResult train_stage(const std::filesystem::path& config, const std::vector<std::string>& overrides,
+                        const std::string& label);
+
+// Evaluates the checkpoint at `checkpoint` on `env` options with the runner `options`.
+eval::EvalReport evaluate_stage(const std::filesystem::path& checkpoint, sim::PickPlaceOptions env,
+                                eval::RunnerOptions options, const std::string& label);
+
+// One child process of run_parallel: `fibertune ARGS...` (this executable), its stdout and
+// stderr appended to `log`.
+struct Child {
+  std::string label;
+  std::vector<std::string> args;
+  std::filesystem::path log;
+};
+
+// Runs the children at once (the demo's arms on their own cores) and waits for all of them,
+// printing a line as each finishes. Throws fibertune::Error naming the first child that failed
+// and its log.
+void run_parallel(const std::vector<Child>& children);
+
+}  // namespace fibertune::cli::demo
