@@ -9,6 +9,7 @@
 #include "diagnostics/cross_fit.h"
 #include "models/seeded_init.h"
 #include "nn/tensor_file.h"
+#include "sim/pickplace_env.h"
 
 namespace fibertune::pretrain {
 namespace {
@@ -124,12 +125,15 @@ PretrainedTeacher pretrain_teacher(const SceneSet& train, const SceneSet& held_o
   torch::NoGradGuard no_grad;
   const auto logits = heads->scene(teacher_features(teacher, held_out.images));  // [N, T, C]
   const auto truth = held_out.labels.argmax(-1);
-  const auto hit = logits.argmax(-1) == truth;
-  const auto block = truth >= 4;  // sim::kFirstColorClass
-  result.patch_accuracy = hit.to(torch::kFloat64).mean().item<double>();
-  result.block_patch_accuracy = block.any().item<bool>()
-                                    ? hit.masked_select(block).to(torch::kFloat64).mean().item<double>()
-                                    : 0.0;
+  result.patch_accuracy = (logits.argmax(-1) == truth).to(torch::kFloat64).mean().item<double>();
+  // Patches a block shows in (a 2.5 cm block covers a fraction of one): the colour the scene
+  // head ranks first among the colours is the block's.
+  const int64_t first = sim::kFirstColorClass;
+  const auto colour_labels = held_out.labels.slice(-1, first);
+  const auto shows_block = colour_labels.amax(-1) > 0;
+  const auto colour_hit = logits.slice(-1, first).argmax(-1) == colour_labels.argmax(-1);
+  result.block_patches = shows_block.sum().item<int64_t>();
+  result.block_patch_accuracy = colour_hit.masked_select(shows_block).to(torch::kFloat64).mean().item<double>();
   result.teacher = teacher;
   return result;
 }
@@ -141,10 +145,13 @@ TeacherProbe probe_teacher(Radio& teacher, const SceneSet& scenes, int64_t folds
   check(single.size(0) >= 2 * folds, "teacher probe: ", single.size(0), " scenes without distractors for ",
         folds, " folds");
   const auto images = scenes.images.index_select(0, single);
-  const auto flat = teacher_features(teacher, images).flatten(1).to(torch::kFloat64);  // [N, T D]
+  const auto features = teacher_features(teacher, images).to(torch::kFloat64);  // [N, T, D]
+  const auto flat = features.flatten(1);                                            // [N, T D]
   TeacherProbe probe;
   probe.scenes = single.size(0);
-  const auto colour = linear_decodability(flat, scenes.color.index_select(0, single), folds);
+  // Colour is local and the block moves: a max over tokens keeps it wherever it is (the
+  // diagnostics' colour decodability reads the same pooling).
+  const auto colour = linear_decodability(std::get<0>(features.max(1)), scenes.color.index_select(0, single), folds);
   probe.color_accuracy = colour.accuracy;
   probe.color_chance = colour.chance;
   const auto xy = scenes.block_xy.index_select(0, single).to(torch::kFloat64);

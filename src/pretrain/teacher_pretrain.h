@@ -46,10 +46,11 @@ Radio initial_teacher(const std::string& architecture, uint64_t seed);
 struct PretrainedTeacher {
   Radio teacher{nullptr};  // frozen: requires_grad off, eval mode
   double final_loss = 0;   // mean training loss over the last log_every steps
-  // On `held_out`: the scene head's argmax equals the patch's majority class, over all patches
-  // and over the patches where a block is the majority.
+  // On `held_out`: the scene head's argmax equals the patch's majority class, over all
+  // patches; and over the patches a block shows in, the colour it ranks first is the block's.
   double patch_accuracy = 0;
   double block_patch_accuracy = 0;
+  int64_t block_patches = 0;
 };
 
 // Trains a teacher on `train`; scores its heads on `held_out`.
@@ -59,9 +60,9 @@ PretrainedTeacher pretrain_teacher(const SceneSet& train, const SceneSet& held_o
 // What a linear read-out of the teacher's tokens recovers on held-out scenes without
 // distractors (with one, nothing in the image says which block the task names).
 struct TeacherProbe {
-  double color_accuracy = 0;   // ridge classifier from the flattened tokens, cross-fit
+  double color_accuracy = 0;   // ridge classifier from the tokens' max over positions [N, D], cross-fit
   double color_chance = 0;     // its majority-class rate
-  double position_rmse_cm = 0; // ridge regression of the block's (x, y), cross-fit, RMSE
+  double position_rmse_cm = 0; // ridge regression of the block's (x, y) from the flattened tokens, cross-fit
   double position_spread_cm = 0;  // RMSE of predicting the mean position (the scale to beat)
   int64_t scenes = 0;
 };

@@ -43,7 +43,10 @@ std::string difference_cell(const json& paired, const char* split, const char* s
   std::string s = fmt("%+.1f", 100 * d["difference"].get<double>()) + " pp [" +
                   fmt("%+.1f", 100 * d["newcombe95"][0].get<double>()) + ", " +
                   fmt("%+.1f", 100 * d["newcombe95"][1].get<double>()) + "], p = " + fmt("%.2g", d["mcnemar_p"].get<double>());
-  if (!d.value("resolved", false)) s += ", no difference resolved";
+  if (!d.value("resolved", false))
+    s += ", no difference resolved";
+  else if (d["mcnemar_p"].get<double>() >= 0.05)
+    s += ", borderline: the exact test does not reject";
   return s;
 }
 
@@ -148,9 +151,10 @@ std::string premise(const json& doc) {
   const auto& tuned = diag(doc, "baseline");
   const auto compare = [&](const std::string& what, double b, double t, const char* format) {
     if (!std::isfinite(b) || !std::isfinite(t)) return what + ": not measured.\n";
-    const std::string change = t < b ? "lowered" : t > b ? "raised" : "left unchanged";
-    return "- Task-only fine-tuning " + change + " " + what + " from " + fmt(format, b) + " (base) to " +
-           fmt(format, t) + " (Baseline).\n";
+    if (fmt(format, b) == fmt(format, t))
+      return "- Task-only fine-tuning left " + what + " unchanged at " + fmt(format, b) + ".\n";
+    return "- Task-only fine-tuning " + std::string(t < b ? "lowered" : "raised") + " " + what + " from " +
+           fmt(format, b) + " (base) to " + fmt(format, t) + " (Baseline).\n";
   };
   const auto decod = [](const json& d) {
     return d.contains("color_decodability") ? number(d["color_decodability"], "tokens") : std::nan("");
@@ -189,10 +193,10 @@ std::string protocol(const json& doc) {
   out += "- Evaluation: " + std::to_string(e.value("trials_per_color", 0)) + " paired trials per colour (every policy meets the same initial states), " +
          e.value("layout", "") + " layout, " + std::to_string(e.value("distractors", 0)) +
          " distractor(s), chunks replanned every " + std::to_string(e.value("replan_steps", 0)) +
-         " steps; green held out. Rates with Wilson 95% intervals; FiberTune - Baseline over the paired trials with Newcombe's interval and McNemar's exact p.\n";
+         " steps; green held out. Rates with Wilson 95% intervals; FiberTune - Baseline over the paired trials with Newcombe's interval and McNemar's exact p (\"no difference resolved\" when the interval covers 0, \"borderline\" when it does not but p >= 0.05).\n";
   out += "- Diagnostics: " + std::to_string(d.value("frames", 0)) + " frames evenly spaced over " +
          std::to_string(d.value("episodes_per_color", 0)) +
-         " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; colour decodability is a cross-fit linear probe for the block colour from the flattened tokens.\n";
+         " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens.\n";
   return out;
 }
 

@@ -43,8 +43,10 @@ json document() {
   d["eval"] = {{"base", eval_report(1, 2)}, {"baseline", eval_report(3, 0)}, {"fibertune", eval_report(4, 1)}};
   json resolved = {{"pairs", 4}, {"difference", 0.25}, {"newcombe95", {0.05, 0.6}}, {"mcnemar_p", 0.03}, {"resolved", true}};
   json open = {{"pairs", 4}, {"difference", 0.25}, {"newcombe95", {-0.2, 0.6}}, {"mcnemar_p", 1.0}, {"resolved", false}};
+  json borderline = {{"pairs", 4}, {"difference", -0.1}, {"newcombe95", {-0.2, -0.01}}, {"mcnemar_p", 0.12}, {"resolved", true}};
   d["paired"]["in_distribution"]["success"] = resolved;
   d["paired"]["held_out"]["success"] = open;
+  d["paired"]["in_distribution"]["contact"] = borderline;
   d["diagnostics"]["base"] = {{"residual_cka", 0.5}, {"residual_effective_rank", 9.0}, {"color_decodability", {{"tokens", 0.9}}}};
   d["diagnostics"]["baseline"] = {{"residual_cka", 0.3}, {"residual_effective_rank", 6.0}, {"color_decodability", {{"tokens", 0.6}}}};
   d["diagnostics"]["fibertune"] = {{"residual_cka", 0.4}, {"residual_effective_rank", 8.0}};
@@ -70,6 +72,7 @@ TEST(DemoReport, MarkdownStatesProtocolPremiseBehaviourAndDiagnostics) {
   EXPECT_NE(md.find("4/4 (100.0%) [10.0, 90.0]"), std::string::npos) << md;
   EXPECT_NE(md.find("+25.0 pp [+5.0, +60.0], p = 0.03 |"), std::string::npos) << md;
   EXPECT_NE(md.find("+25.0 pp [-20.0, +60.0], p = 1, no difference resolved"), std::string::npos) << md;
+  EXPECT_NE(md.find("-10.0 pp [-20.0, -1.0], p = 0.12, borderline"), std::string::npos) << md;
   EXPECT_NE(md.find("green (held out)"), std::string::npos);
   // A diagnostic not measured for an arm is a dash, never a made-up number.
   EXPECT_NE(md.find("| colour decodability (linear probe, all hues) | 0.900 | 0.600 | - |"), std::string::npos) << md;

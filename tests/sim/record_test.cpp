@@ -97,6 +97,42 @@ TEST_F(RecordTest, ActionNoisePerturbsTheArmNotTheLabels) {
   EXPECT_TRUE(torch::equal(clean.features.at("action")[0], noisy.features.at("action")[0]));
 }
 
+TEST_F(RecordTest, DistractorCountsTakeTurnsForEveryColour) {
+  // Episode e has colour e % C and distractor count counts[(e / C) % n]: with two colours and
+  // counts {0, 1}, episodes 0-1 have none and 2-3 one; an episode replayed in a scene with the
+  // same count gives the same frames.
+  RecordOptions o;
+  o.episodes = 4;
+  o.colors = {"yellow", "purple"};
+  o.distractor_counts = {0, 1};
+  o.seed = 3;
+  o.out = dir_ / "mixture";
+  o.env.scene.image_width = o.env.scene.image_height = 64;
+  o.steps_after_success = 0;
+  o.video.preset = "12";
+  const auto summary = record_demonstrations(o);
+  ASSERT_EQ(summary.episodes, 4);
+  if (summary.failed_attempts > 0) GTEST_SKIP() << "an expert attempt was re-drawn: the seeds below would shift";
+  const auto ds = LeRobotDataset::open(o.out);
+  const auto recorded = ds->get(ds->episodes()[2].from, {}, {"observation.images.front"})
+                            .cameras.at("observation.images.front")
+                            .to(torch::kFloat);
+  // Episode 2 is yellow's second: its first frame is the scene of that seed with one distractor.
+  const auto gap = [&](int distractors) {
+    PickPlaceOptions eo = o.env;
+    eo.scene.num_distractors = distractors;
+    PickPlaceEnv env(eo);
+    env.set_condition("yellow");
+    auto image = env.reset(demonstration_seed(o.seed, "yellow", 1)).images.at("front");
+    const auto rendered = torch::from_blob(image.rgb.data(), {64, 64, 3}, torch::kUInt8).to(torch::kFloat);
+    return (recorded - rendered).abs().mean().item<double>();  // video coding is lossy
+  };
+  EXPECT_LT(gap(1), gap(0));
+  o.distractor_counts = {0, 5};
+  o.out = dir_ / "bad";
+  fibertune::testing::expect_error([&] { record_demonstrations(o); }, {"distractor count 5", "0..4"});
+}
+
 TEST_F(RecordTest, CommandLineRecordVerifyAndEval) {
   const std::string cli = FIBERTUNE_CLI_PATH;
   const auto out = (dir_ / "cli_demo").string();

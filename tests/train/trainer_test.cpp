@@ -437,14 +437,14 @@ TEST(TrainConfig, ExampleConfigsResolve) {
   EXPECT_EQ(tiny.teacher.name, "radio-tiny");
   EXPECT_EQ(tiny.teacher.weights, "assets/radio_tiny_sim.safetensors");
   EXPECT_EQ(tiny.objective.variant, Variant::kFiberTune);
-  EXPECT_EQ(tiny.data.delta_action_dims, (std::vector<int64_t>{0, 1, 2, 3, 4}));
+  EXPECT_EQ(tiny.data.loader.delta_action_dims, (std::vector<int64_t>{0, 1, 2, 3, 4}));
   EXPECT_EQ(tiny.device, "cpu");
   TrainOptions base;
   resolve_train_options({{ConfigSource::Kind::kFile, (configs / "pi05_mini_source.toml").string()}}, base);
   EXPECT_EQ(base.policy.name, "pi05-mini");
   EXPECT_TRUE(base.policy.pretrained.empty());
   EXPECT_EQ(base.objective.variant, Variant::kBaseline);
-  EXPECT_EQ(base.data.delta_action_dims, tiny.data.delta_action_dims);
+  EXPECT_EQ(base.data.loader.delta_action_dims, tiny.data.loader.delta_action_dims);
 }
 
 }  // namespace

@@ -206,7 +206,9 @@ nlohmann::json paired_json(const eval::EvalReport& first, const eval::EvalReport
 
 nlohmann::json protocol_json(const DemoArgs& a, const Paths& p) {
   TrainOptions t;
-  resolve_train_options({{ConfigSource::Kind::kFile, p.config().string()}}, t);
+  std::vector<ConfigSource> sources = {{ConfigSource::Kind::kFile, p.config().string()}};
+  for (const auto& s : a.sets) sources.push_back({ConfigSource::Kind::kOverride, s});
+  resolve_train_options(sources, t);
   const auto steps = a.steps > 0 ? a.steps : t.steps;
   const auto& o = t.objective;
   return {

@@ -3,7 +3,7 @@
 // the full run takes hours on 2 cores. Every stage resumes (a finished stage is skipped), and
 // every number it produces is written next to its output.
 //
-//   DIR/teacher/radio_tiny_sim.safetensors, teacher.json   stage "teacher"
+//   DIR/teacher/radio_tiny_sim.safetensors, training.json, teacher.json (probes)   stage "teacher"
 //   DIR/source/                                           stage "source" (LeRobot v3.0)
 //   DIR/base_config.toml, DIR/runs/base/                   stage "base"
 //   DIR/eval/base_distractors_{0,1}/eval.json              stage "eval"
@@ -92,54 +92,62 @@ nlohmann::json probe_json(const pretrain::TeacherProbe& p) {
           {"scenes", p.scenes}};
 }
 
+pretrain::SceneSet render_scenes(const PretrainArgs& a, int64_t scenes, uint64_t seed, const std::string& what) {
+  pretrain::SceneSetOptions so;
+  so.renderer = sim::parse_gl_backend(a.renderer);
+  so.scenes = scenes;
+  so.seed = seed;
+  so.progress = demo::progress_line("rendering " + what + " scene");
+  return pretrain::render_scene_set(so);
+}
+
+// Two resumable steps: training (the weights and training.json), then the probes on held-out
+// scenes (teacher.json), which a rerun redoes alone when only they are missing.
 nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::path& dir) {
   const auto weights = dir / "radio_tiny_sim.safetensors";
   if (fs::exists(dir / "teacher.json")) {
     std::cout << "demo pretrain: reusing the teacher in " << weights.string() << "\n";
     return demo::read_json_or_empty(dir / "teacher.json");
   }
-  const auto start = std::chrono::steady_clock::now();
-  pretrain::SceneSetOptions so;
-  so.renderer = sim::parse_gl_backend(a.renderer);
-  so.scenes = r.teacher_scenes;
-  so.seed = r.teacher_scene_seed;
-  so.progress = demo::progress_line("rendering teacher scene");
-  const auto train_set = pretrain::render_scene_set(so);
-  so.scenes = r.teacher_held_out;
-  so.seed = r.teacher_held_out_seed;
-  so.progress = demo::progress_line("rendering held-out scene");
-  const auto held_out = pretrain::render_scene_set(so);
-
   pretrain::TeacherPretrainOptions to;
   to.steps = r.teacher_steps;
   to.batch_size = r.teacher_batch;
-  to.log = [](int64_t step, double loss) { std::printf("demo pretrain: teacher step %lld loss %.4f\n", static_cast<long long>(step), loss); };
-  auto trained = pretrain::pretrain_teacher(train_set, held_out, to);
+  const auto held_out = render_scenes(a, r.teacher_held_out, r.teacher_held_out_seed, "held-out");
+  if (!fs::exists(dir / "training.json")) {
+    const auto start = std::chrono::steady_clock::now();
+    const auto train_set = render_scenes(a, r.teacher_scenes, r.teacher_scene_seed, "teacher");
+    to.log = [](int64_t step, double loss) {
+      std::printf("demo pretrain: teacher step %lld loss %.4f\n", static_cast<long long>(step), loss);
+    };
+    auto trained = pretrain::pretrain_teacher(train_set, held_out, to);
+    const nlohmann::json training = {
+        {"architecture", to.architecture},
+        {"scenes", {{"train", r.teacher_scenes}, {"held_out", r.teacher_held_out},
+                    {"train_seed", r.teacher_scene_seed}, {"held_out_seed", r.teacher_held_out_seed},
+                    {"classes", train_set.num_classes}, {"colors", train_set.colors}}},
+        {"steps", to.steps}, {"batch_size", to.batch_size}, {"lr", to.lr}, {"final_loss", trained.final_loss},
+        {"held_out_patch_accuracy", trained.patch_accuracy},
+        {"held_out_block_patch_color_accuracy", trained.block_patch_accuracy},
+        {"held_out_block_patches", trained.block_patches},
+        {"seconds", demo::seconds_since(start)}};
+    fs::create_directories(dir);
+    pretrain::save_teacher(trained.teacher, weights,
+                           {{"fibertune.asset", "radio-tiny pretrained on the embedded pick-place scene"}});
+    write_file_atomically(dir / "training.json", training.dump(2) + "\n");
+  }
+  auto teacher = load_radio(weights, radio_options(to.architecture));
   auto initial = pretrain::initial_teacher(to.architecture, to.init_seed);
+  const auto after = pretrain::probe_teacher(teacher, held_out);
   const auto before = pretrain::probe_teacher(initial, held_out);
-  const auto after = pretrain::probe_teacher(trained.teacher, held_out);
-  nlohmann::json j = {
-      {"architecture", to.architecture},
-      {"weights", weights.filename().string()},
-      {"scenes", {{"train", r.teacher_scenes}, {"held_out", r.teacher_held_out},
-                  {"train_seed", r.teacher_scene_seed}, {"held_out_seed", r.teacher_held_out_seed},
-                  {"classes", train_set.num_classes}, {"colors", train_set.colors}}},
-      {"training", {{"steps", to.steps}, {"batch_size", to.batch_size}, {"lr", to.lr},
-                    {"final_loss", trained.final_loss}}},
-      {"held_out_patch_accuracy", trained.patch_accuracy},
-      {"held_out_block_patch_accuracy", trained.block_patch_accuracy},
-      {"probe_pretrained", probe_json(after)},
-      {"probe_random_init", probe_json(before)},
-      {"seconds", demo::seconds_since(start)},
-  };
-  fs::create_directories(dir);
-  pretrain::save_teacher(trained.teacher, weights,
-                         {{"fibertune.asset", "radio-tiny pretrained on the embedded pick-place scene"}});
+  nlohmann::json j = demo::read_json_or_empty(dir / "training.json");
+  j["weights"] = weights.filename().string();
+  j["probe_pretrained"] = probe_json(after);
+  j["probe_random_init"] = probe_json(before);
   write_file_atomically(dir / "teacher.json", j.dump(2) + "\n");
   std::printf("demo pretrain: teacher colour probe %.3f (chance %.3f; random init %.3f), block position RMSE %.2f cm "
-              "(spread %.2f; random init %.2f) in %.0f s\n",
+              "(spread %.2f; random init %.2f)\n",
               after.color_accuracy, after.color_chance, before.color_accuracy, after.position_rmse_cm,
-              after.position_spread_cm, before.position_rmse_cm, j["seconds"].get<double>());
+              after.position_spread_cm, before.position_rmse_cm);
   return j;
 }
 
@@ -242,9 +250,12 @@ void run_pretrain(const PretrainArgs& a) {
     const auto start = std::chrono::steady_clock::now();
     const auto result = demo::train_stage(config, base_overrides(r, dir), "the base");
     checkpoint = result.last_checkpoint;
-    if (!summary.contains("base")) summary["base"] = nlohmann::json::object();
-    summary["base"]["steps"] = result.steps_done;
-    summary["base"]["seconds_this_call"] = demo::seconds_since(start);
+    auto& base = summary["base"];
+    if (!base.is_object()) base = nlohmann::json::object();
+    base["steps"] = result.steps_done;
+    // Wall time of the calls that trained (a resumed run adds up; a finished one adds nothing).
+    if (result.steps_done > result.resumed_from)
+      base["seconds"] = base.value("seconds", 0.0) + demo::seconds_since(start);
     save("base");
   }
   if (wants(a, "eval")) {

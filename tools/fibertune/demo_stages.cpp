@@ -64,7 +64,8 @@ TrainResult train_stage(const std::filesystem::path& config, const std::vector<s
             << " x " << options.grad_accum << " samples)\n";
   const auto start = std::chrono::steady_clock::now();
   auto result = train(options);
-  std::printf("demo: %s trained to step %lld in %.0f s\n", label.c_str(), static_cast<long long>(result.steps_done),
+  std::printf("demo: %s at step %lld (%lld trained in this call, %.0f s)\n", label.c_str(),
+              static_cast<long long>(result.steps_done), static_cast<long long>(result.steps_done - result.resumed_from),
               seconds_since(start));
   return result;
 }

@@ -47,13 +47,14 @@ eval::FeatureSet read_features(const std::string& path) {
   return f;
 }
 
-// Colour decodability from all of a frame's tokens, flattened [N, T * d]: the block is a few
-// pixels of one patch, which a mean over tokens would dilute.
+// Colour decodability from each channel's maximum over a frame's tokens [N, d]: the block is a
+// few pixels of one patch, wherever it is, which a mean over tokens would dilute and which
+// flattened tokens [N, T d] would spread over more dimensions than there are frames.
 nlohmann::ordered_json decodability_json(const eval::FeatureSet& f, const DiagnoseSettings& s) {
-  const auto flat = [](const torch::Tensor& x) { return x.reshape({x.size(0), -1}); };
+  const auto pooled = [](const torch::Tensor& x) { return std::get<0>(x.max(1)); };
   const auto folds = std::max<int64_t>(2, s.options.folds);
-  const auto tokens = linear_decodability(flat(f.tokens), f.colors, folds, s.options.ridge, s.options.ridge_scale);
-  const auto teacher = linear_decodability(flat(f.teacher), f.colors, folds, s.options.ridge, s.options.ridge_scale);
+  const auto tokens = linear_decodability(pooled(f.tokens), f.colors, folds, s.options.ridge, s.options.ridge_scale);
+  const auto teacher = linear_decodability(pooled(f.teacher), f.colors, folds, s.options.ridge, s.options.ridge_scale);
   auto per_class = nlohmann::ordered_json::object();
   for (size_t c = 0; c < f.color_names.size(); ++c)
     per_class[f.color_names[c]] = f.colors.eq(static_cast<int64_t>(c)).sum().item<int64_t>();
@@ -61,6 +62,7 @@ nlohmann::ordered_json decodability_json(const eval::FeatureSet& f, const Diagno
           {"teacher", teacher.accuracy},
           {"chance", tokens.chance},
           {"samples", tokens.samples},
+          {"pooling", "max over tokens"},
           {"frames_per_color", per_class}};
 }
 
@@ -109,7 +111,7 @@ void run_diagnose(DiagnoseSettings s) {
               s.options.ridge, s.ridge_scale.c_str());
   for (const auto& [key, value] : j.items()) std::printf("  %-26s %.6g\n", key.c_str(), value.get<double>());
   if (colors) {
-    std::printf("  colour decodability (linear probe on the flattened tokens, %lld frames, chance %.3f):\n",
+    std::printf("  colour decodability (linear probe on the tokens' max over positions, %lld frames, chance %.3f):\n",
                 static_cast<long long>((*colors)["samples"].get<int64_t>()), (*colors)["chance"].get<double>());
     std::printf("    %-24s %.3f\n    %-24s %.3f\n", "policy tokens", (*colors)["tokens"].get<double>(),
                 "teacher tokens", (*colors)["teacher"].get<double>());
