@@ -159,7 +159,10 @@ std::string premise(const json& doc) {
   const auto decod = [](const json& d) {
     return d.contains("color_decodability") ? number(d["color_decodability"], "tokens") : std::nan("");
   };
-  out += compare("the colour decodability of the hooked tokens", decod(base), decod(tuned), "%.3f");
+  const double chance = base.contains("color_decodability") ? number(base["color_decodability"], "chance") : std::nan("");
+  out += compare("the colour decodability of the hooked tokens" +
+                     (std::isfinite(chance) ? " (chance " + fmt("%.3f", chance) + ")" : std::string()),
+                 decod(base), decod(tuned), "%.3f");
   out += compare("the residual CKA with the teacher", number(base, "residual_cka"), number(tuned, "residual_cka"), "%.4f");
   out += compare("the residual effective rank", number(base, "residual_effective_rank"),
                  number(tuned, "residual_effective_rank"), "%.3f");

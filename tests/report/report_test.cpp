@@ -47,7 +47,8 @@ json document() {
   d["paired"]["in_distribution"]["success"] = resolved;
   d["paired"]["held_out"]["success"] = open;
   d["paired"]["in_distribution"]["contact"] = borderline;
-  d["diagnostics"]["base"] = {{"residual_cka", 0.5}, {"residual_effective_rank", 9.0}, {"color_decodability", {{"tokens", 0.9}}}};
+  d["diagnostics"]["base"] = {{"residual_cka", 0.5}, {"residual_effective_rank", 9.0},
+                               {"color_decodability", {{"tokens", 0.9}, {"chance", 0.125}}}};
   d["diagnostics"]["baseline"] = {{"residual_cka", 0.3}, {"residual_effective_rank", 6.0}, {"color_decodability", {{"tokens", 0.6}}}};
   d["diagnostics"]["fibertune"] = {{"residual_cka", 0.4}, {"residual_effective_rank", 8.0}};
   d["training"]["baseline"] = json::array({{{"step", 25}, {"task_loss", 0.5}}, {{"step", 50}, {"task_loss", 0.4}}});
@@ -66,7 +67,9 @@ TEST(DemoReport, MarkdownStatesProtocolPremiseBehaviourAndDiagnostics) {
   EXPECT_LT(premise, behaviour);
   EXPECT_LT(behaviour, diagnostics);
   // The premise is answered from the numbers: decodability and CKA fell, the rank fell.
-  EXPECT_NE(md.find("lowered the colour decodability of the hooked tokens from 0.900 (base) to 0.600"), std::string::npos) << md;
+  EXPECT_NE(md.find("lowered the colour decodability of the hooked tokens (chance 0.125) from 0.900 (base) to 0.600"),
+            std::string::npos)
+      << md;
   EXPECT_NE(md.find("lowered the residual effective rank from 9.000 (base) to 6.000"), std::string::npos) << md;
   // Cells: counts with intervals, paired differences, and the unresolved one said so.
   EXPECT_NE(md.find("4/4 (100.0%) [10.0, 90.0]"), std::string::npos) << md;
