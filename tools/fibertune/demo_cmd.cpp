@@ -84,12 +84,6 @@ struct Paths {
   fs::path checkpoint(const std::string& arm) const { return arm == "base" ? base : run(arm); }
 };
 
-std::string colors_arg(const std::vector<std::string>& colors) {
-  std::string s;
-  for (const auto& c : colors) s += (s.empty() ? "" : ",") + c;
-  return s;
-}
-
 // The target task's demonstrations and the diagnostic frames, recorded side by side.
 void record_stage(const DemoArgs& a, const Paths& p) {
   std::vector<demo::Child> children;
@@ -103,16 +97,14 @@ void record_stage(const DemoArgs& a, const Paths& p) {
                                "mirrored", "--renderer", a.renderer});
     children.push_back({"recording " + name, args, p.log("record_" + name)});
   };
-  record("dataset", {"--episodes", std::to_string(a.episodes), "--colors", colors_arg(kTrainColors), "--distractors",
+  record("dataset", {"--episodes", std::to_string(a.episodes), "--colors", demo::comma_joined(kTrainColors), "--distractors",
                      "0,1", "--action-noise", "1.5", "--seed", std::to_string(a.seed)});
-  const auto& palette = sim::default_palette();
-  std::vector<std::string> every;
-  for (const auto& c : palette) every.push_back(c.name);
+  const auto& every = demo::palette_names();
   record("diagnostic", {"--episodes", std::to_string(diagnostic_episodes_per_color(a.quick) * static_cast<int64_t>(every.size())),
-                        "--colors", colors_arg(every), "--seed", std::to_string(a.seed + 2)});
+                        "--colors", demo::comma_joined(every), "--seed", std::to_string(a.seed + 2)});
   if (children.empty()) return;
   std::cout << "demo: recording " << a.episodes << " target demonstrations (mirrored layout, "
-            << colors_arg(kTrainColors) << ") and the diagnostic frames\n";
+            << demo::comma_joined(kTrainColors) << ") and the diagnostic frames\n";
   demo::run_parallel(children);
 }
 
@@ -144,7 +136,7 @@ void eval_stage(const DemoArgs& a, const Paths& p) {
     if (fs::exists(p.eval(arm) / "eval.json")) continue;
     children.push_back({"evaluating " + arm,
                         {"--threads", "1", "eval", "--checkpoint", p.checkpoint(arm).string(), "--trials-per-color",
-                         std::to_string(a.trials_per_color), "--colors", colors_arg(kEvalColors), "--held-out", "green",
+                         std::to_string(a.trials_per_color), "--colors", demo::comma_joined(kEvalColors), "--held-out", "green",
                          "--layout", "mirrored", "--distractors", std::to_string(a.distractors), "--seed",
                          std::to_string(a.seed + 1), "--renderer", a.renderer, "--out", p.eval(arm).string()},
                         p.log("eval_" + arm)});

@@ -73,15 +73,6 @@ Recipe recipe_for(bool quick) {
   return r;
 }
 
-const std::vector<std::string>& all_colors() {
-  static const std::vector<std::string> colors = [] {
-    std::vector<std::string> names;
-    for (const auto& c : sim::default_palette()) names.push_back(c.name);
-    return names;
-  }();
-  return colors;
-}
-
 bool wants(const PretrainArgs& a, const std::string& stage) {
   return std::find(a.stages.begin(), a.stages.end(), stage) != a.stages.end();
 }
@@ -154,7 +145,7 @@ nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::p
 sim::RecordOptions source_options(const PretrainArgs& a, const Recipe& r, const fs::path& out) {
   sim::RecordOptions o;
   o.episodes = r.source_episodes;
-  o.colors = all_colors();
+  o.colors = demo::palette_names();
   o.seed = r.source_seed;
   o.out = out;
   o.distractor_counts = r.source_distractors;
@@ -180,8 +171,7 @@ std::vector<std::string> base_overrides(const Recipe& r, const fs::path& dir) {
 nlohmann::json eval_stage(const PretrainArgs& a, const Recipe& r, const fs::path& checkpoint, const fs::path& dir) {
   const auto folder = [&](int n) { return dir / ("base_distractors_" + std::to_string(n)); };
   std::vector<demo::Child> children;
-  std::string colors;
-  for (const auto& c : all_colors()) colors += (colors.empty() ? "" : ",") + c;
+  const std::string colors = demo::comma_joined(demo::palette_names());
   for (int n : r.source_distractors) {
     if (fs::exists(folder(n) / "eval.json")) continue;
     fs::create_directories(folder(n));

@@ -30,6 +30,21 @@ std::function<void(int64_t, int64_t)> progress_line(const std::string& what) {
   };
 }
 
+const std::vector<std::string>& palette_names() {
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> out;
+    for (const auto& c : sim::default_palette()) out.push_back(c.name);
+    return out;
+  }();
+  return names;
+}
+
+std::string comma_joined(const std::vector<std::string>& items) {
+  std::string s;
+  for (const auto& item : items) s += (s.empty() ? "" : ",") + item;
+  return s;
+}
+
 nlohmann::json read_json_or_empty(const std::filesystem::path& path) {
   if (!std::filesystem::exists(path)) return nlohmann::json::object();
   std::ifstream in(path);

@@ -24,6 +24,12 @@ double seconds_since(std::chrono::steady_clock::time_point start);
 // A progress line rewritten in place on a terminal; in a log, only the last one.
 std::function<void(int64_t, int64_t)> progress_line(const std::string& what);
 
+// The default palette's colour names, in palette order (green included).
+const std::vector<std::string>& palette_names();
+
+// "a,b,c": a list as one comma-separated command-line value.
+std::string comma_joined(const std::vector<std::string>& items);
+
 // The JSON object in `path`, or an empty object when the file does not exist. Throws
 // fibertune::Error naming the file when it is not JSON.
 nlohmann::json read_json_or_empty(const std::filesystem::path& path);
