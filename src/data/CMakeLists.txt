@@ -2,6 +2,7 @@
 # (LIBERO, CALVIN) and the training loader.
 add_library(fibertune_data STATIC
   augment.cpp
+  batch_hash.cpp
   delta_actions.cpp
   episode.cpp
   image_transforms.cpp

@@ -19,6 +19,7 @@
 #include "core/log.h"
 #include "data/delta_actions.h"
 #include "data/lerobot_dataset.h"
+#include "data/batch_hash.h"
 #include "data/sampler.h"
 #include "data/split.h"
 #include "nn/runtime.h"
@@ -45,9 +46,13 @@ nlohmann::json StepMetrics::to_json() const {
           {"lambda_rank", lambda_rank},
           {"rho_aux", num(rho_aux)},
           {"h_shape", num(h_shape)},
+          {"removed_energy", num(removed_energy)},
+          {"probe_mse", num(probe_mse)},
+          {"align_cosine", num(align_cosine)},
           {"grad_norm", num(grad_norm)},
           {"samples_per_s", samples_per_s},
-          {"val_task_loss", num(val_task_loss)}};
+          {"val_task_loss", num(val_task_loss)},
+          {"batch_hash", batch_hash}};
 }
 
 namespace {
@@ -347,6 +352,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     const auto t0 = std::chrono::steady_clock::now();
     optimizer.zero_grad();
     double task_sum = 0, aux_sum = 0, align_sum = 0, rank_sum = 0, rho_sum = 0, h_sum = 0;
+    double removed_sum = 0, probe_sum = 0;
+    uint64_t step_hash = 0;
     double lambda_align = 0, lambda_rank = 0;
     for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
       auto next = loader.next();
@@ -354,6 +361,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         out_of_data = true;
         break;
       }
+      step_hash = batch_hash(*next, step_hash);
       const Batch batch = next->to(device, loader_options.pin_memory);
       // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
       auto generator = at::make_generator<at::CPUGeneratorImpl>(
@@ -375,6 +383,10 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         if (terms.losses.rank.defined()) rank_sum += terms.losses.rank.item<double>();
         rho_sum += Objective::pressure(terms, task);
         h_sum += terms.h_shape;
+        if (spec.filter) {
+          removed_sum += terms.removed_energy;
+          probe_sum += terms.probe_mse;
+        }
         lambda_align = terms.lambda_align;
         lambda_rank = terms.lambda_rank;
       }
@@ -397,7 +409,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     result.steps_done = step + 1;
 
     const double n = static_cast<double>(options.grad_accum);
-    auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n});
+    auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n,
+                             removed_sum / n, probe_sum / n});
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const bool val_now = validation && (step % options.val_every == 0 || step + 1 == options.steps);
     const bool log_now = step % options.log_every == 0 || step + 1 == options.steps || val_now;
@@ -409,7 +422,15 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
       m.aux_weighted = means[1];
       m.lambda_align = lambda_align;
       m.lambda_rank = lambda_rank;
-      if (spec.align) m.align = means[2];
+      if (spec.align) {
+        m.align = means[2];
+        m.align_cosine = -means[2];
+      }
+      if (spec.filter) {
+        m.removed_energy = means[6];
+        m.probe_mse = means[7];
+      }
+      m.batch_hash = hash_hex(step_hash);
       if (spec.rank) {
         m.rank = means[3];
         m.h_shape = means[5];

@@ -24,7 +24,9 @@
 //
 // Outputs in train.output_dir: config.toml (resolved), run.json (seed, git revision, library
 // versions, command line), metrics.jsonl (one JSON object per logged step: step, lr, task
-// loss, aux terms, lambda_align/rank, rho_aux, H_shape, grad norm, samples/s), checkpoints/.
+// loss, aux terms, lambda_align/rank, rho_aux, H_shape, the filter's removed energy, the
+// probe's MSE, the alignment cosine reached, grad norm, samples/s and the step's batch_hash),
+// checkpoints/.
 // `step` in metrics is the 0-based index of the optimiser step; step 0 and every multiple of
 // log_every are logged, and the last step. A checkpoint of N completed steps holds steps
 // 0 .. N-1; resuming from it drops metrics lines with step >= N (written after it by the
@@ -112,9 +114,15 @@ struct StepMetrics {
   double lambda_align = 0, lambda_rank = 0;
   double rho_aux = std::nan("");      // Appendix B.5
   double h_shape = std::nan("");
+  double removed_energy = std::nan("");  // ||R P||^2 / ||R||^2 (variants that filter)
+  double probe_mse = std::nan("");       // the online probe's MSE before its update
+  double align_cosine = std::nan("");    // mean cos(Y, Z~) reached: -L_align (Eq. 6)
   double grad_norm = 0;
   double samples_per_s = 0;
   double val_task_loss = std::nan("");  // train.val_every steps (validation.h)
+  // The step's micro-batches on rank 0, hashed in turn (data/batch_hash.h): equal across the
+  // arms of a controlled comparison exactly when they saw the same batches.
+  std::string batch_hash;
   nlohmann::json to_json() const;
 };
 

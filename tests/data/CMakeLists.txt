@@ -5,6 +5,7 @@ target_precompile_headers(data_test REUSE_FROM fibertune_ml)
 
 fibertune_add_test(NAME loader_test LABEL unit
   SOURCES loader_test.cpp loader_lerobot_test.cpp sampler_test.cpp split_test.cpp delta_actions_test.cpp
+    batch_hash_test.cpp
   LIBS fibertune_data)
 target_precompile_headers(loader_test REUSE_FROM fibertune_ml)
 # The LeRobot writer and reader: camera round trips need FFmpeg (property of fibertune_video).

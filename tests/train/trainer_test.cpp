@@ -168,7 +168,8 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
     const auto& m = lines[s];
     EXPECT_EQ(m["step"].get<int64_t>(), s);
     for (const char* key : {"lr", "task_loss", "aux_weighted", "align", "rank", "lambda_align", "lambda_rank",
-                            "rho_aux", "h_shape", "grad_norm", "samples_per_s"}) {
+                            "rho_aux", "h_shape", "removed_energy", "probe_mse", "align_cosine", "grad_norm",
+                            "samples_per_s"}) {
       ASSERT_TRUE(m[key].is_number()) << key << " at step " << s << ": " << m.dump();
       EXPECT_TRUE(std::isfinite(m[key].get<double>())) << key;
     }
@@ -176,6 +177,14 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
     EXPECT_GT(m["rho_aux"].get<double>(), 0);
     EXPECT_DOUBLE_EQ(m["lambda_align"].get<double>(), 0.1);
     EXPECT_DOUBLE_EQ(m["task_loss"].get<double>(), a.logged[s].task_loss);
+    // The filter removes a share of the energy; the cosine reached is minus the loss.
+    EXPECT_GE(m["removed_energy"].get<double>(), 0);
+    EXPECT_LE(m["removed_energy"].get<double>(), 1);
+    EXPECT_GE(m["probe_mse"].get<double>(), 0);
+    EXPECT_DOUBLE_EQ(m["align_cosine"].get<double>(), -m["align"].get<double>());
+    ASSERT_TRUE(m["batch_hash"].is_string());
+    EXPECT_EQ(m["batch_hash"].get<std::string>().size(), 16u);
+    if (s > 0) EXPECT_NE(m["batch_hash"], lines[s - 1]["batch_hash"]) << "step " << s;
   }
   // The LR schedule: warm-up from peak / 2 at step 0, then the cosine to the floor at step 4.
   EXPECT_DOUBLE_EQ(lines[0]["lr"].get<double>(), 0.5e-3);
@@ -235,7 +244,11 @@ TEST_F(TrainerTest, ResumeReproducesTheUninterruptedRunBitForBit) {
   // The resumed run's metrics continue the first invocation's lines, one per step.
   const auto lines = jsonl(root_ / "b" / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 4u);
-  for (int64_t s = 0; s < 4; ++s) EXPECT_EQ(lines[s]["step"].get<int64_t>(), s);
+  const auto straight = jsonl(root_ / "a" / "metrics.jsonl");
+  for (int64_t s = 0; s < 4; ++s) {
+    EXPECT_EQ(lines[s]["step"].get<int64_t>(), s);
+    EXPECT_EQ(lines[s]["batch_hash"], straight[s]["batch_hash"]) << "step " << s;
+  }
   const auto run = nlohmann::json::parse(slurp(root_ / "b" / "run.json"));
   ASSERT_EQ(run["invocations"].size(), 2u);
   EXPECT_EQ(run["invocations"][1]["resumed_from"].get<int64_t>(), 2);
@@ -257,7 +270,10 @@ TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
   EXPECT_TRUE(std::isnan(base.logged[0].rho_aux));
   const auto lines = jsonl(root_ / "baseline" / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 1u);
-  for (const char* key : {"align", "rank", "rho_aux", "h_shape"}) EXPECT_TRUE(lines[0][key].is_null()) << key;
+  for (const char* key : {"align", "rank", "rho_aux", "h_shape", "removed_energy", "probe_mse", "align_cosine"})
+    EXPECT_TRUE(lines[0][key].is_null()) << key;
+  // The arms of one seed see the same batches: the controlled protocol, checked by hash.
+  EXPECT_EQ(lines[0]["batch_hash"], jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_hash"]);
   EXPECT_FALSE(fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" /
                           "objective_state.safetensors"));
   // The fibertune run's weights moved differently from the baseline's after the same step 0.
