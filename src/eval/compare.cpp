@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "core/error.h"
+#include "data/sampler.h"
 #include "eval/wilson.h"
 
 namespace fibertune::eval {
@@ -82,24 +83,77 @@ PairedDifference paired_difference(const PairedCounts& c, double z) {
   return d;
 }
 
-PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
-                           const std::vector<std::string>& conditions) {
+std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second,
+                                           const std::string& stage, const std::vector<std::string>& conditions) {
   std::map<std::tuple<std::string, int64_t, uint64_t>, const TrialResult*> by_key;
   for (const auto& t : second.trials) by_key[{t.condition, t.trial, t.seed}] = &t;
-  PairedCounts out;
+  std::vector<PairedOutcome> out;
   for (const auto& a : first.trials) {
     if (!conditions.empty() && std::find(conditions.begin(), conditions.end(), a.condition) == conditions.end())
       continue;
     const auto it = by_key.find({a.condition, a.trial, a.seed});
-    if (it == by_key.end()) continue;
-    const bool x = reached(a, stage), y = reached(*it->second, stage);
+    if (it != by_key.end()) out.push_back({reached(a, stage), reached(*it->second, stage)});
+  }
+  return out;
+}
+
+PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
+                           const std::vector<std::string>& conditions) {
+  PairedCounts out;
+  for (const auto& p : paired_outcomes(first, second, stage, conditions)) {
     ++out.pairs;
-    if (x && y) ++out.both;
-    else if (x) ++out.only_first;
-    else if (y) ++out.only_second;
+    if (p.first && p.second) ++out.both;
+    else if (p.first) ++out.only_first;
+    else if (p.second) ++out.only_second;
     else ++out.neither;
   }
   return out;
+}
+
+Interval paired_bootstrap_interval(const std::vector<std::vector<PairedOutcome>>& per_seed, int resamples,
+                                   uint64_t rng_seed, double level) {
+  check(level > 0 && level < 1, "eval compare: bootstrap level must be in (0, 1), got ", level);
+  check(resamples >= 100, "eval compare: at least 100 bootstrap resamples, got ", resamples);
+  std::vector<std::vector<int>> diffs;  // per seed: second - first per pair, in {-1, 0, 1}
+  for (const auto& seed : per_seed) {
+    if (seed.empty()) continue;
+    auto& d = diffs.emplace_back();
+    for (const auto& p : seed) d.push_back(static_cast<int>(p.second) - static_cast<int>(p.first));
+  }
+  check(!diffs.empty(), "eval compare: no paired trials to bootstrap");
+  SplitMix64 rng(derive_key({rng_seed, 0x626f6f74ULL}));  // "boot"
+  const auto n_seeds = static_cast<uint64_t>(diffs.size());
+  std::vector<double> stats(static_cast<size_t>(resamples));
+  for (auto& stat : stats) {
+    int64_t sum = 0, pairs = 0;
+    for (uint64_t s = 0; s < n_seeds; ++s) {
+      const auto& d = diffs[rng.below(n_seeds)];
+      for (size_t i = 0; i < d.size(); ++i) sum += d[rng.below(d.size())];
+      pairs += static_cast<int64_t>(d.size());
+    }
+    stat = static_cast<double>(sum) / static_cast<double>(pairs);
+  }
+  std::sort(stats.begin(), stats.end());
+  const auto at = [&](double q) {
+    const auto i = static_cast<size_t>(std::clamp(q * static_cast<double>(resamples - 1), 0.0, resamples - 1.0));
+    return stats[i];
+  };
+  return {at((1 - level) / 2), at((1 + level) / 2)};
+}
+
+EvalReport pool_reports(const std::vector<EvalReport>& per_seed) {
+  check(!per_seed.empty(), "eval compare: no reports to pool");
+  EvalReport pooled;
+  pooled.policy = per_seed.front().policy;
+  pooled.env = per_seed.front().env;
+  pooled.options = per_seed.front().options;
+  for (const auto& r : per_seed) {
+    check(r.options.conditions == pooled.options.conditions && r.options.held_out == pooled.options.held_out,
+          "eval compare: pooled reports must share their conditions and held-out set");
+    for (const auto& t : r.trials) pooled.add(t);
+  }
+  pooled.options.trials_per_condition *= static_cast<int>(per_seed.size());
+  return pooled;
 }
 
 std::string comparison_table(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels) {

@@ -38,6 +38,30 @@ PairedDifference paired_difference(const PairedCounts& counts, double z = kZ95);
 PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, const std::string& stage,
                            const std::vector<std::string>& conditions = {});
 
+// One paired trial's outcome of a stage for the two policies.
+struct PairedOutcome {
+  bool first = false, second = false;
+};
+
+// The paired outcomes behind paired_counts, in the first report's trial order.
+std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second,
+                                           const std::string& stage,
+                                           const std::vector<std::string>& conditions = {});
+
+// A percentile interval for the paired difference mean(second) - mean(first) over every pair,
+// from a two-stage (cluster) bootstrap that respects the seeds: each resample draws the seeds
+// with replacement, then each drawn seed's pairs with replacement (ref: Davison & Hinkley 1997,
+// section 3.8). `per_seed[s]` are seed s's pairs; with one seed it is the ordinary paired
+// bootstrap over trials. Deterministic for a given `rng_seed`. Throws fibertune::Error when
+// there are no pairs or `level` is not in (0, 1).
+Interval paired_bootstrap_interval(const std::vector<std::vector<PairedOutcome>>& per_seed, int resamples = 10000,
+                                   uint64_t rng_seed = 0, double level = 0.95);
+
+// Reports of one policy on several seeds' trials, pooled: the trials concatenated (their
+// episode seeds keep them apart when pairing) and counted again. The options are the first's.
+// Throws fibertune::Error when the reports' conditions or held-out sets differ.
+EvalReport pool_reports(const std::vector<EvalReport>& per_seed);
+
 // One block per stage (contact, lift, task success): a row per condition, then the pooled
 // in-distribution and held-out rows, a column per report (labelled by `labels`), each cell
 // "k/n (pct%) [lo, hi]"; for two reports closing lines per stage with the paired outcomes and

@@ -102,6 +102,15 @@ nlohmann::json EvalReport::to_json() const {
   return j;
 }
 
+void EvalReport::add(TrialResult trial) {
+  const auto& held = options.held_out;
+  const bool ood = std::find(held.begin(), held.end(), trial.condition) != held.end();
+  per_condition[trial.condition].add(trial);
+  all.add(trial);
+  (ood ? held_out : in_distribution).add(trial);
+  trials.push_back(std::move(trial));
+}
+
 EvalReport EvalReport::from_json(const nlohmann::json& j, const std::string& label) {
   const auto field = [&](const nlohmann::json& at, const char* key) -> const nlohmann::json& {
     check(at.is_object() && at.contains(key), label, ": eval report has no field '", key, "'");
@@ -126,12 +135,7 @@ EvalReport EvalReport::from_json(const nlohmann::json& j, const std::string& lab
                            field(t, "first_success_step").get<int64_t>()};
       result.failure = field(t, "failure").get<std::string>();
       if (t.contains("video")) result.video = t["video"].get<std::string>();
-      const auto& held = r.options.held_out;
-      const bool ood = std::find(held.begin(), held.end(), result.condition) != held.end();
-      r.per_condition[result.condition].add(result);
-      r.all.add(result);
-      (ood ? r.held_out : r.in_distribution).add(result);
-      r.trials.push_back(std::move(result));
+      r.add(std::move(result));
     }
   } catch (const nlohmann::json::exception& e) {
     fail(label, ": eval report field of the wrong type (", e.what(), ")");
@@ -190,8 +194,6 @@ EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& op
   int64_t finished = 0;
   for (const auto& condition : options.conditions) {
     env.set_condition(condition);
-    const bool ood = std::find(options.held_out.begin(), options.held_out.end(), condition) !=
-                     options.held_out.end();
     for (int64_t trial = 0; trial < options.trials_per_condition; ++trial) {
       TrialResult result;
       result.condition = condition;
@@ -237,10 +239,7 @@ EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& op
       result.first_step = env.stage_steps();
       result.steps = obs.step;
       result.failure = result.first_step.success >= 0 ? "" : step.failure;
-      report.per_condition[condition].add(result);
-      report.all.add(result);
-      (ood ? report.held_out : report.in_distribution).add(result);
-      report.trials.push_back(std::move(result));
+      report.add(std::move(result));
       if (options.progress) options.progress(++finished, total);
     }
   }

@@ -60,6 +60,9 @@ struct EvalReport {
   std::map<std::string, StageCounts> per_condition;
   StageCounts all, in_distribution, held_out;
 
+  // Appends a trial and counts it (held out when its condition is in options.held_out).
+  void add(TrialResult trial);
+
   // The report as JSON: counts, rates and Wilson 95% intervals per condition and pooled, and
   // every trial's first stage steps.
   nlohmann::json to_json() const;

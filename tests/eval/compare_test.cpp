@@ -14,14 +14,15 @@ namespace {
 // A report over conditions {a, b(held out)} with `n` trials each; `success[c][i]` says whether
 // trial i of condition c succeeded (contact and lift are reached whenever success is, and
 // contact alone on odd failing trials).
-EvalReport make_report(const std::string& name, int n, const std::vector<std::vector<bool>>& success) {
+EvalReport make_report(const std::string& name, int n, const std::vector<std::vector<bool>>& success,
+                       uint64_t seed = 7) {
   EvalReport r;
   r.policy = name;
   r.env = "test";
   r.options.conditions = {"a", "b"};
   r.options.held_out = {"b"};
   r.options.trials_per_condition = n;
-  r.options.seed = 7;
+  r.options.seed = seed;
   for (size_t c = 0; c < 2; ++c) {
     for (int i = 0; i < n; ++i) {
       TrialResult t;
@@ -30,10 +31,7 @@ EvalReport make_report(const std::string& name, int n, const std::vector<std::ve
       t.seed = trial_seed(r.options.seed, t.condition, i);
       if (success[c][i]) t.first_step = {3, 5, 9};
       else if (i % 2) t.first_step.contact = 4;
-      r.trials.push_back(t);
-      r.per_condition[t.condition].add(t);
-      r.all.add(t);
-      (c == 1 ? r.held_out : r.in_distribution).add(t);
+      r.add(t);
     }
   }
   return r;
@@ -114,6 +112,64 @@ TEST(Compare, RefusesUnpairedReports) {
     EXPECT_NE(std::string(e.what()).find("only paired evaluations"), std::string::npos) << e.what();
   }
   EXPECT_THROW(comparison_table({base}, {"A", "B"}), Error);
+}
+
+std::vector<PairedOutcome> pairs(int n, bool first, bool second) {
+  return std::vector<PairedOutcome>(static_cast<size_t>(n), PairedOutcome{first, second});
+}
+
+TEST(Compare, BootstrapIntervalOfCertainAndNullDifferences) {
+  const auto always = paired_bootstrap_interval({pairs(12, false, true)});
+  EXPECT_DOUBLE_EQ(always.lo, 1);
+  EXPECT_DOUBLE_EQ(always.hi, 1);
+  const auto never = paired_bootstrap_interval({pairs(12, true, true)});
+  EXPECT_DOUBLE_EQ(never.lo, 0);
+  EXPECT_DOUBLE_EQ(never.hi, 0);
+  // 10 pairs each way: centred on 0, and the same numbers for the same seed.
+  auto mixed = pairs(10, false, true);
+  const auto other = pairs(10, true, false);
+  mixed.insert(mixed.end(), other.begin(), other.end());
+  const auto a = paired_bootstrap_interval({mixed}, 4000, 5), b = paired_bootstrap_interval({mixed}, 4000, 5);
+  EXPECT_EQ(a.lo, b.lo);
+  EXPECT_EQ(a.hi, b.hi);
+  EXPECT_LT(a.lo, -0.2);
+  EXPECT_GT(a.hi, 0.2);
+  EXPECT_THROW(paired_bootstrap_interval({}), Error);
+  EXPECT_THROW(paired_bootstrap_interval({mixed}, 4000, 0, 1.0), Error);
+}
+
+TEST(Compare, BootstrapRespectsTheSeeds) {
+  // One seed gains on every trial, the other on none: the seeds disagree, so the interval spans
+  // both (resampled seeds give means 0, 0.5 or 1), while the same 40 pairs as one seed give a
+  // narrow interval around 0.5.
+  const auto gain = pairs(20, false, true), none = pairs(20, false, false);
+  const auto clustered = paired_bootstrap_interval({gain, none});
+  EXPECT_DOUBLE_EQ(clustered.lo, 0);
+  EXPECT_DOUBLE_EQ(clustered.hi, 1);
+  auto flat = gain;
+  flat.insert(flat.end(), none.begin(), none.end());
+  const auto single = paired_bootstrap_interval({flat});
+  EXPECT_GT(single.lo, 0.25);
+  EXPECT_LT(single.hi, 0.75);
+}
+
+TEST(Compare, PooledReportsCountEverySeedAndStillPair) {
+  const auto b7 = make_report("base", 4, {{true, false, false, true}, {false, false, false, false}}, 7);
+  const auto b8 = make_report("base", 4, {{true, true, true, false}, {true, false, false, false}}, 8);
+  const auto f7 = make_report("ft", 4, {{true, true, false, true}, {false, false, false, false}}, 7);
+  const auto f8 = make_report("ft", 4, {{true, true, true, true}, {true, false, false, false}}, 8);
+  const auto base = pool_reports({b7, b8}), ft = pool_reports({f7, f8});
+  EXPECT_EQ(base.all.trials, 16);
+  EXPECT_EQ(base.in_distribution.success, 5);
+  EXPECT_EQ(base.held_out.success, 1);
+  EXPECT_EQ(base.options.trials_per_condition, 8);
+  const auto c = paired_counts(base, ft, "success", {"a"});
+  EXPECT_EQ(c.pairs, 8);
+  EXPECT_EQ(c.only_second, 2);
+  EXPECT_EQ(c.only_first, 0);
+  auto other = b8;
+  other.options.held_out = {};
+  EXPECT_THROW(pool_reports({b7, other}), Error);
 }
 
 }  // namespace
