@@ -300,6 +300,7 @@ nlohmann::json to_json(const TrainingProgress& progress) {
           {"loader", to_json(progress.loader)},
           {"samples_seen", progress.samples_seen},
           {"seed", progress.seed},
+          {"batch_chain", progress.batch_chain},
           {"metrics", progress.metrics.is_null() ? Json::object() : progress.metrics}};
 }
 
@@ -316,6 +317,13 @@ TrainingProgress training_progress_from_json(const nlohmann::json& json, const s
   }
   p.samples_seen = get_count(json, "samples_seen", origin);
   p.seed = get_u64(json, "seed", origin);
+  if (const auto chain = json.find("batch_chain"); chain != json.end()) {
+    check(chain->is_string() && (chain->get<std::string>().empty() ||
+                                 chain->get<std::string>().find_first_not_of("0123456789abcdef") == std::string::npos),
+          origin, ": batch_chain must be a string of hex digits");
+    p.batch_chain = chain->get<std::string>();
+    check(p.batch_chain.size() <= 16, origin, ": batch_chain must hold at most 16 hex digits");
+  }
   const auto it = json.find("metrics");
   p.metrics = it == json.end() ? Json::object() : *it;
   return p;

@@ -78,6 +78,10 @@ struct TrainingProgress {
   LoaderState loader;                // where the data stream resumes
   int64_t samples_seen = 0;          // global samples consumed
   uint64_t seed = 0;                 // the run seed (flow noise streams derive from it)
+  // The hash of every batch of steps 0 .. step-1, chained (16 hex digits; data/batch_hash.h),
+  // so that a resumed run continues metrics.jsonl's batch_chain. Empty in older checkpoints:
+  // the chain then restarts at the resumed step.
+  std::string batch_chain;
   nlohmann::json metrics;            // the last logged metrics (informational)
 };
 

@@ -52,7 +52,8 @@ nlohmann::json StepMetrics::to_json() const {
           {"grad_norm", num(grad_norm)},
           {"samples_per_s", samples_per_s},
           {"val_task_loss", num(val_task_loss)},
-          {"batch_hash", batch_hash}};
+          {"batch_hash", batch_hash},
+          {"batch_chain", batch_chain}};
 }
 
 namespace {
@@ -323,6 +324,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   const int64_t samples_per_step = group.world_size() * loader_options.batch_size * options.grad_accum;
   int64_t saved_step = start_step;
   nlohmann::json last_metrics = resumed ? resumed->progress.metrics : nlohmann::json(nullptr);
+  uint64_t batch_chain =
+      resumed && !resumed->progress.batch_chain.empty() ? std::stoull(resumed->progress.batch_chain, nullptr, 16) : 0;
   const auto save = [&](int64_t completed) {
     group.barrier();
     if (main_rank) {
@@ -337,6 +340,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
       what.progress.loader = loader.state();
       what.progress.samples_seen = completed * samples_per_step;
       what.progress.seed = options.seed;
+      what.progress.batch_chain = hash_hex(batch_chain);
       what.progress.metrics = last_metrics;
       result.last_checkpoint = write_checkpoint(run_dir, what, options.keep_last);
       log_info("train: checkpoint ", result.last_checkpoint.string());
@@ -362,6 +366,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         break;
       }
       step_hash = batch_hash(*next, step_hash);
+      batch_chain = batch_hash(*next, batch_chain);
       const Batch batch = next->to(device, loader_options.pin_memory);
       // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
       auto generator = at::make_generator<at::CPUGeneratorImpl>(
@@ -431,6 +436,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         m.probe_mse = means[7];
       }
       m.batch_hash = hash_hex(step_hash);
+      m.batch_chain = hash_hex(batch_chain);
       if (spec.rank) {
         m.rank = means[3];
         m.h_shape = means[5];

@@ -25,7 +25,8 @@
 // Outputs in train.output_dir: config.toml (resolved), run.json (seed, git revision, library
 // versions, command line), metrics.jsonl (one JSON object per logged step: step, lr, task
 // loss, aux terms, lambda_align/rank, rho_aux, H_shape, the filter's removed energy, the
-// probe's MSE, the alignment cosine reached, grad norm, samples/s and the step's batch_hash),
+// probe's MSE, the alignment cosine reached, grad norm, samples/s, the step's batch_hash and
+// batch_chain),
 // checkpoints/.
 // `step` in metrics is the 0-based index of the optimiser step; step 0 and every multiple of
 // log_every are logged, and the last step. A checkpoint of N completed steps holds steps
@@ -120,9 +121,10 @@ struct StepMetrics {
   double grad_norm = 0;
   double samples_per_s = 0;
   double val_task_loss = std::nan("");  // train.val_every steps (validation.h)
-  // The step's micro-batches on rank 0, hashed in turn (data/batch_hash.h): equal across the
-  // arms of a controlled comparison exactly when they saw the same batches.
-  std::string batch_hash;
+  // The step's micro-batches on rank 0, hashed in turn (data/batch_hash.h), and the chain of
+  // every step's hash from step 0 to this one: equal across the arms of a controlled comparison
+  // when they saw the same batches (the chain: at every step up to this one).
+  std::string batch_hash, batch_chain;
   nlohmann::json to_json() const;
 };
 

@@ -185,6 +185,7 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
     ASSERT_TRUE(m["batch_hash"].is_string());
     EXPECT_EQ(m["batch_hash"].get<std::string>().size(), 16u);
     if (s > 0) EXPECT_NE(m["batch_hash"], lines[s - 1]["batch_hash"]) << "step " << s;
+    if (s > 0) EXPECT_NE(m["batch_chain"], lines[s - 1]["batch_chain"]) << "step " << s;
   }
   // The LR schedule: warm-up from peak / 2 at step 0, then the cosine to the floor at step 4.
   EXPECT_DOUBLE_EQ(lines[0]["lr"].get<double>(), 0.5e-3);
@@ -248,6 +249,7 @@ TEST_F(TrainerTest, ResumeReproducesTheUninterruptedRunBitForBit) {
   for (int64_t s = 0; s < 4; ++s) {
     EXPECT_EQ(lines[s]["step"].get<int64_t>(), s);
     EXPECT_EQ(lines[s]["batch_hash"], straight[s]["batch_hash"]) << "step " << s;
+    EXPECT_EQ(lines[s]["batch_chain"], straight[s]["batch_chain"]) << "step " << s;
   }
   const auto run = nlohmann::json::parse(slurp(root_ / "b" / "run.json"));
   ASSERT_EQ(run["invocations"].size(), 2u);
@@ -274,6 +276,7 @@ TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
     EXPECT_TRUE(lines[0][key].is_null()) << key;
   // The arms of one seed see the same batches: the controlled protocol, checked by hash.
   EXPECT_EQ(lines[0]["batch_hash"], jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_hash"]);
+  EXPECT_EQ(lines[0]["batch_chain"], jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_chain"]);
   EXPECT_FALSE(fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" /
                           "objective_state.safetensors"));
   // The fibertune run's weights moved differently from the baseline's after the same step 0.
