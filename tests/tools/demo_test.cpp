@@ -1,6 +1,7 @@
-// `fibertune demo --quick` end to end (about a minute and a half on 2 cores): record the target
-// and diagnostic frames, fine-tune the shipped base with Baseline and FiberTune as child
-// processes, evaluate base and arms on paired trials, diagnose, report; a rerun resumes.
+// `fibertune demo --quick` and `fibertune compare --quick` end to end (about a minute each on 2
+// cores): record the target and diagnostic frames, fine-tune the shipped base per arm and seed
+// as child processes, evaluate base and arms on paired trials, diagnose, report; a rerun
+// resumes; the arms of a seed see identical batches.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -9,17 +10,29 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
 namespace fibertune {
 namespace {
 
-std::string slurp(const std::filesystem::path& p) {
+namespace fs = std::filesystem;
+
+std::string slurp(const fs::path& p) {
   std::ifstream in(p);
   std::stringstream s;
   s << in.rdbuf();
   return s.str();
+}
+
+std::vector<nlohmann::json> jsonl(const fs::path& p) {
+  std::vector<nlohmann::json> rows;
+  std::ifstream in(p);
+  std::string line;
+  while (std::getline(in, line))
+    if (!line.empty()) rows.push_back(nlohmann::json::parse(line));
+  return rows;
 }
 
 struct Run {
@@ -28,42 +41,50 @@ struct Run {
 };
 
 // stderr into the stdout file, as `demo > log 2>&1` would write it.
-Run run_cli(const std::filesystem::path& dir, const std::string& args) {
+Run run_cli(const fs::path& dir, const std::string& args) {
   const auto out = dir / "stdout";
   const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " " + args + " >" + out.string() + " 2>&1";
   const int status = std::system(cmd.c_str());
   return {WEXITSTATUS(status), slurp(out)};
 }
 
+fs::path fresh_dir(const std::string& name) {
+  const auto dir = fs::temp_directory_path() / name;
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir;
+}
+
 TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
-  const auto dir = std::filesystem::temp_directory_path() / "fibertune_demo_test";
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
+  const auto dir = fresh_dir("fibertune_demo_test");
   const auto out = dir / "demo";
   const std::string args = "demo --quick --out " + out.string();
 
   const auto first = run_cli(dir, args);
   ASSERT_EQ(first.exit_code, 0) << first.out;
   // The built-in config is the documented one.
-  EXPECT_EQ(slurp(out / "demo_config.toml"),
-            slurp(std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "configs" / "pi05_mini_pickplace.toml"));
+  EXPECT_EQ(slurp(out / "config.toml"),
+            slurp(fs::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "configs" / "pi05_mini_pickplace.toml"));
   for (const char* variant : {"baseline", "fibertune"}) {
-    EXPECT_TRUE(std::filesystem::exists(out / "runs" / variant / "checkpoints" / "last")) << variant;
-    const auto config = slurp(out / "runs" / variant / "config.toml");
+    const auto run = out / "runs" / variant / "seed_1";
+    EXPECT_TRUE(fs::exists(run / "checkpoints" / "last")) << variant;
+    const auto config = slurp(run / "config.toml");
     EXPECT_NE(config.find(std::string("variant = \"") + variant + "\""), std::string::npos) << config;
     EXPECT_NE(config.find("pi05_mini_sim_base"), std::string::npos) << config;  // fine-tuned from the shipped base
   }
   const auto report = nlohmann::json::parse(slurp(out / "report.json"));
   for (const char* arm : {"base", "baseline", "fibertune"}) {
     EXPECT_EQ(report.at("eval").at(arm).at("trials").size(), 4u) << arm;  // 4 colours x 1 trial
-    EXPECT_TRUE(report.at("diagnostics").at(arm).contains("residual_cka")) << arm;
-    EXPECT_TRUE(report.at("diagnostics").at(arm).contains("color_decodability")) << arm;
+    ASSERT_EQ(report.at("diagnostics").at(arm).size(), 1u) << arm;
+    EXPECT_TRUE(report.at("diagnostics").at(arm)[0].contains("residual_cka")) << arm;
+    EXPECT_TRUE(report.at("diagnostics").at(arm)[0].contains("color_decodability")) << arm;
   }
-  EXPECT_EQ(report.at("paired").at("all").at("success").at("pairs"), 4);
+  EXPECT_EQ(report.at("paired").at("fibertune").at("all").at("success").at("pairs"), 4);
+  EXPECT_TRUE(report.at("batch_check").at("equal").get<bool>()) << report.at("batch_check");
   EXPECT_FALSE(report.at("training").at("fibertune").empty());
   const auto md = slurp(out / "report.md");
   for (const char* part : {"## Protocol", "## Does the setting have the problem", "task success", "FiberTune - Baseline",
-                           "colour decodability", "residual CKA"})
+                           "colour decodability", "residual CKA", "fibertune compare --seeds 8"})
     EXPECT_NE(md.find(part), std::string::npos) << part;
   const auto html = slurp(out / "report.html");
   EXPECT_NE(html.find("<svg"), std::string::npos);
@@ -74,16 +95,58 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
   const auto second = run_cli(dir, args);
   ASSERT_EQ(second.exit_code, 0) << second.out;
   const auto reusing = second.out.find("demo: reusing");
-  const auto training = second.out.find("demo: fine-tuning");
   const auto done = second.out.find("demo: done");
   ASSERT_NE(reusing, std::string::npos) << second.out;
-  ASSERT_NE(training, std::string::npos) << second.out;
-  EXPECT_LT(reusing, training) << second.out;
-  EXPECT_LT(training, done) << second.out;
+  EXPECT_LT(reusing, done) << second.out;
+  EXPECT_EQ(second.out.find("demo: fine-tuning"), std::string::npos) << second.out;  // nothing left to train
   const auto again = nlohmann::json::parse(slurp(out / "report.json"));
   EXPECT_EQ(again.at("paired"), report.at("paired"));
   EXPECT_EQ(again.at("eval"), report.at("eval"));
-  std::filesystem::remove_all(dir);
+  EXPECT_EQ(again.at("timing"), report.at("timing"));  // each stage's time from when it ran
+  fs::remove_all(dir);
+}
+
+TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
+  const auto dir = fresh_dir("fibertune_compare_test");
+  const auto out = dir / "compare";
+  const auto run = run_cli(dir, "compare --quick --seeds 2 --episodes 3 --steps 6 --variants baseline,fibertune:2x "
+                                "--set train.log_every=1 --out " + out.string());
+  ASSERT_EQ(run.exit_code, 0) << run.out;
+  const auto report = nlohmann::json::parse(slurp(out / "report.json"));
+  // The batch-hash check: within a seed every step's chain is equal across arms, across seeds
+  // it differs (the data order is part of what a seed varies).
+  EXPECT_TRUE(report.at("batch_check").at("equal").get<bool>()) << report.at("batch_check");
+  std::vector<std::vector<std::string>> chains;  // [seed][step]
+  for (const char* seed : {"seed_1", "seed_2"}) {
+    const auto a = jsonl(out / "runs" / "baseline" / seed / "metrics.jsonl");
+    const auto b = jsonl(out / "runs" / "fibertune_2x" / seed / "metrics.jsonl");
+    ASSERT_EQ(a.size(), 6u) << seed;  // every step logged
+    ASSERT_EQ(a.size(), b.size()) << seed;
+    chains.emplace_back();
+    for (size_t i = 0; i < a.size(); ++i) {
+      EXPECT_EQ(a[i].at("batch_chain"), b[i].at("batch_chain")) << seed << " row " << i;
+      chains.back().push_back(a[i].at("batch_chain").get<std::string>());
+    }
+  }
+  EXPECT_NE(chains[0].back(), chains[1].back());
+  // The scaled arm ran at twice the config's coefficients.
+  const auto config = slurp(out / "runs" / "fibertune_2x" / "seed_1" / "config.toml");
+  EXPECT_NE(config.find("lambda_align = 0.0125"), std::string::npos) << config;
+  // Pooled over the two seeds' paired trials, with the seeds' own evaluation episodes.
+  EXPECT_EQ(report.at("eval").at("baseline").at("trials").size(), 8u);
+  EXPECT_EQ(report.at("eval_per_seed").at("base").size(), 2u);
+  EXPECT_NE(report.at("eval").at("base").at("trials")[0].at("seed"), report.at("eval").at("base").at("trials")[4].at("seed"));
+  EXPECT_EQ(report.at("paired").at("fibertune_2x").at("all").at("success").at("pairs"), 8);
+  EXPECT_TRUE(report.at("paired").at("fibertune_2x").at("all").at("success").contains("bootstrap95"));
+  EXPECT_EQ(report.at("diagnostics").at("fibertune_2x").size(), 2u);
+  const auto md = slurp(out / "report.md");
+  for (const char* part : {"fibertune compare: 2 arms x 2 seeds", "FiberTune 2x - Baseline", "task success per seed"})
+    EXPECT_NE(md.find(part), std::string::npos) << part;
+  // A bad arm list is one clear line.
+  const auto bad = run_cli(dir, "compare --variants fibertune,residual_rank --out " + (dir / "bad").string());
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.out.find("'baseline' must be among the arms"), std::string::npos) << bad.out;
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -5,6 +5,7 @@ add_executable(fibertune
   model_bench_optim_cmd.cpp
   dataset_cmd.cpp
   dataset_convert_cmd.cpp
+  compare_cmd.cpp
   demo_cmd.cpp
   demo_pretrain_cmd.cpp
   diagnose_cmd.cpp
@@ -30,9 +31,9 @@ target_link_libraries(fibertune PRIVATE fibertune_bench fibertune_train fibertun
 target_precompile_headers(fibertune REUSE_FROM fibertune_ml)
 # The pick-place benchmark (src/sim) is optional: sim_cmd.cpp and eval_cmd.cpp say so when absent.
 if(TARGET fibertune_sim)
-  target_sources(fibertune PRIVATE demo_stages.cpp)
+  target_sources(fibertune PRIVATE demo_stages.cpp experiment.cpp)
   target_link_libraries(fibertune PRIVATE fibertune_sim_record fibertune_eval fibertune_pretrain fibertune_report)
-  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp demo_pretrain_cmd.cpp PROPERTIES
+  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp compare_cmd.cpp demo_pretrain_cmd.cpp PROPERTIES
                               COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
 else()
   target_link_libraries(fibertune PRIVATE fibertune_eval)

@@ -25,6 +25,7 @@ void register_eval(CLI::App& app, Action& action);
 void register_train(CLI::App& app, Action& action);
 void register_export(CLI::App& app, Action& action);
 void register_demo(CLI::App& app, Action& action);
+void register_compare(CLI::App& app, Action& action);
 // `demo pretrain`, a subcommand of `demo` (demo_pretrain_cmd.cpp).
 void register_demo_pretrain(CLI::App& demo, Action& action);
 void register_planned(CLI::App& app, Action& action);

@@ -94,31 +94,44 @@ eval::EvalReport evaluate_stage(const std::filesystem::path& checkpoint, sim::Pi
   return eval::run_evaluation(env, policy, options);
 }
 
-void run_parallel(const std::vector<Child>& children) {
+namespace {
+
+// Starts `fibertune ARGS...` (the executable at `self`) with stdout and stderr appended to its log.
+pid_t spawn(const std::string& self, const Child& c) {
+  std::vector<std::string> argv = {self};
+  argv.insert(argv.end(), c.args.begin(), c.args.end());
+  std::vector<char*> raw;
+  for (auto& a : argv) raw.push_back(a.data());
+  raw.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
+  pid_t pid = 0;
+  const int rc = ::posix_spawn(&pid, self.c_str(), &actions, nullptr, raw.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  check(rc == 0, "demo: cannot start ", c.label, ": ", std::strerror(rc));
+  return pid;
+}
+
+}  // namespace
+
+void run_parallel(const std::vector<Child>& children, int max_running, const std::string& command) {
   std::vector<char> self(4096, '\0');
   const ssize_t n = ::readlink("/proc/self/exe", self.data(), self.size() - 1);
   check(n > 0, "demo: cannot find this executable (/proc/self/exe)");
+  const size_t limit = max_running > 0 ? static_cast<size_t>(max_running) : children.size();
   const auto start = std::chrono::steady_clock::now();
   std::map<pid_t, size_t> running;
-  for (size_t i = 0; i < children.size(); ++i) {
-    const auto& c = children[i];
-    std::vector<std::string> argv = {self.data()};
-    argv.insert(argv.end(), c.args.begin(), c.args.end());
-    std::vector<char*> raw;
-    for (auto& a : argv) raw.push_back(a.data());
-    raw.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, c.log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-    posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
-    pid_t pid = 0;
-    const int rc = ::posix_spawn(&pid, self.data(), &actions, nullptr, raw.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    check(rc == 0, "demo: cannot start ", c.label, ": ", std::strerror(rc));
-    running[pid] = i;
-  }
+  size_t next = 0, finished = 0;
   std::string failed;
-  while (!running.empty()) {
+  while (finished < children.size()) {
+    // A failure stops new starts; the running children are still waited for.
+    while (failed.empty() && next < children.size() && running.size() < limit) {
+      running[spawn(self.data(), children[next])] = next;
+      ++next;
+    }
+    if (running.empty()) break;
     int status = 0;
     const pid_t pid = ::waitpid(-1, &status, 0);
     if (pid < 0) {
@@ -129,12 +142,13 @@ void run_parallel(const std::vector<Child>& children) {
     if (it == running.end()) continue;
     const auto& c = children[it->second];
     running.erase(it);
+    ++finished;
     const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
-    std::printf("demo: %s %s after %.0f s (log: %s)\n", c.label.c_str(), ok ? "finished" : "FAILED",
-                seconds_since(start), c.log.c_str());
+    std::printf("%s: %s %s after %.0f s (%zu/%zu; log: %s)\n", command.c_str(), c.label.c_str(), ok ? "finished" : "FAILED",
+                seconds_since(start), finished, children.size(), c.log.c_str());
     if (!ok && failed.empty()) failed = c.label + " failed; see " + c.log.string();
   }
-  check(failed.empty(), "demo: ", failed);
+  check(failed.empty(), command, ": ", failed);
 }
 
 }  // namespace fibertune::cli::demo

@@ -53,9 +53,10 @@ struct Child {
   std::filesystem::path log;
 };
 
-// Runs the children at once (the demo's arms on their own cores) and waits for all of them,
-// printing a line as each finishes. Throws fibertune::Error naming the first child that failed
-// and its log.
-void run_parallel(const std::vector<Child>& children);
+// Runs the children, at most `max_running` at once (0: all at once; the demo's arms on their own
+// cores), and waits for all of them, printing a line as each finishes. After a failure no new
+// child starts. Lines start with `command`. Throws fibertune::Error naming the first child that
+// failed and its log.
+void run_parallel(const std::vector<Child>& children, int max_running = 0, const std::string& command = "demo");
 
 }  // namespace fibertune::cli::demo
