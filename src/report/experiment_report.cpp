@@ -290,8 +290,11 @@ std::string protocol(const json& doc) {
   return out;
 }
 
+// Per fine-tuned arm: the last logged task and validation losses and residual CKA of the
+// validation frames; the aux quantities as means over the last fifth of the logged steps.
 Rows training_rows(const json& doc) {
-  Rows rows = {{"arm", "final task loss", "validation loss", "rho_aux", "align cosine", "removed energy", "probe MSE"}};
+  Rows rows = {{"arm", "final task loss", "validation loss", "rho_aux", "align cosine", "removed energy", "probe MSE",
+                "validation residual CKA"}};
   for (const auto& a : arms(doc)) {
     if (a.key == "base") continue;
     const auto& r = at(at(doc, "training"), a.key);
@@ -308,7 +311,7 @@ Rows training_rows(const json& doc) {
       return std::isfinite(x) ? fmt("%.4g", x) : std::string("-");
     };
     rows.push_back({a.label, last("task_loss"), last("val_task_loss"), tail("rho_aux"), tail("align_cosine"),
-                    tail("removed_energy"), tail("probe_mse")});
+                    tail("removed_energy"), tail("probe_mse"), last("diag_residual_cka")});
   }
   return rows;
 }
@@ -438,6 +441,8 @@ std::string experiment_report_html(const json& doc) {
   h += svg_line_chart(curve(doc, "rank", "rank loss (-H_shape)", true));
   h += svg_line_chart(curve(doc, "removed_energy", "energy removed by the filter", true));
   h += svg_line_chart(curve(doc, "probe_mse", "action probe MSE", true));
+  h += svg_line_chart(curve(doc, "diag_residual_cka", "residual CKA on the validation frames", false));
+  h += svg_line_chart(curve(doc, "diag_residual_effective_rank", "residual effective rank on the validation frames", false));
   h += "</div>\n<p>" + escape_xml(timing(doc)) + "</p>\n</body></html>\n";
   return h;
 }

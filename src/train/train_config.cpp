@@ -45,6 +45,8 @@ void bind_run(Config& c, TrainOptions& o) {
   c.bind("train.log_every", o.log_every, "steps between metrics lines (step 0 and the last are logged too)");
   c.bind("train.val_every", o.val_every,
          "steps between validation task losses on data.val_fraction's episodes (0: off; the last step too)");
+  c.bind("train.diagnose_every", o.diagnose_every,
+         "steps between the paper's diagnostics on the validation set (residual CKA, effective rank, probe R^2; 0: off)");
   c.bind("train.val_batches", o.val_batches, "batches of the fixed validation set (drawn once, fixed noise)");
   c.bind("train.save_every", o.save_every, "steps between checkpoints (one is written at the end too)");
   c.bind("train.keep_last", o.keep_last, "checkpoints kept (0: all)");

@@ -52,6 +52,10 @@ nlohmann::json StepMetrics::to_json() const {
           {"grad_norm", num(grad_norm)},
           {"samples_per_s", samples_per_s},
           {"val_task_loss", num(val_task_loss)},
+          {"diag_probe_r2", num(diag_probe_r2)},
+          {"diag_residual_cka", num(diag_residual_cka)},
+          {"diag_residual_effective_rank", num(diag_residual_effective_rank)},
+          {"diag_h_shape", num(diag_h_shape)},
           {"batch_hash", batch_hash},
           {"batch_chain", batch_chain}};
 }
@@ -71,6 +75,9 @@ void validate(const TrainOptions& o) {
   check(o.val_every >= 0, "train.val_every must be >= 0, got ", o.val_every);
   check(o.val_every == 0 || o.data.val_fraction > 0,
         "train.val_every needs held-out episodes: set data.val_fraction > 0");
+  check(o.diagnose_every >= 0, "train.diagnose_every must be >= 0, got ", o.diagnose_every);
+  check(o.diagnose_every == 0 || o.data.val_fraction > 0,
+        "train.diagnose_every needs held-out episodes: set data.val_fraction > 0");
 }
 
 torch::Device resolve_device(const std::string& name, int64_t local_rank) {
@@ -203,7 +210,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   Loader loader(dataset, loader_options,
                 resumed ? std::optional<LoaderState>(resumed->progress.loader) : std::nullopt);
   std::optional<ValidationSet> validation;
-  if (options.val_every > 0 && main_rank) {
+  if ((options.val_every > 0 || options.diagnose_every > 0) && main_rank) {
     LoaderOptions v = loader_options;
     v.episodes = split.validation;
     validation.emplace(dataset, v, options.val_batches, device);
@@ -213,14 +220,15 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   const VariantSpec spec = variant_spec(options.objective.variant);
   PolicyHook hook = options.hook;
   hook.enabled = spec.any();
-  if (spec.any()) {
+  const bool diagnose = options.diagnose_every > 0;
+  if (spec.any() || diagnose) {
     check(hook.camera >= 0 && hook.camera < static_cast<int64_t>(loader_options.cameras.size()), "hook.camera ",
           hook.camera, " is not one of the ", loader_options.cameras.size(), " camera slots");
     check(!loader_options.cameras[hook.camera].key.empty(), "hook.camera ", hook.camera,
           " is an empty camera slot; the objective needs a real camera");
   }
   std::unique_ptr<Teacher> teacher;
-  if (spec.needs_teacher()) {
+  if (spec.needs_teacher() || diagnose) {
     teacher = make_teacher(options.teacher, policy->image_size());
     teacher->to(device);
   }
@@ -417,8 +425,10 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n,
                              removed_sum / n, probe_sum / n});
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const bool val_now = validation && (step % options.val_every == 0 || step + 1 == options.steps);
-    const bool log_now = step % options.log_every == 0 || step + 1 == options.steps || val_now;
+    const bool last = step + 1 == options.steps;
+    const bool val_now = validation && options.val_every > 0 && (step % options.val_every == 0 || last);
+    const bool diag_now = validation && diagnose && (step % options.diagnose_every == 0 || last);
+    const bool log_now = step % options.log_every == 0 || last || val_now || diag_now;
     if (log_now) {
       StepMetrics m;
       m.step = step;
@@ -445,6 +455,13 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
       m.grad_norm = grad_norm;
       m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step) / seconds : 0;
       if (val_now) m.val_task_loss = validation->task_loss(*policy, options.seed);
+      if (diag_now) {
+        const Diagnostics d = validation->diagnostics(*policy, *teacher, hook, options.seed);
+        m.diag_probe_r2 = d.probe_r2;
+        m.diag_residual_cka = d.residual_cka;
+        m.diag_residual_effective_rank = d.residual_effective_rank;
+        m.diag_h_shape = d.h_shape;
+      }
       last_metrics = m.to_json();
       result.logged.push_back(m);
       if (main_rank) {
@@ -455,6 +472,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
              << m.task_loss;
         if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
         if (val_now) line << "  val " << m.val_task_loss;
+        if (diag_now) line << "  residual CKA " << m.diag_residual_cka << "  erank " << m.diag_residual_effective_rank;
         line << "  grad " << grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
         log_info(line.str());
         if (on_step) on_step(m);

@@ -81,6 +81,9 @@ struct TrainOptions {
   std::string device = "cpu";        // train.device: "cpu", "cuda", "cuda:N" (N = local rank by default)
   int64_t log_every = 10;            // train.log_every: steps between metrics lines
   int64_t val_every = 0;             // train.val_every: steps between validation losses (0: off)
+  // train.diagnose_every: steps between the paper's diagnostics (diagnostics/cross_fit.h) on the
+  // validation set's frames, with the teacher loaded for every variant (0: off).
+  int64_t diagnose_every = 0;
   int64_t val_batches = 4;           // train.val_batches: batches in the fixed validation set
   int64_t save_every = 1000;         // train.save_every: steps between checkpoints (and at the end)
   int keep_last = 2;                 // train.keep_last: checkpoints kept (0: all)
@@ -121,6 +124,9 @@ struct StepMetrics {
   double grad_norm = 0;
   double samples_per_s = 0;
   double val_task_loss = std::nan("");  // train.val_every steps (validation.h)
+  // train.diagnose_every steps: the diagnostics of the validation frames (NaN otherwise).
+  double diag_probe_r2 = std::nan(""), diag_residual_cka = std::nan(""), diag_residual_effective_rank = std::nan("");
+  double diag_h_shape = std::nan("");
   // The step's micro-batches on rank 0, hashed in turn (data/batch_hash.h), and the chain of
   // every step's hash from step 0 to this one: equal across the arms of a controlled comparison
   // when they saw the same batches (the chain: at every step up to this one).

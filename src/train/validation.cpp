@@ -8,6 +8,8 @@
 #include "data/frame_source.h"
 #include "data/sampler.h"
 #include "models/policy.h"
+#include "models/teacher.h"
+#include "objective/token_pairing.h"
 
 namespace fibertune {
 
@@ -40,6 +42,26 @@ double ValidationSet::task_loss(Policy& policy, uint64_t seed) const {
     sum += policy.forward_train(batches_[i], PolicyHook{.enabled = false}, generator).task_loss.item<double>();
   }
   return sum / static_cast<double>(batches_.size());
+}
+
+Diagnostics ValidationSet::diagnostics(Policy& policy, Teacher& teacher, PolicyHook hook, uint64_t seed) const {
+  torch::NoGradGuard no_grad;
+  hook.enabled = true;
+  std::vector<torch::Tensor> tokens, teacher_tokens, actions, indices;
+  for (size_t i = 0; i < batches_.size(); ++i) {
+    const Batch& b = batches_[i];
+    auto generator =
+        at::make_generator<at::CPUGeneratorImpl>(derive_key({seed, static_cast<uint64_t>(RngStream::kValidation), i}));
+    const auto out = policy.forward_train(b, hook, generator);
+    tokens.push_back(out.hooked.to(torch::kCPU, torch::kFloat));                      // [B, T, d]
+    const auto z = teacher.encode(b.images.select(1, hook.camera));                   // [B, T_t, d_t]
+    teacher_tokens.push_back(pair_teacher_tokens(z, out.hooked.size(1)).to(torch::kCPU, torch::kFloat));
+    actions.push_back(b.actions.select(1, 0).narrow(-1, 0, b.action_dim).to(torch::kCPU, torch::kFloat));  // [B, k]
+    indices.push_back(b.indices.to(torch::kCPU));
+  }
+  const auto order = torch::argsort(torch::cat(indices));
+  return compute_diagnostics(torch::cat(tokens).index_select(0, order), torch::cat(teacher_tokens).index_select(0, order),
+                             torch::cat(actions).index_select(0, order));
 }
 
 }  // namespace fibertune

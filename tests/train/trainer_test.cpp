@@ -358,6 +358,39 @@ TEST_F(TrainerTest, ValidationLossAndJointOffsets) {
   EXPECT_NE(error_of([&] { train(bad); }).find("data.val_fraction"), std::string::npos);
 }
 
+TEST_F(TrainerTest, DiagnosticsOnTheValidationFramesForEveryVariant) {
+  // train.diagnose_every: the paper's diagnostics of the held-out frames at step 0, every
+  // diagnose_every steps and the last, for Baseline too (the teacher is loaded to measure).
+  auto o = tiny("diag");
+  o.objective.variant = Variant::kBaseline;
+  o.data.val_fraction = 0.34;
+  o.diagnose_every = 2;
+  o.val_batches = 3;
+  o.steps = 4;
+  const auto run = train(o);
+  ASSERT_EQ(run.logged.size(), 4u);
+  for (const auto& m : run.logged) {
+    const bool due = m.step % 2 == 0 || m.step == 3;
+    EXPECT_EQ(std::isfinite(m.diag_residual_cka), due) << "step " << m.step;
+    if (!due) continue;
+    EXPECT_GE(m.diag_residual_cka, 0);
+    EXPECT_LE(m.diag_residual_cka, 1 + 1e-9);
+    EXPECT_GE(m.diag_residual_effective_rank, 1 - 1e-9);
+    EXPECT_TRUE(std::isfinite(m.diag_probe_r2));
+    EXPECT_GT(m.diag_h_shape, 0);
+    EXPECT_TRUE(std::isnan(m.val_task_loss));  // val_every stays off
+  }
+  const auto lines = jsonl(root_ / "diag" / "metrics.jsonl");
+  EXPECT_TRUE(lines[0]["diag_residual_cka"].is_number());
+  EXPECT_TRUE(lines[1]["diag_residual_cka"].is_null());
+  // The weights moved between the measurements, and so did the tokens they describe.
+  EXPECT_NE(run.logged[0].diag_residual_effective_rank, run.logged[3].diag_residual_effective_rank);
+
+  auto bad = tiny("diag_bad");
+  bad.diagnose_every = 2;
+  EXPECT_NE(error_of([&] { train(bad); }).find("train.diagnose_every needs held-out episodes"), std::string::npos);
+}
+
 TEST_F(TrainerTest, NonFiniteLossNamesTheStep) {
   auto o = tiny("nan");
   o.steps = 3;
