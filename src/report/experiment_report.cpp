@@ -152,7 +152,7 @@ Rows per_seed_rows(const json& doc) {
         const auto& c = at(per[static_cast<size_t>(s)], split);
         return std::to_string(at(c, "success").value("count", 0)) + "/" + std::to_string(c.value("trials", 0));
       };
-      row.push_back(cell("in_distribution") + " | " + cell("held_out_pooled"));
+      row.push_back(cell("in_distribution") + ", " + cell("held_out_pooled"));
     }
     rows.push_back(row);
   }
@@ -195,15 +195,60 @@ const DiagnosticRow kDiagnostics[] = {
     {"full-token CKA with the teacher", [](const json& d) { return number(d, "full_token_cka"); }, "%.4g"},
     {"full-token effective rank", [](const json& d) { return number(d, "full_token_effective_rank"); }, "%.4g"},
     {"H_shape", [](const json& d) { return number(d, "h_shape"); }, "%.4g"},
-    {"colour decodability (linear probe, all hues)", decodability, "%.3f"},
+    {"colour decodability (linear probe, all hues)", decodability, "%.3f"},  // the label gains the chance level
 };
+
+// t_{0.975} with n - 1 degrees of freedom, n = 2 .. 31 (then the normal's 1.96).
+double t975(int n) {
+  static const double kT[] = {12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+                              2.201,  2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+                              2.080,  2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042};
+  return n - 2 < static_cast<int>(std::size(kT)) ? kT[n - 2] : 1.96;
+}
+
+// arm - Baseline for one diagnostic, paired by seed (the two runs of a seed saw the same batches
+// and noise): the mean difference with a t 95% interval over the seeds, "no difference
+// resolved" when it covers 0. One seed gives no interval.
+std::string paired_diagnostic_cell(const json& arm, const json& baseline, double (*value)(const json&),
+                                   const char* format) {
+  std::vector<double> d;
+  for (size_t s = 0; arm.is_array() && baseline.is_array() && s < std::min(arm.size(), baseline.size()); ++s) {
+    const double x = value(arm[s]) - value(baseline[s]);
+    if (std::isfinite(x)) d.push_back(x);
+  }
+  if (d.size() < 2) return "-";
+  const int n = static_cast<int>(d.size());
+  double mean = 0, var = 0;
+  for (double x : d) mean += x / n;
+  for (double x : d) var += (x - mean) * (x - mean) / (n - 1);
+  const double half = t975(n) * std::sqrt(var / n);
+  std::string out = (mean >= 0 ? "+" : "") + fmt(format, mean) + " [" + fmt(format, mean - half) + ", " +
+                    fmt(format, mean + half) + "]";
+  if (mean - half <= 0 && mean + half >= 0) out += ": no difference resolved";
+  return out;
+}
 
 Rows diagnostic_rows(const json& doc) {
   Rows rows = {{"diagnostic"}};
   for (const auto& a : arms(doc)) rows[0].push_back(a.label);
+  const auto& diagnostics = at(doc, "diagnostics");
+  const bool paired = seeds(doc) > 1;
+  if (paired)
+    for (const auto& a : arms(doc))
+      if (a.key != "base" && a.key != "baseline") rows[0].push_back(a.label + " - Baseline (paired over seeds)");
+  const auto& base = at(diagnostics, "base");
+  const double chance = base.is_array() && !base.empty() && base[0].contains("color_decodability")
+                            ? number(base[0]["color_decodability"], "chance")
+                            : std::nan("");
   for (const auto& d : kDiagnostics) {
-    std::vector<std::string> row = {d.label};
-    for (const auto& a : arms(doc)) row.push_back(mean_sd_cell(at(at(doc, "diagnostics"), a.key), d.value, d.format));
+    std::string label = d.label;
+    if (d.value == decodability && std::isfinite(chance)) label += ", chance " + fmt("%.3f", chance);
+    std::vector<std::string> row = {label};
+    for (const auto& a : arms(doc)) row.push_back(mean_sd_cell(at(diagnostics, a.key), d.value, d.format));
+    if (paired)
+      for (const auto& a : arms(doc))
+        if (a.key != "base" && a.key != "baseline")
+          row.push_back(paired_diagnostic_cell(at(diagnostics, a.key), at(diagnostics, "baseline"), d.value, d.format));
     rows.push_back(row);
   }
   return rows;
@@ -286,7 +331,7 @@ std::string protocol(const json& doc) {
          " layout, " + count(e, "distractors") + " distractor(s), chunks replanned every " + count(e, "replan_steps") +
          " steps; green held out. Rates pooled over seeds and trials with Wilson 95% intervals; each arm - Baseline over the paired trials with a seed-clustered paired bootstrap 95% interval (10,000 resamples: seeds, then trials within each) and Newcombe's interval and McNemar's exact p on the pooled pairs; \"no difference resolved\" unless both intervals exclude 0, \"borderline\" when they do but p >= 0.05.\n";
   out += "- Diagnostics: " + count(d, "frames") + " frames evenly spaced over " + count(d, "episodes_per_color") +
-         " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens. Fine-tuned arms: mean ± sd over seeds.\n";
+         " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens. Fine-tuned arms: mean ± sd over seeds; with several seeds, each arm - Baseline paired by seed with a t 95% interval.\n";
   return out;
 }
 
@@ -386,7 +431,7 @@ std::vector<Section> sections(const json& doc) {
       behaviour.tables.push_back({std::string(kStageNames[s]) + ": paired differences", difference_rows(doc, kStages[s])});
   }
   if (seeds(doc) > 1)
-    behaviour.tables.push_back({"task success per seed (in-distribution | held-out)", per_seed_rows(doc)});
+    behaviour.tables.push_back({"task success per seed (in-distribution, held-out)", per_seed_rows(doc)});
   out.push_back(behaviour);
   out.push_back({"Representation diagnostics (paper Table 3 layout)", "", {{"", diagnostic_rows(doc)}}});
   out.push_back({"Training", batch_sentence(doc), {{"", training_rows(doc)}}});

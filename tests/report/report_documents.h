@@ -70,6 +70,8 @@ inline json three_seeds() {
   d["protocol"]["command"] = "compare";
   d["protocol"]["seeds"] = 3;
   d["diagnostics"]["baseline"] = json::array({{{"residual_cka", 0.2}}, {{"residual_cka", 0.3}}, {{"residual_cka", 0.4}}});
+  d["diagnostics"]["fibertune"] =
+      json::array({{{"residual_cka", 0.4}}, {{"residual_cka", 0.45}}, {{"residual_cka", 0.5}}});
   for (const char* arm : {"base", "baseline", "fibertune"})
     for (int s = 1; s <= 3; ++s)
       d["eval_per_seed"][arm].push_back(

@@ -47,7 +47,7 @@ TEST(ExperimentReport, MarkdownStatesProtocolPremiseBehaviourAndDiagnostics) {
   EXPECT_NE(md.find("green (held out)"), std::string::npos);
   EXPECT_NE(md.find("FiberTune (fibertune, lambda_align 0.00625, lambda_rank 0.003125)"), std::string::npos) << md;
   // A diagnostic not measured for an arm is a dash, never a made-up number.
-  EXPECT_NE(md.find("| colour decodability (linear probe, all hues) | 0.900 | 0.600 | - |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| colour decodability (linear probe, all hues), chance 0.125 | 0.900 | 0.600 | - |"), std::string::npos) << md;
   EXPECT_NE(md.find("One seed"), std::string::npos);
   EXPECT_NE(md.find("fibertune compare --seeds 8"), std::string::npos);
   EXPECT_NE(md.find("Identical batches across arms: verified"), std::string::npos) << md;
@@ -59,7 +59,10 @@ TEST(ExperimentReport, SeveralSeedsGiveMeansAndAPerSeedTable) {
   EXPECT_NE(md.find("fibertune compare: 2 arms x 3 seeds"), std::string::npos) << md;
   EXPECT_NE(md.find("0.3 ± 0.1"), std::string::npos) << md;  // residual CKA over the three seeds
   EXPECT_NE(md.find("### task success per seed"), std::string::npos) << md;
-  EXPECT_NE(md.find("| 3 | 3/4 | 0/4 | 3/4 | 0/4 | 3/4 | 0/4 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 3 | 3/4, 0/4 | 3/4, 0/4 | 3/4, 0/4 |"), std::string::npos) << md;
+  // Diagnostics paired by seed: differences 0.2, 0.15, 0.1 give 0.15 +- t(2) 4.303 x 0.05 / sqrt(3).
+  EXPECT_NE(md.find("FiberTune - Baseline (paired over seeds)"), std::string::npos) << md;
+  EXPECT_NE(md.find("+0.15 [0.02578, 0.2742]"), std::string::npos) << md;
   EXPECT_NE(md.find("NOT verified"), std::string::npos) << md;
   EXPECT_EQ(md.find("One seed"), std::string::npos);
 }
