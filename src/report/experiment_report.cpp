@@ -300,8 +300,8 @@ std::string arms_sentence(const json& doc) {
   std::string s;
   for (const auto& a : at(at(doc, "protocol"), "arms")) {
     s += (s.empty() ? "" : "; ") + a.value("label", "") + " (" + a.value("variant", "");
-    if (a.value("variant", "") != "baseline")
-      s += ", lambda_align " + fmt("%.4g", number(a, "lambda_align")) + ", lambda_rank " + fmt("%.4g", number(a, "lambda_rank"));
+    if (number(a, "lambda_align", 0) > 0) s += ", lambda_align " + fmt("%.4g", number(a, "lambda_align"));
+    if (number(a, "lambda_rank", 0) > 0) s += ", lambda_rank " + fmt("%.4g", number(a, "lambda_rank"));
     s += ")";
   }
   return s;

@@ -326,10 +326,12 @@ json batch_check(const Options& o, const std::map<std::string, std::vector<json>
 json protocol_json(const Options& o, const Paths& p, const TrainOptions& t) {
   const auto& sch = t.objective.schedule;
   json arms = json::array();
-  for (const auto& a : o.arms)
+  for (const auto& a : o.arms) {
+    const VariantSpec spec = variant_spec(parse_variant(a.variant));  // the coefficients the arm uses
     arms.push_back({{"key", a.key}, {"label", a.label}, {"variant", a.variant}, {"aux_scale", a.aux_scale},
-                    {"lambda_align", a.variant == "baseline" ? 0.0 : sch.lambda_align * a.aux_scale},
-                    {"lambda_rank", a.variant == "baseline" ? 0.0 : sch.lambda_rank * a.aux_scale}});
+                    {"lambda_align", spec.align ? sch.lambda_align * a.aux_scale : 0.0},
+                    {"lambda_rank", spec.rank ? sch.lambda_rank * a.aux_scale : 0.0}});
+  }
   return {
       {"command", o.command},
       {"base", p.base.string()},
