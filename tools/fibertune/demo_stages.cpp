@@ -13,7 +13,6 @@
 #include <iostream>
 
 #include "core/error.h"
-#include "eval/model_policy.h"
 #include "train/train_config.h"
 
 namespace fibertune::cli::demo {
@@ -83,15 +82,6 @@ TrainResult train_stage(const std::filesystem::path& config, const std::vector<s
               static_cast<long long>(result.steps_done), static_cast<long long>(result.steps_done - result.resumed_from),
               seconds_since(start));
   return result;
-}
-
-eval::EvalReport evaluate_stage(const std::filesystem::path& checkpoint, sim::PickPlaceOptions env_options,
-                                eval::RunnerOptions options, const std::string& label) {
-  eval::ModelPolicy policy(checkpoint, eval::ModelPolicyOptions{});
-  env_options.render = false;  // the runner renders when the policy needs images
-  sim::PickPlaceEnv env(env_options);
-  options.progress = progress_line("evaluating " + label + ", trial");
-  return eval::run_evaluation(env, policy, options);
 }
 
 namespace {

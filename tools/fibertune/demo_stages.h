@@ -1,7 +1,8 @@
-// The stages `fibertune demo` and `fibertune demo pretrain` share: recording demonstrations,
-// training from a config file with overrides, and evaluating a checkpoint on paired trials.
-// Each stage resumes: a finished dataset is reused, training continues from its last
-// checkpoint. Only built with the simulator.
+// The stages `fibertune demo pretrain` runs in process (recording demonstrations, training from
+// a config file with overrides) and the child-process
+// pool that it and the experiment of `demo` / `compare` (experiment.h) run side by side. Each
+// stage resumes: a finished dataset is reused, training continues from its last checkpoint.
+// Only built with the simulator.
 #pragma once
 
 #include <chrono>
@@ -41,9 +42,6 @@ void record_stage(sim::RecordOptions options);
 TrainResult train_stage(const std::filesystem::path& config, const std::vector<std::string>& overrides,
                         const std::string& label);
 
-// Evaluates the checkpoint at `checkpoint` on `env` options with the runner `options`.
-eval::EvalReport evaluate_stage(const std::filesystem::path& checkpoint, sim::PickPlaceOptions env,
-                                eval::RunnerOptions options, const std::string& label);
 
 // One child process of run_parallel: `fibertune ARGS...` (this executable), its stdout and
 // stderr appended to `log`.
