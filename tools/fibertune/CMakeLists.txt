@@ -8,6 +8,7 @@ add_executable(fibertune
   compare_cmd.cpp
   demo_cmd.cpp
   demo_pretrain_cmd.cpp
+  experiment_options.cpp
   diagnose_cmd.cpp
   eval_cmd.cpp
   export_cmd.cpp
@@ -33,7 +34,7 @@ target_precompile_headers(fibertune REUSE_FROM fibertune_ml)
 if(TARGET fibertune_sim)
   target_sources(fibertune PRIVATE demo_stages.cpp experiment.cpp)
   target_link_libraries(fibertune PRIVATE fibertune_sim_record fibertune_eval fibertune_pretrain fibertune_report)
-  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_cmd.cpp compare_cmd.cpp demo_pretrain_cmd.cpp PROPERTIES
+  set_source_files_properties(sim_cmd.cpp eval_cmd.cpp demo_pretrain_cmd.cpp experiment_options.cpp PROPERTIES
                               COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
 else()
   target_link_libraries(fibertune PRIVATE fibertune_eval)

@@ -10,7 +10,6 @@
 #include <iterator>
 #include <iostream>
 #include <map>
-#include <set>
 #include <thread>
 
 #include <nlohmann/json.hpp>
@@ -56,18 +55,6 @@ std::string round_trip(double v) {
     if (std::strtod(s.c_str(), nullptr) == v) return s;
   }
   return format_number("%.17g", v);
-}
-
-std::string variant_label(const std::string& v) {
-  static const std::map<std::string, std::string> labels = {
-      {"baseline", "Baseline"},
-      {"fibertune", "FiberTune"},
-      {"residual_rank", "Rank only (R_pf)"},
-      {"residual_align", "Align only (R_pf)"},
-      {"full_token_align", "Full-token align"},
-      {"full_token_align_rank", "Full-token align + rank"}};
-  const auto it = labels.find(v);
-  return it == labels.end() ? v : it->second;
 }
 
 struct Paths {
@@ -393,43 +380,6 @@ void write_report(const Options& o, const Paths& p, const TrainOptions& config, 
 }
 
 }  // namespace
-
-std::vector<Arm> parse_arms(const std::string& list) {
-  std::vector<Arm> arms;
-  std::set<std::string> keys;
-  size_t start = 0;
-  while (start <= list.size()) {
-    const size_t end = std::min(list.find(',', start), list.size());
-    const std::string item = list.substr(start, end - start);
-    start = end + 1;
-    if (item.empty()) continue;
-    Arm arm;
-    const size_t colon = item.find(':');
-    arm.variant = item.substr(0, colon);
-    parse_variant(arm.variant);  // throws naming the valid variants
-    if (colon != std::string::npos) {
-      std::string factor = item.substr(colon + 1);
-      check(!factor.empty() && factor.back() == 'x', "arms: '", item, "': expected VARIANT or VARIANT:<factor>x");
-      factor.pop_back();
-      size_t used = 0;
-      try {
-        arm.aux_scale = std::stod(factor, &used);
-      } catch (const std::exception&) {
-        used = 0;
-      }
-      check(used == factor.size() && arm.aux_scale > 0, "arms: '", item, "': the factor must be a positive number");
-      check(arm.variant != "baseline", "arms: '", item, "': Baseline has no aux terms to scale");
-    }
-    const std::string factor = format_number("%g", arm.aux_scale);
-    arm.key = arm.aux_scale == 1 ? arm.variant : arm.variant + "_" + factor + "x";
-    arm.label = variant_label(arm.variant) + (arm.aux_scale == 1 ? "" : " " + factor + "x");
-    check(keys.insert(arm.key).second, "arms: '", arm.key, "' is listed twice");
-    arms.push_back(arm);
-  }
-  check(keys.count("baseline"), "arms: 'baseline' must be among the arms (every difference is taken against it)");
-  check(arms.size() >= 2, "arms: at least two arms are needed, got '", list, "'");
-  return arms;
-}
 
 void run(Options o) {
   if (o.quick) {

@@ -17,6 +17,8 @@
 // Every stage resumes: a rerun reuses what is complete and redoes the rest.
 #pragma once
 
+#include <CLI/CLI.hpp>
+
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -55,7 +57,11 @@ struct Options {
 };
 
 // Runs (or resumes) every stage and writes the report. Throws fibertune::Error naming the
-// stage, child or file that failed.
+// stage, child or file that failed, or saying that the benchmark was not built.
 void run(Options options);
+
+// The options `demo` and `compare` share, bound to `options` on `command`
+// (experiment_options.cpp).
+void add_options(CLI::App& command, Options& options);
 
 }  // namespace fibertune::cli::experiment
