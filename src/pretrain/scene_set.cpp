@@ -1,17 +1,26 @@
 #include "pretrain/scene_set.h"
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <chrono>
 #include <cstring>
+#include <filesystem>
 #include <memory>
+#include <string>
+#include <vector>
 
 #include "core/error.h"
 #include "data/image_transforms.h"
+#include "io/video/decoder.h"
 #include "sim/expert.h"
 #include "sim/pickplace_env.h"
 #include "sim/rng.h"
 
 namespace fibertune::pretrain {
 namespace {
+
+namespace fs = std::filesystem;
 
 constexpr uint64_t kFrameStream = 0x7363656e65ull;  // "scene"
 
@@ -24,6 +33,33 @@ torch::Tensor patch_fractions(const std::vector<uint8_t>& classes, int size, int
     for (int64_t x = 0; x < size; ++x)
       acc[(y / cell) * grid + x / cell][classes[static_cast<size_t>(y * size + x)]] += 1.0f;
   return out / static_cast<float>(cell * cell);
+}
+
+// Encodes the frames [N, H, W, 3] uint8 as one video and decodes them back in place. The
+// file lives in a fresh folder under the system's temporary directory, removed afterwards.
+void through_codec(torch::Tensor& rgb, const video::WriterOptions& codec) {
+  const int64_t n = rgb.size(0);
+  const int h = static_cast<int>(rgb.size(1)), w = static_cast<int>(rgb.size(2));
+  const auto dir = fs::temp_directory_path() /
+                   ("fibertune-scenes-" + std::to_string(::getpid()) + "-" +
+                    std::to_string(std::chrono::steady_clock::now().time_since_epoch().count()));
+  fs::create_directories(dir);
+  struct Cleanup {
+    fs::path dir;
+    ~Cleanup() {
+      std::error_code ignored;
+      fs::remove_all(dir, ignored);
+    }
+  } cleanup{dir};
+  const auto file = dir / "scenes.mp4";
+  const auto bytes = static_cast<size_t>(h) * static_cast<size_t>(w) * 3;
+  video::Writer writer(file, w, h, codec);
+  for (int64_t i = 0; i < n; ++i) writer.write({rgb[i].data_ptr<uint8_t>(), bytes});
+  writer.close();
+  std::vector<double> times(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) times[static_cast<size_t>(i)] = static_cast<double>(i) / codec.fps;
+  video::Decoder decoder(file, {.threads = 1});
+  decoder.frames_at(times, {rgb.data_ptr<uint8_t>(), bytes * static_cast<size_t>(n)});
 }
 
 }  // namespace
@@ -45,7 +81,7 @@ SceneSet render_scene_set(const SceneSetOptions& o) {
   check(!o.distractor_counts.empty(), "scene set: no distractor counts given");
   // One scene per (layout, distractor count): both are construction options.
   std::vector<std::unique_ptr<sim::PickPlaceEnv>> envs;
-  for (const auto layout : {sim::Layout::kStandard, sim::Layout::kMirrored}) {
+  for (const auto layout : sim::kAllLayouts) {
     for (int n : o.distractor_counts) {
       sim::PickPlaceOptions eo;
       eo.scene.image_width = eo.scene.image_height = o.render_size;
@@ -71,8 +107,9 @@ SceneSet render_scene_set(const SceneSetOptions& o) {
   sim::ScriptedExpert expert;
   for (int64_t i = 0; i < o.scenes; ++i) {
     const int64_t c = i % colors;
-    const size_t layout = static_cast<size_t>(i / colors) % 2;
-    const size_t count = static_cast<size_t>(i / (2 * colors)) % counts;
+    const size_t layouts = std::size(sim::kAllLayouts);
+    const size_t layout = static_cast<size_t>(i / colors) % layouts;
+    const size_t count = static_cast<size_t>(i / (static_cast<int64_t>(layouts) * colors)) % counts;
     auto& env = *envs[layout * counts + count];
     env.set_condition(palette[static_cast<size_t>(c)].name);
     const uint64_t seed = sim::derive_seed(o.seed, kFrameStream, static_cast<uint64_t>(i));
@@ -95,6 +132,7 @@ SceneSet render_scene_set(const SceneSetOptions& o) {
     set.block_xy[i][1] = static_cast<float>(obs.privileged.cube_pos[1]);
     if (o.progress) o.progress(i + 1, o.scenes);
   }
+  if (o.codec) through_codec(rgb, *o.codec);
   set.images = pi05_image_preprocess(rgb, o.image_size);
   return set;
 }

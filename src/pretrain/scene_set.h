@@ -1,18 +1,19 @@
 // Labelled renders of the embedded pick-place scene, for pretraining the tiny vision teacher:
-// the world the policy will act in, seen with every block colour, both layouts, distractors
+// the world the policy will act in, seen with every block colour, every layout, distractors
 // and the arm all along the scripted expert's motion, each frame with per-patch class
 // fractions from the simulator's segmentation (sim::SceneClass).
 //
-//   images   [N, 3, S, S] float32 in [-1, 1]   the front camera through the training loader's
-//                                              preprocessing (pi05_image_preprocess)
+//   images   [N, 3, S, S] float32 in [-1, 1]   the front camera through the recorder's video
+//                                              codec and the training loader's preprocessing
+//                                              (pi05_image_preprocess)
 //   labels   [N, G * G, C] float32             fraction of each patch's pixels in each class,
 //                                              row-major over the G x G patch grid; rows sum to 1
 //   color    [N] int64                          palette index of the task block's colour
 //   block_xy [N, 2] float32                     the task block's centre on the table, metres
 //   distractors [N] int64                       distractor cubes in the scene (other colours)
 //
-// Scene i has colour palette[i % P], layout (i / P) % 2 (standard, mirrored) and distractor
-// count distractor_counts[(i / 2P) % size]; its frame is a uniformly drawn control step of the
+// Scene i has colour palette[i % P], layout sim::kAllLayouts[(i / P) % 3] and distractor
+// count distractor_counts[(i / 3P) % size]; its frame is a uniformly drawn control step of the
 // expert's episode from derive_seed(seed, ...). So the set is a pure function of its options.
 #pragma once
 
@@ -20,8 +21,10 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <vector>
 
+#include "io/video/writer.h"
 #include "sim/gl_context.h"
 
 namespace fibertune::pretrain {
@@ -33,6 +36,12 @@ struct SceneSetOptions {
   int64_t grid = 8;         // G: the teacher's patch grid at S
   int render_size = 128;    // the cameras' side, as the recorder writes them
   std::vector<int> distractor_counts = {0, 1, 2};
+  // Pass the renders through the recorder's video codec (encode, decode) before
+  // preprocessing, so the teacher learns from frames as the datasets hold them: AV1 in
+  // yuv420p halves the chroma resolution, and a block a few pixels wide loses most of its
+  // colour there. Unset: the raw renders. One encoder thread, so the set stays a pure function
+  // of its options.
+  std::optional<video::WriterOptions> codec = video::WriterOptions{.threads = 1};
   sim::GlBackend renderer = sim::GlBackend::kOsMesa;
   std::function<void(int64_t done, int64_t total)> progress;
 };

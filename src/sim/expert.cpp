@@ -13,13 +13,31 @@ namespace fibertune::sim {
 namespace {
 
 // Nominal phase durations, seconds: wait, approach, descend, close, lift, carry, lower,
-// release, retreat.
-constexpr double kNominal[9] = {0.3, 1.2, 0.8, 0.5, 0.7, 1.3, 0.6, 0.4, 0.6};
+// release, retreat. No phase holds the arm still while time alone decides what comes next: a
+// policy that sees one frame cannot tell how long it has waited, so a demonstrated pause
+// teaches it to wait for a moment it cannot observe. It then creeps (replanning every few
+// steps, each new chunk starts with the pause again). So the wait is one step, and the close
+// ends as soon as the jaw stops on the block (ScriptedExpert::lift_when_gripped).
+constexpr double kNominal[9] = {0.0, 1.2, 0.8, 0.5, 0.7, 1.3, 0.6, 0.4, 0.6};
+
+// The jaw counts as stopped on the block when its state fell by less than this per step while
+// the command was at least kGripLead below it (LeRobot gripper units).
+constexpr double kStalledRate = 0.3, kGripLead = 3.0;
 
 // Minimum-jerk progress for tau in [0, 1].
 double smooth(double tau) {
   tau = std::clamp(tau, 0.0, 1.0);
   return tau * tau * tau * (10 - 15 * tau + 6 * tau * tau);
+}
+
+// Progress that starts at full speed and comes to rest, for tau in [0, 1]. The lift, carry
+// and lower use it: from rest at the grasp a minimum-jerk lift rises by a millimetre in its
+// first five steps, too little for a single-frame policy to see, so a policy replanning every
+// few steps kept predicting the lift's first steps again and crept upward at a millimetre a
+// chunk (the same held at the top of the lift and over the box).
+double ease_out(double tau) {
+  tau = std::clamp(tau, 0.0, 1.0);
+  return 1 - (1 - tau) * (1 - tau);
 }
 
 Vec3 lerp(const Vec3& a, const Vec3& b, double s) {
@@ -49,7 +67,30 @@ void ScriptedExpert::reset(uint64_t seed) {
     t += std::max<int64_t>(1, std::llround(kNominal[p] * scale * options_.control_hz));
   }
   phase_start_[kHold] = t;
+  nominal_start_ = phase_start_;
   started_ = false;
+  last_gripper_step_ = -1;
+}
+
+double ScriptedExpert::close_command(int64_t step) const {
+  const int64_t t = step + 1;
+  const double span = static_cast<double>(phase_start_[kLift] - phase_start_[kClose]);
+  return options_.open_gripper * (1 - smooth(static_cast<double>(t - phase_start_[kClose]) / span));
+}
+
+void ScriptedExpert::lift_when_gripped(const Observation& obs, Phase phase) {
+  const double gripper = obs.state[5];
+  const int64_t since = obs.step - last_gripper_step_;
+  if (phase == kClose && last_gripper_step_ >= phase_start_[kClose] && since >= 1) {
+    const bool stalled = (last_gripper_ - gripper) / static_cast<double>(since) < kStalledRate &&
+                         close_command(obs.step - 1) < gripper - kGripLead;
+    // Start the lift with this step's action, and every later phase as much earlier.
+    const int64_t shift = phase_start_[kLift] - (obs.step + 1);
+    if (stalled && shift > 0)
+      for (int p = kLift; p <= kHold; ++p) phase_start_[p] -= shift;
+  }
+  last_gripper_ = gripper;
+  last_gripper_step_ = obs.step;
 }
 
 int64_t ScriptedExpert::planned_steps() const { return phase_start_[kHold]; }
@@ -68,6 +109,7 @@ void ScriptedExpert::update_anchors(const Observation& obs) {
   Phase phase = kHold;
   for (int p = kWait; p <= kHold; ++p)
     if (obs.step >= phase_start_[p]) phase = static_cast<Phase>(p);
+  lift_when_gripped(obs, phase);
 
   if (phase <= kDescend) {
     // Until the jaw closes, track the block (it may have been nudged).
@@ -106,7 +148,8 @@ std::array<float, 6> ScriptedExpert::target_at(int64_t step) const {
   double s = 1;
   if (phase < kHold) {
     const double span = static_cast<double>(phase_start_[phase + 1] - phase_start_[phase]);
-    s = smooth(static_cast<double>(t - phase_start_[phase]) / span);
+    const double tau = static_cast<double>(t - phase_start_[phase]) / span;
+    s = phase == kLift || phase == kCarry || phase == kLower ? ease_out(tau) : smooth(tau);
   }
   const double open = options_.open_gripper;
   Vec3 p = a_.start;
@@ -160,7 +203,11 @@ std::array<float, 6> ScriptedExpert::target_at(int64_t step) const {
 
 std::vector<std::array<float, 6>> ScriptedExpert::plan(const Observation& obs, int horizon) {
   check(horizon >= 1, "expert: horizon must be >= 1, got ", horizon);
-  if (obs.step == 0) started_ = false;
+  if (obs.step == 0) {  // a new episode without reset(): same durations, nothing carried over
+    started_ = false;
+    phase_start_ = nominal_start_;
+    last_gripper_step_ = -1;
+  }
   update_anchors(obs);
   std::vector<std::array<float, 6>> out;
   out.reserve(horizon);

@@ -2,7 +2,7 @@
 // the box, release and retreat, by closed-form inverse kinematics on minimum-jerk tool paths.
 // It reads the simulator's ground truth (Observation::privileged), not the cameras, and its
 // phase durations are drawn from the episode seed so demonstrations do not all share one
-// timing. The recorder uses it for demonstrations, the evaluator as the ceiling policy.
+// timing; the close ends when the jaw has stopped on the block. The recorder uses it for demonstrations, the evaluator as the ceiling policy.
 #pragma once
 
 #include <array>
@@ -24,8 +24,10 @@ struct ExpertOptions {
   double release_clearance = 0.023;   // cube bottom above the box floor when opening
   // Aim this far from the cube centre along the jaw's opening direction. The fixed pad's
   // inner face is 1.5 mm beyond a 2.5 cm cube's face when the tool point is centred, so aim
-  // 3 mm toward the fixed jaw; closing then slides the cube against it.
-  double aim_offset = -0.003;
+  // toward the fixed jaw; closing then slides the cube against it. The grasp holds for aims
+  // from -16 to +5 mm (100 episodes each, tests/sim/expert_test.cpp): aim at the middle, so
+  // that a policy imitating the aim has the most room for error on either side.
+  double aim_offset = -0.005;
 };
 
 class ScriptedExpert {
@@ -48,12 +50,20 @@ class ScriptedExpert {
     double start_gripper = 0;
   };
   void update_anchors(const Observation& obs);
+  // Ends the close phase once the jaw has stopped on the block (its state no longer falls
+  // although the command is below it), moving the lift and every later phase earlier.
+  void lift_when_gripped(const Observation& obs, Phase phase);
+  // The gripper command of the close phase at control step `step`.
+  double close_command(int64_t step) const;
   std::array<float, 6> target_at(int64_t step) const;
 
   ExpertOptions options_;
   std::array<int64_t, kHold + 1> phase_start_{};  // control step each phase begins
+  std::array<int64_t, kHold + 1> nominal_start_{};  // ... as drawn by reset()
   Anchors a_;
   bool started_ = false;
+  double last_gripper_ = 0;         // the gripper state at the last plan() call ...
+  int64_t last_gripper_step_ = -1;  // ... and its control step (-1: none yet)
   // The last reachable joint solution, held if a tool target falls out of reach.
   mutable std::array<double, 5> last_joints_{};
 };

@@ -21,6 +21,11 @@ namespace {
 // limits the reach: about 7.5 cm above the table at 0.22 m from the pan axis, 6 cm at 0.24 m.
 constexpr double kCubeX[2] = {0.15, 0.23}, kCubeY[2] = {-0.12, -0.03};
 constexpr double kBoxX[2] = {0.15, 0.22}, kBoxY[2] = {0.07, 0.13};
+constexpr double kNearBoxX[2] = {0.10, 0.13}, kNearBoxY[2] = {0.05, 0.08};  // Layout::kNearBox
+// The block's yaw is drawn relative to the direction it is seen from the arm: at 64 pixels a
+// 2.5 cm cube spans a few, so its yaw is barely visible, and over the full +-45 degrees the jaw
+// roll that fits it jumps by 90 degrees where two faces tie.
+constexpr double kCubeYawSpread = 25 * std::numbers::pi / 180;
 constexpr double kDistractorX[2] = {0.11, 0.26}, kDistractorY[2] = {-0.2, 0.2};
 // The arm's home: tool point above the table centre, jaw half open.
 constexpr Vec3 kHomeTool = {0.18, 0.0, 0.075};
@@ -61,12 +66,19 @@ void look_at(mjModel* m, int cam, const std::array<double, 3>& pos,
 }  // namespace
 
 Layout parse_layout(const std::string& name) {
-  if (name == "standard") return Layout::kStandard;
-  if (name == "mirrored") return Layout::kMirrored;
-  fail("unknown layout '", name, "' (known: standard, mirrored)");
+  for (const Layout layout : kAllLayouts)
+    if (name == layout_name(layout)) return layout;
+  fail("unknown layout '", name, "' (known: standard, mirrored, near-box)");
 }
 
-const char* layout_name(Layout layout) { return layout == Layout::kMirrored ? "mirrored" : "standard"; }
+const char* layout_name(Layout layout) {
+  switch (layout) {
+    case Layout::kStandard: return "standard";
+    case Layout::kMirrored: return "mirrored";
+    case Layout::kNearBox: return "near-box";
+  }
+  return "?";
+}
 
 float to_lerobot(int joint, double radians) {
   if (joint == kNumJoints - 1)
@@ -173,11 +185,13 @@ void PickPlaceEnv::randomize(uint64_t seed) {
 
   // The mirrored layout reflects the same draws, so a seed gives mirror-image episodes.
   const double side = options_.layout == Layout::kMirrored ? -1.0 : 1.0;
+  const bool near_box = options_.layout == Layout::kNearBox;
   const double cube_x = layout.uniform(kCubeX[0], kCubeX[1]);
   const double cube_y = side * layout.uniform(kCubeY[0], kCubeY[1]);
-  const double yaw = side * layout.uniform(-std::numbers::pi / 4, std::numbers::pi / 4);
-  const double box_x = layout.uniform(kBoxX[0], kBoxX[1]);
-  const double box_y = side * layout.uniform(kBoxY[0], kBoxY[1]);
+  const double yaw = std::atan2(cube_y, cube_x - kPanAxisX) +
+                     side * layout.uniform(-kCubeYawSpread, kCubeYawSpread);
+  const double box_x = layout.uniform(near_box ? kNearBoxX[0] : kBoxX[0], near_box ? kNearBoxX[1] : kBoxX[1]);
+  const double box_y = side * layout.uniform(near_box ? kNearBoxY[0] : kBoxY[0], near_box ? kNearBoxY[1] : kBoxY[1]);
   model_->body_pos[3 * target_body_ + 0] = box_x;
   model_->body_pos[3 * target_body_ + 1] = box_y;
 
@@ -417,7 +431,7 @@ std::vector<uint8_t> PickPlaceEnv::scene_classes(const std::string& camera) {
   body_class[static_cast<size_t>(cube_body_)] = static_cast<uint8_t>(kFirstColorClass + (block - palette.begin()));
   for (size_t i = 0; i < distractor_body_.size(); ++i)
     body_class[static_cast<size_t>(distractor_body_[i])] =
-        distractor_color_[i] < 0 ? kTableClass : static_cast<uint8_t>(kFirstColorClass + distractor_color_[i]);
+        static_cast<uint8_t>(distractor_color_[i] < 0 ? int{kTableClass} : kFirstColorClass + distractor_color_[i]);
   std::vector<uint8_t> classes(geoms.size(), kNothingClass);
   for (size_t i = 0; i < geoms.size(); ++i)
     if (geoms[i] >= 0) classes[i] = body_class[static_cast<size_t>(model_->geom_bodyid[geoms[i]])];

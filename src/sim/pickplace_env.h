@@ -25,11 +25,16 @@ namespace fibertune::sim {
 class Renderer;
 
 // Where the block and the box are drawn. kStandard puts the block right of the arm (y < 0) and
-// the box left of it; kMirrored reflects both about the arm's vertical plane (y = 0), a
-// placement of the same task that demonstrations of the standard one never show.
-enum class Layout { kStandard, kMirrored };
+// the box left of it; kMirrored reflects both about the arm's vertical plane (y = 0); kNearBox
+// keeps the block where kStandard draws it and moves the box 7 cm nearer the arm's base, so
+// that a policy trained on kStandard reaches and grasps as before but must learn a new place.
+enum class Layout { kStandard, kMirrored, kNearBox };
 
-// "standard" / "mirrored"; throws fibertune::Error naming the known layouts otherwise.
+// Every layout, in the order of the enum.
+inline constexpr Layout kAllLayouts[] = {Layout::kStandard, Layout::kMirrored, Layout::kNearBox};
+
+// "standard" / "mirrored" / "near-box"; throws fibertune::Error naming the known layouts
+// otherwise.
 Layout parse_layout(const std::string& name);
 const char* layout_name(Layout layout);
 

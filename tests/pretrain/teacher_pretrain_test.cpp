@@ -36,18 +36,31 @@ TEST(SceneSet, ShapesLabelsAndTheCycleOfColoursLayoutsAndDistractors) {
   for (int64_t i = 0; i < set.size(); ++i) {
     EXPECT_EQ(set.color[i].item<int64_t>(), i % colors);
     const int64_t distractors[] = {0, 1, 2};
-    EXPECT_EQ(set.distractors[i].item<int64_t>(), distractors[(i / (2 * colors)) % 3]);
+    EXPECT_EQ(set.distractors[i].item<int64_t>(), distractors[(i / (3 * colors)) % 3]);
     // The task block is in view: its colour's class covers some pixels of the frame.
     EXPECT_GT(set.labels[i].select(1, sim::kFirstColorClass + i % colors).sum().item<float>(), 0.0f) << i;
   }
   // Scenes with distractors show a second colour.
   const auto colour_patches = (set.labels.slice(2, sim::kFirstColorClass) > 0).any(1).sum(1);  // [N]
   EXPECT_EQ(colour_patches[0].item<int64_t>(), 1);
-  EXPECT_GE(colour_patches[2 * colors].item<int64_t>(), 2);
-  // A pure function of the options.
+  EXPECT_GE(colour_patches[3 * colors].item<int64_t>(), 2);
+  // A pure function of the options (the frames of a shorter set go through a shorter video,
+  // so only the labels are a prefix).
   const auto again = render_scene_set(small_set(4, 3));
-  EXPECT_TRUE(torch::equal(again.images, set.images.slice(0, 0, 4)));
   EXPECT_TRUE(torch::equal(again.labels, set.labels.slice(0, 0, 4)));
+  EXPECT_TRUE(torch::equal(again.images, render_scene_set(small_set(4, 3)).images));
+}
+
+TEST(SceneSet, FramesGoThroughTheRecordersVideoCodec) {
+  // The datasets hold AV1 video, so the teacher sees its renders as decoded frames: close to
+  // the raw ones, not equal to them.
+  auto raw_options = small_set(8, 5);
+  raw_options.codec.reset();
+  const auto raw = render_scene_set(raw_options), coded = render_scene_set(small_set(8, 5));
+  EXPECT_TRUE(torch::equal(raw.labels, coded.labels));
+  const double diff = (raw.images - coded.images).abs().mean().item<double>();
+  EXPECT_GT(diff, 1e-3);
+  EXPECT_LT(diff, 0.05);  // of a [-1, 1] range
 }
 
 TEST_F(PretrainTest, TrainingLowersTheLossAndTheSavedTeacherLoadsBack) {

@@ -479,6 +479,62 @@ TEST(SimExpert, SucceedsOnEveryColour) {
   }
 }
 
+// Runs one expert episode to its end; returns the environment's stage steps.
+StageSteps expert_episode(PickPlaceEnv& env, ScriptedExpert& expert, uint64_t seed,
+                          std::vector<Observation>* observations = nullptr) {
+  expert.reset(seed);
+  Observation obs = env.reset(seed);
+  StepResult r;
+  while (!r.done) {
+    if (observations) observations->push_back(obs);
+    r = env.step(expert.plan(obs, 1)[0]);
+    obs = r.observation;
+  }
+  return env.stage_steps();
+}
+
+TEST(SimExpert, GraspHoldsAcrossTheAimWindowItsOptionsDocument) {
+  // ExpertOptions::aim_offset: the grasp holds for aims from -16 to +5 mm, and the default
+  // sits in the middle. The window's inner edges, a few episodes each.
+  PickPlaceEnv env(fast_options());
+  for (const double aim : {-0.013, -0.005, 0.003}) {
+    ExpertOptions o;
+    o.aim_offset = aim;
+    ScriptedExpert expert(o);
+    for (uint64_t seed = 300; seed < 304; ++seed)
+      EXPECT_GE(expert_episode(env, expert, seed).success, 0) << "aim " << aim << " seed " << seed;
+  }
+  ExpertOptions outside;
+  outside.aim_offset = 0.012;  // the fixed pad lands on the block
+  ScriptedExpert expert(outside);
+  int lifted = 0;
+  for (uint64_t seed = 300; seed < 304; ++seed) lifted += expert_episode(env, expert, seed).lift >= 0;
+  EXPECT_LE(lifted, 1);
+}
+
+TEST(SimExpert, LiftsAsSoonAsTheJawStopsOnTheBlock) {
+  // A single-frame policy cannot see how long the jaw has been shut: the demonstrations must
+  // not hold still there. Within 3 steps of the jaw stopping the tool has risen >= 4 mm.
+  PickPlaceEnv env(fast_options());
+  ScriptedExpert expert;
+  for (uint64_t seed = 310; seed < 314; ++seed) {
+    std::vector<Observation> obs;
+    ASSERT_GE(expert_episode(env, expert, seed, &obs).success, 0);
+    // The first step, once the jaw is closing (falling >= 1 unit a step), that it fell < 0.3.
+    size_t stop = 0;
+    bool closing = false;
+    for (size_t t = 1; t < obs.size() && !stop; ++t) {
+      const double fall = obs[t - 1].state[5] - obs[t].state[5];
+      if (closing && fall < 0.3) stop = t;
+      closing = closing || fall >= 1;
+    }
+    ASSERT_GT(stop, 0u) << "seed " << seed;
+    ASSERT_LT(stop + 3, obs.size());
+    const double rise = obs[stop + 3].privileged.tool_pos[2] - obs[stop].privileged.tool_pos[2];
+    EXPECT_GE(rise, 0.004) << "seed " << seed << ": jaw stopped at step " << stop;
+  }
+}
+
 TEST(SimLayout, MirroredReflectsTheSameDrawsAndTheExpertSolvesIt) {
   PickPlaceOptions standard = fast_options(), mirrored = fast_options();
   mirrored.layout = Layout::kMirrored;
@@ -500,9 +556,39 @@ TEST(SimLayout, MirroredReflectsTheSameDrawsAndTheExpertSolvesIt) {
     EXPECT_GE(b.stage_steps().success, 0) << "mirrored seed " << seed << ": " << r.failure;
     EXPECT_EQ(b.clipped_actions(), 0);
   }
-  EXPECT_EQ(parse_layout("mirrored"), Layout::kMirrored);
-  EXPECT_STREQ(layout_name(Layout::kStandard), "standard");
+  for (const Layout layout : kAllLayouts) EXPECT_EQ(parse_layout(layout_name(layout)), layout);
+  EXPECT_STREQ(layout_name(Layout::kNearBox), "near-box");
   EXPECT_THROW(parse_layout("left"), Error);
+}
+
+TEST(SimLayout, NearBoxKeepsTheBlockAndMovesTheBoxNearerTheArm) {
+  PickPlaceOptions standard = fast_options(), near = fast_options();
+  near.layout = Layout::kNearBox;
+  PickPlaceEnv a(standard), b(near);
+  ScriptedExpert expert;
+  for (uint64_t seed = 200; seed < 203; ++seed) {
+    const Observation oa = a.reset(seed), ob = b.reset(seed);
+    EXPECT_NEAR(ob.privileged.cube_pos[0], oa.privileged.cube_pos[0], 1e-9);
+    EXPECT_NEAR(ob.privileged.cube_pos[1], oa.privileged.cube_pos[1], 1e-9);
+    const auto& sb = oa.privileged.target_pos;
+    const auto& nb = ob.privileged.target_pos;
+    EXPECT_GT(std::hypot(sb[0] - nb[0], sb[1] - nb[1]), 0.03) << "seed " << seed;
+    EXPECT_LT(std::hypot(nb[0] - kPanAxisX, nb[1]), std::hypot(sb[0] - kPanAxisX, sb[1]));
+    EXPECT_GE(expert_episode(b, expert, seed).success, 0) << "near-box seed " << seed;
+    EXPECT_EQ(b.clipped_actions(), 0);
+  }
+}
+
+TEST(SimLayout, BlockYawIsWithin25DegreesOfFacingTheArm) {
+  // The jaw roll that fits the block then never jumps between two faces.
+  PickPlaceEnv env(fast_options());
+  for (uint64_t seed = 0; seed < 50; ++seed) {
+    const auto& pv = env.reset(seed).privileged;
+    const double pan = std::atan2(pv.cube_pos[1], pv.cube_pos[0] - kPanAxisX);
+    const double roll = roll_for_cube(pan, std::atan2(2 * pv.cube_quat[0] * pv.cube_quat[3],
+                                                      1 - 2 * pv.cube_quat[3] * pv.cube_quat[3]));
+    EXPECT_LE(std::abs(roll), 25 * std::numbers::pi / 180 + 1e-6) << "seed " << seed;
+  }
 }
 
 }  // namespace

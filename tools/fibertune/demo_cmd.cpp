@@ -1,8 +1,8 @@
 // `fibertune demo`: the embedded benchmark end to end on a CPU (paper Section 4.3 at toy scale),
 // one seed of the controlled experiment (experiment.h) with two arms. The shipped base policy
 // (assets/pi05_mini_sim_base: pi05-mini pretrained on every block colour in the standard layout)
-// is fine-tuned on a narrower, new task, the mirrored layout with yellow, orange and purple
-// blocks only, twice from the same start on the same batches: Baseline (task loss only) and
+// is fine-tuned on a narrower, new task, the near-box layout (the box 7 cm nearer the arm than
+// the base ever saw it) with yellow, orange and purple blocks only, twice from the same start on the same batches: Baseline (task loss only) and
 // FiberTune (Eq. 8, against the shipped tiny teacher assets/radio_tiny_sim.safetensors). Base
 // and both arms are evaluated on the same paired trials of the three colours and the held-out
 // green one and diagnosed (paper Table 3) on frames of every colour. `fibertune compare` runs

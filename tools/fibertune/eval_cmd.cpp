@@ -227,7 +227,7 @@ void register_eval(CLI::App& app, Action& action) {
                 "Camera width and height (for --checkpoint: the size its training data was recorded at)")
       ->capture_default_str();
   e->add_option("--distractors", args.distractors, "Distractor cubes (0..4)")->capture_default_str();
-  e->add_option("--layout", args.layout, "Block and box placement: standard or mirrored")->capture_default_str();
+  e->add_option("--layout", args.layout, "Block and box placement: standard, mirrored or near-box")->capture_default_str();
   e->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   e->add_flag("--json", args.json, "Print the report as one JSON object");
   e->callback([&action, policy] {

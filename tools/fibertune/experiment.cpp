@@ -31,6 +31,9 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 const std::vector<std::string> kTrainColors = {"yellow", "orange", "purple"};
+// The target task's placement: the block where the base learned to grasp it, the box where it
+// never placed one (sim::Layout::kNearBox).
+const std::string kTargetLayout = "near-box";
 const std::vector<std::string> kEvalColors = {"yellow", "orange", "purple", "green"};
 const std::vector<std::string> kHeldOut = {"green"};
 const char* const kStages[] = {"contact", "lift", "success"};
@@ -120,7 +123,7 @@ bool record_stage(const Options& o, const Paths& p) {
     }
     fs::remove_all(p.dir / name);
     args.insert(args.begin(), {"--threads", "1", "sim", "record", "--out", (p.dir / name).string(), "--layout",
-                               "mirrored", "--renderer", o.renderer});
+                               kTargetLayout, "--renderer", o.renderer});
     children.push_back({"recording " + name, args, p.log("record_" + name)});
   };
   record("dataset", {"--episodes", std::to_string(o.episodes), "--colors", demo::comma_joined(kTrainColors),
@@ -130,7 +133,7 @@ bool record_stage(const Options& o, const Paths& p) {
                         std::to_string(diagnostic_episodes_per_color(o.quick) * static_cast<int64_t>(every.size())),
                         "--colors", demo::comma_joined(every), "--seed", std::to_string(o.seed + 2)});
   if (children.empty()) return false;
-  std::cout << o.command << ": recording " << o.episodes << " target demonstrations (mirrored layout, "
+  std::cout << o.command << ": recording " << o.episodes << " target demonstrations (" << kTargetLayout << " layout, "
             << demo::comma_joined(kTrainColors) << ") and the diagnostic frames\n";
   demo::run_parallel(children, o.jobs, o.command);
   return true;
@@ -186,14 +189,14 @@ bool eval_stage(const Options& o, const Paths& p, const TrainOptions& config) {
           {"evaluating " + key + " seed " + std::to_string(s),
            {"--threads", "1", "eval", "--checkpoint", p.checkpoint(key, s).string(), "--trials-per-color",
             std::to_string(o.trials_per_color), "--colors", demo::comma_joined(kEvalColors), "--held-out",
-            demo::comma_joined(kHeldOut), "--layout", "mirrored", "--distractors", std::to_string(o.distractors),
+            demo::comma_joined(kHeldOut), "--layout", kTargetLayout, "--distractors", std::to_string(o.distractors),
             "--seed", std::to_string(seeding(o, config, s).eval), "--replan-steps", std::to_string(kReplanSteps),
             "--videos", s == 1 && !o.quick ? "2" : "0", "--renderer", o.renderer, "--out", p.eval(key, s).string()},
            p.log("eval_" + key + "_" + Paths::seed_name(s))});
     }
   if (children.empty()) return false;
   std::cout << o.command << ": evaluating the base and every run on " << o.trials_per_color
-            << " paired trials per colour and seed (mirrored layout, green held out)\n";
+            << " paired trials per colour and seed (" << kTargetLayout << " layout, green held out)\n";
   demo::run_parallel(children, o.jobs, o.command);
   return true;
 }
@@ -325,17 +328,17 @@ json protocol_json(const Options& o, const Paths& p, const TrainOptions& t) {
       {"teacher", p.teacher.string()},
       {"seeds", o.seeds},
       {"arms", arms},
-      {"target", {{"episodes", o.episodes}, {"colors", kTrainColors}, {"layout", "mirrored"},
+      {"target", {{"episodes", o.episodes}, {"colors", kTrainColors}, {"layout", kTargetLayout},
                   {"distractors", {0, 1}}, {"action_noise_deg", 1.5}, {"seed", o.seed}}},
       {"training", {{"steps", t.steps}, {"batch_size", t.data.loader.batch_size}, {"peak_lr", t.schedule.peak_lr},
                     {"decay_lr", t.schedule.decay_lr}, {"warmup_steps", t.schedule.warmup_steps},
                     {"lambda_align", sch.lambda_align}, {"lambda_rank", sch.lambda_rank},
                     {"aux_warmup_steps", sch.warmup_steps}, {"seed", t.seed}, {"data_seed", t.data.loader.seed}}},
       {"evaluation", {{"trials_per_color", o.trials_per_color}, {"colors", kEvalColors}, {"held_out", kHeldOut},
-                      {"layout", "mirrored"}, {"distractors", o.distractors}, {"seed", o.seed + 1},
+                      {"layout", kTargetLayout}, {"distractors", o.distractors}, {"seed", o.seed + 1},
                       {"replan_steps", kReplanSteps}}},
       {"diagnostics", {{"frames", diagnostic_frames(o.quick)},
-                       {"episodes_per_color", diagnostic_episodes_per_color(o.quick)}, {"layout", "mirrored"},
+                       {"episodes_per_color", diagnostic_episodes_per_color(o.quick)}, {"layout", kTargetLayout},
                        {"seed", o.seed + 2}}},
       {"seeding", "seed s = 1.." + std::to_string(o.seeds) + " of every arm: train.seed " + std::to_string(t.seed) +
                       " + s - 1 (flow noise), data.seed " + std::to_string(t.data.loader.seed) +

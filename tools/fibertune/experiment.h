@@ -1,6 +1,7 @@
 // The controlled fine-tuning experiment behind `fibertune demo` and `fibertune compare` (paper
-// Section 4.3 at toy scale). A base policy is fine-tuned on a narrower, new task (the mirrored
-// layout, yellow, orange and purple blocks) once per arm and seed. Every arm of a seed starts
+// Section 4.3 at toy scale). A base policy is fine-tuned on a narrower, new task (the near-box
+// layout, a box where the base never placed a block; yellow, orange and purple blocks) once per
+// arm and seed. Every arm of a seed starts
 // from the same base, sees the same batches in the same order (checked through the trainers'
 // batch_chain) with the same flow noise and budget; seeds vary the fine-tuning (flow noise,
 // data order) and the evaluation episodes together, identically across arms. The base and

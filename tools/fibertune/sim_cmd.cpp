@@ -100,7 +100,7 @@ void register_sim(CLI::App& app, Action& action) {
                 "Distractor cubes (0..4); a list (0,1) takes each count in turn for every colour")
       ->delimiter(',')
       ->capture_default_str();
-  r->add_option("--layout", record.layout, "Block and box placement: standard or mirrored")->capture_default_str();
+  r->add_option("--layout", record.layout, "Block and box placement: standard, mirrored or near-box")->capture_default_str();
   r->add_option("--action-noise", record.action_noise,
                 "Std in degrees of the noise on the executed joints (the recorded actions stay the expert's)")
       ->check(CLI::NonNegativeNumber)->capture_default_str();
