@@ -2,7 +2,8 @@
 // the box, release and retreat, by closed-form inverse kinematics on minimum-jerk tool paths.
 // It reads the simulator's ground truth (Observation::privileged), not the cameras, and its
 // phase durations are drawn from the episode seed so demonstrations do not all share one
-// timing; the close ends when the jaw has stopped on the block. The recorder uses it for demonstrations, the evaluator as the ceiling policy.
+// timing; the close ends when the jaw has stopped on the block. The recorder uses it for
+// demonstrations, the evaluator as the ceiling policy.
 #pragma once
 
 #include <array>
@@ -25,8 +26,9 @@ struct ExpertOptions {
   // Aim this far from the cube centre along the jaw's opening direction. The fixed pad's
   // inner face is 1.5 mm beyond a 2.5 cm cube's face when the tool point is centred, so aim
   // toward the fixed jaw; closing then slides the cube against it. The grasp holds for aims
-  // from -16 to +5 mm (100 episodes each, tests/sim/expert_test.cpp): aim at the middle, so
-  // that a policy imitating the aim has the most room for error on either side.
+  // from -16 to +5 mm (measured over 100 episodes an aim; tests/sim/sim_test.cpp checks the
+  // inner edges): aim at the middle, so that a policy imitating the aim has the most room for
+  // error on either side.
   double aim_offset = -0.005;
 };
 

@@ -186,12 +186,14 @@ void PickPlaceEnv::randomize(uint64_t seed) {
   // The mirrored layout reflects the same draws, so a seed gives mirror-image episodes.
   const double side = options_.layout == Layout::kMirrored ? -1.0 : 1.0;
   const bool near_box = options_.layout == Layout::kNearBox;
+  const double* box_xs = near_box ? kNearBoxX : kBoxX;
+  const double* box_ys = near_box ? kNearBoxY : kBoxY;
   const double cube_x = layout.uniform(kCubeX[0], kCubeX[1]);
   const double cube_y = side * layout.uniform(kCubeY[0], kCubeY[1]);
   const double yaw = std::atan2(cube_y, cube_x - kPanAxisX) +
                      side * layout.uniform(-kCubeYawSpread, kCubeYawSpread);
-  const double box_x = layout.uniform(near_box ? kNearBoxX[0] : kBoxX[0], near_box ? kNearBoxX[1] : kBoxX[1]);
-  const double box_y = side * layout.uniform(near_box ? kNearBoxY[0] : kBoxY[0], near_box ? kNearBoxY[1] : kBoxY[1]);
+  const double box_x = layout.uniform(box_xs[0], box_xs[1]);
+  const double box_y = side * layout.uniform(box_ys[0], box_ys[1]);
   model_->body_pos[3 * target_body_ + 0] = box_x;
   model_->body_pos[3 * target_body_ + 1] = box_y;
 

@@ -2,8 +2,9 @@
 // one seed of the controlled experiment (experiment.h) with two arms. The shipped base policy
 // (assets/pi05_mini_sim_base: pi05-mini pretrained on every block colour in the standard layout)
 // is fine-tuned on a narrower, new task, the near-box layout (the box 7 cm nearer the arm than
-// the base ever saw it) with yellow, orange and purple blocks only, twice from the same start on the same batches: Baseline (task loss only) and
-// FiberTune (Eq. 8, against the shipped tiny teacher assets/radio_tiny_sim.safetensors). Base
+// the base ever saw it) with yellow, orange and purple blocks only, twice from the same start
+// on the same batches: Baseline (task loss only) and FiberTune (Eq. 8, against the shipped
+// tiny teacher assets/radio_tiny_sim.safetensors). Base
 // and both arms are evaluated on the same paired trials of the three colours and the held-out
 // green one and diagnosed (paper Table 3) on frames of every colour. `fibertune compare` runs
 // the same experiment with more arms and seeds.
