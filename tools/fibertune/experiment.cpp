@@ -42,7 +42,11 @@ const char* const kStages[] = {"contact", "lift", "success"};
 // see the prompt).
 constexpr const char* kNeutralPrompt = "pick up the block and place it in the box";
 constexpr int kReplanSteps = 5;  // the runner's default, as `fibertune eval` uses it
-int64_t diagnostic_episodes_per_color(bool quick) { return quick ? 1 : 2; }
+// Many episodes with a few frames each: the cross-fit folds are contiguous, so with two
+// episodes a colour each fold trained on one, and the colour probe learned that episode's
+// scene (below chance for every policy; the teacher 0.17 where its own probe over independent
+// scenes reads 0.44). With 8 a colour: the teacher 0.31, the base 0.19 (chance 0.14).
+int64_t diagnostic_episodes_per_color(bool quick) { return quick ? 1 : 8; }
 int64_t diagnostic_frames(bool quick) { return quick ? 32 : 256; }
 
 std::string format_number(const char* format, double v) {
