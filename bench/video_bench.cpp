@@ -15,6 +15,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/temp_dir.h"
 #include "data/image_transforms.h"
 #include "io/video/decoder.h"
 #include "io/video/writer.h"
@@ -273,15 +274,8 @@ void run_video_bench(const VideoBenchOptions& o) {
   check(o.cameras > 0 && o.frames > 0 && o.size > 0 && o.target > 0 && o.batch > 0,
         "video bench: cameras, frames, size, target and batch must be positive");
   std::printf("%s\n", runtime_summary().c_str());
-  const fs::path dir = fs::temp_directory_path() / ("fibertune_video_bench_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
-  struct Cleanup {
-    fs::path dir;
-    ~Cleanup() {
-      std::error_code ignored;
-      fs::remove_all(dir, ignored);
-    }
-  } cleanup{dir};
+  const TempDir scratch("fibertune_video_bench");
+  const fs::path& dir = scratch.path();
 
   std::vector<fs::path> files;
   for (int c = 0; c < o.cameras; ++c) {

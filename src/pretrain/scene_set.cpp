@@ -1,16 +1,13 @@
 #include "pretrain/scene_set.h"
 
-#include <unistd.h>
-
 #include <algorithm>
-#include <chrono>
 #include <cstring>
-#include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "core/error.h"
+#include "core/temp_dir.h"
 #include "data/image_transforms.h"
 #include "io/video/decoder.h"
 #include "sim/expert.h"
@@ -20,7 +17,6 @@
 namespace fibertune::pretrain {
 namespace {
 
-namespace fs = std::filesystem;
 
 constexpr uint64_t kFrameStream = 0x7363656e65ull;  // "scene"
 
@@ -35,23 +31,13 @@ torch::Tensor patch_fractions(const std::vector<uint8_t>& classes, int size, int
   return out / static_cast<float>(cell * cell);
 }
 
-// Encodes the frames [N, H, W, 3] uint8 as one video and decodes them back in place. The
-// file lives in a fresh folder under the system's temporary directory, removed afterwards.
+// Encodes the frames [N, H, W, 3] uint8 as one video and decodes them back in place, through a
+// file in a scratch folder.
 void through_codec(torch::Tensor& rgb, const video::WriterOptions& codec) {
   const int64_t n = rgb.size(0);
   const int h = static_cast<int>(rgb.size(1)), w = static_cast<int>(rgb.size(2));
-  const auto dir = fs::temp_directory_path() /
-                   ("fibertune-scenes-" + std::to_string(::getpid()) + "-" +
-                    std::to_string(std::chrono::steady_clock::now().time_since_epoch().count()));
-  fs::create_directories(dir);
-  struct Cleanup {
-    fs::path dir;
-    ~Cleanup() {
-      std::error_code ignored;
-      fs::remove_all(dir, ignored);
-    }
-  } cleanup{dir};
-  const auto file = dir / "scenes.mp4";
+  const TempDir dir("fibertune-scenes");
+  const auto file = dir.path() / "scenes.mp4";
   const auto bytes = static_cast<size_t>(h) * static_cast<size_t>(w) * 3;
   video::Writer writer(file, w, h, codec);
   for (int64_t i = 0; i < n; ++i) writer.write({rgb[i].data_ptr<uint8_t>(), bytes});
