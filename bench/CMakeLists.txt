@@ -14,3 +14,8 @@ add_executable(distributed_bench distributed_bench.cpp)
 target_include_directories(distributed_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(distributed_bench PRIVATE fibertune_train)
 target_precompile_headers(distributed_bench REUSE_FROM fibertune_ml)
+# The safetensors header parse at 100k tensors, ours vs nlohmann's callback parser:
+# build/bench/safetensors_header_bench [N].
+add_executable(safetensors_header_bench safetensors_header_bench.cpp)
+target_include_directories(safetensors_header_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(safetensors_header_bench PRIVATE fibertune_base)

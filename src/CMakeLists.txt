@@ -6,8 +6,10 @@ add_library(fibertune_base STATIC
   core/assets.cpp
   core/atomic_file.cpp
   core/config.cpp
+  core/json_file.cpp
   core/log.cpp
   core/mapped_file.cpp
+  core/safe_path.cpp
   io/safetensors.cpp
 )
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

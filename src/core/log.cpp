@@ -25,7 +25,28 @@ std::atomic<LogLevel>& current_level() {
   return level;
 }
 
+bool is_control(unsigned char c) { return c < 0x20 || c == 0x7f; }
+
 }  // namespace
+
+std::string printable(std::string_view text) {
+  std::string out;
+  out.reserve(text.size());
+  for (size_t i = 0; i < text.size(); ++i) {
+    const auto c = static_cast<unsigned char>(text[i]);
+    const bool c1 = c == 0xc2 && i + 1 < text.size() && static_cast<unsigned char>(text[i + 1]) >= 0x80 &&
+                    static_cast<unsigned char>(text[i + 1]) <= 0x9f;
+    if (!is_control(c) && !c1) {
+      out += text[i];
+      continue;
+    }
+    const unsigned char shown = c1 ? static_cast<unsigned char>(text[++i]) : c;
+    char escaped[8];
+    std::snprintf(escaped, sizeof escaped, "\\x%02x", shown);
+    out += escaped;
+  }
+  return out;
+}
 
 void set_log_level(LogLevel level) { current_level() = level; }
 LogLevel log_level() { return current_level(); }
@@ -34,8 +55,8 @@ void log_message(LogLevel level, std::string_view message) {
   static std::mutex mutex;
   static const char* const kTags[] = {"debug", "info", "warn", "error"};
   std::lock_guard<std::mutex> lock(mutex);
-  std::fprintf(stderr, "[%s] %.*s\n", kTags[static_cast<int>(level)],
-               static_cast<int>(message.size()), message.data());
+  const std::string shown = printable(message);
+  std::fprintf(stderr, "[%s] %s\n", kTags[static_cast<int>(level)], shown.c_str());
 }
 
 }  // namespace fibertune

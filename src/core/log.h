@@ -2,11 +2,17 @@
 // so `fibertune ... --json > out.json` stays machine-readable.
 #pragma once
 
+#include <string>
 #include <string_view>
 
 #include "core/error.h"
 
 namespace fibertune {
+
+// The text with control characters (C0, DEL, and UTF-8-encoded C1) written as \xNN, so that a
+// name from a file cannot move the cursor or recolour the terminal when printed. Log lines and
+// the CLI's error line pass through it.
+std::string printable(std::string_view text);
 
 enum class LogLevel { kDebug = 0, kInfo = 1, kWarn = 2, kError = 3, kQuiet = 4 };
 

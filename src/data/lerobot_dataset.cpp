@@ -6,6 +6,7 @@
 #include <set>
 
 #include "core/error.h"
+#include "core/safe_path.h"
 #include "data/lerobot_columns.h"
 #include "data/lerobot_tables.h"
 #include "io/parquet/reader.h"
@@ -130,10 +131,13 @@ class LeRobotDataset::Impl {
       e.from = r.from;
       e.to = r.to;
       e.tasks = r.tasks;
-      e.data_file = root / data_path(r);
+      // The templates come from info.json: the files they name must lie inside the dataset.
+      const std::string episode = root.string() + ": episode " + std::to_string(r.episode_index);
+      e.data_file = resolve_under(root, data_path(r), episode + " data file");
       for (const auto& key : cameras) {
         const auto& v = r.videos.at(key);
-        e.videos[key] = {root / video_path(r, key), v.from_timestamp, v.to_timestamp};
+        e.videos[key] = {resolve_under(root, video_path(r, key), episode + " video '" + key + "'"),
+                         v.from_timestamp, v.to_timestamp};
       }
       check(position.emplace(e.episode_index, episodes.size()).second, root.string(), ": episode ",
             e.episode_index, " appears twice in the episodes table");

@@ -5,6 +5,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
 
 namespace fibertune {
 namespace {
@@ -117,14 +118,7 @@ std::vector<const FeatureSpec*> LeRobotInfo::video_features() const {
 
 LeRobotInfo read_lerobot_info(const std::filesystem::path& path) {
   const std::string file = path.string();
-  std::ifstream in(path);
-  check(in.good(), file, ": cannot open");
-  Json root;
-  try {
-    root = Json::parse(in);
-  } catch (const Json::parse_error& e) {
-    fail(file, ": invalid JSON (", e.what(), ")");
-  }
+  const Json root = read_json_file(path);
   check(root.is_object(), file, ": expected a JSON object");
   const FieldReader r(root, file);
   LeRobotInfo info;
@@ -200,7 +194,11 @@ std::string format_path_template(const std::string& pattern,
         check(spec.size() >= 3 && spec.front() == '0' && spec.back() == 'd' &&
                   spec.find_first_not_of("0123456789", 1) == spec.size() - 1,
               "path template '", pattern, "': unsupported format '", spec, "' (expected {name:0Nd})");
-        width = std::stoul(spec.substr(1, spec.size() - 2));
+        // A width from the file sizes a string: 20 digits hold any int64.
+        const std::string digits_spec = spec.substr(1, spec.size() - 2);
+        check(digits_spec.size() <= 2 && std::stoul(digits_spec) <= 20, "path template '", pattern,
+              "': width '", spec, "' is over 20 digits");
+        width = std::stoul(digits_spec);
       }
       check(n->second >= 0, "path template '", pattern, "': field '", name, "' is negative");
       std::string digits = std::to_string(n->second);

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/json_file.h"
 #include "io/parquet/reader.h"
 #include "io/parquet/writer.h"
 
@@ -109,20 +110,10 @@ class TableReader {
 
 // Reads a file of one JSON object per line; blank lines are skipped.
 std::vector<Json> read_jsonl(const fs::path& path) {
-  std::ifstream in(path);
-  check(in.good(), path.string(), ": cannot open");
-  std::vector<Json> out;
-  std::string line;
-  for (int64_t number = 1; std::getline(in, line); ++number) {
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    try {
-      out.push_back(Json::parse(line));
-    } catch (const Json::parse_error& e) {
-      fail(path.string(), ": line ", number, ": invalid JSON (", e.what(), ")");
-    }
-    check(out.back().is_object(), path.string(), ": line ", number, ": expected a JSON object");
-  }
-  return out;
+  // Episode tables of large datasets run to hundreds of megabytes; the depth limit stays.
+  JsonLimits limits;
+  limits.max_bytes = uint64_t{1} << 30;
+  return read_jsonl_file(path, limits);
 }
 
 int64_t json_integer(const Json& o, const char* field, const std::string& where) {

@@ -1,6 +1,7 @@
 #include "data/lerobot_writer.h"
 
 #include <cmath>
+#include <fstream>
 #include <optional>
 #include <set>
 #include <system_error>
@@ -9,6 +10,7 @@
 
 #include "core/error.h"
 #include "core/log.h"
+#include "core/safe_path.h"
 #include "data/lerobot_columns.h"
 #include "data/lerobot_episode_stats.h"
 #include "data/lerobot_tables.h"
@@ -51,6 +53,9 @@ Json hf_features(const std::vector<FeatureSpec>& columns) {
 
 }  // namespace
 
+// Marks <out>.partial as this writer's, so that a rerun may remove it.
+constexpr char kPartialMarker[] = ".fibertune-partial";
+
 class LeRobotWriter::Impl {
  public:
   Impl(fs::path dir, std::vector<FeatureSpec> features, LeRobotWriterOptions options)
@@ -80,6 +85,8 @@ class LeRobotWriter::Impl {
         check(std::floor(options_.fps) == options_.fps, "LeRobot writer: camera '", f.key,
               "' needs an integer fps for its video stream, got ", options_.fps);
         if (f.names.empty()) f.names = {"height", "width", "channels"};
+        // The key names the camera's video folder: one file name, never a path.
+        check_path_component(f.key, "LeRobot writer: camera");
         cameras_.push_back(f.key);
       } else {
         check(f.type != FeatureType::kImage, "LeRobot writer: feature '", f.key,
@@ -100,11 +107,16 @@ class LeRobotWriter::Impl {
       row_bytes_ += static_cast<double>(layout.width) * static_cast<double>(element_size(c));
     }
     try {
-      if (fs::exists(partial_)) {
+      // Only a folder this writer made (its marker inside) is removed; anything else there is
+      // somebody's data.
+      if (fs::exists(fs::symlink_status(partial_))) {
+        check(fs::is_directory(fs::symlink_status(partial_)) && fs::exists(partial_ / kPartialMarker),
+              partial_.string(), ": exists and is not an unfinished dataset of this writer; move it away");
         log_warn(partial_.string(), ": removing the unfinished dataset left there");
         fs::remove_all(partial_);
       }
       fs::create_directories(partial_ / "meta");
+      std::ofstream(partial_ / kPartialMarker) << "an unfinished dataset of fibertune's LeRobot writer\n";
     } catch (const fs::filesystem_error& e) {
       fail(partial_.string(), ": cannot create the dataset folder (", e.what(), ")");
     }
@@ -253,6 +265,7 @@ class LeRobotWriter::Impl {
       write_lerobot_info(partial_ / "meta" / "info.json", info);
 
       check(!fs::exists(dir_), dir_.string(), ": appeared while the dataset was being written");
+      fs::remove(partial_ / kPartialMarker);
       fs::rename(partial_, dir_);
     } catch (const fs::filesystem_error& e) {
       broken_ = true;

@@ -6,6 +6,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
 
 namespace fibertune {
 namespace {
@@ -140,14 +141,7 @@ FeatureStats aggregate_stats(const std::vector<FeatureStats>& parts) {
 }
 
 StatsTable read_stats_json(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  check(in.good(), path.string(), ": cannot open");
-  Json root;
-  try {
-    root = Json::parse(in);
-  } catch (const Json::parse_error& e) {
-    fail(path.string(), ": invalid JSON (", e.what(), ")");
-  }
+  const Json root = read_json_file(path);
   check(root.is_object(), path.string(), ": expected an object of features");
   StatsTable table;
   for (const auto& [feature, entry] : root.items()) {

@@ -15,7 +15,9 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
 #include "core/mapped_file.h"
+#include "core/safe_path.h"
 
 namespace fibertune::safetensors {
 
@@ -105,40 +107,13 @@ bool checked_byte_size(const std::vector<int64_t>& shape, DType dtype, uint64_t*
          !__builtin_mul_overflow(static_cast<uint64_t>(numel), dtype_size(dtype), bytes);
 }
 
-// "[json.exception.parse_error.101] parse error at ..." -> "parse error at ...", shortened.
-std::string describe(const Json::exception& e) {
-  std::string message = e.what();
-  if (const auto close = message.find("] "); close != std::string::npos) {
-    message.erase(0, close + 2);
-  }
-  if (message.size() > kMaxQuoted) message = message.substr(0, kMaxQuoted) + "...";
-  return message;
-}
-
-// Parses JSON, rejecting duplicate keys: nlohmann silently keeps the last of them, which for a
-// header would hide a tensor. The callback tracks the keys of every object still open.
+// nlohmann keeps the last of duplicate keys silently, which for a header would hide a tensor.
 Json parse_json_strict(std::string_view text, const std::string& label, std::string_view what) {
-  std::vector<std::set<std::string>> open_objects;
-  const auto callback = [&](int depth, Json::parse_event_t event, Json& parsed) {
-    check(depth <= kMaxJsonDepth, label, ": ", what, " nests deeper than ", kMaxJsonDepth,
-          " levels");
-    if (event == Json::parse_event_t::object_start) {
-      open_objects.emplace_back();
-    } else if (event == Json::parse_event_t::object_end) {
-      open_objects.pop_back();
-    } else if (event == Json::parse_event_t::key) {
-      const auto& key = parsed.get_ref<const std::string&>();
-      if (!open_objects.back().insert(key).second) {
-        fail(label, ": ", what, " has duplicate key ", quote(key));
-      }
-    }
-    return true;
-  };
-  try {
-    return Json::parse(text.begin(), text.end(), callback);
-  } catch (const Json::exception& e) {
-    fail(label, ": ", what, " is not valid JSON: ", describe(e));
-  }
+  JsonLimits limits;
+  limits.max_depth = kMaxJsonDepth;
+  limits.max_bytes = kMaxHeaderBytes;
+  limits.reject_duplicate_keys = true;
+  return parse_json(text, label + ": " + std::string(what), limits);
 }
 
 const Json& required_field(const Json& entry, const std::string& key, const std::string& where) {
@@ -231,15 +206,6 @@ void sort_and_check_overlaps(std::vector<TensorInfo>& tensors, const std::string
   }
 }
 
-std::string read_text_file(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path.string(), ": cannot open: ", std::strerror(errno));
-  std::ostringstream text;
-  text << in.rdbuf();
-  check(!in.bad(), path.string(), ": read failed");
-  return text.str();
-}
-
 // Index "metadata" values are usually numbers ({"total_size": 123}); keep them as JSON text.
 std::map<std::string, std::string> parse_index_metadata(const Json& index,
                                                         const std::string& label) {
@@ -255,14 +221,8 @@ std::map<std::string, std::string> parse_index_metadata(const Json& index,
 
 File open_shard(const fs::path& index_path, const std::string& shard, const std::string& tensor) {
   const std::string label = index_path.string();
-  const fs::path relative(shard);
-  const bool escapes = std::any_of(relative.begin(), relative.end(),
-                                   [](const fs::path& part) { return part == ".."; });
-  if (shard.empty() || relative.is_absolute() || escapes) {
-    fail(label, ": shard ", quote(shard), " of tensor ", quote(tensor),
-         " must be a path relative to the index's directory");
-  }
-  const fs::path full = index_path.parent_path() / relative;
+  const fs::path full = resolve_under(index_path.parent_path(), shard,
+                                      label + ": shard " + quote(shard) + " of tensor " + quote(tensor));
   std::error_code ec;
   if (!fs::is_regular_file(full, ec)) {
     fail(label, ": shard ", quote(shard), " of tensor ", quote(tensor), " not found at ",
@@ -441,7 +401,7 @@ Checkpoint Checkpoint::open_single(const fs::path& path) {
 
 Checkpoint Checkpoint::open_index(const fs::path& path) {
   const std::string label = path.string();
-  const Json json = parse_json_strict(read_text_file(path), label, "index");
+  const Json json = parse_json_strict(read_bounded_file(path, kMaxHeaderBytes), label, "index");
   check(json.is_object(), label, ": index is a JSON ", json.type_name(), ", not an object");
   const auto weight_map = json.find("weight_map");
   check(weight_map != json.end() && weight_map->is_object(), label,

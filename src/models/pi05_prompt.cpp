@@ -72,7 +72,10 @@ std::vector<int> discretize_state(const torch::Tensor& state) {
 
 std::string pi05_prompt(std::string_view task, const std::vector<int>& bins) {
   std::string state;
-  for (size_t i = 0; i < bins.size(); ++i) state += (i ? " " : "") + std::to_string(bins[i]);
+  for (size_t i = 0; i < bins.size(); ++i) {
+    if (i) state += ' ';
+    state += std::to_string(bins[i]);
+  }
   return "Task: " + clean_task(task) + ", State: " + state + ";\nAction: ";
 }
 

@@ -8,6 +8,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
 #include "io/safetensors.h"
 #include "nn/tensor_file.h"
 
@@ -115,10 +116,14 @@ WeightsReport load_from_sources(Pi05Impl& model, std::map<std::string, Source> r
   return report;
 }
 
-int64_t int_field(const Json& j, const char* key, int64_t fallback, const std::string& label) {
+// The sizes size buffers before any weight is checked against them, so each has a range
+// (every released pi0 / pi0.5 config lies well inside it: chunk 50, dims 32, prompt 200-250).
+int64_t int_field(const Json& j, const char* key, int64_t fallback, const std::string& label, int64_t max) {
   if (!j.contains(key) || j[key].is_null()) return fallback;
   check(j[key].is_number_integer(), label, ": field '", key, "' must be an integer");
-  return j[key].get<int64_t>();
+  const auto value = j[key].get<int64_t>();
+  check(value > 0 && value <= max, label, ": field '", key, "' is ", value, ", expected 1..", max);
+  return value;
 }
 
 double number_field(const Json& j, const char* key, double fallback, const std::string& label) {
@@ -167,14 +172,7 @@ std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05I
 
 Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
   const std::string label = config_json.string();
-  std::ifstream in(config_json);
-  check(in.good(), label, ": cannot open the policy config");
-  Json j;
-  try {
-    j = Json::parse(in);
-  } catch (const Json::exception& e) {
-    fail(label, ": not valid JSON: ", e.what());
-  }
+  const Json j = read_json_file(config_json);
   check(j.is_object(), label, ": the policy config must be a JSON object");
   if (j.contains("type")) {
     check(j["type"].is_string() && j["type"].get<std::string>() == "pi05", label, ": field 'type' is ",
@@ -196,15 +194,13 @@ Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
           "' with action_expert_variant '", expert, "' is not supported (only gemma_2b + gemma_300m)");
     c = pi05_config("pi05");
   }
-  c.chunk_size = int_field(j, "chunk_size", c.chunk_size, label);
-  c.max_action_dim = int_field(j, "max_action_dim", c.max_action_dim, label);
-  c.max_state_dim = int_field(j, "max_state_dim", c.max_state_dim, label);
-  c.tokenizer_max_length = int_field(j, "tokenizer_max_length", c.tokenizer_max_length, label);
-  c.num_inference_steps = int_field(j, "num_inference_steps", c.num_inference_steps, label);
+  c.chunk_size = int_field(j, "chunk_size", c.chunk_size, label, 1024);
+  c.max_action_dim = int_field(j, "max_action_dim", c.max_action_dim, label, 1024);
+  c.max_state_dim = int_field(j, "max_state_dim", c.max_state_dim, label, 1024);
+  c.tokenizer_max_length = int_field(j, "tokenizer_max_length", c.tokenizer_max_length, label, 8192);
+  c.num_inference_steps = int_field(j, "num_inference_steps", c.num_inference_steps, label, 1000);
   c.min_period = number_field(j, "min_period", c.min_period, label);
   c.max_period = number_field(j, "max_period", c.max_period, label);
-  check(c.chunk_size > 0 && c.max_action_dim > 0 && c.num_inference_steps > 0, label,
-        ": chunk_size, max_action_dim and num_inference_steps must be positive");
   return c;
 }
 

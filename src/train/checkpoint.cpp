@@ -16,6 +16,8 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
+#include "core/safe_path.h"
 #include "data/delta_actions.h"
 #include "data/stats.h"
 #include "nn/tensor_file.h"
@@ -113,16 +115,6 @@ NormMode get_norm_mode(const Json& object, const char* key, const std::string& w
 
 // ---- files -------------------------------------------------------------------------------
 
-Json read_json_file(const fs::path& path) {
-  std::ifstream in(path);
-  check(in.good(), path.string(), ": cannot open");
-  try {
-    return Json::parse(in);
-  } catch (const Json::parse_error& e) {
-    fail(path.string(), ": invalid JSON (", e.what(), ")");
-  }
-}
-
 // fsync of a directory, so that the entries created or renamed in it are on disk before the
 // rename that publishes them.
 void sync_directory(const fs::path& dir) {
@@ -174,7 +166,10 @@ std::string missing_part(const fs::path& dir) {
 fs::path follow_last(const fs::path& last) {
   std::error_code ec;
   const auto target = fs::read_symlink(last, ec);
+  // The writer links `last` to a sibling step folder by name; a link elsewhere is not its.
+  if (!ec) check_path_component(target.string(), last.string() + ": link target");
   const fs::path step = ec ? last : last.parent_path() / target;  // a plain directory is accepted too
+  check(lies_under(last.parent_path(), step), last.string(), ": points outside ", last.parent_path().string());
   check(fs::is_directory(step), last.string(), ": points to ", step.string(), ", which does not exist");
   const auto missing = missing_part(step);
   check(missing.empty(), last.string(), ": points to ", step.string(), ", which lacks ", missing);

@@ -16,6 +16,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json_file.h"
 #include "core/log.h"
 #include "data/batch_hash.h"
 #include "data/delta_actions.h"
@@ -144,10 +145,9 @@ void truncate_metrics(const fs::path& path, int64_t step) {
 
 nlohmann::json read_json_or_null(const fs::path& path) {
   if (!fs::exists(path)) return nullptr;
-  std::ifstream in(path);
   try {
-    return nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception&) {
+    return read_json_file(path);
+  } catch (const Error&) {
     return nullptr;
   }
 }

@@ -179,7 +179,7 @@ TEST_F(LeRobotDatasetTest, MissingOrCorruptMetadata) {
   fs::remove_all(root);
   root = copy();
   write_bytes(root / "meta/info.json", read_bytes(root / "meta/info.json").substr(0, 100));
-  expect_error(root, {"meta/info.json", "invalid JSON"});
+  expect_error(root, {"meta/info.json", "not valid JSON"});
   fs::remove_all(root);
   root = copy();
   fs::remove(root / "meta/tasks.parquet");
@@ -187,11 +187,42 @@ TEST_F(LeRobotDatasetTest, MissingOrCorruptMetadata) {
   fs::remove_all(root);
   root = copy();
   write_bytes(root / "meta/stats.json", "{\"action\": {\"mean\": [1, ");
-  expect_error(root, {"meta/stats.json", "invalid JSON"});
+  expect_error(root, {"meta/stats.json", "not valid JSON"});
   fs::remove_all(root);
   root = copy();
   write_bytes(root / episodes_file, read_bytes(root / episodes_file).substr(0, 200));
   expect_error(root, {"parquet: ", episodes_file.string()});
+}
+
+TEST_F(LeRobotDatasetTest, PathTemplatesCannotReachOutsideTheDataset) {
+  const auto with_info = [&](const std::string& field, const std::string& value) {
+    auto root = copy();
+    Json info = Json::parse(read_bytes(root / "meta/info.json"));
+    info[field] = value;
+    write_bytes(root / "meta/info.json", info.dump());
+    return root;
+  };
+  auto root = with_info("data_path", "../../{chunk_index}/{file_index}.parquet");
+  expect_error(root, {"episode 0 data file", "climbs out with '..'"});
+  fs::remove_all(root);
+  root = with_info("video_path", "/etc/{video_key}/{chunk_index}-{file_index}.mp4");
+  expect_error(root, {"episode 0 video", "is absolute"});
+  fs::remove_all(root);
+  // A width from the file would size the expanded name: 2e9 zeros.
+  root = with_info("data_path", "data/{chunk_index:02000000000d}/{file_index}.parquet");
+  expect_error(root, {"path template", "over 20 digits"});
+  fs::remove_all(root);
+  // A symbolic link inside the dataset that leads out of it.
+  root = copy();
+  fs::rename(root / "data", root / "data.real");
+  fs::create_directory_symlink(fs::absolute(root / "data.real"), root / "data");
+  EXPECT_NO_THROW(LeRobotDataset::open(root));  // absolute, but it stays inside
+  fs::remove(root / "data");
+  const auto outside = fs::path(root.string() + "-outside");
+  fs::rename(root / "data.real", outside);
+  fs::create_directory_symlink(outside, root / "data");
+  expect_error(root, {"leads outside", "through a symbolic link"});
+  fs::remove_all(outside);
 }
 
 TEST_F(LeRobotDatasetTest, TruncatedOrMissingDataFile) {

@@ -120,7 +120,7 @@ TEST_F(LeRobotInfoTest, BadFieldsGetOneLineNamingThem) {
   expect_error(replaced(kV30Info, "\"shape\": [128, 128, 3]", "\"shape\": [128, 128]"), "[H, W, C]");
   expect_error(replaced(kV30Info, "\"video_path\": \"videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4\",", ""),
                "video_path");
-  expect_error("{\"codebase_version\": ", "invalid JSON");
+  expect_error("{\"codebase_version\": ", "not valid JSON");
 }
 
 TEST(PathTemplate, ExpandsPythonFormatFields) {

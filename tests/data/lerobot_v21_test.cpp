@@ -121,7 +121,7 @@ TEST_F(LeRobotV21BadInput, CorruptJsonLinesNameFileAndLine) {
   auto text = read_bytes(root_ / "meta/episodes.jsonl");
   text.insert(text.find('\n') + 1, "{\"episode_index\": 7, \"tasks\": [\n");
   write_bytes(root_ / "meta/episodes.jsonl", text);
-  EXPECT_NE(open_error().find("meta/episodes.jsonl: line 2: invalid JSON"), std::string::npos) << open_error();
+  EXPECT_NE(open_error().find("meta/episodes.jsonl: line 2: not valid JSON"), std::string::npos) << open_error();
   fs::copy_file(kFixture / "meta/episodes.jsonl", root_ / "meta/episodes.jsonl", fs::copy_options::overwrite_existing);
   write_bytes(root_ / "meta/tasks.jsonl", "{\"task_index\": 0, \"task\": \"a\"}\n{\"task_index\": 0, \"task\": \"b\"}\n");
   EXPECT_NE(open_error().find("meta/tasks.jsonl: entry 1: task_index 0 is out of range or repeated"),

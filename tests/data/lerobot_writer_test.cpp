@@ -333,6 +333,36 @@ TEST_F(LeRobotWriterTest, RejectsBadDeclarations) {
   EXPECT_NE(error_of([&] { empty.finish(); }).find("no episodes"), std::string::npos);
 }
 
+TEST_F(LeRobotWriterTest, CameraKeysStayFileNames) {
+  // A key from a stranger's info.json names the camera's video folder.
+  auto climbing = small_features();
+  climbing.back().key = "k/../../../../X";
+  EXPECT_NE(error_of([&] { LeRobotWriter(out(), climbing); }).find("climbs out with '..'"), std::string::npos);
+  auto nested = small_features();
+  nested.back().key = "front/left";
+  EXPECT_NE(error_of([&] { LeRobotWriter(out(), nested); }).find("must be a single file name"), std::string::npos);
+  EXPECT_TRUE(fs::is_empty(dir_));
+}
+
+TEST_F(LeRobotWriterTest, ReplacesItsOwnLeftoverButNotSomebodysFolder) {
+  const auto partial = dir_ / "ds.partial";
+  fs::create_directories(partial);
+  write_bytes(partial / "notes.txt", "not a dataset");
+  EXPECT_NE(error_of([&] { LeRobotWriter(out(), small_features()); }).find("is not an unfinished dataset of this writer"),
+            std::string::npos);
+  EXPECT_EQ(read_bytes(partial / "notes.txt"), "not a dataset");
+
+  fs::remove_all(partial);
+  fs::create_directories(partial / "meta");
+  write_bytes(partial / ".fibertune-partial", "");  // what an interrupted writer leaves
+  LeRobotWriter writer(out(), small_features());
+  writer.add_episode(synthetic_episode(0, 4, "a"));
+  writer.finish();
+  EXPECT_FALSE(fs::exists(partial));
+  EXPECT_FALSE(fs::exists(out() / ".fibertune-partial"));
+  EXPECT_EQ(LeRobotDataset::open(out())->num_frames(), 4);
+}
+
 TEST_F(LeRobotWriterTest, ScalarAndIntegerFeaturesRoundTrip) {
   auto features = small_features(false);
   features.push_back({"observation.gripper", FeatureType::kFloat32, {1}, {}, nullptr});

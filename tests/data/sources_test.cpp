@@ -228,7 +228,7 @@ TEST_F(LiberoTest, BadFilesNameTheFileAndObject) {
   write_libero(dir_ / "floats.hdf5", {.float_images = true});
   expect_error([&] { LiberoSource{dir_ / "floats.hdf5"}; }, {"agentview_rgb", "float32, expected uint8"});
   write_libero(dir_ / "json.hdf5", {.problem_info = "{not json"});
-  expect_error([&] { LiberoSource{dir_ / "json.hdf5"}; }, {p("json.hdf5"), "attribute 'problem_info'", "not JSON"});
+  expect_error([&] { LiberoSource{dir_ / "json.hdf5"}; }, {p("json.hdf5"), "attribute 'problem_info'", "not valid JSON"});
   write_libero(dir_ / "none.hdf5", {.demos = {}});
   expect_error([&] { LiberoSource{dir_ / "none.hdf5"}; }, {p("none.hdf5"), "no demo_<n> groups"});
   {

@@ -85,7 +85,7 @@ TEST_F(StatsFileTest, BadFilesNameTheFileAndTheEntry) {
       EXPECT_EQ(message.find('\n'), std::string::npos) << message;
     }
   };
-  expect_error("{\"action\": {\"min\": [1, 2]", "invalid JSON");
+  expect_error("{\"action\": {\"min\": [1, 2]", "not valid JSON");
   expect_error("{\"action\": {\"min\": [[1, 2], [3]]}}", "'action' min");
   expect_error("{\"action\": {\"max\": [1, \"x\"]}}", "'action' max");
   expect_error("{\"action\": 3}", "'action'");

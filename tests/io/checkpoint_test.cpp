@@ -120,11 +120,11 @@ TEST_F(CheckpointTest, MalformedIndexes) {
       R"("a": "model-00001-of-00002.safetensors", "a": "model-00001-of-00002.safetensors")");
   expect_open_error(index, {"duplicate key 'a'"});
   write_index(R"("a": "/etc/model.safetensors")");
-  expect_open_error(index, {"shard '/etc/model.safetensors'", "relative"});
+  expect_open_error(index, {"shard '/etc/model.safetensors'", "is absolute"});
   write_index(R"("a": "../model-00001-of-00002.safetensors")");
-  expect_open_error(index, {"relative"});
+  expect_open_error(index, {"climbs out with '..'"});
   write_bytes(index, "{\"weight_map\": ");
-  expect_open_error(index, {"index is not valid JSON"});
+  expect_open_error(index, {"index: not valid JSON"});
   write_bytes(index, "[]");
   expect_open_error(index, {"index is a JSON array, not an object"});
 }

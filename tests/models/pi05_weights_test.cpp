@@ -138,6 +138,15 @@ TEST_F(Pi05Weights, LeRobotConfigJson) {
   }
   std::ofstream(path) << R"({"type": "pi05", "paligemma_variant": "gemma_2b_lora"})";
   EXPECT_THROW(pi05_config_from_json(path), Error);
+  // Sizes that would size buffers before any weight is read are bounded.
+  std::ofstream(path) << R"({"type": "pi05", "max_action_dim": 100000000})";
+  try {
+    pi05_config_from_json(path);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("field 'max_action_dim' is 100000000, expected 1..1024"), std::string::npos)
+        << e.what();
+  }
 }
 
 }  // namespace

@@ -434,10 +434,21 @@ TEST_F(CheckpointFiles, ResolveErrorsNameThePath) {
   EXPECT_ERROR_HAS(resolve_checkpoint(run()), "last", "000100", "does not exist");
   EXPECT_ERROR_HAS(read_checkpoint(checkpoints()), "last");
 
+  // `last` from a stranger's run may only name a sibling step folder.
+  const auto outside = dir_ / "elsewhere";
+  fs::create_directories(outside);
+  fs::remove(checkpoints() / "last");
+  fs::create_directory_symlink(outside, checkpoints() / "last");
+  EXPECT_ERROR_HAS(resolve_checkpoint(run()), "last", "link target", "absolute");
+  fs::remove(checkpoints() / "last");
+  fs::create_directory_symlink("../../elsewhere", checkpoints() / "last");
+  EXPECT_ERROR_HAS(resolve_checkpoint(run()), "last", "climbs out with '..'");
+  fs::remove(checkpoints() / "last");
+
   // A corrupt processor file names itself.
   const auto again = write(policy, 300, 0);
   testing::write_bytes(again / "pretrained_model" / "fibertune_processor.json", "{\"format\": 1");
-  EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json", "invalid JSON");
+  EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json", "not valid JSON");
 }
 
 

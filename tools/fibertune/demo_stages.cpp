@@ -13,6 +13,7 @@
 #include <iostream>
 
 #include "core/error.h"
+#include "core/json_file.h"
 #include "train/train_config.h"
 
 namespace fibertune::cli::demo {
@@ -46,13 +47,7 @@ std::string comma_joined(const std::vector<std::string>& items) {
 
 nlohmann::json read_json_or_empty(const std::filesystem::path& path) {
   if (!std::filesystem::exists(path)) return nlohmann::json::object();
-  std::ifstream in(path);
-  check(in.good(), path.string(), ": cannot open");
-  try {
-    return nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    fail(path.string(), ": not JSON (", e.what(), ")");
-  }
+  return read_json_file(path);
 }
 
 void record_stage(sim::RecordOptions o) {

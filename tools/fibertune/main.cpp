@@ -6,6 +6,7 @@
 
 #include "commands.h"
 #include "core/error.h"
+#include "core/log.h"
 #include "nn/runtime.h"
 
 namespace {
@@ -18,8 +19,9 @@ std::string first_line(std::string message) {
   return message;
 }
 
+// A message may quote names from a file: control characters are shown escaped (core/log.h).
 int report(const std::string& message) {
-  std::fprintf(stderr, "fibertune: error: %s\n", first_line(message).c_str());
+  std::fprintf(stderr, "fibertune: error: %s\n", fibertune::printable(first_line(message)).c_str());
   return 1;
 }
 

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/json_file.h"
 #include "io/hdf5/hdf5.h"
 
 namespace fibertune {
@@ -48,12 +49,7 @@ std::string task_text(const hdf5::File& f) {
     return f.attribute("data", "language_instruction").as_string();
   if (f.has_attribute("data", "problem_info")) {
     const hdf5::Attribute a = f.attribute("data", "problem_info");
-    nlohmann::json info;
-    try {
-      info = nlohmann::json::parse(a.as_string());
-    } catch (const nlohmann::json::exception& e) {
-      fail(a.label, ": not JSON (", e.what(), ")");
-    }
+    const nlohmann::json info = parse_json(a.as_string(), a.label);
     if (info.is_object() && info.contains("language_instruction")) {
       std::string text = join_instruction(info["language_instruction"], a.label);
       if (!text.empty()) return text;

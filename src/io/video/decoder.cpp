@@ -1,5 +1,8 @@
 #include "io/video/decoder.h"
 
+#include <sys/stat.h>
+
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -22,6 +25,10 @@ namespace {
 // Without an index of key frames (some MKV files), a frame at most this far ahead of the
 // decoder is reached by decoding on: a seek could land before the current position anyway.
 constexpr double kForwardDecodeWindowS = 1.0;
+
+// Demuxer names FFmpeg may pick (its mp4 demuxer is "mov,mp4,...", its Matroska one
+// "matroska,webm"): the containers LeRobot datasets store.
+constexpr char kContainers[] = "mov,mp4,matroska,webm";
 
 // Seconds with enough digits to tell apart the frames of an hours-long file.
 std::string seconds_text(double time_s) {
@@ -112,9 +119,20 @@ Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& opt
   discard_ffmpeg_log();
   check(options.threads >= 0, path_, ": decoder threads must be >= 0, got ", options.threads);
 
+  // A dataset's video is opened as what it must be: a regular local file in a container LeRobot
+  // writes. FFmpeg would otherwise pick any demuxer and protocol, and follow an HLS playlist
+  // named .mp4 to other files or URLs; a FIFO would block the open.
+  struct stat st {};
+  check(::stat(path_.c_str(), &st) == 0, path_, ": cannot open video: ", std::strerror(errno));
+  check(S_ISREG(st.st_mode), path_, ": cannot open video: not a regular file");
+  AVDictionary* whitelists = nullptr;
+  av_dict_set(&whitelists, "protocol_whitelist", "file", 0);
+  av_dict_set(&whitelists, "format_whitelist", kContainers, 0);
   AVFormatContext* raw = nullptr;
-  int rc = avformat_open_input(&raw, path_.c_str(), nullptr, nullptr);
-  if (rc < 0) fail(path_, ": cannot open video: ", error_text(rc));
+  // "file:" so that a ':' in the name is not read as a protocol.
+  int rc = avformat_open_input(&raw, ("file:" + path_).c_str(), nullptr, &whitelists);
+  av_dict_free(&whitelists);
+  if (rc < 0) fail(path_, ": cannot open video: ", error_text(rc), " (containers read: MP4/MOV, Matroska/WebM)");
   format_.reset(raw);
   rc = avformat_find_stream_info(format_.get(), nullptr);
   if (rc < 0) fail(path_, ": cannot read the stream information: ", error_text(rc));

@@ -1,5 +1,6 @@
 // Files the decoder must refuse with one line naming the file, and never crash on.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <cstring>
 #include <random>
@@ -69,10 +70,39 @@ TEST_F(VideoBadInput, EmptyFile) {
   expect_open_fails(path, "cannot open video");
 }
 
-TEST_F(VideoBadInput, AudioOnlyFile) {
+TEST_F(VideoBadInput, OtherContainersAreRefused) {
   const auto path = dir_ / "audio.wav";
   write_bytes(path, silent_wav());
-  expect_open_fails(path, "no video stream");
+  expect_open_fails(path, "(containers read: MP4/MOV, Matroska/WebM)");
+}
+
+TEST_F(VideoBadInput, PlaylistNamedMp4DoesNotOpenWhatItLists) {
+  // An HLS playlist is text FFmpeg would otherwise demux, opening each listed file or URL.
+  write_synthetic_video(dir_ / "secret.mkv", 64, 64, 4, {.encoder = "libx264"});
+  const auto path = dir_ / "playlist.mp4";
+  write_bytes(path, "#EXTM3U\n#EXT-X-TARGETDURATION:1\n#EXTINF:1.0,\n" + (dir_ / "secret.mkv").string() +
+                        "\n#EXT-X-ENDLIST\n");
+  expect_open_fails(path, "cannot open video");
+}
+
+TEST_F(VideoBadInput, FifoIsRefusedWithoutBlocking) {
+  const auto path = dir_ / "pipe.mp4";
+  ASSERT_EQ(::mkfifo(path.c_str(), 0600), 0);
+  expect_open_fails(path, "not a regular file");
+}
+
+TEST_F(VideoBadInput, ColonInARelativeNameIsNotAProtocol) {
+  write_synthetic_video(dir_ / "cam:front.mkv", 64, 64, 4, {.encoder = "libx264"});
+  const auto cwd = std::filesystem::current_path();
+  std::filesystem::current_path(dir_);
+  try {
+    video::Decoder decoder("cam:front.mkv");  // without "file:", FFmpeg would look for protocol "cam"
+    EXPECT_EQ(read_marker(decoder.frame_at(0.0).rgb, 64, 64), 0);
+  } catch (...) {
+    std::filesystem::current_path(cwd);
+    throw;
+  }
+  std::filesystem::current_path(cwd);
 }
 
 TEST_F(VideoBadInput, UnsupportedCodec) {
