@@ -130,8 +130,14 @@ TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   }
   EXPECT_NE(chains[0].back(), chains[1].back());
   // The scaled arm ran at twice the config's coefficients.
-  const auto config = slurp(out / "runs" / "fibertune_2x" / "seed_1" / "config.toml");
-  EXPECT_NE(config.find("lambda_align = 0.0125"), std::string::npos) << config;
+  const auto lambda_align = [](const fs::path& config) {
+    const std::string text = slurp(config), key = "\nlambda_align = ";
+    const auto at = text.find(key);
+    return at == std::string::npos ? -1.0 : std::stod(text.substr(at + key.size()));
+  };
+  EXPECT_GT(lambda_align(out / "config.toml"), 0.0);
+  EXPECT_DOUBLE_EQ(lambda_align(out / "runs" / "fibertune_2x" / "seed_1" / "config.toml"),
+                   2 * lambda_align(out / "config.toml"));
   // Pooled over the two seeds' paired trials, with the seeds' own evaluation episodes.
   EXPECT_EQ(report.at("eval").at("baseline").at("trials").size(), 8u);
   EXPECT_EQ(report.at("eval_per_seed").at("base").size(), 2u);
