@@ -19,6 +19,11 @@ std::string quoted(std::string_view text) {
   return out;
 }
 
+bool has_control_character(std::string_view text) {
+  return std::any_of(text.begin(), text.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20 || c == 0x7f; });
+}
+
+// Absolute, with the symbolic links that exist resolved.
 fs::path resolved(const fs::path& path) {
   std::error_code ec;
   fs::path out = fs::weakly_canonical(fs::absolute(path), ec);
@@ -29,8 +34,7 @@ fs::path resolved(const fs::path& path) {
 
 void check_relative_path(std::string_view relative, const std::string& what) {
   check(!relative.empty(), what, ": the path is empty");
-  check(std::none_of(relative.begin(), relative.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20 || c == 0x7f; }),
-        what, ": path ", quoted(relative), " has a control character");
+  check(!has_control_character(relative), what, ": path ", quoted(relative), " has a control character");
   const fs::path path(relative);
   check(path.is_relative(), what, ": path ", quoted(relative),
         " is absolute; expected a path inside the folder");
@@ -48,7 +52,7 @@ bool lies_under(const fs::path& root, const fs::path& path) {
   const fs::path r = resolved(root);
   const fs::path p = resolved(path);
   const auto r_end = std::mismatch(r.begin(), r.end(), p.begin(), p.end()).first;
-  // weakly_canonical keeps a trailing empty component for "dir/"; it matches anything.
+  // weakly_canonical keeps a trailing empty component for "dir/": whatever follows matches it.
   return r_end == r.end() || (std::next(r_end) == r.end() && r_end->empty());
 }
 
