@@ -6,24 +6,14 @@
 #include <fstream>
 #include <string>
 
+#include "../io/test_support.h"
 #include "core/error.h"
 #include "core/temp_dir.h"
 
 namespace fibertune {
 namespace {
 
-std::string error_of(const std::function<void()>& call) {
-  try {
-    call();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
-
-void write(const std::filesystem::path& path, const std::string& text) {
-  std::ofstream(path, std::ios::binary) << text;
-}
+using testing::error_of;  // tests/io/test_support.h
 
 TEST(ParseJson, ParsesWithinTheLimits) {
   const auto j = parse_json(R"({"a": [1, {"b": "c"}]})", "x.json");
@@ -36,7 +26,7 @@ TEST(ParseJson, RefusesNestingDeeperThanTheLimitBeforeBuildingIt) {
   EXPECT_EQ(error_of([&] { parse_json(deep, "x.json"); }), "x.json: nests deeper than 64 levels");
   const std::string at_limit = std::string(64, '[') + std::string(64, ']');
   EXPECT_NO_THROW(parse_json(at_limit, "x.json"));
-  EXPECT_NE(error_of([&] { parse_json("[" + at_limit + "]", "x.json"); }), "(no error)");
+  EXPECT_NE(error_of([&] { parse_json("[" + at_limit + "]", "x.json"); }), "(no fibertune::Error)");
 }
 
 TEST(ParseJson, NamesTheSyntaxError) {
@@ -69,7 +59,7 @@ TEST(ReadJsonFile, RefusesAFifoWithoutBlocking) {
 
 TEST(ReadJsonFile, RefusesAFileOverItsLimitBeforeReadingIt) {
   TempDir dir("fibertune-json");
-  write(dir.path() / "big.json", "[" + std::string(100, ' ') + "]");
+  testing::write_bytes(dir.path() / "big.json", "[" + std::string(100, ' ') + "]");
   JsonLimits small;
   small.max_bytes = 50;
   EXPECT_EQ(error_of([&] { read_json_file(dir.path() / "big.json", small); }),
@@ -78,14 +68,14 @@ TEST(ReadJsonFile, RefusesAFileOverItsLimitBeforeReadingIt) {
 
 TEST(ReadJsonlFile, ReadsObjectsAndNamesTheBadLine) {
   TempDir dir("fibertune-json");
-  write(dir.path() / "e.jsonl", "{\"a\": 1}\n\n{\"a\": 2}\n");
+  testing::write_bytes(dir.path() / "e.jsonl", "{\"a\": 1}\n\n{\"a\": 2}\n");
   const auto rows = read_jsonl_file(dir.path() / "e.jsonl");
   ASSERT_EQ(rows.size(), 2u);
   EXPECT_EQ(rows[1]["a"], 2);
-  write(dir.path() / "bad.jsonl", "{\"a\": 1}\n[1]\n");
+  testing::write_bytes(dir.path() / "bad.jsonl", "{\"a\": 1}\n[1]\n");
   EXPECT_EQ(error_of([&] { read_jsonl_file(dir.path() / "bad.jsonl"); }),
             (dir.path() / "bad.jsonl").string() + ": line 2: expected a JSON object");
-  write(dir.path() / "deep.jsonl", "{\"a\": " + std::string(100, '[') + std::string(100, ']') + "}\n");
+  testing::write_bytes(dir.path() / "deep.jsonl", "{\"a\": " + std::string(100, '[') + std::string(100, ']') + "}\n");
   EXPECT_EQ(error_of([&] { read_jsonl_file(dir.path() / "deep.jsonl"); }),
             (dir.path() / "deep.jsonl").string() + ": line 1: nests deeper than 64 levels");
 }

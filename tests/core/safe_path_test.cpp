@@ -4,6 +4,7 @@
 
 #include <fstream>
 
+#include "../io/test_support.h"
 #include "core/error.h"
 #include "core/log.h"
 #include "core/temp_dir.h"
@@ -13,14 +14,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string error_of(const std::function<void()>& call) {
-  try {
-    call();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
+using testing::error_of;  // tests/io/test_support.h
 
 TEST(CheckRelativePath, AcceptsNormalRelativePaths) {
   EXPECT_NO_THROW(check_relative_path("data/chunk-000/file-000.parquet", "x"));
@@ -42,10 +36,10 @@ TEST(CheckRelativePath, RefusesWhatLeavesTheFolder) {
 
 TEST(CheckPathComponent, RefusesSeparatorsAndDots) {
   EXPECT_NO_THROW(check_path_component("observation.images.front", "camera"));
-  EXPECT_NE(error_of([] { check_path_component("k/../../X", "camera"); }), "(no error)");
+  EXPECT_NE(error_of([] { check_path_component("k/../../X", "camera"); }), "(no fibertune::Error)");
   EXPECT_EQ(error_of([] { check_path_component("a/b", "camera"); }),
             "camera: 'a/b' must be a single file name (no '/', not '.')");
-  EXPECT_NE(error_of([] { check_path_component(".", "camera"); }), "(no error)");
+  EXPECT_NE(error_of([] { check_path_component(".", "camera"); }), "(no fibertune::Error)");
 }
 
 TEST(ResolveUnder, FollowsLinksInsideAndRefusesLinksOut) {
