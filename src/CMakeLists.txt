@@ -7,6 +7,7 @@ add_library(fibertune_base STATIC
   core/atomic_file.cpp
   core/config.cpp
   core/json_file.cpp
+  core/limits.cpp
   core/log.cpp
   core/mapped_file.cpp
   core/safe_path.cpp

@@ -67,12 +67,12 @@ class LimitChecker final : public nlohmann::json_sax<Json> {
  private:
   bool enter() {
     if (++depth_ <= limits_.max_depth) return true;
-    problem = "nests deeper than " + std::to_string(limits_.max_depth) + " levels";
+    problem = "nests deeper than " + std::to_string(limits_.max_depth) + " levels" + limit_hint("json_max_depth");
     return false;
   }
 
   const JsonLimits& limits_;
-  int depth_ = 0;
+  uint64_t depth_ = 0;
   std::vector<std::unordered_set<std::string>> open_keys_;
 };
 

@@ -18,11 +18,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/limits.h"
+
 namespace fibertune {
 
+// Defaults from core/limits.h (json_max_depth, json_max_bytes).
 struct JsonLimits {
-  int max_depth = 64;                      // nested arrays/objects; the root is depth 1
-  uint64_t max_bytes = uint64_t{64} << 20;  // of the text (a file's size)
+  uint64_t max_depth = limits().json_max_depth;  // nested arrays/objects; the root is depth 1
+  uint64_t max_bytes = limits().json_max_bytes;  // of the text (a file's size)
   bool reject_duplicate_keys = false;
 };
 

@@ -112,7 +112,7 @@ class TableReader {
 std::vector<Json> read_jsonl(const fs::path& path) {
   // Episode tables of large datasets run to hundreds of megabytes; the depth limit stays.
   JsonLimits limits;
-  limits.max_bytes = uint64_t{1} << 30;
+  limits.max_bytes = fibertune::limits().jsonl_max_bytes;
   return read_jsonl_file(path, limits);
 }
 

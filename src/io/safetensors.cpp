@@ -31,11 +31,9 @@ using Json = nlohmann::json;
 
 namespace {
 
-// The reference implementation's limit; it bounds what a hostile header can make us allocate.
-constexpr uint64_t kMaxHeaderBytes = 100'000'000;
-// Real headers nest 3 levels deep; the limit keeps hostile input away from nlohmann's
-// recursive algorithms (copy, compare, dump).
-constexpr int kMaxJsonDepth = 64;
+// The header size limit (core/limits.h, the reference implementation's 100 MB) bounds what a
+// hostile header can make us allocate; real headers nest 3 levels deep, within json_max_depth.
+uint64_t max_header_bytes() { return limits().safetensors_header_max_bytes; }
 constexpr std::string_view kMetadataKey = "__metadata__";
 // Error messages quote names and JSON tokens from the file, which can be arbitrarily long.
 constexpr size_t kMaxQuoted = 200;
@@ -110,8 +108,7 @@ bool checked_byte_size(const std::vector<int64_t>& shape, DType dtype, uint64_t*
 // nlohmann keeps the last of duplicate keys silently, which for a header would hide a tensor.
 Json parse_json_strict(std::string_view text, const std::string& label, std::string_view what) {
   JsonLimits limits;
-  limits.max_depth = kMaxJsonDepth;
-  limits.max_bytes = kMaxHeaderBytes;
+  limits.max_bytes = max_header_bytes();
   limits.reject_duplicate_keys = true;
   return parse_json(text, label + ": " + std::string(what), limits);
 }
@@ -311,8 +308,8 @@ Header parse_header(std::span<const std::byte> file_bytes, const std::string& fi
   uint64_t header_size = 0;
   std::memcpy(&header_size, file_bytes.data(), sizeof header_size);
   check(header_size > 0, file_label, ": header length is 0");
-  check(header_size <= kMaxHeaderBytes, file_label, ": header length ", header_size,
-        " exceeds the limit of ", kMaxHeaderBytes, " bytes");
+  check(header_size <= max_header_bytes(), file_label, ": header length ", header_size,
+        " exceeds the limit of ", max_header_bytes(), " bytes", limit_hint("safetensors_header_max_bytes"));
   check(header_size <= file_size - 8, file_label, ": header length ", header_size,
         " runs past the end of the file (", file_size, " bytes)");
 
@@ -401,7 +398,7 @@ Checkpoint Checkpoint::open_single(const fs::path& path) {
 
 Checkpoint Checkpoint::open_index(const fs::path& path) {
   const std::string label = path.string();
-  const Json json = parse_json_strict(read_bounded_file(path, kMaxHeaderBytes), label, "index");
+  const Json json = parse_json_strict(read_bounded_file(path, max_header_bytes()), label, "index");
   check(json.is_object(), label, ": index is a JSON ", json.type_name(), ", not an object");
   const auto weight_map = json.find("weight_map");
   check(weight_map != json.end() && weight_map->is_object(), label,

@@ -6,6 +6,7 @@
 
 #include "commands.h"
 #include "core/error.h"
+#include "core/limits.h"
 #include "core/log.h"
 #include "nn/runtime.h"
 
@@ -41,6 +42,15 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   int blas_threads = 0;
   app.add_option("--blas-threads", blas_threads, "OpenBLAS threads (0: as --threads)")->capture_default_str();
+  app.add_option_function<std::vector<std::string>>(
+         "--limit",
+         [](const std::vector<std::string>& assignments) {
+           for (const auto& a : assignments) fibertune::set_limit(a);
+         },
+         "NAME=N: raise a limit on what an input file may make fibertune allocate (core/limits.h; "
+         "repeatable; children inherit it through FIBERTUNE_LIMITS)")
+      ->take_all()
+      ->allow_extra_args(false);
 
   fibertune::cli::Action action;
   fibertune::cli::register_objective(app, action);
