@@ -1,6 +1,7 @@
 #include "core/atomic_file.h"
 
 #include <fcntl.h>
+#include <stdio.h>  // renameat2 (glibc >= 2.28)
 #include <unistd.h>
 
 #include <atomic>
@@ -67,6 +68,25 @@ void write_file_atomically(const std::filesystem::path& path, std::string_view c
   write_file_atomically(path, [&](std::ostream& out) {
     out.write(content.data(), static_cast<std::streamsize>(content.size()));
   });
+}
+
+void publish_directory(const std::filesystem::path& from, const std::filesystem::path& to, bool replace) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::rename(from, to, ec);
+  if (!ec) return;
+  const bool occupied = ec == std::errc::directory_not_empty || ec == std::errc::file_exists;
+  check(occupied && replace, to.string(), ": cannot move ", from.string(), " into place (", ec.message(), ")");
+#ifdef RENAME_EXCHANGE
+  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_EXCHANGE) == 0) {
+    fs::remove_all(from);  // now the replaced folder
+    return;
+  }
+#endif
+  const fs::path aside = to.string() + ".old." + std::to_string(::getpid());
+  fs::rename(to, aside);
+  fs::rename(from, to);
+  fs::remove_all(aside);
 }
 
 }  // namespace fibertune

@@ -17,6 +17,13 @@ void write_file_atomically(const std::filesystem::path& path,
 // Convenience overload for content already in memory.
 void write_file_atomically(const std::filesystem::path& path, std::string_view content);
 
+// Moves the finished folder `from` to `to`. rename(2) puts it there only while `to` is missing or
+// an empty directory, as the kernel sees it at that moment, so files that appeared in `to` since
+// a caller's emptiness check are never deleted: that throws fibertune::Error naming `to`, and
+// both folders stay. With `replace`, a non-empty `to` is swapped out atomically (renameat2's
+// RENAME_EXCHANGE; rename aside where the filesystem lacks it) and then removed.
+void publish_directory(const std::filesystem::path& from, const std::filesystem::path& to, bool replace);
+
 // The same protocol for writers that need a path of their own rather than a stream (a video
 // muxer that seeks, a format writer that streams): write and close path(), then commit().
 class AtomicFile {

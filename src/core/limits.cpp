@@ -88,6 +88,10 @@ void set_limit(std::string_view assignment) {
   ::setenv("FIBERTUNE_LIMITS", merged.c_str(), 1);
 }
 
+ScopedLimits::ScopedLimits() : saved_(process_limits()) {}
+ScopedLimits::~ScopedLimits() { process_limits() = saved_; }
+Limits* ScopedLimits::operator->() { return &process_limits(); }
+
 std::string limit_hint(std::string_view name) {
   return detail::concat(" (the ", name, " limit; raise it with --limit ", name, "=N)");
 }

@@ -47,6 +47,20 @@ const Limits& limits();
 // Throws fibertune::Error naming the known limits on an unknown name or a bad value.
 void set_limit(std::string_view assignment);
 
+// Changes this process's limits for a scope and restores them on destruction (tests; the
+// environment is left alone): ScopedLimits l; l->decode_floor_bytes = 1 << 20;
+class ScopedLimits {
+ public:
+  ScopedLimits();
+  ~ScopedLimits();
+  ScopedLimits(const ScopedLimits&) = delete;
+  ScopedLimits& operator=(const ScopedLimits&) = delete;
+  Limits* operator->();
+
+ private:
+  Limits saved_;
+};
+
 // " (the NAME limit; raise it with --limit NAME=N)": appended to every message a limit causes.
 std::string limit_hint(std::string_view name);
 

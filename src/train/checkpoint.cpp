@@ -1,7 +1,6 @@
 #include "train/checkpoint.h"
 
 #include <fcntl.h>
-#include <stdio.h>  // renameat2 (glibc >= 2.28)
 #include <unistd.h>
 
 #include <algorithm>
@@ -150,6 +149,7 @@ std::optional<int64_t> parse_step_name(const std::string& name) {
 constexpr const char* kPretrained = "pretrained_model";
 constexpr const char* kTrainingState = "training_state";
 constexpr const char* kProcessorFile = "fibertune_processor.json";
+constexpr const char* kTokenizerFile = "tokenizer.model";
 constexpr const char* kProgressFile = "training_step.json";
 constexpr const char* kOptimizerFile = "optimizer_state.safetensors";
 constexpr const char* kObjectiveFile = "objective_state.safetensors";
@@ -174,22 +174,6 @@ fs::path follow_last(const fs::path& last) {
   const auto missing = missing_part(step);
   check(missing.empty(), last.string(), ": points to ", step.string(), ", which lacks ", missing);
   return fs::canonical(step);
-}
-
-// Moves `from` onto `to` when `to` already exists: an atomic exchange where the filesystem has
-// one (the old directory ends up at `from`, removed by the caller), otherwise rename aside.
-void replace_directory(const fs::path& from, const fs::path& to) {
-#ifdef RENAME_EXCHANGE
-  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_EXCHANGE) == 0) {
-    fs::remove_all(from);
-    return;
-  }
-#endif
-  const fs::path aside = to.string() + ".old";
-  fs::remove_all(aside);
-  fs::rename(to, aside);
-  fs::rename(from, to);
-  fs::remove_all(aside);
 }
 
 // Every step directory under `checkpoints`, by step.
@@ -344,8 +328,7 @@ fs::path write_checkpoint(const fs::path& run_dir, const CheckpointWrite& what, 
 
     // Each tensor in its own dtype: a mixed-precision model resumes bit for bit.
     what.policy->save_pretrained(partial / kPretrained, std::nullopt);
-    write_file_atomically(partial / kPretrained / kProcessorFile,
-                          to_json(*what.processor).dump(2) + "\n");
+    write_policy_processor(partial / kPretrained, *what.processor);
     const auto save_map = [&](const fs::path& path, const std::map<std::string, torch::Tensor>& state) {
       std::vector<std::pair<std::string, torch::Tensor>> tensors(state.begin(), state.end());
       save_tensors(path, tensors, {{"format", "pt"}});
@@ -356,8 +339,7 @@ fs::path write_checkpoint(const fs::path& run_dir, const CheckpointWrite& what, 
     write_file_atomically(partial / kTrainingState / kProgressFile, to_json(what.progress).dump(2) + "\n");
     sync_tree(partial);
 
-    if (fs::exists(fs::symlink_status(final_dir))) replace_directory(partial, final_dir);
-    else fs::rename(partial, final_dir);
+    publish_directory(partial, final_dir, /*replace=*/true);  // a rewritten step replaces the old one
     sync_directory(checkpoints);
 
     // `last`: a fresh symlink renamed over the old one (rename(2) replaces it atomically).
@@ -424,22 +406,41 @@ fs::path resolve_checkpoint(const fs::path& path) {
        "step's pretrained_model/)");
 }
 
+void write_policy_processor(const fs::path& folder, const PolicyProcessor& processor) {
+  PolicyProcessor stored = processor;
+  if (!processor.policy.tokenizer.empty()) {
+    const fs::path copy = folder / kTokenizerFile;
+    std::error_code not_there;  // equivalent() needs both to exist
+    if (!fs::equivalent(processor.policy.tokenizer, copy, not_there))
+      fs::copy_file(processor.policy.tokenizer, copy, fs::copy_options::overwrite_existing);
+    stored.policy.tokenizer = kTokenizerFile;
+  }
+  write_file_atomically(folder / kProcessorFile, to_json(stored).dump(2) + "\n");
+}
+
 bool is_policy_folder(const fs::path& path) {
   return fs::is_regular_file(path / "config.json") && fs::is_regular_file(path / kProcessorFile);
+}
+
+// FOLDER/fibertune_processor.json, its tokenizer resolved inside FOLDER.
+PolicyProcessor read_policy_processor(const fs::path& folder) {
+  const auto path = folder / kProcessorFile;
+  PolicyProcessor p = policy_processor_from_json(read_json_file(path), path.string());
+  auto& tokenizer = p.policy.tokenizer;
+  if (!tokenizer.empty()) tokenizer = resolve_under(folder, tokenizer.string(), path.string() + ".policy.tokenizer");
+  return p;
 }
 
 CheckpointRead read_checkpoint(const fs::path& path, bool training_state) {
   CheckpointRead read;
   if (!training_state && is_policy_folder(path) && path.filename() != kPretrained) {
     read.dir = read.pretrained_model = fs::canonical(path);
-    const auto processor_path = read.dir / kProcessorFile;
-    read.processor = policy_processor_from_json(read_json_file(processor_path), processor_path.string());
+    read.processor = read_policy_processor(read.dir);
     return read;
   }
   read.dir = resolve_checkpoint(path);
   read.pretrained_model = read.dir / kPretrained;
-  const auto processor_path = read.pretrained_model / kProcessorFile;
-  read.processor = policy_processor_from_json(read_json_file(processor_path), processor_path.string());
+  read.processor = read_policy_processor(read.pretrained_model);
   const auto progress_path = read.dir / kTrainingState / kProgressFile;
   read.progress = training_progress_from_json(read_json_file(progress_path), progress_path.string());
   if (training_state) {

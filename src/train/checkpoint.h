@@ -72,6 +72,11 @@ nlohmann::json to_json(const PolicyProcessor& processor);
 // "FILE.policy: missing field 'dtype'"). Statistics come back as float64 tensors.
 PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin);
 
+// Writes FOLDER/fibertune_processor.json. A tokenizer named by the processor is copied to
+// FOLDER/tokenizer.model and named relatively, so that the folder carries everything inference
+// needs and never points elsewhere on the machine that wrote it.
+void write_policy_processor(const std::filesystem::path& folder, const PolicyProcessor& processor);
+
 // The run's position and bookkeeping at a checkpoint.
 struct TrainingProgress {
   int64_t step = 0;                  // optimiser steps completed
@@ -128,7 +133,9 @@ struct CheckpointRead {
 // PolicyOptions::pretrained = pretrained_model. Without `training_state`, `path` may also be a
 // policy folder (what `fibertune export` writes and assets/ ships: config.json,
 // model.safetensors and fibertune_processor.json side by side); dir and pretrained_model are
-// then that folder and progress stays default. Throws fibertune::Error naming the file.
+// then that folder and progress stays default. The processor's tokenizer comes back as a path
+// inside the folder (a relative name resolved there; an absolute one or one leading out of the
+// folder is refused). Throws fibertune::Error naming the file.
 CheckpointRead read_checkpoint(const std::filesystem::path& path, bool training_state = true);
 
 // Whether `path` is such a policy folder (config.json and fibertune_processor.json in it).

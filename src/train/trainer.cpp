@@ -166,10 +166,13 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   // Resume or refuse before anything heavy happens.
   std::optional<CheckpointRead> resumed;
   const fs::path last_link = run_dir / "checkpoints" / "last";
-  if (fs::exists(last_link)) {
+  // symlink_status: a dangling `last` is a damaged run, refused by resolve_checkpoint, not an empty
+  // folder to start afresh in (which would rewrite the run's config.toml and metrics.jsonl).
+  if (fs::exists(fs::symlink_status(last_link))) {
+    const fs::path step_dir = resolve_checkpoint(run_dir);
     check(options.resume, "train.resume=false, but ", run_dir.string(), " already holds the checkpoint ",
-          fs::canonical(last_link).string(), " (remove it, pick another train.output_dir, or resume)");
-    resumed = read_checkpoint(resolve_checkpoint(run_dir), /*training_state=*/true);
+          step_dir.string(), " (remove it, pick another train.output_dir, or resume)");
+    resumed = read_checkpoint(step_dir, /*training_state=*/true);
     check(resumed->progress.seed == options.seed, "train.seed ", options.seed, " differs from the seed ",
           resumed->progress.seed, " of the checkpoint ", resumed->dir.string());
   }

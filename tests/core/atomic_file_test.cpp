@@ -60,5 +60,45 @@ TEST_F(AtomicFileTest, MissingDirectoryIsAClearError) {
   }
 }
 
+// A folder with one file, `name`, holding `content`.
+void make_folder(const std::filesystem::path& dir, const std::string& name, const std::string& content) {
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir / name) << content;
+}
+
+TEST_F(AtomicFileTest, PublishDirectoryFillsAMissingOrEmptyTarget) {
+  make_folder(dir_ / "a", "x", "new");
+  publish_directory(dir_ / "a", dir_ / "out", /*replace=*/false);
+  EXPECT_EQ(read_all(dir_ / "out" / "x"), "new");
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "a"));
+  make_folder(dir_ / "b", "y", "newer");
+  std::filesystem::create_directories(dir_ / "empty");
+  publish_directory(dir_ / "b", dir_ / "empty", /*replace=*/false);
+  EXPECT_EQ(read_all(dir_ / "empty" / "y"), "newer");
+}
+
+TEST_F(AtomicFileTest, PublishDirectoryNeverDeletesWhatItDidNotMake) {
+  make_folder(dir_ / "export", "model", "ours");
+  make_folder(dir_ / "out", "notes.txt", "the user's");  // appeared after an emptiness check
+  std::string message;
+  try {
+    publish_directory(dir_ / "export", dir_ / "out", /*replace=*/false);
+  } catch (const Error& e) {
+    message = e.what();
+  }
+  EXPECT_NE(message.find((dir_ / "out").string() + ": cannot move"), std::string::npos) << message;
+  EXPECT_EQ(read_all(dir_ / "out" / "notes.txt"), "the user's");
+  EXPECT_EQ(read_all(dir_ / "export" / "model"), "ours");
+
+  // Asked to replace it, the swap leaves only the new folder.
+  publish_directory(dir_ / "export", dir_ / "out", /*replace=*/true);
+  EXPECT_EQ(read_all(dir_ / "out" / "model"), "ours");
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "out" / "notes.txt"));
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "export"));
+  size_t entries = 0;
+  for ([[maybe_unused]] const auto& e : std::filesystem::directory_iterator(dir_)) ++entries;
+  EXPECT_EQ(entries, 1u);  // no folder left aside
+}
+
 }  // namespace
 }  // namespace fibertune

@@ -263,6 +263,12 @@ TEST(CheckpointJson, ProgressRoundTripsAndErrors) {
 
 class CheckpointFiles : public testing::TempDirTest {
  protected:
+  // The processor names a tokenizer outside the run, as a training config does.
+  void SetUp() override {
+    TempDirTest::SetUp();
+    testing::write_bytes(dir_ / "tokenizer_source.model", "sentencepiece bytes");
+    processor_.policy.tokenizer = dir_ / "tokenizer_source.model";
+  }
   fs::path run() const { return dir_ / "run"; }
   fs::path checkpoints() const { return dir_ / "run" / "checkpoints"; }
 
@@ -314,7 +320,14 @@ TEST_F(CheckpointFiles, WriteReadRoundTrip) {
   const auto read = read_checkpoint(run());
   EXPECT_EQ(read.dir, fs::canonical(dir));
   EXPECT_EQ(read.pretrained_model, fs::canonical(dir) / "pretrained_model");
-  expect_same_processor(processor_, read.processor);
+  // The tokenizer travels inside the checkpoint, named relatively, and is read from there.
+  EXPECT_EQ(Json::parse(testing::read_bytes(dir / "pretrained_model" / "fibertune_processor.json"))["policy"]["tokenizer"],
+            "tokenizer.model");
+  EXPECT_EQ(read.processor.policy.tokenizer, read.pretrained_model / "tokenizer.model");
+  EXPECT_EQ(testing::read_bytes(read.processor.policy.tokenizer), "sentencepiece bytes");
+  auto expected = processor_;
+  expected.policy.tokenizer = read.processor.policy.tokenizer;
+  expect_same_processor(expected, read.processor);
   EXPECT_EQ(read.progress.step, 500);
   EXPECT_EQ(read.progress.loader, some_progress(500).loader);
   EXPECT_EQ(read.progress.seed, some_progress(500).seed);
@@ -445,8 +458,23 @@ TEST_F(CheckpointFiles, ResolveErrorsNameThePath) {
   EXPECT_ERROR_HAS(resolve_checkpoint(run()), "last", "climbs out with '..'");
   fs::remove(checkpoints() / "last");
 
-  // A corrupt processor file names itself.
+  // A processor's tokenizer must lie inside the checkpoint.
   const auto again = write(policy, 300, 0);
+  const auto processor_file = again / "pretrained_model" / "fibertune_processor.json";
+  auto json = Json::parse(testing::read_bytes(processor_file));
+  json["policy"]["tokenizer"] = "/etc/passwd";
+  testing::write_bytes(processor_file, json.dump());
+  EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json.policy.tokenizer", "is absolute");
+  json["policy"]["tokenizer"] = "../../../tokenizer_source.model";
+  testing::write_bytes(processor_file, json.dump());
+  EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json.policy.tokenizer", "climbs out with '..'");
+  fs::remove(again / "pretrained_model" / "tokenizer.model");
+  fs::create_symlink(dir_ / "tokenizer_source.model", again / "pretrained_model" / "tokenizer.model");
+  json["policy"]["tokenizer"] = "tokenizer.model";
+  testing::write_bytes(processor_file, json.dump());
+  EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json.policy.tokenizer");
+
+  // A corrupt processor file names itself.
   testing::write_bytes(again / "pretrained_model" / "fibertune_processor.json", "{\"format\": 1");
   EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json", "not valid JSON");
 }
@@ -526,7 +554,7 @@ TEST_F(ExportCli, Float32AndBfloat16ReloadBitExactly) {
   EXPECT_NE(r.out.find("step 40"), std::string::npos) << r.out;
   // The policy and its processor; the training state stays behind; no temporary folder is left.
   EXPECT_EQ(files_in(out), (std::vector<std::string>{"config.json", "fibertune_processor.json", "model.safetensors"}));
-  EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout"}));
+  EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout", "tokenizer_source.model"}));
   expect_reload_matches(*policy, out, torch::kFloat);
   const auto processor = policy_processor_from_json(
       Json::parse(testing::read_bytes(out / "fibertune_processor.json")), "export");
@@ -541,7 +569,7 @@ TEST_F(ExportCli, Float32AndBfloat16ReloadBitExactly) {
               out.string() + " --dtype bfloat16 --force");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   expect_reload_matches(*policy, out, torch::kBFloat16);
-  EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout"}));
+  EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout", "tokenizer_source.model"}));
 
   // The exported folder is a policy folder: read for inference it is its own checkpoint.
   EXPECT_TRUE(is_policy_folder(out));

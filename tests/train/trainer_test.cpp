@@ -291,6 +291,19 @@ TEST_F(TrainerTest, RefusesToOverwriteAndNamesBadSettings) {
   EXPECT_NE(e.find("train.resume=false"), std::string::npos) << e;
   EXPECT_NE(e.find("000004"), std::string::npos) << e;
 
+  // A dangling `last` (its step folder deleted) is refused; the run's files stay as they were.
+  const fs::path run = root_ / "a";
+  const std::string config_before = slurp(run / "config.toml");
+  const std::string metrics_before = slurp(run / "metrics.jsonl");
+  fs::rename(run / "checkpoints" / "000004", root_ / "moved");
+  o.resume = true;
+  const auto dangling = error_of([&] { train(o); });
+  EXPECT_NE(dangling.find("checkpoints/last: points to"), std::string::npos) << dangling;
+  EXPECT_NE(dangling.find("which does not exist"), std::string::npos) << dangling;
+  EXPECT_EQ(slurp(run / "config.toml"), config_before);
+  EXPECT_EQ(slurp(run / "metrics.jsonl"), metrics_before);
+  fs::rename(root_ / "moved", run / "checkpoints" / "000004");  // later tests compare against run a
+
   TrainOptions options;
   const auto bad = error_of([&] { resolve_train_options({{ConfigSource::Kind::kOverride, "optim.lrr=1"}}, options); });
   EXPECT_NE(bad.find("optim.lrr"), std::string::npos) << bad;

@@ -10,8 +10,6 @@
 // names) and fibertune_processor.json (cameras, widths, normalisation statistics). It is
 // written into a temporary sibling folder and renamed into place, so `--out` never holds a
 // partial export.
-#include <stdio.h>  // renameat2
-#include <fcntl.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -74,22 +72,6 @@ std::string human_bytes(uintmax_t bytes) {
 // Publishes the finished folder `tmp` as `out`: a plain rename when `out` is absent or an empty
 // folder; otherwise (--force) an atomic exchange where the filesystem has one, the old content
 // then removed from `tmp`'s name.
-void publish(const fs::path& tmp, const fs::path& out) {
-  std::error_code ec;
-  fs::rename(tmp, out, ec);  // replaces an empty directory
-  if (!ec) return;
-#ifdef RENAME_EXCHANGE
-  if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, out.c_str(), RENAME_EXCHANGE) == 0) {
-    fs::remove_all(tmp);
-    return;
-  }
-#endif
-  const fs::path aside = out.string() + ".old." + std::to_string(::getpid());
-  fs::rename(out, aside);
-  fs::rename(tmp, out);
-  fs::remove_all(aside);
-}
-
 void run_export(const ExportArgs& a) {
   check(a.format == "lerobot", "unknown --format '", a.format, "' (available: ", kFormats, ")");
   const auto dtype = export_dtype(a.dtype);
@@ -117,8 +99,11 @@ void run_export(const ExportArgs& a) {
   fs::remove_all(tmp);
   try {
     policy->save_pretrained(tmp, dtype);
-    write_file_atomically(tmp / "fibertune_processor.json", to_json(read.processor).dump(2) + "\n");
-    publish(tmp, out);
+    PolicyProcessor processor = read.processor;
+    processor.policy.tokenizer = options.tokenizer;  // --tokenizer, when given, travels with the export
+    write_policy_processor(tmp, processor);
+    // Atomic with the kernel's emptiness check: files that appeared in `out` since ours survive.
+    publish_directory(tmp, out, a.force);
   } catch (...) {
     std::error_code ignored;
     fs::remove_all(tmp, ignored);
