@@ -5,6 +5,8 @@
 #include <cstring>
 #include <limits>
 
+#include "core/limits.h"
+
 namespace fibertune::numpy {
 
 // Array bytes are little-endian and are viewed in place as C++ types.
@@ -28,6 +30,12 @@ int64_t checked_numel(std::span<const int64_t> shape, size_t itemsize, const std
   check(nonzero <= kMax / static_cast<int64_t>(itemsize), context,
         ": shape's byte size does not fit in 64 bits");
   return empty ? 0 : nonzero;
+}
+
+void check_ndim(size_t ndim, const std::string& context) {
+  const uint64_t max_dims = limits().npy_max_dims;
+  check(ndim <= max_dims, context, ": shape has ", ndim, " dimensions, more than ", max_dims,
+        limit_hint("npy_max_dims"));
 }
 
 Array::Array() : bytes_(sizeof(double)) {}

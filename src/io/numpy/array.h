@@ -77,8 +77,43 @@ class Array {
 // would not fit in 63 bits.
 int64_t checked_numel(std::span<const int64_t> shape, size_t itemsize, const std::string& context);
 
+// Throws "CONTEXT: shape has N dimensions, more than M (the npy_max_dims limit; ...)" when a
+// shape read from a file has more dimensions than limits().npy_max_dims (NumPy's own bound).
+void check_ndim(size_t ndim, const std::string& context);
+
 // "(3, 4)", "(3,)" or "()", as Python prints a shape tuple.
 std::string shape_string(std::span<const int64_t> shape);
+
+// Calls visit(f) for the elements of an array of `shape` (already checked by checked_numel) in
+// C order, where f is the element's index in the Fortran-order layout. Size-1 dimensions move
+// neither index, so they are dropped first: every dimension left has at least 2 entries, which
+// makes the odometer's carries O(1) per element on average, so the walk is linear in numel
+// however many dimensions the shape has.
+template <typename Visit>
+void for_each_fortran_index(std::span<const int64_t> shape, Visit visit) {
+  std::vector<int64_t> dims;
+  std::vector<int64_t> strides;  // Fortran strides in elements
+  int64_t stride = 1;
+  for (int64_t dim : shape) {
+    if (dim == 0) return;
+    if (dim != 1) {
+      dims.push_back(dim);
+      strides.push_back(stride);
+    }
+    stride *= dim;
+  }
+  std::vector<int64_t> index(dims.size(), 0);
+  int64_t source = 0;
+  for (int64_t i = 0; i < stride; ++i) {
+    visit(source);
+    for (size_t k = dims.size(); k-- > 0;) {
+      source += strides[k];
+      if (++index[k] < dims[k]) break;
+      source -= strides[k] * dims[k];
+      index[k] = 0;
+    }
+  }
+}
 
 // Converts IEEE half-precision bits to float.
 float half_to_float(uint16_t bits);

@@ -18,6 +18,12 @@ constexpr std::string_view kMagic = "\x93NUMPY";
 constexpr size_t kArrayAlign = 64;
 constexpr size_t kGrowthAxisMaxDigits = 21;
 constexpr size_t kMaxVersion1HeaderLength = 65535;
+// ref: numpy.lib.format._MAX_HEADER_SIZE — np.load refuses longer headers unless told otherwise,
+// since evaluating a large literal is unsafe. A header holds three short fields and the shape,
+// so it never needs more than this plus room for npy_max_dims dimensions, each at most
+// "-9223372036854775808L, ".
+constexpr uint64_t kNumPyMaxHeaderSize = 10000;
+constexpr uint64_t kMaxBytesPerDim = 23;
 
 uint64_t read_le(std::span<const std::byte> bytes, size_t offset, size_t width) {
   uint64_t value = 0;
@@ -37,31 +43,25 @@ const Literal& header_field(const Literal& dict, std::string_view key, Literal::
   fail(label, ": header has no '", key, "' field");
 }
 
-// Copies element i of a Fortran-order buffer to position i of C order: walks the C-order
-// multi-index like an odometer while tracking the matching Fortran offset.
+// Copies element i of a Fortran-order buffer to position i of C order.
 std::vector<std::byte> fortran_to_c(std::span<const std::byte> data,
                                     const std::vector<int64_t>& shape, size_t itemsize) {
   std::vector<std::byte> out(data.size());
-  const size_t ndim = shape.size();
-  std::vector<int64_t> stride(ndim);  // Fortran strides in elements
-  int64_t step = 1;
-  for (size_t k = 0; k < ndim; ++k) {
-    stride[k] = step;
-    step *= shape[k];
-  }
-  std::vector<int64_t> index(ndim, 0);
-  int64_t source = 0;
-  const size_t count = data.size() / itemsize;
-  for (size_t i = 0; i < count; ++i) {
-    std::memcpy(out.data() + i * itemsize, data.data() + source * itemsize, itemsize);
-    for (size_t k = ndim; k-- > 0;) {
-      source += stride[k];
-      if (++index[k] < shape[k]) break;
-      source -= stride[k] * shape[k];
-      index[k] = 0;
-    }
-  }
+  std::byte* next = out.data();
+  for_each_fortran_index(shape, [&](int64_t source) {
+    std::memcpy(next, data.data() + static_cast<size_t>(source) * itemsize, itemsize);
+    next += itemsize;
+  });
   return out;
+}
+
+// The longest header a valid file of at most npy_max_dims dimensions can have. Bounding it
+// before parsing keeps a hostile header from making the literal parser allocate tens of times
+// its length or spend quadratic time on duplicate keys.
+uint64_t max_header_length() {
+  const uint64_t dims = limits().npy_max_dims;
+  if (dims > (UINT64_MAX - kNumPyMaxHeaderSize) / kMaxBytesPerDim) return UINT64_MAX;
+  return kNumPyMaxHeaderSize + kMaxBytesPerDim * dims;
 }
 
 }  // namespace
@@ -83,6 +83,9 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
   const uint64_t header_length = read_le(bytes, kMagic.size() + 2, length_width);
   check(header_length <= bytes.size() - prefix, label, ": header length ", header_length,
         " runs past the end of the file (", bytes.size(), " bytes)");
+  check(header_length <= max_header_length(), label, ": header of ", header_length,
+        " bytes is longer than the ", max_header_length(), " that a shape of at most ",
+        limits().npy_max_dims, " dimensions needs", limit_hint("npy_max_dims"));
   header.data_offset = prefix + header_length;
 
   const std::string_view text(reinterpret_cast<const char*>(bytes.data()) + prefix,
@@ -98,6 +101,7 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
       header_field(dict, "fortran_order", Literal::Kind::Boolean, "True or False", label).boolean;
   const Literal& shape =
       header_field(dict, "shape", Literal::Kind::Tuple, "a tuple of integers", label);
+  check_ndim(shape.items.size(), label);
   for (const Literal& dim : shape.items) {
     check(dim.kind == Literal::Kind::Integer, label, ": header field 'shape' must be a tuple of integers");
     header.shape.push_back(dim.integer);
@@ -109,12 +113,14 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
 }
 
 Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bool fortran_order,
-                        std::span<const std::byte> data, const std::string& context) {
+                        std::span<const std::byte> data, const std::string& context,
+                        DecodeBudget& budget) {
   const size_t itemsize = dtype_size(dtype.dtype);
   const int64_t numel = checked_numel(shape, itemsize, context);
   const uint64_t expected = static_cast<uint64_t>(numel) * itemsize;
   check(data.size() == expected, context, ": shape ", shape_string(shape), " of ",
         dtype_descr(dtype.dtype), " needs ", expected, " bytes of data, found ", data.size());
+  budget.take(expected, "array data of shape " + shape_string(shape));
   std::vector<std::byte> bytes = fortran_order && shape.size() > 1
                                      ? fortran_to_c(data, shape, itemsize)
                                      : std::vector<std::byte>(data.begin(), data.end());
@@ -134,8 +140,9 @@ Array decode_npy(std::span<const std::byte> bytes, const std::string& label) {
   NpyHeader header = parse_npy_header(bytes, label);
   check(!header.is_object, label,
         ": object array (pickled data); read it with numpy::read_object_npy");
+  DecodeBudget budget(label, bytes.size());
   return decode_array_data(header.dtype, std::move(header.shape), header.fortran_order,
-                           bytes.subspan(header.data_offset), label);
+                           bytes.subspan(header.data_offset), label, budget);
 }
 
 Array read_npy(const std::filesystem::path& path) {

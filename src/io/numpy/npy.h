@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "core/limits.h"
 #include "io/numpy/array.h"
 #include "io/numpy/dtype.h"
 
@@ -34,18 +35,21 @@ struct NpyHeader {
 };
 
 // Parses and validates the header at the start of `bytes` (a whole file). Errors: truncated
-// file, bad magic, unsupported version, malformed literal, missing/extra/mistyped keys,
-// unknown dtype, negative or overflowing shape.
+// file, bad magic, unsupported version, a header longer than a shape of npy_max_dims dimensions
+// needs, malformed literal, missing/extra/mistyped keys, unknown dtype, more dimensions than
+// limits().npy_max_dims, negative or overflowing shape.
 NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& label);
 
 // Converts raw element bytes to an Array: swaps big-endian bytes, transposes Fortran order to
-// C order, and stores bools as 0/1. Throws "CONTEXT: ..." unless `data` holds exactly
-// numel * itemsize bytes.
+// C order (in time linear in the element count), and stores bools as 0/1. Throws
+// "CONTEXT: ..." unless `data` holds exactly numel * itemsize bytes; the array's bytes are
+// taken from `budget` (the file's) before they are allocated.
 Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bool fortran_order,
-                        std::span<const std::byte> data, const std::string& context);
+                        std::span<const std::byte> data, const std::string& context,
+                        DecodeBudget& budget);
 
-// Decodes a whole .npy file held in memory. An object array is an error that points to
-// pickle.h's readers.
+// Decodes a whole .npy file held in memory, within a decode budget of its own. An object array
+// is an error that points to pickle.h's readers.
 Array decode_npy(std::span<const std::byte> bytes, const std::string& label);
 
 // Reads a .npy file (label: the path).

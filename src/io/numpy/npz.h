@@ -29,7 +29,9 @@ class NpzFile {
   const std::vector<std::string>& names() const { return names_; }
   bool contains(std::string_view name) const;
   // Reads array `name` (with or without the ".npy" suffix). Throws "PATH: no array 'X' (has:
-  // a, b)", or "PATH: member 'X.npy': ..." for any zip or .npy problem in that member.
+  // a, b)", or "PATH: member 'X.npy': ..." for any zip or .npy problem in that member,
+  // including members that together inflate past the archive's decode budget (see ZipReader;
+  // like it, not for concurrent calls).
   Array read(std::string_view name) const;
 
  private:

@@ -1,12 +1,17 @@
 #include "io/numpy/pickle.h"
 
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <map>
 #include <sstream>
+#include <string_view>
 #include <unordered_map>
+#include <utility>
+#include <variant>
 
 #include "core/error.h"
+#include "core/limits.h"
 #include "core/mapped_file.h"
 #include "io/numpy/npy.h"
 
@@ -64,13 +69,6 @@ constexpr uint8_t kByteArray8 = 0x96;  // protocol 5
 }  // namespace op
 
 constexpr int kMaxProtocol = 5;
-// Real data nests a few levels; the bound keeps conversion's recursion shallow.
-constexpr int kMaxDepth = 200;
-// Shared references (memo gets) can make the value tree much larger than the pickle; this
-// bounds the expansion, in bytes of output per byte of input, beyond a fixed allowance.
-constexpr uint64_t kMaxExpansion = 64;
-constexpr uint64_t kExpansionAllowance = uint64_t{1} << 20;
-constexpr uint64_t kNodeCost = 32;  // what one value costs in that budget besides its payload
 constexpr size_t kMaxQuoted = 100;
 
 enum class Callable { Reconstruct, Ndarray, Dtype, Scalar };
@@ -106,6 +104,21 @@ struct Node {
   char byte_order = '=';      // Dtype, set by BUILD
 };
 
+// A dict key as a view into the node that holds it, for the index that finds repeated keys.
+using KeyView = std::variant<int64_t, std::string_view>;
+
+// What the pickle's decode budget is charged besides str, bytes and array payloads. One-byte
+// opcodes (NONE, EMPTY_LIST, MEMOIZE) would otherwise each buy a node or a memo entry many
+// times their size. Refs (8 bytes) on the stack and in containers are not charged: each is
+// pushed by an opcode of at least one byte, so they stay within a small multiple of the input.
+constexpr uint64_t kNodeCost = sizeof(Node);
+constexpr uint64_t kMemoEntryCost =
+    sizeof(std::pair<const uint64_t, Ref>) + 2 * sizeof(void*);  // + hash node link, bucket
+constexpr uint64_t kDictIndexEntryCost =
+    sizeof(std::pair<const KeyView, size_t>) + 4 * sizeof(void*);  // + tree node links, colour
+constexpr std::string_view kConversion =
+    "the unpickled values (shared references can expand to more than the pickle's size)";
+
 std::string printable(std::string_view text) {
   std::string out;
   for (char c : text.substr(0, kMaxQuoted)) out += (c >= 0x20 && c < 0x7f) ? c : '?';
@@ -123,9 +136,10 @@ std::string allowed_list() {
 
 class Unpickler {
  public:
-  Unpickler(std::span<const std::byte> bytes, const std::string& label)
-      : bytes_(bytes), label_(label),
-        budget_(kExpansionAllowance + kMaxExpansion * static_cast<uint64_t>(bytes.size())) {}
+  // `file_bytes`: the size of the file the pickle is in, which sets its decode budget.
+  Unpickler(std::span<const std::byte> bytes, const std::string& label, uint64_t file_bytes)
+      : bytes_(bytes), label_(label), budget_(label, file_bytes),
+        max_depth_(limits().pickle_max_depth) {}
 
   PyValue run() {
     while (true) {
@@ -136,13 +150,25 @@ class Unpickler {
       execute(code);
     }
     const Ref root = pop();
-    std::vector<bool> on_path(nodes_.size(), false);
-    return convert(root, 0, on_path);
+    Measurement measurement(nodes_.size());
+    budget_.take(measure(root, 0, measurement), kConversion);
+    return convert(root);
   }
 
  private:
   [[noreturn]] void error(const std::string& what) const {
     fail(label_, ": pickle offset ", opcode_offset_, ": ", what);
+  }
+
+  // Takes `bytes` from the decode budget before they are allocated while opcodes run; the
+  // opcode's offset goes into the message only when it throws, keeping the common path cheap.
+  void charge(uint64_t bytes, std::string_view what) {
+    if (bytes <= budget_.left()) {
+      budget_.take(bytes, what);
+      return;
+    }
+    budget_.take(bytes,
+                 "pickle offset " + std::to_string(opcode_offset_) + ": " + std::string(what));
   }
 
   // --- reading the opcode stream -------------------------------------------------------
@@ -162,6 +188,7 @@ class Unpickler {
   uint8_t u8() { return static_cast<uint8_t>(le(1)); }
   std::string text(uint64_t n) {
     const auto field = take(n);
+    charge(field.size(), "a str");
     return std::string(reinterpret_cast<const char*>(field.data()), field.size());
   }
   std::string line() {
@@ -176,6 +203,7 @@ class Unpickler {
   // --- the stack, marks and memo -------------------------------------------------------
 
   Ref make(Node node) {
+    charge(kNodeCost, "a new object");
     nodes_.push_back(std::move(node));
     return nodes_.size() - 1;
   }
@@ -217,7 +245,11 @@ class Unpickler {
     for (size_t i = n; i-- > 0;) items[i] = pop();
     return items;
   }
-  void memo_put(uint64_t index) { memo_[index] = top(); }
+  void memo_put(uint64_t index) {
+    const Ref ref = top();
+    if (!memo_.contains(index)) charge(kMemoEntryCost, "a memo entry");
+    memo_[index] = ref;
+  }
   void memo_get(uint64_t index) {
     const auto found = memo_.find(index);
     if (found == memo_.end()) error("memo key " + std::to_string(index) + " was never stored");
@@ -368,6 +400,7 @@ class Unpickler {
 
   PyBytes read_bytes(uint64_t size) {
     const auto field = take(size);
+    charge(field.size(), "a bytes object");
     return PyBytes{std::vector<std::byte>(field.begin(), field.end())};
   }
 
@@ -384,7 +417,8 @@ class Unpickler {
          ": only ", allowed_list(), " are allowed");
   }
 
-  Ref reduce(Callable callable, std::vector<Ref> args) {
+  // `args` by reference: one memoized tuple may be handed to many REDUCEs.
+  Ref reduce(Callable callable, const std::vector<Ref>& args) {
     switch (callable) {
       case Callable::Reconstruct: {
         // ref: numpy ndarray.__reduce__ — _reconstruct(ndarray, (0,), b'b'), then BUILD.
@@ -414,7 +448,7 @@ class Unpickler {
         const PyValue& data = leaf(args[1], "the bytes of a numpy scalar");
         if (!data.is<PyBytes>()) error("numpy scalar of an object dtype is not supported");
         return make_leaf(decode_array_data(numeric_dtype(dtype), {}, false, data.as_bytes().data,
-                                           context()));
+                                           context(), budget_));
       }
       case Callable::Ndarray:
         break;
@@ -445,8 +479,11 @@ class Unpickler {
     // version is absent in old pickles.
     if (state.size() != 4 && state.size() != 5) error("malformed ndarray state");
     const size_t base = state.size() - 4;
+    const std::vector<Ref>& dims =
+        node_of_kind(state[base], Node::Kind::Tuple, "a shape tuple").items;
+    check_ndim(dims.size(), context());
     std::vector<int64_t> shape;
-    for (Ref dim : node_of_kind(state[base], Node::Kind::Tuple, "a shape tuple").items) {
+    for (Ref dim : dims) {
       if (!leaf(dim, "an integer dimension").is<int64_t>()) error("shape must hold integers");
       shape.push_back(nodes_[dim].leaf.as_int());
     }
@@ -462,6 +499,8 @@ class Unpickler {
         error("object array of shape " + shape_string(shape) + " holds " +
               std::to_string(items.size()) + " elements");
       }
+      // A copy, charged: the list may be memoized and rebuilt into many arrays.
+      charge(items.size() * sizeof(Ref), "an object array's elements");
       Node array;
       array.kind = Node::Kind::ObjectArray;
       array.items = fortran.as_bool() ? fortran_order_refs(items, shape) : items;
@@ -472,7 +511,7 @@ class Unpickler {
     const PyValue& raw = leaf(data, "the bytes of an ndarray");
     if (!raw.is<PyBytes>()) error("ndarray data must be bytes");
     Array array = decode_array_data(numeric_dtype(dtype), std::move(shape), fortran.as_bool(),
-                                    raw.as_bytes().data, context());
+                                    raw.as_bytes().data, context(), budget_);
     Node finished;
     finished.leaf = std::move(array);
     nodes_[target] = std::move(finished);
@@ -483,20 +522,9 @@ class Unpickler {
                                              const std::vector<int64_t>& shape) {
     std::vector<Ref> out;
     out.reserve(items.size());
-    std::vector<int64_t> index(shape.size(), 0);
-    for (size_t i = 0; i < items.size(); ++i) {
-      int64_t source = 0;
-      int64_t stride = 1;
-      for (size_t k = 0; k < shape.size(); ++k) {
-        source += index[k] * stride;
-        stride *= shape[k];
-      }
+    for_each_fortran_index(shape, [&](int64_t source) {
       out.push_back(items[static_cast<size_t>(source)]);
-      for (size_t k = shape.size(); k-- > 0;) {
-        if (++index[k] < shape[k]) break;
-        index[k] = 0;
-      }
-    }
+    });
     return out;
   }
 
@@ -508,70 +536,141 @@ class Unpickler {
     return label_ + ": pickle offset " + std::to_string(opcode_offset_);
   }
 
-  // --- conversion to PyValue -----------------------------------------------------------
+  // --- measuring the value tree -------------------------------------------------------
+  //
+  // Conversion copies a memoized value once per reference to it, which is how a small pickle
+  // can stand for a huge tree (a chain of pairs doubles it at every level). So before anything
+  // is copied, one pass over the object graph, memoized per node and so linear in nodes plus
+  // references, finds cycles, measures the nesting depth and adds up what conversion will
+  // allocate; the budget is charged that total up front.
 
-  void spend(uint64_t cost) {
-    if (cost > budget_) {
-      fail(label_, ": pickle's shared references expand to more than ", kMaxExpansion,
-           " times its size");
+  enum class Visit : uint8_t { New, OnPath, Done };
+  // 17 bytes per node, a tenth of what making each node was charged.
+  struct Measurement {
+    explicit Measurement(size_t nodes) : visit(nodes, Visit::New), bytes(nodes), height(nodes) {}
+    std::vector<Visit> visit;
+    std::vector<uint64_t> bytes;   // Done: what converting the node allocates
+    std::vector<uint64_t> height;  // Done: how many levels lie below it
+  };
+
+  static uint64_t saturating_add(uint64_t a, uint64_t b) {
+    return a > UINT64_MAX - b ? UINT64_MAX : a + b;
+  }
+
+  static uint64_t payload_size(const PyValue& leaf) {
+    if (const auto* text = std::get_if<std::string>(&leaf.variant())) return text->size();
+    if (const auto* bytes = std::get_if<PyBytes>(&leaf.variant())) return bytes->data.size();
+    if (const auto* array = std::get_if<Array>(&leaf.variant())) return array->bytes().size();
+    return 0;
+  }
+
+  [[noreturn]] void fail_unfinished() const {
+    fail(label_, ": pickle holds a bare numpy type, dtype or unfinished array");
+  }
+
+  [[noreturn]] void fail_depth() const {
+    fail(label_, ": pickle nests deeper than ", max_depth_, " levels",
+         limit_hint("pickle_max_depth"));
+  }
+
+  // The bytes converting `ref`, reached at `depth`, allocates: payloads, and each container's
+  // slots (a value's slot is counted by its container, so the root's is not).
+  uint64_t measure(Ref ref, uint64_t depth, Measurement& m) {
+    if (depth > max_depth_) fail_depth();
+    if (m.visit[ref] == Visit::OnPath) fail(label_, ": pickle holds a reference cycle");
+    if (m.visit[ref] == Visit::Done) {
+      if (m.height[ref] > max_depth_ - depth) fail_depth();
+      return m.bytes[ref];
     }
-    budget_ -= cost;
-  }
-
-  std::vector<PyValue> convert_all(const std::vector<Ref>& refs, int depth,
-                                   std::vector<bool>& on_path) {
-    std::vector<PyValue> out;
-    out.reserve(refs.size());
-    for (Ref ref : refs) out.push_back(convert(ref, depth + 1, on_path));
-    return out;
-  }
-
-  PyValue convert(Ref ref, int depth, std::vector<bool>& on_path) {
-    if (depth > kMaxDepth) fail(label_, ": pickle nests deeper than ", kMaxDepth, " levels");
-    if (on_path[ref]) fail(label_, ": pickle holds a reference cycle");
-    spend(kNodeCost);
+    m.visit[ref] = Visit::OnPath;
     const Node& node = nodes_[ref];
-    on_path[ref] = true;
-    PyValue out;
+    uint64_t bytes = 0;
+    uint64_t height = 0;
+    const auto add_child = [&](Ref child) {
+      bytes = saturating_add(bytes, measure(child, depth + 1, m));
+      height = std::max(height, m.height[child] + 1);
+    };
     switch (node.kind) {
-      case Node::Kind::Leaf:
-        if (const auto* text = std::get_if<std::string>(&node.leaf.variant())) spend(text->size());
-        if (const auto* bytes = std::get_if<PyBytes>(&node.leaf.variant())) spend(bytes->data.size());
-        if (const auto* array = std::get_if<Array>(&node.leaf.variant())) spend(array->bytes().size());
-        out = node.leaf;
-        break;
-      case Node::Kind::List: out = PyList{convert_all(node.items, depth, on_path)}; break;
-      case Node::Kind::Tuple: out = PyTuple{convert_all(node.items, depth, on_path)}; break;
+      case Node::Kind::Leaf: bytes = payload_size(node.leaf); break;
+      case Node::Kind::List:
+      case Node::Kind::Tuple:
       case Node::Kind::ObjectArray:
-        out = PyObjectArray{node.shape, convert_all(node.items, depth, on_path)};
+        bytes = node.items.size() * sizeof(PyValue);
+        for (Ref item : node.items) add_child(item);
         break;
-      case Node::Kind::Dict: out = convert_dict(node.items, depth, on_path); break;
+      case Node::Kind::Dict:
+        bytes = node.items.size() / 2 * (sizeof(PyDictEntry) + kDictIndexEntryCost);
+        for (size_t i = 0; i + 1 < node.items.size(); i += 2) {
+          const KeyView key = dict_key(node.items[i]);
+          if (const auto* text = std::get_if<std::string_view>(&key)) {
+            bytes = saturating_add(bytes, text->size());
+          }
+          add_child(node.items[i + 1]);
+        }
+        break;
       case Node::Kind::Callable:
       case Node::Kind::Dtype:
       case Node::Kind::PendingArray:
-        fail(label_, ": pickle holds a bare numpy type, dtype or unfinished array");
+        fail_unfinished();
     }
-    on_path[ref] = false;
+    m.visit[ref] = Visit::Done;
+    m.bytes[ref] = bytes;
+    m.height[ref] = height;
+    return bytes;
+  }
+
+  // --- conversion to PyValue -----------------------------------------------------------
+  //
+  // measure() has found no cycle, no bad key and no excess depth, and charged the budget.
+
+  std::vector<PyValue> convert_all(const std::vector<Ref>& refs) {
+    std::vector<PyValue> out;
+    out.reserve(refs.size());
+    for (Ref ref : refs) out.push_back(convert(ref));
     return out;
   }
 
-  PyDict convert_dict(const std::vector<Ref>& items, int depth, std::vector<bool>& on_path) {
+  PyValue convert(Ref ref) {
+    const Node& node = nodes_[ref];
+    switch (node.kind) {
+      case Node::Kind::Leaf: return node.leaf;
+      case Node::Kind::List: return PyList{convert_all(node.items)};
+      case Node::Kind::Tuple: return PyTuple{convert_all(node.items)};
+      case Node::Kind::ObjectArray: return PyObjectArray{node.shape, convert_all(node.items)};
+      case Node::Kind::Dict: return convert_dict(node.items);
+      case Node::Kind::Callable:
+      case Node::Kind::Dtype:
+      case Node::Kind::PendingArray:
+        break;
+    }
+    fail_unfinished();
+  }
+
+  KeyView dict_key(Ref ref) const {
+    const Node& node = nodes_[ref];
+    if (node.kind == Node::Kind::Leaf && node.leaf.is<std::string>()) return node.leaf.as_str();
+    if (node.kind == Node::Kind::Leaf && node.leaf.is<int64_t>()) return node.leaf.as_int();
+    fail(label_, ": pickled dict key must be a str or an int");
+  }
+
+  static PyKey owned_key(const KeyView& key) {
+    if (const auto* text = std::get_if<std::string_view>(&key)) return std::string(*text);
+    return std::get<int64_t>(key);
+  }
+
+  PyDict convert_dict(const std::vector<Ref>& items) {
     PyDict dict;
-    std::map<PyKey, size_t> index;  // key -> position; a repeated key overwrites, as in Python
+    dict.entries.reserve(items.size() / 2);
+    // Key -> position: a repeated key keeps its first position and takes the last value, as in
+    // Python. An ordered map rather than a hash map, so that no choice of keys makes it slow;
+    // its views point into nodes_, which outlives it.
+    std::map<KeyView, size_t> index;
     for (size_t i = 0; i + 1 < items.size(); i += 2) {
-      const Node& key_node = nodes_[items[i]];
-      PyKey key;
-      if (key_node.kind == Node::Kind::Leaf && key_node.leaf.is<std::string>()) {
-        key = key_node.leaf.as_str();
-      } else if (key_node.kind == Node::Kind::Leaf && key_node.leaf.is<int64_t>()) {
-        key = key_node.leaf.as_int();
-      } else {
-        fail(label_, ": pickled dict key must be a str or an int");
-      }
-      PyValue value = convert(items[i + 1], depth + 1, on_path);
+      const KeyView key = dict_key(items[i]);
+      PyValue value = convert(items[i + 1]);
       const auto [found, inserted] = index.try_emplace(key, dict.entries.size());
       if (inserted) {
-        dict.entries.push_back({std::move(key), std::move(value)});
+        dict.entries.push_back({owned_key(key), std::move(value)});
       } else {
         dict.entries[found->second].value = std::move(value);
       }
@@ -583,7 +682,8 @@ class Unpickler {
   const std::string& label_;
   size_t pos_ = 0;
   size_t opcode_offset_ = 0;
-  uint64_t budget_;
+  DecodeBudget budget_;  // the pickle's, for everything its content makes us allocate
+  uint64_t max_depth_;
   std::vector<Node> nodes_;
   std::vector<Ref> stack_;
   std::vector<size_t> marks_;
@@ -593,14 +693,14 @@ class Unpickler {
 }  // namespace
 
 PyValue unpickle(std::span<const std::byte> bytes, const std::string& label) {
-  return Unpickler(bytes, label).run();
+  return Unpickler(bytes, label, bytes.size()).run();
 }
 
 PyValue decode_object_npy(std::span<const std::byte> bytes, const std::string& label) {
   const NpyHeader header = parse_npy_header(bytes, label);
   check(header.is_object, label, ": dtype ", header.descr,
         " is not an object array; read it with numpy::read_npy");
-  return unpickle(bytes.subspan(header.data_offset), label);
+  return Unpickler(bytes.subspan(header.data_offset), label, bytes.size()).run();
 }
 
 PyValue read_object_npy(const std::filesystem::path& path) {

@@ -26,7 +26,12 @@ namespace fibertune::numpy {
 // Unpickles `bytes`. Every problem is a fibertune::Error with one line naming `label`:
 // "refusing pickle global 'os.system' in LABEL: only ... are allowed", an unsupported opcode,
 // stack underflow, a truncated pickle, a malformed array state, a reference cycle, nesting
-// deeper than 200, or shared references that would expand far beyond the input's size.
+// deeper than limits().pickle_max_depth, an array of more than limits().npy_max_dims
+// dimensions, or more memory than the pickle's decode budget (core/limits.h) allows: every
+// object, memo entry, str/bytes/array payload and converted value is charged to it before it is
+// allocated, so neither long runs of one-byte opcodes nor shared references that expand the
+// value tree can exhaust memory. Time is linear in the pickle plus what the budget admits
+// (dict keys: n log n).
 PyValue unpickle(std::span<const std::byte> bytes, const std::string& label);
 
 // Decodes a whole .npy file with dtype '|O' (np.save(..., allow_pickle=True)) held in memory:

@@ -1,7 +1,6 @@
 #include "io/numpy/zip.h"
 
 #include <algorithm>
-#include <set>
 
 #include "core/error.h"
 #include "io/numpy/deflate.h"
@@ -170,10 +169,9 @@ void put(std::ostream& out, uint64_t value, size_t width) {
 }  // namespace
 
 ZipReader::ZipReader(std::span<const std::byte> bytes, std::string label)
-    : bytes_(bytes), label_(std::move(label)) {
+    : bytes_(bytes), label_(std::move(label)), budget_(label_, bytes.size()) {
   const Directory directory = read_directory(bytes_, label_);
   Cursor cursor(bytes_.subspan(0, directory.offset + directory.size), directory.offset, label_);
-  std::set<std::string, std::less<>> names;
   entries_.reserve(directory.count);
   for (uint64_t i = 0; i < directory.count; ++i) {
     check(cursor.u32() == kCentralHeaderSignature, label_, ": bad central directory entry ", i);
@@ -197,16 +195,25 @@ ZipReader::ZipReader(std::span<const std::byte> bytes, std::string label)
                       context);
     cursor.skip(comment_size);
     check((flags & kFlagEncrypted) == 0, context, ": encrypted members are not supported");
-    check(names.insert(entry.name).second, context, ": appears twice in the archive");
+    check(index_.emplace(entry.name, entries_.size()).second, context,
+          ": appears twice in the archive");
     entries_.push_back(std::move(entry));
   }
+  charged_.assign(entries_.size(), false);
 }
 
 const ZipEntry* ZipReader::find(std::string_view name) const {
-  for (const ZipEntry& entry : entries_) {
-    if (entry.name == name) return &entry;
-  }
-  return nullptr;
+  const auto found = index_.find(name);
+  return found == index_.end() ? nullptr : &entries_[found->second];
+}
+
+void ZipReader::charge(const ZipEntry& entry) const {
+  const auto found = index_.find(entry.name);
+  // An entry that is not one of ours (a caller's copy) cannot be tracked, so it pays each time.
+  const bool ours = found != index_.end() && &entries_[found->second] == &entry;
+  if (ours && charged_[found->second]) return;
+  budget_.take(entry.uncompressed_size, "member '" + entry.name + "'");
+  if (ours) charged_[found->second] = true;
 }
 
 std::vector<std::byte> ZipReader::read(const ZipEntry& entry) const {
@@ -224,16 +231,15 @@ std::vector<std::byte> ZipReader::read(const ZipEntry& entry) const {
   check(entry.compressed_size <= bytes_.size() - start, context, ": data (", entry.compressed_size,
         " bytes at offset ", start, ") runs past the end of the archive");
   const auto data = bytes_.subspan(start, entry.compressed_size);
-  std::vector<std::byte> out;
-  if (entry.method == kStored) {
-    check(entry.compressed_size == entry.uncompressed_size, context, ": stored member's sizes differ (",
-          entry.compressed_size, " vs ", entry.uncompressed_size, ")");
-    out.assign(data.begin(), data.end());
-  } else if (entry.method == kDeflated) {
-    out = inflate_raw(data, entry.uncompressed_size, context);
-  } else {
-    fail(context, ": unsupported compression method ", entry.method, " (supported: 0 stored, 8 deflated)");
-  }
+  check(entry.method == kStored || entry.method == kDeflated, context,
+        ": unsupported compression method ", entry.method, " (supported: 0 stored, 8 deflated)");
+  check(entry.method != kStored || entry.compressed_size == entry.uncompressed_size, context,
+        ": stored member's sizes differ (", entry.compressed_size, " vs ", entry.uncompressed_size,
+        ")");
+  charge(entry);
+  std::vector<std::byte> out = entry.method == kStored
+                                   ? std::vector<std::byte>(data.begin(), data.end())
+                                   : inflate_raw(data, entry.uncompressed_size, context);
   const uint32_t actual = crc32(out);
   check(actual == entry.crc32, context, ": CRC-32 mismatch (stored ", std::hex, entry.crc32,
         ", computed ", actual, ")");

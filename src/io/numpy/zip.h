@@ -8,11 +8,14 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <map>
 #include <ostream>
 #include <span>
 #include <string>
 #include <string_view>
 #include <vector>
+
+#include "core/limits.h"
 
 namespace fibertune::numpy {
 
@@ -27,6 +30,10 @@ struct ZipEntry {
 
 // Reads an archive held in memory (typically a MappedFile); `bytes` must outlive the reader.
 // Construction parses only the central directory; read() touches one member's bytes.
+//
+// The archive has one decode budget (core/limits.h) for all its members together: DEFLATE lets
+// each member inflate to ~1000 times its size, so many members, or one large bomb, could
+// otherwise make us allocate without bound. read() is therefore not for concurrent use.
 class ZipReader {
  public:
   // Throws fibertune::Error "LABEL: ..." when the end record or central directory is missing,
@@ -39,13 +46,21 @@ class ZipReader {
   // nullptr if absent.
   const ZipEntry* find(std::string_view name) const;
   // The member's contents, inflated if needed and CRC-checked. Throws "LABEL: member 'X': ..."
-  // on a bad local header, data out of bounds, an unsupported method or a CRC mismatch.
+  // on a bad local header, data out of bounds, an unsupported method or a CRC mismatch, and
+  // "LABEL: member 'X' needs N more bytes, over the decode budget ..." when its uncompressed
+  // size is more than the archive's budget has left. Each member of entries() is charged once:
+  // reading it again (the caller's choice, not the file's) does not use up the others' share.
   std::vector<std::byte> read(const ZipEntry& entry) const;
 
  private:
+  void charge(const ZipEntry& entry) const;
+
   std::span<const std::byte> bytes_;
   std::string label_;
   std::vector<ZipEntry> entries_;
+  std::map<std::string, size_t, std::less<>> index_;  // name -> position in entries_
+  mutable DecodeBudget budget_;
+  mutable std::vector<bool> charged_;  // per entry of entries_
 };
 
 // Writes an archive to `out` member by member. Sizes and offsets at or above 4 GiB, and more

@@ -4,6 +4,7 @@
 #include <cstring>
 #include <limits>
 
+#include "core/limits.h"
 #include "io/numpy/header_literal.h"
 #include "io/numpy/npy.h"
 #include "../test_support.h"
@@ -72,7 +73,10 @@ TEST_F(NpyTest, HeaderIsAlignedLikeNumPy) {
 }
 
 TEST_F(NpyTest, WritesVersion2WhenTheHeaderNeedsIt) {
-  // 30000 dimensions of size 1 make a header over 65535 bytes.
+  // 30000 dimensions of size 1 make a header over 65535 bytes; reading it back needs the limit
+  // on dimensions (NumPy's 64 by default) raised.
+  ScopedLimits dims;
+  dims->npy_max_dims = 30000;
   const Array array = patterned(DType::Int16, std::vector<int64_t>(30000, 1));
   const auto bytes = encode_npy(array);
   const NpyHeader header = parse_npy_header(bytes, "x");
@@ -200,6 +204,67 @@ TEST_F(NpyTest, RejectsBadFiles) {
   expect_error([&] { decode(npy_with_header("{'descr': '|O', 'fortran_order': False, 'shape': (), }")); },
                {"object array", "read_object_npy"});
   expect_error([&] { read_npy(dir_ / "missing.npy"); }, {"missing.npy: cannot open"});
+}
+
+// A header for `shape`, spelled as NumPy does.
+std::string header_for(const std::vector<int64_t>& shape, bool fortran_order,
+                       std::string_view descr) {
+  return "{'descr': '" + std::string(descr) + "', 'fortran_order': " +
+         (fortran_order ? "True" : "False") + ", 'shape': " + shape_string(shape) + ", }";
+}
+
+TEST_F(NpyTest, TransposesFortranOrderAroundSizeOneDimensions) {
+  // 64 dimensions, most of size 1: the walk skips those, and must still put every element
+  // where NumPy would. Element f of the file holds f, its Fortran-order index.
+  std::vector<int64_t> shape(64, 1);
+  shape[0] = 2;
+  shape[20] = 3;
+  shape[40] = 4;
+  shape[63] = 5;
+  std::string payload;
+  for (int32_t f = 0; f < 120; ++f) payload.append(reinterpret_cast<const char*>(&f), 4);
+  const Array array = decode(npy_with_header(header_for(shape, true, "<i4"), payload));
+  ASSERT_EQ(array.shape(), shape);
+  const auto values = array.values<int32_t>();
+  for (int64_t c = 0; c < 120; ++c) {
+    // The C-order multi-index of c, then its Fortran-order offset, the slow way.
+    int64_t rest = c;
+    int64_t f = 0;
+    std::vector<int64_t> index(shape.size());
+    for (size_t k = shape.size(); k-- > 0;) {
+      index[k] = rest % shape[k];
+      rest /= shape[k];
+    }
+    for (size_t k = 0, stride = 1; k < shape.size(); stride *= static_cast<size_t>(shape[k]), ++k) {
+      f += index[k] * static_cast<int64_t>(stride);
+    }
+    ASSERT_EQ(values[static_cast<size_t>(c)], f) << c;
+  }
+}
+
+TEST_F(NpyTest, RefusesMoreDimensionsThanNpyMaxDims) {
+  EXPECT_EQ(decode(npy_with_header(header_for(std::vector<int64_t>(64, 1), true, "<f4"),
+                                   std::string(4, '\0')))
+                .ndim(),
+            64u);
+  const std::string too_many = header_for(std::vector<int64_t>(65, 1), true, "<f4");
+  expect_error([&] { decode(npy_with_header(too_many)); },
+               {"test.npy: shape has 65 dimensions, more than 64",
+                "(the npy_max_dims limit; raise it with --limit npy_max_dims=N)"});
+  {
+    ScopedLimits dims;
+    dims->npy_max_dims = 3;
+    expect_error([] { decode(npy_with_header(header_for({2, 2, 2, 2}, false, "<f4"))); },
+                 {"test.npy: shape has 4 dimensions, more than 3", "npy_max_dims"});
+  }
+  EXPECT_EQ(limits().npy_max_dims, 64u);
+  // Padding does not make room for a longer literal: a header is refused before it is parsed
+  // once it is longer than any shape of npy_max_dims dimensions needs.
+  const std::string padded = header_for({2}, false, "<f4") + std::string(20000, ' ');
+  expect_error([&] { decode(npy_with_header(padded, std::string(8, '\0'))); },
+               {"test.npy: header of " + std::to_string(padded.size()) +
+                    " bytes is longer than the 11472 that a shape of at most 64 dimensions needs "
+                    "(the npy_max_dims limit; raise it with --limit npy_max_dims=N)"});
 }
 
 TEST_F(NpyTest, WritesAtomically) {

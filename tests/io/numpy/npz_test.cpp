@@ -2,6 +2,7 @@
 
 #include <sstream>
 
+#include "core/limits.h"
 #include "io/numpy/deflate.h"
 #include "io/numpy/npy.h"
 #include "io/numpy/npz.h"
@@ -171,6 +172,45 @@ TEST_F(NpzTest, ReportsBadMembersWithTheirName) {
   const auto path = dir_ / "bad.npz";
   fibertune::testing::write_bytes(path, archive("not an npy file"));
   expect_error([&] { NpzFile(path).read("x"); }, {"bad.npz: member 'x.npy': not a .npy file"});
+}
+
+TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
+  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
+  // Three members of 400 kB of zeros, each deflated about 1000:1 (within what DEFLATE can do,
+  // which inflate_raw checks per member), in an archive of a few kB whose budget is the floor.
+  ScopedLimits floor;
+  floor->decode_floor_bytes = 1 << 20;
+  const Array zeros(DType::UInt8, {400'000});
+  const auto path = dir_ / "many.npz";
+  write_npz(path, {{"a", zeros}, {"b", zeros}, {"c", zeros}}, NpzCompression::Deflated);
+  const uint64_t file_size = std::filesystem::file_size(path);
+  ASSERT_LT(file_size * limits().decode_max_ratio, uint64_t{1} << 20);
+  const uint64_t member_size = encode_npy(zeros).size();
+
+  const NpzFile npz(path);
+  EXPECT_EQ(npz.read("a"), zeros);
+  EXPECT_EQ(npz.read("b"), zeros);
+  expect_error([&] { npz.read("c"); },
+               {path.string() + ": member 'c.npy' needs " + std::to_string(member_size) +
+                    " more bytes, over the decode budget of 1048576 bytes for a file of " +
+                    std::to_string(file_size) + " bytes",
+                "(the decode_max_ratio limit; raise it with --limit decode_max_ratio=N)"});
+  // Each member is charged once: reading one again is the caller's doing, not the file's.
+  EXPECT_EQ(npz.read("a"), zeros);
+  // Alone, within an archive's budget of its own, the member is fine.
+  EXPECT_EQ(NpzFile(path).read("c"), zeros);
+}
+
+TEST_F(NpzTest, RefusesADeflateBombBeforeInflatingIt) {
+  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
+  ScopedLimits floor;
+  floor->decode_floor_bytes = 1 << 20;
+  const std::string bomb = archive(std::string(2'000'000, '\0'), true);
+  ASSERT_LT(bomb.size(), 4'000u);
+  expect_error([&] { read_member(bomb); },
+               {"a.npz: member 'x.npy' needs 2000000 more bytes, over the decode budget of 1048576 "
+                "bytes for a file of " + std::to_string(bomb.size()) + " bytes",
+                "decode_max_ratio"});
 }
 
 TEST_F(NpzTest, ReadsZip64Records) {

@@ -153,6 +153,106 @@ TEST(PickleTest, RejectsMalformedPickles) {
   EXPECT_EQ(tuple.as_tuple().at(2).as_float(), 2.5);
 }
 
+// Pickle opcodes for a str and an int, as protocol 4 writes them.
+std::string short_str(std::string_view text) {
+  std::string out = "\x8c";
+  out += static_cast<char>(text.size());
+  out.append(text);
+  return out;
+}
+std::string int32(int32_t value) {
+  std::string out = "J";
+  out.append(reinterpret_cast<const char*>(&value), 4);
+  return out;
+}
+
+TEST(PickleTest, RefusesOpcodeRunsPastTheDecodeBudget) {
+  // Each one-byte NONE makes an object, each one-byte MEMOIZE a memo entry: both cost many
+  // times their size, so a run of them meets the budget (here 4 x the pickle's size) long
+  // before the end of the pickle.
+  ScopedLimits lowered;
+  lowered->decode_floor_bytes = 1 << 20;
+  lowered->decode_max_ratio = 4;
+  const std::string proto = "\x80\x04";
+  const std::string nones = proto + std::string(1'000'000, 'N') + ".";
+  expect_error([&] { unpickle_text(nones); },
+               {"test.pkl: pickle offset ", ": a new object needs ",
+                " more bytes, over the decode budget of 4000012 bytes for a file of 1000003 bytes",
+                "(the decode_max_ratio limit; raise it with --limit decode_max_ratio=N)"});
+  const std::string memo = proto + "N" + std::string(1'000'000, '\x94') + ".";
+  expect_error([&] { unpickle_text(memo); }, {"test.pkl: pickle offset ", ": a memo entry needs "});
+  // What fits the budget still loads.
+  const PyValue list = unpickle_text(proto + "](" + std::string(1000, 'N') + "e.");
+  ASSERT_EQ(list.as_list().size(), 1000u);
+  EXPECT_TRUE(list.as_list()[999].is_none());
+}
+
+TEST(PickleTest, LoadsADictOf200000DistinctKeys) {
+  std::string pickle = "\x80\x04}(";
+  // Keys spelled with append(): GCC 12 warns falsely (-Wrestrict) about "k" + std::string.
+  const auto key = [](int32_t i) { return std::string("k").append(std::to_string(i)); };
+  for (int32_t i = 0; i < 200'000; ++i) pickle += short_str(key(i)) + int32(i);
+  const PyValue value = unpickle_text(pickle + "u.");
+  const auto& entries = value.as_dict().entries;
+  ASSERT_EQ(entries.size(), 200'000u);
+  for (int32_t i = 0; i < 200'000; ++i) {
+    ASSERT_EQ(std::get<std::string>(entries[i].key), key(i));
+    ASSERT_EQ(entries[i].value.as_int(), i);
+  }
+}
+
+TEST(PickleTest, RepeatedDictKeysKeepTheirFirstPlaceAndTakeTheLastValue) {
+  // {'a': 1, 'b': 2, 'a': 3, 7: 4, 7: 5} through SETITEMS and SETITEM, as Python builds it.
+  const PyValue value = unpickle_text("\x80\x04}(" + short_str("a") + int32(1) + short_str("b") +
+                                      int32(2) + short_str("a") + int32(3) + "u" + int32(7) +
+                                      int32(4) + "s" + int32(7) + int32(5) + "s.");
+  const auto& entries = value.as_dict().entries;
+  ASSERT_EQ(entries.size(), 3u);
+  EXPECT_EQ(std::get<std::string>(entries[0].key), "a");
+  EXPECT_EQ(entries[0].value.as_int(), 3);
+  EXPECT_EQ(std::get<std::string>(entries[1].key), "b");
+  EXPECT_EQ(entries[1].value.as_int(), 2);
+  EXPECT_EQ(std::get<int64_t>(entries[2].key), 7);
+  EXPECT_EQ(entries[2].value.as_int(), 5);
+}
+
+// _reconstruct(ndarray, (0,), b'b'): an array waiting for BUILD.
+std::string pending_array() {
+  using namespace std::string_literals;  // the opcodes contain a NUL byte
+  return "cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\nK\x00\x85" "C\x01" "b\x87R"s;
+}
+
+TEST(PickleTest, TransposesFortranOrderObjectArrays) {
+  // An object array of shape (2, 1, 3) in Fortran order whose elements are their Fortran
+  // indices, with dtype('O8') rebuilt as NumPy pickles it.
+  const std::string dtype = "cnumpy\ndtype\n" + short_str("O8") + "\x89\x88\x87R(K\x03" +
+                            short_str("|") + "NNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK?tb";
+  std::string items = "](";
+  for (int32_t f = 0; f < 6; ++f) items += int32(f);
+  const PyValue value = unpickle_text("\x80\x04" + pending_array() + "(K\x01(K\x02K\x01K\x03t" +
+                                      dtype + "\x88" + items + "etb.");
+  const PyObjectArray& array = value.as_object_array();
+  EXPECT_EQ(array.shape, (std::vector<int64_t>{2, 1, 3}));
+  std::vector<int64_t> c_order;
+  for (const PyValue& item : array.items) c_order.push_back(item.as_int());
+  EXPECT_EQ(c_order, (std::vector<int64_t>{0, 2, 4, 1, 3, 5}));
+}
+
+TEST(PickleTest, RefusesArraysOfTooManyDimensionsAndDeepNesting) {
+  std::string shape = "(";
+  for (int i = 0; i < 65; ++i) shape += "K\x01";
+  expect_error([&] { unpickle_text("\x80\x04" + pending_array() + "(K\x01" + shape + "tNNNtb."); },
+               {"test.pkl: pickle offset ", ": shape has 65 dimensions, more than 64",
+                "(the npy_max_dims limit; raise it with --limit npy_max_dims=N)"});
+  ScopedLimits depth;
+  depth->pickle_max_depth = 5;
+  const std::string five = "\x80\x04]]]]]aaaa.";  // the root and four levels below it
+  EXPECT_EQ(unpickle_text(five).as_list().size(), 1u);
+  expect_error([&] { unpickle_text("\x80\x04]]]]]]]aaaaaa."); },
+               {"test.pkl: pickle nests deeper than 5 levels",
+                "(the pickle_max_depth limit; raise it with --limit pickle_max_depth=N)"});
+}
+
 TEST(PickleTest, RejectsNonObjectNpy) {
   expect_error([] { read_object_npy(fixture("dtype_f4.npy")); },
                {"dtype_f4.npy: dtype <f4 is not an object array"});
