@@ -2,6 +2,7 @@
 # optional system libraries; each one missing switches that codec off with a one-line message,
 # and reading such a page then fails with an error naming the file, column and codec.
 add_library(fibertune_parquet STATIC
+  budget.cpp
   chunk_reader.cpp
   compression.cpp
   delta.cpp

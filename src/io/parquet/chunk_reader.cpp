@@ -1,5 +1,6 @@
 #include "io/parquet/chunk_reader.h"
 
+#include <algorithm>
 #include <cstring>
 #include <optional>
 #include <string>
@@ -7,6 +8,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "io/parquet/budget.h"
 #include "io/parquet/compression.h"
 #include "io/parquet/delta.h"
 #include "io/parquet/plain.h"
@@ -28,8 +30,8 @@ struct ChunkData {
 
 class ChunkDecoder {
  public:
-  ChunkDecoder(const ColumnMetaData& meta, const ColumnDescriptor& column, int64_t& level_budget)
-      : meta_(meta), column_(column), level_budget_(level_budget) {
+  ChunkDecoder(const ColumnMetaData& meta, const ColumnDescriptor& column, int64_t num_rows, Budget& budget)
+      : meta_(meta), column_(column), num_rows_(num_rows), budget_(budget), chunk_where_(budget.where()) {
     data_.values = empty_values(column.type);
   }
 
@@ -40,6 +42,7 @@ class ChunkDecoder {
     while (seen < meta_.num_values) {
       check(pos < chunk.size(), "column chunk ends after ", seen, " of ", meta_.num_values, " values");
       page_offset_ = pos;
+      budget_.at(detail::concat(chunk_where_, ": page at chunk offset ", pos));
       size_t header_size = 0;
       PageHeader header;
       try {
@@ -56,19 +59,29 @@ class ChunkDecoder {
       try {
         switch (header.type) {
           case PageType::kDictionaryPage: read_dictionary(header, body); break;
-          case PageType::kDataPage: seen += read_data_page_v1(header, body, meta_.num_values - seen); break;
-          case PageType::kDataPageV2: seen += read_data_page_v2(header, body, meta_.num_values - seen); break;
+          case PageType::kDataPage: seen += read_data_page_v1(header, body, seen); break;
+          case PageType::kDataPageV2: seen += read_data_page_v2(header, body, seen); break;
           default: break;  // index pages carry nothing we need
         }
+      } catch (const OverBudget&) {
+        throw;
       } catch (const Error& e) {
         fail("page at chunk offset ", page_offset_, ": ", e.what());
       }
     }
+    budget_.at(chunk_where_);
     return std::move(data_);
   }
 
  private:
-  std::string decompress_body(Bytes body, int32_t uncompressed_size) {
+  // A compressed page's declared size is charged before decompress() may allocate it. An
+  // uncompressed page is a copy of bytes the file holds, so it costs at most the file's size.
+  std::string decompress_body(Bytes body, int64_t uncompressed_size) {
+    if (meta_.codec != Codec::kUncompressed) {
+      budget_.take(static_cast<uint64_t>(uncompressed_size),
+                   detail::concat("decompressing a ", to_string(meta_.codec), " page to its declared ",
+                                  uncompressed_size, " bytes"));
+    }
     return decompress(meta_.codec, body, static_cast<size_t>(uncompressed_size));
   }
 
@@ -79,15 +92,19 @@ class ChunkDecoder {
     check(d.num_values >= 0, "dictionary page declares ", d.num_values, " values");
     const std::string bytes = decompress_body(body, header.uncompressed_page_size);
     dictionary_ = empty_values(column_.type);
-    decode_plain(as_bytes(bytes), column_.type, column_.type_length, static_cast<size_t>(d.num_values), *dictionary_);
+    decode_plain(as_bytes(bytes), column_.type, column_.type_length, static_cast<size_t>(d.num_values), *dictionary_,
+                 budget_);
   }
 
-  void take_levels(int32_t num_values, int64_t values_left) {
+  // A data page's value count, checked against what its column chunk and row group have left
+  // (`seen` values came before it) before anything is sized by it.
+  void check_page_values(int32_t num_values, int64_t seen) const {
     check(num_values >= 0, "page declares ", num_values, " values");
-    check(num_values <= values_left, "page declares ", num_values, " values, more than the ", values_left,
-          " left in the column chunk");
-    level_budget_ -= num_values;
-    check(level_budget_ >= 0, "the file declares more values than its size can hold");
+    const int64_t left = meta_.num_values - seen;
+    check(num_values <= left, "page declares ", num_values, " values, more than the ", left, " left in the column chunk");
+    // A flat column has one value (or null) per row; a list column's rows show only in its levels.
+    check(column_.is_list() || seen + num_values <= num_rows_, "page declares ", num_values,
+          " values, so its column chunk holds ", seen + num_values, " values for ", num_rows_, " rows");
   }
 
   // Levels in data pages v1 are prefixed by their byte length. ref: Encodings.md, RLE
@@ -102,6 +119,7 @@ class ChunkDecoder {
   }
 
   void decode_levels(Bytes bytes, int16_t max_level, size_t count, std::vector<uint32_t>& out, const char* what) {
+    budget_.take(count, sizeof(uint32_t), detail::concat("decoding ", what, " levels"));
     const size_t start = out.size();
     decode_rle_hybrid(bytes, bit_width_for(static_cast<uint64_t>(max_level)), count, out);
     for (size_t i = start; i < out.size(); ++i) {
@@ -109,9 +127,9 @@ class ChunkDecoder {
     }
   }
 
-  int64_t read_data_page_v1(const PageHeader& header, Bytes body, int64_t values_left) {
+  int64_t read_data_page_v1(const PageHeader& header, Bytes body, int64_t seen) {
     const DataPageHeader& d = *header.data_page;
-    take_levels(d.num_values, values_left);
+    check_page_values(d.num_values, seen);
     const std::string page = decompress_body(body, header.uncompressed_page_size);
     Bytes rest = as_bytes(page);
     const auto count = static_cast<size_t>(d.num_values);
@@ -129,9 +147,9 @@ class ChunkDecoder {
     return d.num_values;
   }
 
-  int64_t read_data_page_v2(const PageHeader& header, Bytes body, int64_t values_left) {
+  int64_t read_data_page_v2(const PageHeader& header, Bytes body, int64_t seen) {
     const DataPageHeaderV2& d = *header.data_page_v2;
-    take_levels(d.num_values, values_left);
+    check_page_values(d.num_values, seen);
     const auto count = static_cast<size_t>(d.num_values);
     // ref: DataPageHeaderV2: levels come first, uncompressed and without length prefixes.
     const int64_t rep_length = d.repetition_levels_byte_length;
@@ -150,7 +168,7 @@ class ChunkDecoder {
     const int64_t uncompressed = header.uncompressed_page_size - rep_length - def_length;
     check(uncompressed >= 0, "uncompressed page size ", header.uncompressed_page_size, " is smaller than its levels");
     if (d.is_compressed && meta_.codec != Codec::kUncompressed) {
-      const std::string page = decompress(meta_.codec, values, static_cast<size_t>(uncompressed));
+      const std::string page = decompress_body(values, uncompressed);
       read_values(d.encoding, as_bytes(page), present_count(count));
     } else {
       read_values(d.encoding, values, present_count(count));
@@ -170,7 +188,7 @@ class ChunkDecoder {
   void read_values(Encoding encoding, Bytes bytes, size_t count) {
     switch (encoding) {
       case Encoding::kPlain:
-        decode_plain(bytes, column_.type, column_.type_length, count, data_.values);
+        decode_plain(bytes, column_.type, column_.type_length, count, data_.values, budget_);
         return;
       case Encoding::kPlainDictionary:
       case Encoding::kRleDictionary:
@@ -184,6 +202,7 @@ class ChunkDecoder {
           uint32_t length = 0;
           std::memcpy(&length, bytes.data(), 4);
           check(length <= bytes.size() - 4, "RLE boolean values of ", length, " bytes run past the end of the page");
+          budget_.take(count, sizeof(uint32_t) + 1, "decoding RLE booleans");
           decode_rle_hybrid(bytes.subspan(4, length), 1, count, bits);
           auto& out = std::get<std::vector<uint8_t>>(data_.values);
           for (const uint32_t b : bits) out.push_back(static_cast<uint8_t>(b & 1));
@@ -192,6 +211,9 @@ class ChunkDecoder {
         break;
       case Encoding::kDeltaBinaryPacked:
         if (column_.type == PhysicalType::kInt32 || column_.type == PhysicalType::kInt64) {
+          // Decoded at 64 bits, then copied into the column's own width.
+          const size_t width = column_.type == PhysicalType::kInt64 ? sizeof(int64_t) : sizeof(int32_t);
+          budget_.take(count, sizeof(int64_t) + width, "decoding DELTA_BINARY_PACKED values");
           std::vector<int64_t> decoded;
           decode_delta_binary_packed(bytes, count, decoded);
           if (column_.type == PhysicalType::kInt64) {
@@ -206,13 +228,13 @@ class ChunkDecoder {
         break;
       case Encoding::kDeltaLengthByteArray:
         if (column_.type == PhysicalType::kByteArray) {
-          decode_delta_length_byte_array(bytes, count, std::get<std::vector<std::string>>(data_.values));
+          decode_delta_length_byte_array(bytes, count, std::get<std::vector<std::string>>(data_.values), budget_);
           return;
         }
         break;
       case Encoding::kDeltaByteArray:
         if (column_.type == PhysicalType::kByteArray) {
-          decode_delta_byte_array(bytes, count, std::get<std::vector<std::string>>(data_.values));
+          decode_delta_byte_array(bytes, count, std::get<std::vector<std::string>>(data_.values), budget_);
           return;
         }
         break;
@@ -227,35 +249,62 @@ class ChunkDecoder {
     if (count == 0) return;
     check(!bytes.empty(), "dictionary indices lack their bit width");
     // ref: Encodings.md, "Dictionary Encoding": one byte of bit width, then the RLE hybrid.
+    budget_.take(count, sizeof(uint32_t), "decoding dictionary indices");
     std::vector<uint32_t> indices;
     decode_rle_hybrid(bytes.subspan(1), bytes[0], count, indices);
     std::visit(
         [&](auto& out) {
           using Vector = std::decay_t<decltype(out)>;
           const Vector& dict = std::get<Vector>(*dictionary_);
-          for (const uint32_t index : indices) {
-            check(index < dict.size(), "dictionary index ", index, " is out of range (", dict.size(), " entries)");
-            out.push_back(dict[index]);
-          }
+          charge_lookups(dict, indices);
+          for (const uint32_t index : indices) out.push_back(dict[index]);
         },
         data_.values);
   }
 
+  // Checks the indices and charges the copies they are about to make: each value, and for
+  // strings its text, which is how a few bytes of RLE repeat one long entry a billion times.
+  template <typename T>
+  void charge_lookups(const std::vector<T>& dict, const std::vector<uint32_t>& indices) {
+    uint64_t text = 0;
+    for (const uint32_t index : indices) {
+      check(index < dict.size(), "dictionary index ", index, " is out of range (", dict.size(), " entries)");
+      if constexpr (std::is_same_v<T, std::string>) text += dict[index].size();
+    }
+    budget_.take(indices.size() * sizeof(T) + text, "copying dictionary values");  // at most 2^31 x 2^31 + 2^36
+  }
+
   const ColumnMetaData& meta_;
   const ColumnDescriptor& column_;
-  int64_t& level_budget_;
+  int64_t num_rows_;
+  Budget& budget_;
+  std::string chunk_where_;  // the budget's place for the whole chunk; each page adds its offset
   ChunkData data_;
   std::optional<Values> dictionary_;
   size_t page_offset_ = 0;
 };
 
-// Scatters the non-null values over the slots given by the levels, appending rows to `out`.
+// Charges what assemble() appends: per slot a value and a validity byte, per list row an offset
+// and a validity byte. Null slots are why: a run of nulls is a few bytes of levels, but each
+// null is a whole default value in the column.
 template <typename T>
-void assemble(const ChunkData& data, const ColumnDescriptor& column, int64_t num_rows, Column& out) {
-  const auto& dense = std::get<std::vector<T>>(data.values);
+void charge_slots(const ChunkData& data, const ColumnDescriptor& column, size_t levels, Budget& budget) {
+  budget.take(levels, sizeof(T) + 1, "assembling values");
+  if (column.is_list()) {
+    const auto rows = static_cast<uint64_t>(std::count(data.repetition.begin(), data.repetition.end(), 0u));
+    budget.take(rows, sizeof(int64_t) + 1, "assembling list rows");
+  }
+}
+
+// Scatters the non-null values over the slots given by the levels, appending rows to `out`. The
+// values are moved out of `data`.
+template <typename T>
+void assemble(ChunkData& data, const ColumnDescriptor& column, int64_t num_rows, Budget& budget, Column& out) {
+  auto& dense = std::get<std::vector<T>>(data.values);
   auto& values = std::get<std::vector<T>>(out.values);
   const auto max_def = static_cast<uint32_t>(column.max_definition_level);
   const size_t levels = column.max_definition_level > 0 ? data.definition.size() : dense.size();
+  charge_slots<T>(data, column, levels, budget);
   const int64_t rows_before = out.num_rows;
   size_t next = 0;
   // Masks stay empty until the first null, then cover every slot; `slots` counts the new one.
@@ -271,7 +320,7 @@ void assemble(const ChunkData& data, const ColumnDescriptor& column, int64_t num
     const bool valid = column.max_definition_level == 0 || data.definition[i] == max_def;
     if (valid) {
       check(next < dense.size(), "definition levels call for more values than the pages hold (", dense.size(), ")");
-      values.push_back(dense[next++]);
+      values.push_back(std::move(dense[next++]));
     } else {
       values.push_back(T{});
     }
@@ -310,10 +359,13 @@ void assemble(const ChunkData& data, const ColumnDescriptor& column, int64_t num
 }  // namespace
 
 void read_column_chunk(std::span<const uint8_t> chunk, const ColumnMetaData& meta, const ColumnDescriptor& column,
-                       int64_t num_rows, int64_t& level_budget, Column& out) {
-  const ChunkData data = ChunkDecoder(meta, column, level_budget).decode(chunk);
-  std::visit([&](const auto& v) { assemble<typename std::decay_t<decltype(v)>::value_type>(data, column, num_rows, out); },
-             data.values);
+                       int64_t num_rows, Budget& budget, Column& out) {
+  ChunkData data = ChunkDecoder(meta, column, num_rows, budget).decode(chunk);
+  std::visit(
+      [&](const auto& v) {
+        assemble<typename std::decay_t<decltype(v)>::value_type>(data, column, num_rows, budget, out);
+      },
+      data.values);
 }
 
 }  // namespace fibertune::parquet

@@ -1,5 +1,8 @@
 #include "io/parquet/compression.h"
 
+#include <algorithm>
+#include <memory>
+
 #include "core/error.h"
 
 #ifdef FIBERTUNE_HAVE_SNAPPY
@@ -24,34 +27,101 @@ namespace {
   fail("codec ", to_string(codec), " is not supported");
 }
 
+// Where a streaming decompressor writes: a buffer that grows with what the stream actually
+// produces, so that a page header's declared size (untrusted) is never allocated up front. It
+// stops one byte past the declared size, which is how "more than declared" shows.
+class StreamOutput {
+ public:
+  StreamOutput(const char* codec, size_t declared, size_t compressed) : codec_(codec), declared_(declared) {
+    // Pages compress a few times at best; start there and double from it.
+    out_.resize(std::min(cap(), std::max<size_t>(size_t{64} << 10, 4 * compressed)));
+  }
+
+  // Space after the `produced` bytes written so far.
+  std::span<uint8_t> room(size_t produced) {
+    check(produced <= declared_, codec_, " data expands to more than ", declared_, " bytes");
+    if (produced == out_.size()) out_.resize(std::min(cap(), 2 * out_.size()));
+    return {reinterpret_cast<uint8_t*>(out_.data()) + produced, out_.size() - produced};
+  }
+
+  // The output once the stream has ended, which must be exactly the declared size.
+  std::string finish(size_t produced) {
+    check(produced <= declared_, codec_, " data expands to more than ", declared_, " bytes");
+    check(produced == declared_, codec_, " data expands to ", produced, " bytes, not ", declared_);
+    out_.resize(produced);
+    return std::move(out_);
+  }
+
+ private:
+  size_t cap() const { return declared_ + 1; }
+
+  const char* codec_;
+  size_t declared_;
+  std::string out_;
+};
+
 #ifdef FIBERTUNE_HAVE_ZLIB
 // Inflates gzip (or zlib) streams, including several concatenated gzip members.
 std::string gunzip(std::span<const uint8_t> data, size_t uncompressed_size) {
-  std::string out(uncompressed_size, '\0');
   z_stream stream{};
   // ref: zlib inflateInit2, windowBits 15 + 32 detects the gzip or zlib header.
   check(inflateInit2(&stream, 15 + 32) == Z_OK, "GZIP: inflateInit2 failed");
+  const std::unique_ptr<z_stream, int (*)(z_stream*)> end(&stream, inflateEnd);
   stream.next_in = const_cast<Bytef*>(data.data());
   stream.avail_in = static_cast<uInt>(data.size());
-  stream.next_out = reinterpret_cast<Bytef*>(out.data());
-  stream.avail_out = static_cast<uInt>(out.size());
+  StreamOutput out("GZIP", uncompressed_size, data.size());
+  size_t produced = 0;
   int status = Z_OK;
-  while (true) {
-    status = inflate(&stream, Z_FINISH);
-    if (status == Z_STREAM_END && stream.avail_in > 0 && stream.avail_out > 0) {
-      inflateReset(&stream);
-      continue;
-    }
-    break;
+  while (status != Z_STREAM_END || stream.avail_in > 0) {
+    if (status == Z_STREAM_END) inflateReset(&stream);  // another gzip member follows
+    const std::span<uint8_t> room = out.room(produced);
+    stream.next_out = room.data();
+    stream.avail_out = static_cast<uInt>(room.size());
+    status = inflate(&stream, Z_NO_FLUSH);
+    produced += room.size() - stream.avail_out;
+    // Z_BUF_ERROR here means no progress: the input ended before the stream did.
+    check(status == Z_OK || status == Z_STREAM_END, "GZIP data is corrupt or truncated");
   }
-  const size_t produced = out.size() - stream.avail_out;
-  const bool full = stream.avail_out == 0;
-  inflateEnd(&stream);
-  if (status != Z_STREAM_END) {
-    if (full) fail("GZIP data expands to more than ", uncompressed_size, " bytes");
-    fail("GZIP data is corrupt or truncated");
+  return out.finish(produced);
+}
+#endif
+
+#ifdef FIBERTUNE_HAVE_ZSTD
+// Decompresses one or more concatenated ZSTD frames.
+std::string unzstd(std::span<const uint8_t> data, size_t uncompressed_size) {
+  const std::unique_ptr<ZSTD_DStream, size_t (*)(ZSTD_DStream*)> stream(ZSTD_createDStream(), ZSTD_freeDStream);
+  check(stream != nullptr && !ZSTD_isError(ZSTD_initDStream(stream.get())), "ZSTD: ZSTD_initDStream failed");
+  ZSTD_inBuffer in{data.data(), data.size(), 0};
+  StreamOutput out("ZSTD", uncompressed_size, data.size());
+  size_t produced = 0;
+  size_t hint = 1;  // ref: ZSTD_decompressStream returns 0 once a frame is decoded and flushed
+  while (hint != 0 || in.pos < in.size) {
+    const std::span<uint8_t> room = out.room(produced);
+    ZSTD_outBuffer buffer{room.data(), room.size(), 0};
+    hint = ZSTD_decompressStream(stream.get(), &buffer, &in);
+    check(!ZSTD_isError(hint), "ZSTD data is corrupt: ", ZSTD_isError(hint) ? ZSTD_getErrorName(hint) : "");
+    produced += buffer.pos;
+    // Room left and all input taken, yet the frame is unfinished: the data was cut short.
+    check(hint == 0 || in.pos < in.size || buffer.pos == buffer.size, "ZSTD data is truncated");
   }
-  check(produced == uncompressed_size, "GZIP data expands to ", produced, " bytes, not ", uncompressed_size);
+  return out.finish(produced);
+}
+#endif
+
+#ifdef FIBERTUNE_HAVE_SNAPPY
+// Snappy has no streaming decoder in its C API, but its longest element, a copy with a 2-byte
+// offset, writes at most 64 bytes for 3 of input: a length header beyond that is a lie, refused
+// before the buffer is allocated. ref: snappy format_description.txt, "Copy with 2-byte offset"
+std::string unsnappy(std::span<const uint8_t> data, size_t uncompressed_size) {
+  const char* in = reinterpret_cast<const char*>(data.data());
+  size_t length = 0;
+  check(snappy_uncompressed_length(in, data.size(), &length) == SNAPPY_OK, "SNAPPY data has a corrupt length header");
+  check(length == uncompressed_size, "SNAPPY data expands to ", length, " bytes, not ", uncompressed_size);
+  check(length <= (data.size() / 3 + 1) * 64, "SNAPPY data of ", data.size(), " bytes cannot expand to the ", length,
+        " bytes its header declares");
+  std::string out(length, '\0');
+  check(snappy_uncompress(in, data.size(), out.data(), &length) == SNAPPY_OK && length == out.size(),
+        "SNAPPY data is corrupt");
   return out;
 }
 #endif
@@ -83,26 +153,10 @@ std::string decompress(Codec codec, std::span<const uint8_t> data, size_t uncomp
             uncompressed_size);
       return {reinterpret_cast<const char*>(data.data()), data.size()};
 #ifdef FIBERTUNE_HAVE_SNAPPY
-    case Codec::kSnappy: {
-      const char* in = reinterpret_cast<const char*>(data.data());
-      size_t length = 0;
-      check(snappy_uncompressed_length(in, data.size(), &length) == SNAPPY_OK,
-            "SNAPPY data has a corrupt length header");
-      check(length == uncompressed_size, "SNAPPY data expands to ", length, " bytes, not ", uncompressed_size);
-      std::string out(length, '\0');
-      check(snappy_uncompress(in, data.size(), out.data(), &length) == SNAPPY_OK && length == out.size(),
-            "SNAPPY data is corrupt");
-      return out;
-    }
+    case Codec::kSnappy: return unsnappy(data, uncompressed_size);
 #endif
 #ifdef FIBERTUNE_HAVE_ZSTD
-    case Codec::kZstd: {
-      std::string out(uncompressed_size, '\0');
-      const size_t n = ZSTD_decompress(out.data(), out.size(), data.data(), data.size());
-      check(!ZSTD_isError(n), "ZSTD data is corrupt: ", ZSTD_isError(n) ? ZSTD_getErrorName(n) : "");
-      check(n == uncompressed_size, "ZSTD data expands to ", n, " bytes, not ", uncompressed_size);
-      return out;
-    }
+    case Codec::kZstd: return unzstd(data, uncompressed_size);
 #endif
 #ifdef FIBERTUNE_HAVE_ZLIB
     case Codec::kGzip: return gunzip(data, uncompressed_size);

@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "core/error.h"
+#include "io/parquet/budget.h"
 
 namespace fibertune::parquet {
 namespace {
@@ -88,7 +89,9 @@ size_t decode_delta_binary_packed(std::span<const uint8_t> bytes, size_t count, 
 
 namespace {
 
-std::vector<int64_t> lengths(std::span<const uint8_t> bytes, size_t count, size_t& used, const char* what) {
+std::vector<int64_t> lengths(std::span<const uint8_t> bytes, size_t count, size_t& used, const char* what,
+                             Budget& budget) {
+  budget.take(count, sizeof(int64_t), "decoding DELTA byte array lengths");
   std::vector<int64_t> values;
   used = decode_delta_binary_packed(bytes, count, values);
   for (const int64_t v : values) check(v >= 0 && v <= (int64_t{1} << 31), what, " length ", v, " is out of range");
@@ -97,9 +100,12 @@ std::vector<int64_t> lengths(std::span<const uint8_t> bytes, size_t count, size_
 
 }  // namespace
 
-void decode_delta_length_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out) {
+void decode_delta_length_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out,
+                                    Budget& budget) {
   size_t pos = 0;
-  const std::vector<int64_t> sizes = lengths(bytes, count, pos, "DELTA_LENGTH_BYTE_ARRAY");
+  const std::vector<int64_t> sizes = lengths(bytes, count, pos, "DELTA_LENGTH_BYTE_ARRAY", budget);
+  // The values' text is at most the bytes after the lengths.
+  budget.take(count * sizeof(std::string) + (bytes.size() - pos), "decoding DELTA_LENGTH_BYTE_ARRAY values");
   for (const int64_t size : sizes) {
     const auto n = static_cast<size_t>(size);
     check(n <= bytes.size() - pos, "DELTA_LENGTH_BYTE_ARRAY value of ", n, " bytes runs past the end of the page");
@@ -108,18 +114,28 @@ void decode_delta_length_byte_array(std::span<const uint8_t> bytes, size_t count
   }
 }
 
-void decode_delta_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out) {
+void decode_delta_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out,
+                             Budget& budget) {
   size_t used = 0;
-  const std::vector<int64_t> prefixes = lengths(bytes, count, used, "DELTA_BYTE_ARRAY prefix");
+  const std::vector<int64_t> prefixes = lengths(bytes, count, used, "DELTA_BYTE_ARRAY prefix", budget);
   std::vector<std::string> suffixes;
-  decode_delta_length_byte_array(bytes.subspan(used), count, suffixes);
-  std::string previous;
+  decode_delta_length_byte_array(bytes.subspan(used), count, suffixes, budget);
+  // A prefix repeats bytes of the previous value without storing them, so a few bytes of page
+  // can spell values of any length: their total is charged before the first is built.
+  uint64_t text = 0;
+  size_t previous = 0;
   for (size_t i = 0; i < count; ++i) {
     const auto prefix = static_cast<size_t>(prefixes[i]);
-    check(prefix <= previous.size(), "DELTA_BYTE_ARRAY prefix of ", prefix, " bytes is longer than the previous value");
-    std::string value = previous.substr(0, prefix) + suffixes[i];
-    out.push_back(value);
-    previous = std::move(value);
+    check(prefix <= previous, "DELTA_BYTE_ARRAY prefix of ", prefix, " bytes is longer than the previous value");
+    previous = prefix + suffixes[i].size();
+    text += previous;  // no overflow: each value is at most all the suffixes together
+  }
+  budget.take(count * sizeof(std::string) + text, "decoding DELTA_BYTE_ARRAY values");
+  const size_t start = out.size();
+  for (size_t i = 0; i < count; ++i) {
+    std::string value = i == 0 ? std::string() : out[start + i - 1].substr(0, static_cast<size_t>(prefixes[i]));
+    value += suffixes[i];
+    out.push_back(std::move(value));
   }
 }
 

@@ -12,7 +12,10 @@
 
 namespace fibertune::parquet {
 
-// Appends `count` values decoded from `bytes` to `out`. Arithmetic wraps as the format asks, so
+class Budget;
+
+// Appends `count` values decoded from `bytes` to `out`; the caller charges them (8 bytes each)
+// to its budget first. Arithmetic wraps as the format asks, so
 // INT32 columns narrow each value afterwards. Throws fibertune::Error on a malformed header
 // (block size not a multiple of 128, miniblock size not a multiple of 32), a miniblock bit width
 // above 64, fewer encoded values than `count`, or data that runs past the end. Returns the bytes
@@ -20,12 +23,15 @@ namespace fibertune::parquet {
 size_t decode_delta_binary_packed(std::span<const uint8_t> bytes, size_t count, std::vector<int64_t>& out);
 
 // Appends `count` byte arrays: delta-packed lengths, then the concatenated bytes. Throws
-// fibertune::Error on negative lengths or lengths beyond the data.
-void decode_delta_length_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out);
+// fibertune::Error on negative lengths or lengths beyond the data; OverBudget when `budget`
+// cannot take the lengths or the strings, which it is charged for before they are allocated.
+void decode_delta_length_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out,
+                                    Budget& budget);
 
 // Appends `count` byte arrays stored as delta-packed prefix lengths (shared with the previous
-// value) and DELTA_LENGTH_BYTE_ARRAY suffixes. Throws fibertune::Error on a prefix longer than
-// the previous value or the errors above.
-void decode_delta_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out);
+// value) and DELTA_LENGTH_BYTE_ARRAY suffixes, charging `budget` likewise. Throws
+// fibertune::Error on a prefix longer than the previous value or the errors above.
+void decode_delta_byte_array(std::span<const uint8_t> bytes, size_t count, std::vector<std::string>& out,
+                             Budget& budget);
 
 }  // namespace fibertune::parquet

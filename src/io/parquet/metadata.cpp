@@ -1,6 +1,8 @@
 #include "io/parquet/metadata.h"
 
 #include "core/error.h"
+#include "core/limits.h"
+#include "io/parquet/budget.h"
 #include "io/parquet/thrift_compact.h"
 
 namespace fibertune::parquet {
@@ -23,6 +25,16 @@ template <typename ReadElement>
 void read_list(Decoder& in, const FieldHeader& f, uint8_t element_type, ReadElement&& read_element) {
   const thrift::ListHeader list = in.read_list(f, element_type);
   for (uint32_t i = 0; i < list.size; ++i) read_element();
+}
+
+// Decodes a list of structs into `out`, charging their decoded size first: an empty struct takes
+// one byte of footer but a ColumnChunk, say, is a few hundred bytes in memory. A null budget is
+// for footers we trust (tests decode the ones our writer made).
+template <typename T, typename DecodeOne>
+void read_structs(Decoder& in, const thrift::ListHeader& list, Budget* budget, const char* what, std::vector<T>& out,
+                  DecodeOne&& decode_one) {
+  if (budget != nullptr) budget->take(list.size, sizeof(T), what);
+  for (uint32_t i = 0; i < list.size; ++i) out.push_back(decode_one(in));
 }
 
 void require(bool seen, const char* structure, const char* field) {
@@ -135,12 +147,14 @@ ColumnChunk decode_column_chunk(Decoder& in) {
   return c;
 }
 
-RowGroup decode_row_group(Decoder& in) {
+RowGroup decode_row_group(Decoder& in, Budget* budget) {
   RowGroup g;
   bool has_rows = false;
   read_struct(in, [&](const FieldHeader& f) {
     switch (f.id) {
-      case 1: read_list(in, f, thrift::kStruct, [&] { g.columns.push_back(decode_column_chunk(in)); }); break;
+      case 1:
+        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding column chunks", g.columns, decode_column_chunk);
+        break;
       case 2: g.total_byte_size = in.read_i64(f); break;
       case 3: g.num_rows = in.read_i64(f); has_rows = true; break;
       default: in.skip(f.type);
@@ -162,9 +176,18 @@ KeyValue decode_key_value(Decoder& in) {
   return kv;
 }
 
+// The schema's element list, whose length is checked against the limit before any is decoded.
+void read_schema(Decoder& in, const FieldHeader& f, Budget* budget, std::vector<SchemaElement>& out) {
+  const thrift::ListHeader list = in.read_list(f, thrift::kStruct);
+  const uint64_t max = limits().parquet_max_schema_elements;
+  check(list.size <= max, "schema declares ", list.size, " elements, more than the ", max, " allowed",
+        limit_hint("parquet_max_schema_elements"));
+  read_structs(in, list, budget, "decoding schema elements", out, decode_schema_element);
+}
+
 }  // namespace
 
-FileMetaData decode_file_metadata(std::span<const uint8_t> bytes) {
+FileMetaData decode_file_metadata(std::span<const uint8_t> bytes, Budget* budget) {
   Decoder in(bytes);
   FileMetaData m;
   bool has_schema = false, has_rows = false;
@@ -172,13 +195,17 @@ FileMetaData decode_file_metadata(std::span<const uint8_t> bytes) {
     switch (f.id) {
       case 1: m.version = in.read_i32(f); break;
       case 2:
-        read_list(in, f, thrift::kStruct, [&] { m.schema.push_back(decode_schema_element(in)); });
+        read_schema(in, f, budget, m.schema);
         has_schema = true;
         break;
       case 3: m.num_rows = in.read_i64(f); has_rows = true; break;
-      case 4: read_list(in, f, thrift::kStruct, [&] { m.row_groups.push_back(decode_row_group(in)); }); break;
+      case 4:
+        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding row groups", m.row_groups,
+                     [&](Decoder& d) { return decode_row_group(d, budget); });
+        break;
       case 5:
-        read_list(in, f, thrift::kStruct, [&] { m.key_value_metadata.push_back(decode_key_value(in)); });
+        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding key-value metadata",
+                     m.key_value_metadata, decode_key_value);
         break;
       case 6: m.created_by = in.read_binary(f); break;
       default: in.skip(f.type);
@@ -364,6 +391,24 @@ std::string encode_page_header(const PageHeader& h) {
     out.field_i32(2, static_cast<int32_t>(h.data_page->encoding));
     out.field_i32(3, static_cast<int32_t>(h.data_page->definition_level_encoding));
     out.field_i32(4, static_cast<int32_t>(h.data_page->repetition_level_encoding));
+    out.end_struct();
+  }
+  if (h.dictionary_page) {
+    out.field_struct(7);
+    out.field_i32(1, h.dictionary_page->num_values);
+    out.field_i32(2, static_cast<int32_t>(h.dictionary_page->encoding));
+    out.end_struct();
+  }
+  if (h.data_page_v2) {
+    const DataPageHeaderV2& v2 = *h.data_page_v2;
+    out.field_struct(8);
+    out.field_i32(1, v2.num_values);
+    out.field_i32(2, v2.num_nulls);
+    out.field_i32(3, v2.num_rows);
+    out.field_i32(4, static_cast<int32_t>(v2.encoding));
+    out.field_i32(5, v2.definition_levels_byte_length);
+    out.field_i32(6, v2.repetition_levels_byte_length);
+    out.field_bool(7, v2.is_compressed);
     out.end_struct();
   }
   out.end_struct();

@@ -112,9 +112,13 @@ struct PageHeader {
   std::optional<DataPageHeaderV2> data_page_v2;
 };
 
-// Decodes the footer. Throws fibertune::Error (without a file name; the caller adds it) on
-// malformed Thrift or a missing required field.
-FileMetaData decode_file_metadata(std::span<const uint8_t> bytes);
+class Budget;
+
+// Decodes the footer, charging `budget` (when given) for its lists of structs before they are
+// decoded. Throws fibertune::Error (without a file name; the caller adds it) on malformed Thrift,
+// a missing required field or more schema elements than limits().parquet_max_schema_elements;
+// OverBudget (io/parquet/budget.h) when the budget runs out.
+FileMetaData decode_file_metadata(std::span<const uint8_t> bytes, Budget* budget = nullptr);
 
 // Decodes one page header at the start of `bytes`; sets `header_size` to the bytes it used.
 // Throws fibertune::Error on malformed Thrift, negative sizes or a data page without its header.

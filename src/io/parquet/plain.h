@@ -18,10 +18,13 @@ Values empty_values(PhysicalType type);
 // The number of values in `values`, whatever their type.
 size_t value_count(const Values& values);
 
-// Appends `count` PLAIN values to `out` (which holds the alternative for `type`). type_length is
-// the width of FIXED_LEN_BYTE_ARRAY values. Throws fibertune::Error when the bytes run out.
-void decode_plain(std::span<const uint8_t> bytes, PhysicalType type, int32_t type_length,
-                  size_t count, Values& out);
+class Budget;
+
+// Appends `count` PLAIN values to `out` (which holds the alternative for `type`), charging
+// `budget` for them first. type_length is the width of FIXED_LEN_BYTE_ARRAY values. Throws
+// fibertune::Error when the bytes run out, OverBudget when the budget does.
+void decode_plain(std::span<const uint8_t> bytes, PhysicalType type, int32_t type_length, size_t count, Values& out,
+                  Budget& budget);
 
 // Appends the PLAIN encoding of values[i] for i in [begin, end) where mask is empty or
 // mask[i] != 0.

@@ -1,21 +1,28 @@
 #include "io/parquet/reader.h"
 
 #include <cstring>
+#include <mutex>
 
 #include "core/error.h"
 #include "core/mapped_file.h"
+#include "io/parquet/budget.h"
 #include "io/parquet/chunk_reader.h"
 #include "io/parquet/plain.h"
 
 namespace fibertune::parquet {
+
+// The file's decode budget, shared by copies of the reader. read_column holds `mutex` while it
+// decodes, so that the budget is charged by one column at a time.
+struct Reader::Decoding {
+  Decoding(const std::string& file, uint64_t file_bytes) : budget(file, file_bytes) {}
+  std::mutex mutex;
+  Budget budget;
+};
+
 namespace {
 
 constexpr size_t kMagicSize = 4;
 constexpr char kMagic[] = "PAR1";
-// A file may declare at most this many levels per byte of its size. Run-length encoding lets a
-// legitimate all-null page hold thousands of rows per byte; far more only comes from a corrupt
-// or hostile file that would make us allocate gigabytes.
-constexpr int64_t kMaxLevelsPerFileByte = int64_t{1} << 14;
 
 std::optional<int64_t> decode_int_stat(const std::optional<std::string>& bytes, PhysicalType type) {
   if (!bytes) return std::nullopt;
@@ -56,7 +63,10 @@ Reader Reader::from_buffer(std::string bytes, std::string name) {
 }
 
 Reader::Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes, std::string name)
-    : owner_(std::move(owner)), bytes_(bytes), name_(std::move(name)) {
+    : owner_(std::move(owner)),
+      bytes_(bytes),
+      name_(std::move(name)),
+      decoding_(std::make_shared<Decoding>(name_, bytes_.size())) {
   // ref: File Format: "PAR1" <column chunks> <footer> <4-byte footer length> "PAR1"
   const size_t size = bytes_.size();
   check(size >= 2 * kMagicSize + 4, "parquet: ", name_, ": file of ", size, " bytes is too short to be parquet (at least 12)");
@@ -68,9 +78,13 @@ Reader::Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes
   check(footer_length <= size - 2 * kMagicSize - 4, "parquet: ", name_, ": footer length ", footer_length,
         " exceeds the ", size, "-byte file");
   const size_t footer_start = size - kMagicSize - 4 - footer_length;
+  Budget& budget = decoding_->budget;
+  budget.at("footer");
   try {
-    metadata_ = decode_file_metadata(bytes_.subspan(footer_start, footer_length));
-    columns_ = build_schema(metadata_.schema);
+    metadata_ = decode_file_metadata(bytes_.subspan(footer_start, footer_length), &budget);
+    columns_ = build_schema(metadata_.schema, &budget);
+  } catch (const OverBudget&) {
+    throw;
   } catch (const Error& e) {
     fail("parquet: ", name_, ": footer: ", e.what());
   }
@@ -85,6 +99,7 @@ Reader::Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes
     rows += group.num_rows;
     RowGroupInfo info;
     info.num_rows = group.num_rows;
+    budget.take(group.columns.size(), sizeof(ColumnChunkInfo), "listing column chunks");
     for (size_t c = 0; c < group.columns.size(); ++c) {
       const auto& meta = group.columns[c].meta_data;
       check(meta.has_value(), "parquet: ", name_, ": column '", columns_[c].path, "' row group ", g,
@@ -133,7 +148,8 @@ Column Reader::read_column(std::string_view path, std::span<const size_t> row_gr
     fail("parquet: ", name_, ": column '", column.path, "': ", e.what());
   }
   if (column.is_list()) out.offsets.push_back(0);
-  int64_t level_budget = static_cast<int64_t>(bytes_.size()) * kMaxLevelsPerFileByte;
+  const std::lock_guard lock(decoding_->mutex);
+  Budget& budget = decoding_->budget;
   for (const size_t g : row_groups) {
     check(g < row_groups_.size(), "parquet: ", name_, ": column '", column.path, "': no row group ", g, " (",
           row_groups_.size(), " row groups)");
@@ -148,9 +164,12 @@ Column Reader::read_column(std::string_view path, std::span<const size_t> row_gr
               meta.total_compressed_size <= file_size - start,
           "parquet: ", name_, ": column '", column.path, "' row group ", g, ": chunk at offset ", start, " of ",
           meta.total_compressed_size, " bytes lies outside the ", file_size, "-byte file");
+    budget.at(detail::concat("column '", column.path, "' row group ", g));
     try {
       read_column_chunk(bytes_.subspan(static_cast<size_t>(start), static_cast<size_t>(meta.total_compressed_size)), meta,
-                        column, row_groups_[g].num_rows, level_budget, out);
+                        column, row_groups_[g].num_rows, budget, out);
+    } catch (const OverBudget&) {
+      throw;
     } catch (const Error& e) {
       fail("parquet: ", name_, ": column '", column.path, "' row group ", g, ": ", e.what());
     }

@@ -10,6 +10,12 @@
 // Every error is a fibertune::Error whose one-line message starts with "parquet: <file>:" and
 // names the column, row group and page where it applies. Nothing reads out of bounds on
 // malformed input.
+//
+// Files may come from strangers, so what one makes us allocate is bounded: everything decoded
+// from it over the reader's life (footer, schema, each column read) is charged, before it is
+// allocated, to one DecodeBudget (core/limits.h) of max(decode_floor_bytes, decode_max_ratio x
+// file size). Reading a column twice charges it twice. The schema is also bounded by
+// parquet_max_schema_elements and parquet_max_schema_depth.
 #pragma once
 
 #include <cstdint>
@@ -43,7 +49,8 @@ class Reader {
  public:
   // Memory-maps `path` and decodes its footer. Throws fibertune::Error when the file cannot be
   // opened, is shorter than 12 bytes, lacks the "PAR1" magic at either end, declares a footer
-  // length beyond the file, has a malformed footer, or its row groups disagree with the schema.
+  // length beyond the file, has a malformed footer, a schema beyond the limits or over the
+  // budget, or its row groups disagree with the schema.
   static Reader open(const std::filesystem::path& path);
 
   // The same over bytes already in memory (kept alive by the reader); `name` stands for the file
@@ -65,7 +72,8 @@ class Reader {
   // Decodes column `path` over all row groups, or over `row_groups` (indices, in the given order).
   // Only that column's chunks are read. Throws fibertune::Error naming the file, column, row group
   // and page offset for an unknown column or row group index, a chunk outside the file, an
-  // unavailable codec, an unsupported encoding or malformed data.
+  // unavailable codec, an unsupported encoding, malformed data, or a column that would take the
+  // file past its decode budget. Calls on one reader (or its copies) run one at a time.
   Column read_column(std::string_view path) const;
   Column read_column(std::string_view path, std::span<const size_t> row_groups) const;
 
@@ -75,6 +83,8 @@ class Reader {
   std::vector<size_t> row_groups_overlapping(std::string_view path, int64_t lo, int64_t hi) const;
 
  private:
+  struct Decoding;
+
   Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes, std::string name);
   size_t column_index(std::string_view path) const;
 
@@ -84,6 +94,7 @@ class Reader {
   FileMetaData metadata_;
   std::vector<ColumnDescriptor> columns_;
   std::vector<RowGroupInfo> row_groups_;
+  std::shared_ptr<Decoding> decoding_;  // the decode budget; declared after name_ and bytes_, which size it
 };
 
 }  // namespace fibertune::parquet

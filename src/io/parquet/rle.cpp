@@ -20,7 +20,9 @@ void decode_rle_hybrid(std::span<const uint8_t> bytes, int bit_width, size_t cou
   check(bit_width >= 0 && bit_width <= 32, "RLE bit width ", bit_width, " is not in 0..32");
   size_t pos = 0;
   size_t left = count;
-  out.reserve(out.size() + count);
+  // Grown geometrically: `out` gathers the levels of a whole chunk's pages, and an exact reserve
+  // per page would copy everything before it each time. The caller has charged `count` already.
+  if (out.capacity() - out.size() < count) out.reserve(std::max(out.size() + count, 2 * out.capacity()));
   while (left > 0) {
     check(pos < bytes.size(), "RLE data ends after ", count - left, " of ", count, " values");
     uint64_t header = 0;

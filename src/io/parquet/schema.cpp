@@ -1,11 +1,11 @@
 #include "io/parquet/schema.h"
 
 #include "core/error.h"
+#include "core/limits.h"
+#include "io/parquet/budget.h"
 
 namespace fibertune::parquet {
 namespace {
-
-constexpr int kMaxDepth = 32;
 
 bool is_list_annotated(const SchemaElement& e) {
   return e.converted_type == ConvertedType::kList || e.logical_type.kind == 3;
@@ -13,7 +13,8 @@ bool is_list_annotated(const SchemaElement& e) {
 
 class SchemaWalker {
  public:
-  explicit SchemaWalker(const std::vector<SchemaElement>& elements) : elements_(elements) {}
+  SchemaWalker(const std::vector<SchemaElement>& elements, Budget* budget)
+      : elements_(elements), budget_(budget), max_depth_(limits().parquet_max_schema_depth) {}
 
   std::vector<ColumnDescriptor> walk() {
     check(!elements_.empty(), "schema is empty");
@@ -27,7 +28,8 @@ class SchemaWalker {
 
  private:
   void visit(int depth, int16_t def, int16_t rep, int16_t repeated_def, bool hide_name) {
-    check(depth <= kMaxDepth, "schema is nested deeper than ", kMaxDepth, " levels");
+    check(static_cast<uint64_t>(depth) <= max_depth_, "schema is nested deeper than ", max_depth_, " levels",
+          limit_hint("parquet_max_schema_depth"));
     check(next_ < elements_.size(), "schema ends inside a group (", elements_.size(), " elements)");
     const SchemaElement& e = elements_[next_++];
     const Repetition repetition = e.repetition.value_or(Repetition::kRequired);
@@ -77,7 +79,18 @@ class SchemaWalker {
     schema_path_.pop_back();
   }
 
+  // Every leaf copies the names of all its ancestors, so a few long group names over many leaves
+  // would cost the square of the footer's size: charged before they are copied.
+  void charge_leaf() {
+    if (budget_ == nullptr) return;
+    uint64_t names = 0;
+    for (const std::string& name : schema_path_) names += 2 * name.size() + 1;  // path, schema_path, '.'
+    budget_->take(sizeof(ColumnDescriptor) + schema_path_.size() * sizeof(std::string) + names,
+                  "copying the names of a schema column");
+  }
+
   void add_leaf(const SchemaElement& e, int16_t def, int16_t rep, int16_t repeated_def) {
+    charge_leaf();
     ColumnDescriptor c;
     for (const std::string& name : names_) c.path += (c.path.empty() ? "" : ".") + name;
     c.schema_path = schema_path_;
@@ -107,6 +120,8 @@ class SchemaWalker {
   }
 
   const std::vector<SchemaElement>& elements_;
+  Budget* budget_;
+  uint64_t max_depth_;
   size_t next_ = 0;
   std::vector<std::string> names_;
   std::vector<std::string> schema_path_;
@@ -115,8 +130,8 @@ class SchemaWalker {
 
 }  // namespace
 
-std::vector<ColumnDescriptor> build_schema(const std::vector<SchemaElement>& elements) {
-  return SchemaWalker(elements).walk();
+std::vector<ColumnDescriptor> build_schema(const std::vector<SchemaElement>& elements, Budget* budget) {
+  return SchemaWalker(elements, budget).walk();
 }
 
 }  // namespace fibertune::parquet

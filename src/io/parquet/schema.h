@@ -38,10 +38,14 @@ struct ColumnDescriptor {
   bool is_list() const { return max_repetition_level > 0; }
 };
 
-// The leaves of `elements` (the flattened, depth-first schema of FileMetaData) in file order.
+class Budget;
+
+// The leaves of `elements` (the flattened, depth-first schema of FileMetaData) in file order,
+// charging `budget` (when given: the schema comes from a file) for their names first.
 // Throws fibertune::Error (without a file name) when the tree is malformed: children beyond the
-// list, negative counts, a leaf without a physical type, nesting deeper than 32 levels, or
-// elements left over after the root's subtree.
-std::vector<ColumnDescriptor> build_schema(const std::vector<SchemaElement>& elements);
+// list, negative counts, a leaf without a physical type, nesting deeper than
+// limits().parquet_max_schema_depth, or elements left over after the root's subtree; OverBudget
+// (io/parquet/budget.h) when the budget runs out.
+std::vector<ColumnDescriptor> build_schema(const std::vector<SchemaElement>& elements, Budget* budget = nullptr);
 
 }  // namespace fibertune::parquet
