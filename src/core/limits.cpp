@@ -114,8 +114,10 @@ void DecodeBudget::take(uint64_t bytes, std::string_view what) {
     used_ += bytes;
     return;
   }
+  // Name the limit that set the allowance: the floor for small files, the ratio for large ones.
+  const bool floor_binds = allowance_ == limits().decode_floor_bytes;
   fail(label_, ": ", what, " needs ", bytes, " more bytes, over the decode budget of ", allowance_,
-       " bytes for a file of ", file_bytes_, " bytes", limit_hint("decode_max_ratio"));
+       " bytes for a file of ", file_bytes_, " bytes", limit_hint(floor_binds ? "decode_floor_bytes" : "decode_max_ratio"));
 }
 
 }  // namespace fibertune

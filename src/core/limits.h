@@ -66,7 +66,8 @@ std::string limit_hint(std::string_view name);
 
 // One file's decode allowance: max(decode_floor_bytes, decode_max_ratio x file_bytes). Decoders
 // take() bytes before allocating them; the first request past the allowance throws
-// "LABEL: WHAT needs N more bytes, over the decode budget of M bytes for a file of S bytes (...)".
+// "LABEL: WHAT needs N more bytes, over the decode budget of M bytes for a file of S bytes (...)",
+// the hint naming decode_floor_bytes or decode_max_ratio, whichever set M.
 class DecodeBudget {
  public:
   DecodeBudget(std::string label, uint64_t file_bytes);

@@ -6,6 +6,7 @@
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/json_file.h"
+#include "core/limits.h"
 
 namespace fibertune {
 namespace {
@@ -194,11 +195,12 @@ std::string format_path_template(const std::string& pattern,
         check(spec.size() >= 3 && spec.front() == '0' && spec.back() == 'd' &&
                   spec.find_first_not_of("0123456789", 1) == spec.size() - 1,
               "path template '", pattern, "': unsupported format '", spec, "' (expected {name:0Nd})");
-        // A width from the file sizes a string: 20 digits hold any int64.
+        // A width from the file sizes a string (20 digits hold any int64): bounded before use.
         const std::string digits_spec = spec.substr(1, spec.size() - 2);
-        check(digits_spec.size() <= 2 && std::stoul(digits_spec) <= 20, "path template '", pattern,
-              "': width '", spec, "' is over 20 digits");
-        width = std::stoul(digits_spec);
+        const uint64_t max_width = limits().path_template_max_width;
+        check(digits_spec.size() <= 18 && std::stoull(digits_spec) <= max_width, "path template '", pattern,
+              "': width '", spec, "' is over ", max_width, " digits", limit_hint("path_template_max_width"));
+        width = std::stoull(digits_spec);
       }
       check(n->second >= 0, "path template '", pattern, "': field '", name, "' is negative");
       std::string digits = std::to_string(n->second);

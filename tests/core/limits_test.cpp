@@ -59,7 +59,9 @@ TEST(DecodeBudget, AllowsTheFloorOrTheRatioTimesTheFileAndNamesTheLimit) {
   EXPECT_EQ(budget.left(), 0u);
   EXPECT_EQ(error_of([&] { budget.take(1, "column 'c' page 3"); }),
             "data/file-000.parquet: column 'c' page 3 needs 1 more bytes, over the decode budget of 1000 bytes "
-            "for a file of 20 bytes (the decode_max_ratio limit; raise it with --limit decode_max_ratio=N)");
+            "for a file of 20 bytes (the decode_floor_bytes limit; raise it with --limit decode_floor_bytes=N)");
+  DecodeBudget large("large.parquet", 500);
+  EXPECT_NE(error_of([&] { large.take(5001, "all"); }).find("(the decode_max_ratio limit;"), std::string::npos);
 }
 
 TEST(Limits, ValuesListsEveryLimit) {

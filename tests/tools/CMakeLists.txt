@@ -9,3 +9,8 @@ if(TARGET fibertune_sim)
     SOURCES demo_test.cpp)
   add_dependencies(demo_test fibertune)
 endif()
+# The hostile-input corpus through the CLI under memory and time limits (torch-free harness).
+fibertune_add_test(NAME hostile_corpus_test LABEL unit
+  SOURCES hostile_corpus_test.cpp
+  LIBS fibertune_base)
+add_dependencies(hostile_corpus_test fibertune)

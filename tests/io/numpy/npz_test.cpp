@@ -194,7 +194,7 @@ TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
                {path.string() + ": member 'c.npy' needs " + std::to_string(member_size) +
                     " more bytes, over the decode budget of 1048576 bytes for a file of " +
                     std::to_string(file_size) + " bytes",
-                "(the decode_max_ratio limit; raise it with --limit decode_max_ratio=N)"});
+                "(the decode_floor_bytes limit; raise it with --limit decode_floor_bytes=N)"});
   // Each member is charged once: reading one again is the caller's doing, not the file's.
   EXPECT_EQ(npz.read("a"), zeros);
   // Alone, within an archive's budget of its own, the member is fine.
@@ -210,7 +210,7 @@ TEST_F(NpzTest, RefusesADeflateBombBeforeInflatingIt) {
   expect_error([&] { read_member(bomb); },
                {"a.npz: member 'x.npy' needs 2000000 more bytes, over the decode budget of 1048576 "
                 "bytes for a file of " + std::to_string(bomb.size()) + " bytes",
-                "decode_max_ratio"});
+                "decode_floor_bytes"});
 }
 
 TEST_F(NpzTest, ReadsZip64Records) {
