@@ -201,8 +201,8 @@ TEST_F(HostileCorpus, EveryCaseExitsWithOneLineAndWritesNothingOutside) {
     // One error line, last; anything before it is a log line. `dataset verify` lists the
     // problems it found on stdout and ends with their count.
     const auto lines = lines_of(o.err);
-    ASSERT_FALSE(lines.empty());
-    const std::string& error = lines.back();
+    EXPECT_FALSE(lines.empty());
+    const std::string error = lines.empty() ? "" : lines.back();
     EXPECT_EQ(error.rfind("fibertune: error: ", 0), 0u) << o.err;
     const std::string expect = c["expect"];
     EXPECT_TRUE(error.find(expect) != std::string::npos || o.out.find(expect) != std::string::npos)
@@ -214,11 +214,14 @@ TEST_F(HostileCorpus, EveryCaseExitsWithOneLineAndWritesNothingOutside) {
     EXPECT_EQ(differences(before, after), "");
     EXPECT_FALSE(fs::exists(fs::path(out.string() + ".partial")));
 
-    table << name << "\t" << o.code << "\t" << o.peak_rss_kb / 1024 << " MB\t" << o.seconds << " s\t" << error
+    const std::string ended = o.timed_out ? "hung"
+                              : !o.exited  ? "signal " + std::to_string(o.signal)
+                                           : "exit " + std::to_string(o.code);
+    table << name << "\t" << ended << "\t" << o.peak_rss_kb / 1024 << " MB\t" << o.seconds << " s\t" << error
           << "\n";
     if (o.peak_rss_kb > worst_rss) worst_rss = o.peak_rss_kb, worst = name;
   }
-  std::printf("case\texit\tpeak RSS\twall\terror\n%sworst peak RSS: %ld MB (%s)\n", table.str().c_str(),
+  std::printf("case\tended\tpeak RSS\twall\terror\n%sworst peak RSS: %ld MB (%s)\n", table.str().c_str(),
               worst_rss / 1024, worst.c_str());
 }
 
