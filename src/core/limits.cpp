@@ -27,6 +27,7 @@ constexpr Field kFields[] = {
     {"parquet_max_schema_depth", &Limits::parquet_max_schema_depth},
     {"pickle_max_depth", &Limits::pickle_max_depth},
     {"npy_max_dims", &Limits::npy_max_dims},
+    {"video_max_pixels", &Limits::video_max_pixels},
     {"path_template_max_width", &Limits::path_template_max_width},
 };
 

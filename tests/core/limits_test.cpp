@@ -66,7 +66,7 @@ TEST(DecodeBudget, AllowsTheFloorOrTheRatioTimesTheFileAndNamesTheLimit) {
 
 TEST(Limits, ValuesListsEveryLimit) {
   const auto values = limit_values();
-  ASSERT_EQ(values.size(), 11u);
+  ASSERT_EQ(values.size(), 12u);
   EXPECT_EQ(values.front().first, "json_max_depth");
   EXPECT_EQ(values.front().second, 64u);
 }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "core/limits.h"
 #include "core/log.h"
 #include "io/video/ffmpeg_util.h"
 
@@ -146,6 +147,10 @@ Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& opt
         " (supported: av1, h264, hevc, vp9)");
   check(parameters.width > 0 && parameters.height > 0, path_,
         ": the video stream has no frame size");
+  // The container's frame size sizes every decoded frame: bounded before the decoder opens.
+  const uint64_t pixels = static_cast<uint64_t>(parameters.width) * static_cast<uint64_t>(parameters.height);
+  check(pixels <= limits().video_max_pixels, path_, ": the video stream's frames are ", parameters.width, "x",
+        parameters.height, ", more than ", limits().video_max_pixels, " pixels", limit_hint("video_max_pixels"));
   const AVCodec* decoder = find_decoder(parameters.codec_id);
   check(decoder != nullptr, path_, ": this FFmpeg build has no decoder for ", codec_name);
 

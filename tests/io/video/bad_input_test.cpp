@@ -8,6 +8,7 @@
 
 #include "../test_support.h"
 #include "core/error.h"
+#include "core/limits.h"
 #include "io/video/decoder.h"
 #include "synthetic_video.h"
 
@@ -109,6 +110,16 @@ TEST_F(VideoBadInput, UnsupportedCodec) {
   const auto path = dir_ / "mpeg4.mp4";
   write_synthetic_video(path, 64, 64, 4, {.encoder = "mpeg4"});
   expect_open_fails(path, "unsupported video codec mpeg4");
+}
+
+TEST_F(VideoBadInput, FrameSizeOverTheLimitIsRefusedBeforeDecoding) {
+  const auto path = dir_ / "large.mp4";
+  write_synthetic_video(path, 64, 48, 2, {.encoder = "libx264"});
+  ScopedLimits small;
+  small->video_max_pixels = 64 * 48 - 1;
+  expect_open_fails(path, "frames are 64x48, more than 3071 pixels (the video_max_pixels limit");
+  small->video_max_pixels = 64 * 48;
+  EXPECT_EQ(video::Decoder(path).info().width, 64);
 }
 
 TEST_F(VideoBadInput, TruncatedMp4) {
