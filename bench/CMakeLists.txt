@@ -9,6 +9,11 @@ if(TARGET fibertune_sim)
   target_sources(fibertune_bench PRIVATE sim_bench.cpp)
   target_link_libraries(fibertune_bench PUBLIC fibertune_sim fibertune_eval)
 endif()
+# The serve benchmark exists only when src/serve does (serve_cmd.cpp checks the same).
+if(TARGET fibertune_serve)
+  target_sources(fibertune_bench PRIVATE serve_bench.cpp)
+  target_link_libraries(fibertune_bench PUBLIC fibertune_serve)
+endif()
 # Gradient all-reduce on local Gloo ranks, bucketed vs per tensor: build/bench/distributed_bench.
 add_executable(distributed_bench distributed_bench.cpp)
 target_include_directories(distributed_bench PRIVATE ${PROJECT_SOURCE_DIR})

@@ -42,6 +42,22 @@ std::string image_names(const sim::Observation& obs) {
   return names.empty() ? "none (was rendering off?)" : names;
 }
 
+// One batch of the samples of `parts` (one-sample batches of the same policy), in order.
+Batch concatenate(const std::vector<Batch>& parts) {
+  Batch out = parts.front();
+  out.tasks.clear();
+  const auto cat = [&](torch::Tensor Batch::*field) {
+    std::vector<torch::Tensor> t;
+    for (const auto& p : parts) t.push_back(p.*field);
+    out.*field = torch::cat(t);
+  };
+  for (auto field : {&Batch::images, &Batch::image_masks, &Batch::state, &Batch::actions, &Batch::action_is_pad,
+                     &Batch::indices, &Batch::episode_indices, &Batch::frame_indices})
+    cat(field);
+  for (const auto& p : parts) out.tasks.insert(out.tasks.end(), p.tasks.begin(), p.tasks.end());
+  return out;
+}
+
 }  // namespace
 
 std::string observation_camera_name(const std::string& dataset_key) {
@@ -159,8 +175,6 @@ void ModelPolicy::reset(uint64_t episode_seed) {
 Batch ModelPolicy::make_batch(const sim::Observation& obs) const { return observation_batch(obs, processor_, shape_); }
 
 torch::Tensor ModelPolicy::sample_actions(const sim::Observation& obs) {
-  torch::NoGradGuard no_grad;
-  Batch batch = make_batch(obs);
   if (!warned_missing_) {
     // A camera the policy was trained with but the observation lacks changes its input
     // distribution; say so once rather than on every query.
@@ -171,17 +185,33 @@ torch::Tensor ModelPolicy::sample_actions(const sim::Observation& obs) {
                  observation_camera_name(slot.key), "'; it is an empty slot (the observation has ",
                  image_names(obs), ")");
   }
+  return sample_batch({&obs}, sample_seed(episode_seed_, calls_++))[0];
+}
+
+torch::Tensor ModelPolicy::sample_batch(const std::vector<const sim::Observation*>& observations, uint64_t seed) {
+  torch::NoGradGuard no_grad;
+  check(!observations.empty(), "eval: sample_batch needs at least one observation");
+  Batch batch = make_batch(*observations[0]);
+  if (observations.size() > 1) {
+    std::vector<Batch> parts = {std::move(batch)};
+    for (size_t i = 1; i < observations.size(); ++i) parts.push_back(make_batch(*observations[i]));
+    batch = concatenate(parts);
+  }
+  const auto b = static_cast<int64_t>(observations.size());
   if (!device_.is_cpu()) batch = batch.to(device_);
-  auto generator = at::make_generator<at::CPUGeneratorImpl>(sample_seed(episode_seed_, calls_++));
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(seed);
   const torch::Tensor chunk = policy_->sample_actions(batch, generator);
-  check(chunk.dim() == 3 && chunk.size(0) == 1 && chunk.size(2) >= processor_.action_dim, "eval: policy ",
-        policy_->config_name(), " returned actions of shape ", chunk.sizes(), ", expected [1, H, >= ",
+  check(chunk.dim() == 3 && chunk.size(0) == b && chunk.size(2) >= processor_.action_dim, "eval: policy ",
+        policy_->config_name(), " returned actions of shape ", chunk.sizes(), ", expected [", b, ", H, >= ",
         processor_.action_dim, "]");
-  const auto actions = chunk[0].slice(1, 0, processor_.action_dim).to(torch::kCPU, torch::kFloat);
+  const auto actions = chunk.slice(2, 0, processor_.action_dim).to(torch::kCPU, torch::kFloat);
   const auto raw = unnormalize(actions, processor_.action_stats, processor_.action_norm, processor_.action_key);
-  // Offsets back to targets, from the state this chunk was asked for. ref: openpi AbsoluteActions.
-  const auto state = torch::from_blob(const_cast<float*>(obs.state.data()), {processor_.state_dim}, torch::kFloat);
-  return to_absolute_actions(raw, state, processor_.delta_action_dims).contiguous();
+  // Offsets back to targets, from the state each chunk was asked for. ref: openpi AbsoluteActions.
+  std::vector<torch::Tensor> states;
+  for (const auto* obs : observations)
+    states.push_back(
+        torch::from_blob(const_cast<float*>(obs->state.data()), {processor_.state_dim}, torch::kFloat));
+  return to_absolute_actions(raw, torch::stack(states), processor_.delta_action_dims).contiguous();
 }
 
 }  // namespace fibertune::eval

@@ -28,6 +28,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "data/batch.h"
 #include "eval/policy.h"
@@ -87,6 +88,11 @@ class ModelPolicy : public Policy {
   // observation_batch does.
   torch::Tensor sample_actions(const sim::Observation& obs) override;
   bool needs_images() const override { return true; }
+  // One chunk for each observation, sampled together with one generator seeded `seed`:
+  // [B, horizon, action_dim] float32 (CPU) in the environment's units. For one observation it
+  // is sample_actions' chunk under the same seed, bit for bit; in a batch each sample's noise
+  // depends on its position. Throws fibertune::Error as observation_batch does.
+  torch::Tensor sample_batch(const std::vector<const sim::Observation*>& observations, uint64_t seed);
 
   // What sample_actions feeds the policy for `obs` (on the CPU).
   Batch make_batch(const sim::Observation& obs) const;

@@ -14,6 +14,7 @@ add_executable(fibertune
   export_cmd.cpp
   objective_cmd.cpp
   planned.cpp
+  serve_cmd.cpp
   sim_cmd.cpp
   tensor_dump.cpp
   train_cmd.cpp
@@ -38,4 +39,10 @@ if(TARGET fibertune_sim)
                               COMPILE_DEFINITIONS FIBERTUNE_HAVE_SIM=1)
 else()
   target_link_libraries(fibertune PRIVATE fibertune_eval)
+endif()
+# `serve` and `eval --server` (src/serve) are optional: without Boost.Beast and msgpack-cxx they
+# say so.
+if(TARGET fibertune_serve)
+  target_link_libraries(fibertune PRIVATE fibertune_serve)
+  set_property(SOURCE serve_cmd.cpp eval_cmd.cpp APPEND PROPERTY COMPILE_DEFINITIONS FIBERTUNE_HAVE_SERVE=1)
 endif()

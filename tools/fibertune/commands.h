@@ -28,6 +28,7 @@ void register_demo(CLI::App& app, Action& action);
 void register_compare(CLI::App& app, Action& action);
 // `demo pretrain`, a subcommand of `demo` (demo_pretrain_cmd.cpp).
 void register_demo_pretrain(CLI::App& demo, Action& action);
+void register_serve(CLI::App& app, Action& action);
 void register_planned(CLI::App& app, Action& action);
 
 // `dataset convert`, a subcommand of `dataset` (dataset_convert_cmd.cpp).

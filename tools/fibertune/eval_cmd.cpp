@@ -28,6 +28,9 @@
 #include "eval/runner.h"
 #include "sim/pickplace_env.h"
 #endif
+#if FIBERTUNE_HAVE_SIM && FIBERTUNE_HAVE_SERVE
+#include "serve/remote_policy.h"
+#endif
 
 namespace fibertune::cli {
 namespace {
@@ -37,6 +40,9 @@ struct EvalArgs {
   std::string env = "pickplace";
   bool policy_given = false;  // --policy appeared on the command line
   std::string checkpoint;
+  std::string server;
+  std::string obs_map = "lerobot";
+  bool send_seed = true;
   std::string device = "cpu";
   std::string dtype;
   int trials_per_color = 32;
@@ -104,10 +110,32 @@ class TimedPolicy : public eval::Policy {
 };
 #endif
 
+#if FIBERTUNE_HAVE_SIM
+// The policy behind --server, keyed as `--obs-map` names (lerobot: the recorder's dataset keys).
+std::unique_ptr<eval::Policy> remote_policy(const EvalArgs& a, const sim::Env& env, int64_t& horizon) {
+#if FIBERTUNE_HAVE_SERVE
+  std::vector<std::string> keys;
+  for (const auto& c : env.camera_names()) keys.push_back(std::string(eval::kImageKeyPrefix) + c);
+  auto remote = std::make_unique<serve::RemotePolicy>(
+      serve::RemotePolicyOptions{a.server, serve::obs_map(a.obs_map, keys), env.camera_names(), a.send_seed});
+  const auto& meta = remote->metadata();
+  if (const auto it = meta.find("action_horizon"); it != meta.end() && std::holds_alternative<int64_t>(it->second))
+    horizon = std::get<int64_t>(it->second);
+  return remote;
+#else
+  (void)env, (void)horizon;
+  fail("'fibertune eval --server' is not available: it was built without Boost.Beast or msgpack-cxx (Debian: ",
+       "libboost-dev libmsgpack-cxx-dev; then rebuild); --server was ", a.server);
+#endif
+}
+#endif
+
 void run_eval(const EvalArgs& a) {
   const bool learned = !a.checkpoint.empty();
-  check(!(learned && a.policy_given), "--checkpoint and --policy are mutually exclusive: --checkpoint DIR ",
-        "evaluates a trained policy, --policy expert the scripted expert");
+  const bool remote = !a.server.empty();
+  check(!(learned && a.policy_given) && !(remote && (learned || a.policy_given)), "--checkpoint, --server and ",
+        "--policy are mutually exclusive: --checkpoint DIR evaluates a trained policy in process, --server URL a ",
+        "served one, --policy expert the scripted expert");
   check(learned || a.policy == "expert", "unknown --policy '", a.policy,
         "' (available: expert; a trained policy is --checkpoint DIR)");
   check(a.env == "pickplace", "unknown --env '", a.env, "' (available: pickplace)");
@@ -119,7 +147,7 @@ void run_eval(const EvalArgs& a) {
     auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype});
     horizon = model->horizon();
     chosen = std::move(model);
-  } else {
+  } else if (!remote) {
     check(a.horizon >= 1, "--horizon must be >= 1");
     chosen = std::make_unique<eval::ExpertPolicy>(a.horizon);
   }
@@ -136,6 +164,7 @@ void run_eval(const EvalArgs& a) {
           chosen->name(), " was trained on state / action widths ", p.state_dim, " / ", p.action_dim, "; ", a.env,
           " has ", sim::kNumJoints, " / ", env.action_dim());
   }
+  if (remote) chosen = remote_policy(a, env, horizon);
   TimedPolicy policy(*chosen);
   eval::RunnerOptions ro;
   ro.conditions = a.colors;
@@ -159,7 +188,7 @@ void run_eval(const EvalArgs& a) {
   const auto report = eval::run_evaluation(env, policy, ro, a.env);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   nlohmann::json j = report.to_json();
-  nlohmann::json config = {{"policy", learned ? "checkpoint" : a.policy}, {"env", a.env},
+  nlohmann::json config = {{"policy", learned ? "checkpoint" : remote ? "server" : a.policy}, {"env", a.env},
                            {"trials_per_color", a.trials_per_color}, {"colors", a.colors},
                            {"held_out", ro.held_out}, {"seed", a.seed}, {"replan_steps", a.replan_steps},
                            {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors}, {"layout", a.layout},
@@ -169,6 +198,11 @@ void run_eval(const EvalArgs& a) {
     config["checkpoint"] = chosen->name();
     config["device"] = a.device;
     config["dtype"] = a.dtype.empty() ? static_cast<eval::ModelPolicy&>(*chosen).processor().policy.dtype : a.dtype;
+  }
+  if (remote) {
+    config["server"] = a.server;
+    config["obs_map"] = a.obs_map;
+    config["send_seed"] = a.send_seed;
   }
   j["provenance"] = {{"runtime", runtime_summary()}, {"config", config}};
   const auto episodes = static_cast<double>(report.trials.size());
@@ -208,6 +242,12 @@ void register_eval(CLI::App& app, Action& action) {
   e->add_option("--env", args.env, "Environment: pickplace")->capture_default_str();
   e->add_option("--checkpoint", args.checkpoint,
                 "A trained policy: a run directory, its checkpoints/, a step directory or its pretrained_model/");
+  e->add_option("--server", args.server,
+                "A served policy (openpi's websocket protocol, e.g. `fibertune serve`): ws://HOST:PORT");
+  e->add_option("--obs-map", args.obs_map, "Observation keys sent to --server: lerobot, libero, calvin or a JSON file")
+      ->capture_default_str();
+  e->add_flag("!--no-seed", args.send_seed,
+              "Do not send --server the sampling seed of each query (fibertune/sample_seed)");
   e->add_option("--device", args.device, "Device for --checkpoint: cpu, cuda, cuda:N")->capture_default_str();
   e->add_option("--dtype", args.dtype, "Precision for --checkpoint: float32 or bfloat16 (default: the checkpoint's)");
   e->add_option("--trials-per-color", args.trials_per_color, "Trials per block colour")

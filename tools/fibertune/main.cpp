@@ -64,6 +64,7 @@ int main(int argc, char** argv) {
   fibertune::cli::register_export(app, action);
   fibertune::cli::register_demo(app, action);
   fibertune::cli::register_compare(app, action);
+  fibertune::cli::register_serve(app, action);
   fibertune::cli::register_planned(app, action);
 
   try {

@@ -14,7 +14,6 @@ void register_planned(CLI::App& app, Action& action) {
     const char* help;
   };
   static const std::vector<Planned> kPlanned = {
-      {"serve", "Serve a policy over the openpi websocket protocol"},
       {"report", "Render the paper's tables and charts from run outputs"},
   };
   for (const auto& p : kPlanned) add_planned(app, p.name, p.help, action);
