@@ -125,7 +125,7 @@ void run_serve_bench(const ServeBenchOptions& o) {
     rows.push_back(row("protocol (null policy, 2x224x224x3)", 1, 1, load(port, 1, o.requests, null_frame)));
   });
 
-  const auto checkpoint = o.checkpoint.empty() ? asset_path("pi05_mini_sim_base") : o.checkpoint;
+  const auto checkpoint = o.checkpoint.empty() ? asset_path("pi05_mini_sim_base/config.json").parent_path() : o.checkpoint;
   for (const int64_t max_batch : {int64_t{1}, static_cast<int64_t>(o.clients)}) {
     std::vector<std::unique_ptr<BatchPolicy>> policies;
     auto model = std::make_unique<serve::ModelBatchPolicy>(checkpoint, eval::ModelPolicyOptions{}, 0);

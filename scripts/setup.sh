@@ -19,6 +19,7 @@ packages=(
   libhdf5-dev                           # LIBERO demos
   libmujoco-dev libosmesa6-dev libegl-dev  # the embedded pick-place benchmark, headless
   libsentencepiece-dev sentencepiece    # pi0.5's tokenizer (spm_train rebuilds the tiny one)
+  libboost-dev libmsgpack-cxx-dev       # header-only: `fibertune serve` (Boost.Beast websocket, msgpack)
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )

@@ -31,6 +31,7 @@ struct NdArray {
   std::string data;
 
   int64_t elements() const;
+  bool operator==(const NdArray&) const = default;
 };
 
 // The leaves a client sends: nil, bool, integer, float, text, array.

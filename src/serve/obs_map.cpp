@@ -58,10 +58,14 @@ sim::Image image_of(const NdArray& a, std::string_view key) {
   const bool bytes = a.dtype == "|u1" || a.dtype == "<u1" || a.dtype == "=u1";
   check(bytes || a.dtype[1] == 'f', "serve: '", key, "' has dtype ", a.dtype,
         ", expected uint8 (|u1) or float in [0, 1] (<f4, <f8)");
-  std::vector<float> values;
-  if (!bytes) values = to_floats(a, key);
   sim::Image image{static_cast<int>(w), static_cast<int>(h), std::vector<uint8_t>(static_cast<size_t>(h * w * 3))};
   const auto* raw = reinterpret_cast<const uint8_t*>(a.data.data());
+  if (bytes && !chw) {  // as the examples send them
+    std::memcpy(image.rgb.data(), raw, image.rgb.size());
+    return image;
+  }
+  std::vector<float> values;
+  if (!bytes) values = to_floats(a, key);
   for (int64_t y = 0; y < h; ++y)
     for (int64_t x = 0; x < w; ++x)
       for (int64_t c = 0; c < 3; ++c) {

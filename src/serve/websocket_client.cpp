@@ -62,8 +62,13 @@ WebsocketClient::WebsocketClient(std::string_view url, uint64_t max_frame_bytes)
   beast::error_code ec;
   net::connect(impl_->ws.next_layer(), resolve(impl_->ioc, u.host, u.port), ec);
   check(!ec, "serve client: cannot connect to ", url, " (", ec.message(), ")");
+  impl_->ws.next_layer().set_option(tcp::no_delay(true), ec);
   impl_->ws.read_message_max(max_frame_bytes);
   impl_->ws.binary(true);
+  // One frame per message, masked in 256 KiB pieces (Beast's defaults, 4 KiB fragments, cost a
+  // server read and a client write per 4 KiB of image).
+  impl_->ws.auto_fragment(false);
+  impl_->ws.write_buffer_bytes(256 * 1024);
   impl_->ws.control_callback([this](websocket::frame_type kind, beast::string_view) {
     if (kind == websocket::frame_type::pong) last_pong_ = std::chrono::steady_clock::now();
   });

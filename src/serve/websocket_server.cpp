@@ -251,6 +251,8 @@ struct WebsocketServer::Impl {
   void accept() {
     acceptor.async_accept(net::make_strand(ioc), [this](beast::error_code ec, tcp::socket s) {
       if (ec) return;  // the acceptor was closed
+      // Replies are single writes a client waits for: Nagle's delay would only add latency.
+      s.set_option(tcp::no_delay(true), ec);
       std::make_shared<HttpSession>(std::move(s), shared)->start();
       accept();
     });

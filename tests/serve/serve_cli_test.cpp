@@ -1,0 +1,123 @@
+// `fibertune serve` and `fibertune eval --server` end to end, on the shipped base policy:
+//   - `eval --server` against `serve` gives the same per-trial outcomes (first contact, lift and
+//     success steps) as `eval --checkpoint` on the same checkpoint and seeds;
+//   - the server answers /healthz, and exits 0 on SIGTERM;
+//   - bad invocations fail in one line.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <array>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "core/assets.h"
+#include "serve/websocket_client.h"
+
+namespace fibertune::serve {
+namespace {
+
+// A `fibertune serve` child whose first stdout line names its port.
+class ServeProcess {
+ public:
+  explicit ServeProcess(const std::string& checkpoint) {
+    int out[2];
+    EXPECT_EQ(::pipe(out), 0);
+    pid_ = ::fork();
+    if (pid_ == 0) {
+      ::dup2(out[1], STDOUT_FILENO);
+      ::close(out[0]);
+      ::execl(FIBERTUNE_CLI_PATH, FIBERTUNE_CLI_PATH, "--threads", "1", "serve", "--checkpoint", checkpoint.c_str(),
+              "--port", "0", static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+    ::close(out[1]);
+    stdout_ = ::fdopen(out[0], "r");
+    std::array<char, 4096> line{};
+    if (std::fgets(line.data(), line.size(), stdout_) != nullptr) first_line_ = line.data();
+    const auto at = first_line_.find("ws://127.0.0.1:");
+    if (at != std::string::npos) port_ = std::stoi(first_line_.substr(at + 15));
+  }
+  ~ServeProcess() {
+    if (pid_ > 0 && !reaped_) {
+      ::kill(pid_, SIGKILL);
+      ::waitpid(pid_, nullptr, 0);
+    }
+    if (stdout_) std::fclose(stdout_);
+  }
+  int port() const { return port_; }
+  const std::string& first_line() const { return first_line_; }
+  // SIGTERM, then the exit status.
+  int terminate() {
+    ::kill(pid_, SIGTERM);
+    int status = 0;
+    ::waitpid(pid_, &status, 0);
+    reaped_ = true;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+
+ private:
+  pid_t pid_ = -1;
+  FILE* stdout_ = nullptr;
+  std::string first_line_;
+  int port_ = 0;
+  bool reaped_ = false;
+};
+
+// stdout of `fibertune <args>` (with stderr when `with_stderr`), and its exit status.
+std::pair<std::string, int> run_cli(const std::string& args, bool with_stderr = false) {
+  const std::string redirect = with_stderr ? " 2>&1" : " 2>/dev/null";
+  FILE* pipe = ::popen((std::string(FIBERTUNE_CLI_PATH) + " " + args + redirect).c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buffer{};
+  while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) out += buffer.data();
+  const int status = ::pclose(pipe);
+  return {out, WIFEXITED(status) ? WEXITSTATUS(status) : -1};
+}
+
+TEST(ServeCli, EvalOverTheServerMatchesEvalInProcess) {
+  const std::string base = asset_path("pi05_mini_sim_base/config.json").parent_path().string();
+  ServeProcess server(base);
+  ASSERT_GT(server.port(), 0) << "first line: " << server.first_line();
+  EXPECT_EQ(http_get("127.0.0.1", static_cast<uint16_t>(server.port()), "/healthz").second, "OK\n");
+
+  const std::string trials = " --trials-per-color 1 --colors yellow,green --seed 5 --json";
+  const auto [local, local_rc] = run_cli("--threads 1 eval --checkpoint " + base + trials);
+  const auto [remote, remote_rc] =
+      run_cli("--threads 1 eval --server ws://127.0.0.1:" + std::to_string(server.port()) + trials);
+  ASSERT_EQ(local_rc, 0) << local;
+  ASSERT_EQ(remote_rc, 0) << remote;
+  const auto l = nlohmann::json::parse(local), r = nlohmann::json::parse(remote);
+  ASSERT_EQ(l["trials"].size(), 2u);
+  ASSERT_EQ(r["trials"].size(), 2u);
+  for (size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(l["trials"][i]["seed"], r["trials"][i]["seed"]);
+    EXPECT_EQ(l["trials"][i]["steps"], r["trials"][i]["steps"]) << "trial " << i;
+    for (const char* k : {"first_contact_step", "first_lift_step", "first_success_step", "failure"})
+      EXPECT_EQ(l["trials"][i][k], r["trials"][i][k]) << "trial " << i << ": " << k;
+  }
+  EXPECT_EQ(r["provenance"]["config"]["policy"], "server");
+  EXPECT_EQ(server.terminate(), 0);
+}
+
+TEST(ServeCli, RefusesBadInvocationsInOneLine) {
+  const auto [no_checkpoint, rc] = run_cli("serve", true);
+  EXPECT_NE(rc, 0);
+  EXPECT_NE(no_checkpoint.find("--checkpoint DIR is required"), std::string::npos) << no_checkpoint;
+  const auto [bad_url, rc2] = run_cli("eval --server http://x:1", true);
+  EXPECT_NE(rc2, 0);
+  EXPECT_NE(bad_url.find("not a ws://HOST:PORT address"), std::string::npos) << bad_url;
+  const auto [both, rc3] = run_cli("eval --server ws://127.0.0.1:1 --checkpoint x", true);
+  EXPECT_NE(rc3, 0);
+  EXPECT_NE(both.find("mutually exclusive"), std::string::npos) << both;
+  const auto [refused, rc4] = run_cli("eval --server ws://127.0.0.1:1", true);
+  EXPECT_NE(rc4, 0);
+  EXPECT_NE(refused.find("cannot connect to ws://127.0.0.1:1"), std::string::npos) << refused;
+}
+
+}  // namespace
+}  // namespace fibertune::serve
