@@ -160,14 +160,15 @@ TEST_F(CliTest, DiagnoseJson) {
 
 TEST_F(CliTest, HelpForEverySubcommandAndPlannedOnesFailCleanly) {
   for (const char* sub : {"objective", "objective eval", "objective bench", "diagnose", "train",
-                          "eval", "demo", "serve", "export", "dataset", "dataset bench", "dataset info",
+                          "eval", "demo", "serve", "serve bench", "export", "dataset", "dataset bench", "dataset info",
                           "dataset get", "dataset verify", "dataset convert", "dataset stats", "sim",
                           "sim record", "sim bench", "report", "model", "model inspect", "model bench"}) {
     const auto r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.exit_code, 0) << sub << ": " << r.err;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub;
   }
-  expect_one_line_error(run("serve"), "not available");
+  // Without --checkpoint; or, in a build without Boost.Beast / msgpack-cxx, not available.
+  expect_one_line_error(run("serve"), "serve");
   expect_one_line_error(run("report"), "not available");
   expect_one_line_error(run("demo --episodes 2 --out " + (dir_ / "demo").string()), "--episodes must be >= 3");
   expect_one_line_error(run("dataset info some/dir"), "some/dir");
