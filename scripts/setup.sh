@@ -20,6 +20,7 @@ packages=(
   libmujoco-dev libosmesa6-dev libegl-dev  # the embedded pick-place benchmark, headless
   libsentencepiece-dev sentencepiece    # pi0.5's tokenizer (spm_train rebuilds the tiny one)
   libboost-dev libmsgpack-cxx-dev       # header-only: `fibertune serve` (Boost.Beast websocket, msgpack)
+  python3-websockets python3-msgpack python3-numpy  # an independent openpi-protocol peer in the tests
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )

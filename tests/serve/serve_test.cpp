@@ -228,19 +228,23 @@ TEST_F(ServerTest, EachMalformedInputGetsItsMessageAnd1011AndTheServerGoesOn) {
   start();
   WebsocketClient bystander(url());  // stays connected through every failure below
   const float wide[] = {1, 2};
-  Packer wrong_width, wrong_dtype, short_data, missing;
+  Packer wrong_width, wrong_dtype, short_data, missing, wrong_shape;
   wrong_width.map(3).key("task").text("t").key("observation.state").array(float32_array({2}, wide));
   wrong_width.key("observation.images.front").array({"|u1", {1, 1, 3}, "abc"});
   wrong_dtype.map(3).key("task").text("t").key("observation.state").array({"<c8", {1}, "12345678"});
   wrong_dtype.key("observation.images.front").array({"|u1", {1, 1, 3}, "abc"});
   short_data.map(1).key("observation.state").array({"<f4", {1}, "12"});
   missing.map(1).key("task").text("t");
+  const float one[] = {1};
+  wrong_shape.map(3).key("task").text("t").key("observation.state").array(float32_array({1}, one));
+  wrong_shape.key("observation.images.front").array({"|u1", {2, 2, 4}, std::string(16, 0)});
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"\xc1 not msgpack", "not valid msgpack"},
       {missing.bytes(), "no 'observation.state'"},
       {wrong_dtype.bytes(), "dtype '<c8'"},
       {wrong_width.bytes(), "has 2 values, the policy takes 1"},
       {short_data.bytes(), "data has 2 bytes, shape [1] of <f4 needs 4"},
+      {wrong_shape.bytes(), "has shape [2, 2, 4], expected an RGB image"},
       {std::string(2 << 20, 'x'), "over the size limit of 1048576 bytes"},
   };
   for (const auto& [frame, expected] : cases) {
