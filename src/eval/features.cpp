@@ -12,6 +12,7 @@
 #include "data/sampler.h"
 #include "objective/token_pairing.h"
 #include "train/checkpoint.h"
+#include "train/policy_source.h"
 
 namespace fibertune::eval {
 namespace {
@@ -70,7 +71,9 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
                             const FeatureOptions& options) {
   check(options.max_frames >= 2, "diagnose: --max-frames must be >= 2, got ", options.max_frames);
   torch::NoGradGuard no_grad;
-  const CheckpointRead read = read_checkpoint(checkpoint, /*training_state=*/false);
+  // A LeRobot policy folder is normalised with the statistics of the dataset it is diagnosed on.
+  const auto stats = is_lerobot_policy_folder(checkpoint) ? dataset / "meta" / "stats.json" : std::filesystem::path{};
+  const CheckpointRead read = read_policy(checkpoint, {stats, {}});
   PolicyOptions po = read.processor.policy;
   po.pretrained = read.pretrained_model;
   auto policy = make_policy(po);

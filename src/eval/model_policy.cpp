@@ -11,6 +11,7 @@
 #include "data/image_transforms.h"
 #include "data/normalize.h"
 #include "data/sampler.h"
+#include "train/policy_source.h"
 
 namespace fibertune::eval {
 namespace {
@@ -135,7 +136,7 @@ Batch observation_batch(const sim::Observation& obs, const PolicyProcessor& proc
 
 ModelPolicy::ModelPolicy(const std::filesystem::path& path, const ModelPolicyOptions& options)
     : device_(parse_device(options.device)) {
-  const CheckpointRead read = read_checkpoint(path, /*training_state=*/false);
+  const CheckpointRead read = read_policy(path, {options.stats, options.tokenizer});
   dir_ = read.dir;
   processor_ = read.processor;
   PolicyOptions po = processor_.policy;

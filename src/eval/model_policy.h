@@ -68,12 +68,17 @@ struct ModelPolicyOptions {
   std::string device = "cpu";
   // "float32" or "bfloat16"; empty: the precision the checkpoint was trained in.
   std::string dtype;
+  // A LeRobot policy folder's dataset statistics, and a tokenizer replacing the processor's
+  // (train/policy_source.h).
+  std::filesystem::path stats;
+  std::filesystem::path tokenizer;
 };
 
 class ModelPolicy : public Policy {
  public:
-  // Loads the checkpoint `path` names (a run directory, its checkpoints/, a step directory or a
-  // step's pretrained_model/; see resolve_checkpoint): its processor, then the policy weights
+  // Loads the policy `path` names (a run directory, its checkpoints/, a step directory or a
+  // step's pretrained_model/, a policy folder, or a LeRobot policy folder with options.stats;
+  // train/policy_source.h): its processor, then the policy weights
   // through make_policy, on options.device. Throws fibertune::Error for a path without a
   // complete checkpoint, weights that do not fit the processor's architecture, a processor whose
   // image size or camera count the policy cannot take, or a device this LibTorch lacks.

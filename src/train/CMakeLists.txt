@@ -6,6 +6,7 @@ add_library(fibertune_train STATIC
   distributed.cpp
   launch.cpp
   lr_schedule.cpp
+  policy_source.cpp
   train_config.cpp
   trainer.cpp
   validation.cpp

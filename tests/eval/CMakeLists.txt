@@ -1,6 +1,6 @@
 # Tests of src/eval (an in-memory Env; no simulator needed).
 fibertune_add_test(NAME eval_test LABEL unit
-  SOURCES eval_test.cpp compare_test.cpp
+  SOURCES eval_test.cpp compare_test.cpp policy_source_test.cpp
   LIBS fibertune_eval)
 target_precompile_headers(eval_test REUSE_FROM fibertune_ml)
 # A trained checkpoint as an evaluation policy: replays a recorded episode, so it needs the

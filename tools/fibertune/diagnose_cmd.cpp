@@ -128,7 +128,9 @@ void register_diagnose(CLI::App& app, Action& action) {
                                  "features (in.tokens [N,T,d], in.teacher [N,T,d_t], in.actions [N,k]) or of a "
                                  "checkpoint's hooked tokens on dataset frames");
   sub->add_option("--features", s.features, "safetensors file with the features");
-  sub->add_option("--checkpoint", s.checkpoint, "a training run or checkpoint (RUN, RUN/checkpoints/N)");
+  sub->add_option("--checkpoint", s.checkpoint,
+                  "a training run or checkpoint (RUN, RUN/checkpoints/N), a policy folder, or a LeRobot policy "
+                  "folder (normalised with --dataset's meta/stats.json)");
   sub->add_option("--dataset", s.dataset, "with --checkpoint: the LeRobot dataset whose frames to read");
   sub->add_option("--episodes", s.extract.episodes, "with --checkpoint: dataset episodes (default: all)")
       ->delimiter(',');

@@ -45,6 +45,8 @@ struct EvalArgs {
   bool send_seed = true;
   std::string device = "cpu";
   std::string dtype;
+  std::string stats;
+  std::string tokenizer;
   int trials_per_color = 32;
   std::vector<std::string> colors = {"yellow", "orange", "purple", "green"};
   std::vector<std::string> held_out = {"green"};
@@ -144,7 +146,7 @@ void run_eval(const EvalArgs& a) {
   std::unique_ptr<eval::Policy> chosen;
   int64_t horizon = a.horizon;
   if (learned) {
-    auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype});
+    auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer});
     horizon = model->horizon();
     chosen = std::move(model);
   } else if (!remote) {
@@ -241,7 +243,10 @@ void register_eval(CLI::App& app, Action& action) {
                      ->capture_default_str();
   e->add_option("--env", args.env, "Environment: pickplace")->capture_default_str();
   e->add_option("--checkpoint", args.checkpoint,
-                "A trained policy: a run directory, its checkpoints/, a step directory or its pretrained_model/");
+                "A trained policy: a run directory, its checkpoints/, a step directory or its pretrained_model/, a "
+                "policy folder, or a LeRobot policy folder (with --stats)");
+  e->add_option("--stats", args.stats, "A LeRobot policy folder's dataset statistics (DATASET/meta/stats.json)");
+  e->add_option("--tokenizer", args.tokenizer, "A SentencePiece model replacing the policy's (PaliGemma's for pi05)");
   e->add_option("--server", args.server,
                 "A served policy (openpi's websocket protocol, e.g. `fibertune serve`): ws://HOST:PORT");
   e->add_option("--obs-map", args.obs_map, "Observation keys sent to --server: lerobot, libero, calvin or a JSON file")

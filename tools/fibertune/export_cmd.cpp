@@ -1,4 +1,5 @@
-// `fibertune export`: a training checkpoint as a deployable policy folder.
+// `fibertune export`: a training checkpoint (or a LeRobot policy folder with its dataset's
+// statistics, train/policy_source.h) as a deployable policy folder.
 //
 //   fibertune export --checkpoint runs/ft --format lerobot --out deploy/ft [--dtype bfloat16]
 //
@@ -26,6 +27,7 @@
 #include "io/safetensors.h"
 #include "models/policy.h"
 #include "train/checkpoint.h"
+#include "train/policy_source.h"
 
 namespace fibertune::cli {
 namespace {
@@ -38,6 +40,7 @@ struct ExportArgs {
   std::string out;
   std::string dtype = "keep";
   std::string tokenizer;
+  std::string stats;
   bool force = false;
 };
 
@@ -83,7 +86,7 @@ void run_export(const ExportArgs& a) {
     check(a.force || fs::is_empty(out), out.string(), ": exists and is not empty (--force replaces it)");
   }
 
-  const auto read = read_checkpoint(a.checkpoint, /*training_state=*/false);
+  const auto read = read_policy(a.checkpoint, {a.stats, a.tokenizer});
   check(!inside(out, read.dir) && !inside(read.dir, out), out.string(), ": overlaps the checkpoint ",
         read.dir.string(), " (export to a folder of its own)");
   PolicyOptions options = read.processor.policy;
@@ -132,15 +135,19 @@ void register_export(CLI::App& app, Action& action) {
       "The output holds model.safetensors and config.json (LeRobot's names) and fibertune_processor.json\n"
       "(cameras, widths, normalisation statistics); it is written aside and renamed into place.");
   sub->add_option("--checkpoint", args->checkpoint,
-                  "A run directory, its checkpoints/, a step directory or its pretrained_model/")
+                  "A run directory, its checkpoints/, a step directory or its pretrained_model/, a policy folder, "
+                  "or a LeRobot policy folder (with --stats)")
       ->required();
+  sub->add_option("--stats", args->stats,
+                  "A LeRobot policy folder's dataset statistics (DATASET/meta/stats.json), written into the export");
   sub->add_option("--format", args->format, std::string("Output format: ") + kFormats)->capture_default_str();
   sub->add_option("--out", args->out, "Output folder (must not exist or be empty, unless --force)")->required();
   sub->add_option("--dtype", args->dtype,
                   "Tensor dtype: keep (each tensor's own), float32 or bfloat16")
       ->capture_default_str();
   sub->add_option("--tokenizer", args->tokenizer,
-                  "SentencePiece model, when the run's is no longer at the path it recorded");
+                  "SentencePiece model, when the run's is no longer at the path it recorded (PaliGemma's for a "
+                  "LeRobot pi05 folder)");
   sub->add_flag("--force", args->force, "Replace a non-empty --out");
   sub->callback([args, &action] { action = [args] { run_export(*args); }; });
 }

@@ -27,6 +27,8 @@ struct ServeArgs {
   std::string obs_map = "lerobot";
   std::string device = "cpu";
   std::string dtype;
+  std::string stats;
+  std::string tokenizer;
   int64_t max_batch = 1;
   int batch_timeout_ms = 2;
   int workers = 1;
@@ -49,7 +51,7 @@ void run_serve(const ServeArgs& a) {
   std::vector<std::unique_ptr<serve::BatchPolicy>> policies;
   std::unique_ptr<serve::ModelBatchPolicy> first;
   for (int w = 0; w < a.workers; ++w) {
-    auto model = std::make_unique<serve::ModelBatchPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype},
+    auto model = std::make_unique<serve::ModelBatchPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer},
                                                            static_cast<uint64_t>(w));
     // The warm-up inference of each replica, before the port opens.
     const auto warm = model->warm_up_query();
@@ -82,7 +84,10 @@ void register_serve(CLI::App& app, Action& action) {
   static ServeArgs args;
   auto* s = app.add_subcommand("serve", "Serve a trained policy over openpi's websocket protocol");
   s->add_option("--checkpoint", args.checkpoint,
-                "The policy: a run directory, a step directory, an exported folder or a shipped asset");
+                "The policy: a run directory, a step directory, an exported folder, a shipped asset or a LeRobot "
+                "policy folder (with --stats)");
+  s->add_option("--stats", args.stats, "A LeRobot policy folder's dataset statistics (DATASET/meta/stats.json)");
+  s->add_option("--tokenizer", args.tokenizer, "A SentencePiece model replacing the policy's (PaliGemma's for pi05)");
   s->add_option("--host", args.host, "Address to bind (0.0.0.0: every interface)")->capture_default_str();
   s->add_option("--port", args.port, "Port (0: any free one, printed)")->capture_default_str();
   s->add_option("--obs-map", args.obs_map, "Observation keys: libero, calvin, lerobot or a JSON file")
