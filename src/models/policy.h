@@ -41,7 +41,8 @@ struct PolicyOptions {
   // policy.name: a named config of models/configs.h ("pi05", "pi05-tiny", "pi05-mini").
   std::string name = "pi05-tiny";
   // policy.pretrained: a LeRobot-format directory (config.json + model.safetensors, e.g.
-  // lerobot/pi05_base) to start from; empty: random initialisation from policy.init_seed (for
+  // lerobot/pi05_base) to start from (the trainer also takes a run or checkpoint here:
+  // train/policy_source.h policy_weights_folder); empty: random initialisation from policy.init_seed (for
   // tests and the embedded benchmark's from-scratch runs).
   std::filesystem::path pretrained;
   uint64_t init_seed = 0;

@@ -119,4 +119,11 @@ CheckpointRead read_policy(const fs::path& path, const PolicySources& sources) {
   return read;
 }
 
+fs::path policy_weights_folder(const fs::path& path) {
+  check(fs::exists(path), "policy.pretrained: ", path.string(), " does not exist (expected a policy folder with ",
+        "config.json and model.safetensors, or a training run or checkpoint)");
+  if (fs::is_regular_file(path / "config.json")) return path;
+  return resolve_checkpoint(path) / "pretrained_model";
+}
+
 }  // namespace fibertune

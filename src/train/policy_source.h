@@ -39,4 +39,9 @@ PolicyProcessor lerobot_policy_processor(const std::filesystem::path& folder, co
 // folder. A given sources.tokenizer replaces the processor's.
 CheckpointRead read_policy(const std::filesystem::path& path, const PolicySources& sources = {});
 
+// The folder holding the weights and config.json of any of the forms above (train
+// --policy.pretrained): the folder itself when it has config.json, else the checkpoint's
+// pretrained_model/. Throws fibertune::Error as resolve_checkpoint does.
+std::filesystem::path policy_weights_folder(const std::filesystem::path& path);
+
 }  // namespace fibertune

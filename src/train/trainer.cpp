@@ -25,6 +25,7 @@
 #include "data/split.h"
 #include "nn/runtime.h"
 #include "train/checkpoint.h"
+#include "train/policy_source.h"
 #include "train/validation.h"
 
 #ifndef FIBERTUNE_GIT_REVISION
@@ -191,6 +192,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   // Policy (from the checkpoint's weights on resume), on the device.
   PolicyOptions policy_options = options.policy;
   if (resumed) policy_options.pretrained = resumed->pretrained_model;
+  // Any policy form (a run, a checkpoint, an exported or LeRobot folder) starts a fine-tune.
+  else if (!policy_options.pretrained.empty()) policy_options.pretrained = policy_weights_folder(policy_options.pretrained);
   std::unique_ptr<Policy> policy = make_policy(policy_options);
   policy->to(device);
   policy->module().train();

@@ -103,5 +103,12 @@ TEST_F(PolicySourceTest, SaysWhatIsMissing) {
   EXPECT_NE(error_of([&] { read_policy(lerobot_, {stats_, {}}); }).find("needs 'input_features'"), std::string::npos);
 }
 
+TEST_F(PolicySourceTest, FindsTheWeightsOfEveryForm) {
+  EXPECT_EQ(policy_weights_folder(lerobot_), lerobot_);
+  EXPECT_EQ(policy_weights_folder(base_), base_);
+  EXPECT_NE(error_of([&] { policy_weights_folder(dir_ / "nowhere"); }).find("does not exist"), std::string::npos);
+  EXPECT_NE(error_of([&] { policy_weights_folder(dir_); }).find(dir_.string()), std::string::npos);
+}
+
 }  // namespace
 }  // namespace fibertune
