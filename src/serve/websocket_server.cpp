@@ -49,7 +49,13 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   WsSession(tcp::socket&& socket, Shared& shared) : ws_(std::move(socket)), shared_(shared) {}
 
   void start(http::request<http::string_body> request) {
-    ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    // As openpi's server (websockets' defaults): a ping after 20 s of silence, the connection
+    // dropped after 40 s without anything from the peer; a client waiting for a reply or idle
+    // between episodes answers the pings and stays.
+    auto timeout = websocket::stream_base::timeout::suggested(beast::role_type::server);
+    timeout.idle_timeout = std::chrono::seconds(40);
+    timeout.keep_alive_pings = true;
+    ws_.set_option(timeout);
     ws_.set_option(websocket::stream_base::decorator(
         [](websocket::response_type& r) { r.set(http::field::server, "fibertune"); }));
     ws_.read_message_max(0);  // the limit is enforced while reading, so its error can be sent first
