@@ -29,6 +29,9 @@ using Clock = std::chrono::steady_clock;
 // openpi's close reason after an error text.
 constexpr const char* kErrorReason = "Internal server error. Traceback included in previous frame.";
 constexpr size_t kReadChunk = 64 * 1024;
+// Frames a connection may send ahead of its replies: the protocol is lock-step (one), so more
+// than a few is a client that would otherwise fill the server's memory with queued frames.
+constexpr size_t kMaxQueuedFrames = 4;
 
 class WsSession;
 
@@ -111,6 +114,11 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     message_.append(static_cast<const char*>(data.data()), data.size());
     buffer_.clear();
     if (ws_.is_message_done()) {
+      if (pending_.size() >= kMaxQueuedFrames) {
+        fail_session("serve: more than " + std::to_string(kMaxQueuedFrames) +
+                     " frames sent ahead of their replies (the protocol is one request, then its reply)");
+        return read();
+      }
       pending_.push_back({std::move(message_), Clock::now()});
       message_.clear();
       dispatch();
@@ -125,8 +133,12 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     pending_.pop_front();
     arrived_ = arrived;
     auto self = shared_from_this();
-    shared_.handler.handle({std::move(frame), prev_total_ms_}, [self](Response r) {
+    // The guard keeps run() from returning while the Handler holds the request, so the server
+    // (and its io_context) outlives every reply's post.
+    auto work = net::make_work_guard(ws_.get_executor());
+    shared_.handler.handle({std::move(frame), prev_total_ms_}, [self, work = std::move(work)](Response r) mutable {
       net::post(self->ws_.get_executor(), [self, r = std::move(r)]() mutable { self->on_response(std::move(r)); });
+      work.reset();
     });
   }
 
@@ -134,8 +146,10 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     busy_ = false;
     if (!r.error.empty()) return fail_session(r.error);
     if (closing_) return;
+    // Taken as the reply is handed to the socket (openpi: after `await websocket.send`), so it is
+    // set before the client can read the reply and send its next request.
+    prev_total_ms_ = std::chrono::duration<double, std::milli>(Clock::now() - arrived_).count();
     send({false, std::move(r.frame), {}});
-    answered_ = true;
   }
 
   void fail_session(std::string message) {
@@ -167,10 +181,6 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     if (ec) return;
     Outgoing done = std::move(outbox_.front());
     outbox_.pop_front();
-    if (answered_ && !done.text) {
-      prev_total_ms_ = std::chrono::duration<double, std::milli>(Clock::now() - arrived_).count();
-      answered_ = false;
-    }
     if (done.close_after) {
       ws_.async_close(websocket::close_reason(*done.close_after, kErrorReason),
                       [self = shared_from_this()](beast::error_code) {});
@@ -189,8 +199,7 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   std::deque<Outgoing> outbox_;
   Clock::time_point arrived_;
   std::optional<double> prev_total_ms_;
-  bool busy_ = false;      // a request is with the Handler
-  bool answered_ = false;  // the reply in the outbox is the request's (for prev_total_ms)
+  bool busy_ = false;  // a request is with the Handler
   bool closing_ = false;
   bool stopping_ = false;
 };
@@ -212,16 +221,19 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
   void on_read(beast::error_code ec, size_t) {
     if (ec) return;
     auto request = parser_->release();
-    if (websocket::is_upgrade(request) && !shared_.stopping) {
-      stream_.expires_never();
-      auto session = std::make_shared<WsSession>(stream_.release_socket(), shared_);
-      {
-        std::lock_guard lock(shared_.mutex);
+    if (websocket::is_upgrade(request)) {
+      // Registered under the lock stop() takes, so a session either is shut down by stop() or
+      // never starts.
+      std::unique_lock lock(shared_.mutex);
+      if (!shared_.stopping) {
+        stream_.expires_never();
+        auto session = std::make_shared<WsSession>(stream_.release_socket(), shared_);
         std::erase_if(shared_.sessions, [](const auto& w) { return w.expired(); });
         shared_.sessions.push_back(session);
+        lock.unlock();
+        session->start(std::move(request));
+        return;
       }
-      session->start(std::move(request));
-      return;
     }
     const bool health = request.method() == http::verb::get && request.target() == "/healthz";
     response_.version(request.version());
@@ -303,13 +315,13 @@ void WebsocketServer::run() {
 
 void WebsocketServer::stop() {
   Impl* impl = impl_.get();
+  std::lock_guard lock(impl->shared.mutex);
   if (impl->shared.stopping.exchange(true)) return;
   net::post(impl->acceptor.get_executor(), [impl] {
     beast::error_code ignored;
     impl->acceptor.close(ignored);
     impl->signals.cancel(ignored);
   });
-  std::lock_guard lock(impl->shared.mutex);
   for (const auto& w : impl->shared.sessions)
     if (auto s = w.lock()) s->shut_down();
 }

@@ -30,8 +30,8 @@ struct ServerOptions {
 
 struct Request {
   std::string frame;
-  // Time from the previous frame's arrival to its reply's send, on this connection (openpi's
-  // server_timing.prev_total_ms); absent for a connection's first request.
+  // Time from the previous frame's arrival to its reply being handed to the socket, on this
+  // connection (openpi's server_timing.prev_total_ms); absent for a connection's first request.
   std::optional<double> prev_total_ms;
 };
 

@@ -258,6 +258,19 @@ TEST_F(ServerTest, EachMalformedInputGetsItsMessageAnd1011AndTheServerGoesOn) {
   EXPECT_EQ(http_get("127.0.0.1", server_->port(), "/healthz").first, 200);
 }
 
+TEST_F(ServerTest, RefusesFramesSentFarAheadOfTheirReplies) {
+  start(/*delay=*/300ms);  // the first request is still running while the others arrive
+  WebsocketClient eager(url());
+  for (int i = 0; i < 8; ++i) eager.send(observation(1.0f));
+  std::string error;
+  for (int i = 0; i < 8 && error.empty(); ++i) {
+    const auto reply = eager.receive();
+    if (reply.text) error = reply.data;
+  }
+  EXPECT_NE(error.find("frames sent ahead of their replies"), std::string::npos) << error;
+  EXPECT_NE(error_of([&] { eager.receive(); }).find("code 1011"), std::string::npos);
+}
+
 TEST_F(ServerTest, EightClientsTwoHundredRequestsEach) {
   start();
   std::atomic<int> errors{0}, wrong{0};
