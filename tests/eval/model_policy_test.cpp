@@ -313,7 +313,10 @@ TEST_F(ModelPolicyTest, OffsetActionsAreAddedToTheObservedState) {
 }
 
 TEST_F(ModelPolicyTest, LoadErrorsAreOneLine) {
-  const auto message = [](const fs::path& path, ModelPolicyOptions o = {}) {
+  const auto message = [](const fs::path& path, const std::string& device = "cpu", const std::string& dtype = "") {
+    ModelPolicyOptions o;
+    o.device = device;
+    o.dtype = dtype;
     try {
       ModelPolicy m(path, o);
     } catch (const Error& e) {
@@ -323,9 +326,9 @@ TEST_F(ModelPolicyTest, LoadErrorsAreOneLine) {
   };
   const auto missing = message(g_shared->root / "nowhere");
   EXPECT_NE(missing.find("no such checkpoint"), std::string::npos) << missing;
-  const auto device = message(g_shared->run, {"tpu", ""});
+  const auto device = message(g_shared->run, "tpu");
   EXPECT_NE(device.find("unknown device 'tpu'"), std::string::npos) << device;
-  const auto dtype = message(g_shared->run, {"cpu", "float16"});
+  const auto dtype = message(g_shared->run, "cpu", "float16");
   EXPECT_NE(dtype.find("unknown dtype 'float16'"), std::string::npos) << dtype;
 }
 

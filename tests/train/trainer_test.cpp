@@ -184,8 +184,10 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
     EXPECT_DOUBLE_EQ(m["align_cosine"].get<double>(), -m["align"].get<double>());
     ASSERT_TRUE(m["batch_hash"].is_string());
     EXPECT_EQ(m["batch_hash"].get<std::string>().size(), 16u);
-    if (s > 0) EXPECT_NE(m["batch_hash"], lines[s - 1]["batch_hash"]) << "step " << s;
-    if (s > 0) EXPECT_NE(m["batch_chain"], lines[s - 1]["batch_chain"]) << "step " << s;
+    if (s > 0) {
+      EXPECT_NE(m["batch_hash"], lines[s - 1]["batch_hash"]) << "step " << s;
+      EXPECT_NE(m["batch_chain"], lines[s - 1]["batch_chain"]) << "step " << s;
+    }
   }
   // The LR schedule: warm-up from peak / 2 at step 0, then the cosine to the floor at step 4.
   EXPECT_DOUBLE_EQ(lines[0]["lr"].get<double>(), 0.5e-3);
@@ -358,8 +360,9 @@ TEST_F(TrainerTest, ValidationLossAndJointOffsets) {
   o.output_dir = root_ / "val_again";
   const auto second = train(o);
   for (size_t i = 0; i < first.logged.size(); ++i)
-    if (std::isfinite(first.logged[i].val_task_loss))
+    if (std::isfinite(first.logged[i].val_task_loss)) {
       EXPECT_EQ(first.logged[i].val_task_loss, second.logged[i].val_task_loss) << "step " << i;
+    }
   const auto read = read_checkpoint(first.last_checkpoint, /*training_state=*/false);
   EXPECT_EQ(read.processor.delta_action_dims, (std::vector<int64_t>{0, 1, 2, 3, 4}));
   // The offsets' statistics, not the dataset's absolute ones (state and action differ here).
