@@ -56,7 +56,7 @@ sim::Image image_of(const NdArray& a, std::string_view key) {
   const int64_t h = chw ? s[1] : s[0], w = chw ? s[2] : s[1];
   check(h >= 1 && w >= 1, "serve: '", key, "' has an empty image ", shape_text(s));
   const bool bytes = a.dtype == "|u1" || a.dtype == "<u1" || a.dtype == "=u1";
-  check(bytes || a.dtype[1] == 'f', "serve: '", key, "' has dtype ", a.dtype,
+  check(bytes || (a.dtype.size() >= 2 && a.dtype[1] == 'f'), "serve: '", key, "' has dtype ", a.dtype,
         ", expected uint8 (|u1) or float in [0, 1] (<f4, <f8)");
   sim::Image image{static_cast<int>(w), static_cast<int>(h), std::vector<uint8_t>(static_cast<size_t>(h * w * 3))};
   const auto* raw = reinterpret_cast<const uint8_t*>(a.data.data());
