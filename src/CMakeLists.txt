@@ -11,6 +11,7 @@ add_library(fibertune_base STATIC
   core/log.cpp
   core/mapped_file.cpp
   core/safe_path.cpp
+  core/toml_ascii.cpp
   io/safetensors.cpp
 )
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
