@@ -30,11 +30,6 @@ void Batcher::submit(PolicyQuery query, Done done) {
   ready_.notify_one();
 }
 
-int64_t Batcher::pending() const {
-  std::lock_guard lock(mutex_);
-  return static_cast<int64_t>(queue_.size()) + running_;
-}
-
 // Up to max_batch jobs; empty once stopping with nothing queued. A batch waits for company at
 // most batch_timeout after its first job is seen (queued jobs are taken at once).
 std::vector<Batcher::Job> Batcher::next_batch() {
@@ -51,7 +46,6 @@ std::vector<Batcher::Job> Batcher::next_batch() {
     batch.push_back(std::move(queue_.front()));
     queue_.pop_front();
   }
-  running_ += static_cast<int64_t>(batch.size());
   return batch;
 }
 
@@ -74,8 +68,6 @@ void Batcher::work(BatchPolicy& policy) {
       if (!error.empty()) reply.error = error;
       batch[i].done(std::move(reply));
     }
-    std::lock_guard lock(mutex_);
-    running_ -= static_cast<int64_t>(batch.size());
   }
 }
 

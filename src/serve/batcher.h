@@ -58,8 +58,6 @@ class Batcher {
 
   // Queues `query`; `done` is called once, on a worker thread.
   void submit(PolicyQuery query, Done done);
-  // Queries queued or running.
-  int64_t pending() const;
 
  private:
   struct Job {
@@ -71,10 +69,9 @@ class Batcher {
 
   BatcherOptions options_;
   std::vector<std::unique_ptr<BatchPolicy>> policies_;
-  mutable std::mutex mutex_;
+  std::mutex mutex_;
   std::condition_variable ready_;
   std::deque<Job> queue_;
-  int64_t running_ = 0;
   bool stopping_ = false;
   std::vector<std::thread> workers_;
 };

@@ -118,11 +118,6 @@ void WebsocketClient::ping() {
 
 int WebsocketClient::close_code() const { return impl_->ws.reason().code; }
 
-void WebsocketClient::close() {
-  beast::error_code ignored;
-  impl_->ws.close(websocket::close_code::normal, ignored);
-}
-
 std::pair<int, std::string> http_get(const std::string& host, uint16_t port, const std::string& path) {
   net::io_context ioc;
   beast::tcp_stream stream(ioc);

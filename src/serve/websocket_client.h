@@ -52,8 +52,6 @@ class WebsocketClient {
   std::optional<std::chrono::steady_clock::time_point> last_pong() const { return last_pong_; }
   // The server's close code, once it has closed (0 before).
   int close_code() const;
-  // A clean close (code 1000).
-  void close();
 
  private:
   struct Impl;

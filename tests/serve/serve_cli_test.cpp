@@ -73,15 +73,19 @@ class ServeProcess {
   bool reaped_ = false;
 };
 
-// stdout of `fibertune <args>` (with stderr when `with_stderr`), and its exit status.
-std::pair<std::string, int> run_cli(const std::string& args, bool with_stderr = false) {
-  const std::string redirect = with_stderr ? " 2>&1" : " 2>/dev/null";
-  FILE* pipe = ::popen((std::string(FIBERTUNE_CLI_PATH) + " " + args + redirect).c_str(), "r");
+// stdout of the shell command `command`, and its exit status.
+std::pair<std::string, int> run_command(const std::string& command) {
+  FILE* pipe = ::popen(command.c_str(), "r");
   std::string out;
   std::array<char, 4096> buffer{};
   while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) out += buffer.data();
   const int status = ::pclose(pipe);
   return {out, WIFEXITED(status) ? WEXITSTATUS(status) : -1};
+}
+
+// stdout of `fibertune <args>` (with stderr when `with_stderr`), and its exit status.
+std::pair<std::string, int> run_cli(const std::string& args, bool with_stderr = false) {
+  return run_command(std::string(FIBERTUNE_CLI_PATH) + " " + args + (with_stderr ? " 2>&1" : " 2>/dev/null"));
 }
 
 TEST(ServeCli, EvalOverTheServerMatchesEvalInProcess) {
@@ -121,11 +125,9 @@ TEST(ServeCli, AnIndependentOpenpiClientReadsOurReplies) {
   if (const auto why = peer_unavailable(); !why.empty()) GTEST_SKIP() << why;
   ServeProcess server(asset_path("pi05_mini_sim_base/config.json").parent_path().string(), "libero");
   ASSERT_GT(server.port(), 0) << "first line: " << server.first_line();
-  FILE* pipe = ::popen(("/usr/bin/python3 " + kPeer + " client ws://127.0.0.1:" + std::to_string(server.port())).c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buffer{};
-  while (std::fgets(buffer.data(), buffer.size(), pipe) != nullptr) out += buffer.data();
-  ASSERT_EQ(::pclose(pipe), 0) << out;
+  const auto [out, rc] =
+      run_command("/usr/bin/python3 " + kPeer + " client ws://127.0.0.1:" + std::to_string(server.port()));
+  ASSERT_EQ(rc, 0) << out;
   const auto j = nlohmann::json::parse(out);
   EXPECT_EQ(j["metadata"]["policy"], "pi05-mini");
   EXPECT_EQ(j["actions_shape"], nlohmann::json::array({50, 6}));
@@ -174,18 +176,17 @@ TEST(ServeCli, EvalRunsAgainstAMinimalOpenpiServer) {
 }
 
 TEST(ServeCli, RefusesBadInvocationsInOneLine) {
-  const auto [no_checkpoint, rc] = run_cli("serve", true);
-  EXPECT_NE(rc, 0);
-  EXPECT_NE(no_checkpoint.find("--checkpoint DIR is required"), std::string::npos) << no_checkpoint;
-  const auto [bad_url, rc2] = run_cli("eval --server http://x:1", true);
-  EXPECT_NE(rc2, 0);
-  EXPECT_NE(bad_url.find("not a ws://HOST:PORT address"), std::string::npos) << bad_url;
-  const auto [both, rc3] = run_cli("eval --server ws://127.0.0.1:1 --checkpoint x", true);
-  EXPECT_NE(rc3, 0);
-  EXPECT_NE(both.find("mutually exclusive"), std::string::npos) << both;
-  const auto [refused, rc4] = run_cli("eval --server ws://127.0.0.1:1", true);
-  EXPECT_NE(rc4, 0);
-  EXPECT_NE(refused.find("cannot connect to ws://127.0.0.1:1"), std::string::npos) << refused;
+  const std::pair<const char*, const char*> cases[] = {
+      {"serve", "--checkpoint DIR is required"},
+      {"eval --server http://x:1", "not a ws://HOST:PORT address"},
+      {"eval --server ws://127.0.0.1:1 --checkpoint x", "mutually exclusive"},
+      {"eval --server ws://127.0.0.1:1", "cannot connect to ws://127.0.0.1:1"},
+  };
+  for (const auto& [args, expected] : cases) {
+    const auto [out, rc] = run_cli(args, true);
+    EXPECT_NE(rc, 0) << args;
+    EXPECT_NE(out.find(expected), std::string::npos) << args << ": " << out;
+  }
 }
 
 }  // namespace
