@@ -12,6 +12,11 @@ endif()
 option(FIBERTUNE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(FIBERTUNE_BUILD_FUZZERS "Build libFuzzer harnesses (needs clang)" ON)
 option(FIBERTUNE_WERROR "Treat warnings as errors" OFF)
+# The configuration of a GPU host that cannot install packages (CMakePresets.json "minimal",
+# docs/gpu.md): LibTorch (with its c10d backends), zlib and the header-only libraries alone;
+# every other optional component (video, HDF5, Parquet's SNAPPY/ZSTD, the simulator, the
+# tokenizer, serve, OpenBLAS) is off. Cameras then come from LeRobot `image` (PNG) features.
+option(FIBERTUNE_MINIMAL "Build with LibTorch, zlib and header-only libraries alone" OFF)
 
 find_package(Git QUIET)
 set(FIBERTUNE_GIT_REVISION "unknown")

@@ -12,6 +12,7 @@
 #include "core/atomic_file.h"
 #include "bench/timing.h"
 #include "core/error.h"
+#include "nn/device.h"
 #include "nn/linalg.h"
 #include "nn/runtime.h"
 #include "objective/alignment.h"
@@ -57,9 +58,9 @@ double production_flops(const Shape& s) {
   return filter + adapter + rank;
 }
 
-ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
+ObjectiveBenchRow measure_shape(const Shape& s, int repeat, const torch::Device& device) {
   torch::manual_seed(0);
-  const auto opts = torch::TensorOptions().dtype(torch::kFloat);
+  const auto opts = torch::TensorOptions().dtype(torch::kFloat).device(device);
   const int64_t n = s.b * s.t;
   // Tokens with a decaying spectrum (a non-isotropic residual: covariance eigenvalues spread
   // over e^8 ~ 3e3) and a probe whose rows carry real energy, so the filter removes something.
@@ -71,6 +72,7 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
   const auto teacher = torch::randn({s.b, s.t, s.dt}, opts);
   const auto w = torch::randn({s.k, s.d}, opts) * 0.05;
   FixedAdapter adapter(FixedAdapterOptions(s.d, s.dt).hidden(s.h).seed(0));
+  adapter->to(device);
   const auto spec = variant_spec(Variant::kFiberTune);
   const AuxSchedule lambdas;
 
@@ -92,12 +94,22 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
     lit_value = total.detach();
     lit_grad = x.grad();
   };
+  // Device work is timed to its end.
+  const auto timed = [&](const std::function<void()>& f) {
+    return seconds([&] {
+      f();
+      synchronize(device);
+    });
+  };
+  reset_peak_memory(device);
   production();  // warm-up (allocator, BLAS buffers)
+  synchronize(device);
+  const auto production_peak = peak_memory_bytes(device);
   literal();
   std::vector<double> tp, tl;
   for (int i = 0; i < repeat; ++i) {  // interleaved, so drift affects both paths alike
-    tp.push_back(seconds(production));
-    tl.push_back(seconds(literal));
+    tp.push_back(timed(production));
+    tl.push_back(timed(literal));
   }
 
   // The GEMM rate at the adapter's dominant shape, and the production Gram eigen-decomposition.
@@ -106,8 +118,8 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
   const auto x = tokens_data.reshape({n, s.d});
   const bool gram = n <= s.d;
   for (int i = 0; i < std::max(repeat, 3); ++i) {
-    tg.push_back(seconds([&] { (void)torch::mm(a, bmat); }));
-    te.push_back(seconds([&] { (void)gram_eigh(x, gram, 1.0 / (n - 1)); }));
+    tg.push_back(timed([&] { (void)torch::mm(a, bmat); }));
+    te.push_back(timed([&] { (void)gram_eigh(x, gram, 1.0 / (n - 1)); }));
   }
 
   ObjectiveBenchRow row{};
@@ -122,21 +134,24 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat) {
   row.eig_s = median(te);
   row.floor_s = row.production_gflop / row.gemm_gflops + row.eig_s;
   row.over_floor = row.production_s / row.floor_s;
+  row.production_peak_bytes = production_peak;
   return row;
 }
 
 }  // namespace
 
 void run_objective_bench(const ObjectiveBenchOptions& options) {
+  const torch::Device device = parse_device(options.device, "objective bench --device");
   std::printf("%s\n", runtime_summary().c_str());
   std::printf("forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
-              "float32, median of %d\n\n", options.repeat);
+              "float32 on %s, median of %d; peak memory: %s\n\n", device.str().c_str(), options.repeat,
+              memory_source(device).c_str());
   std::printf("%-12s %6s %5s %5s %5s %5s | %12s %10s %7s %12s | %8s %7s %10s %8s %10s\n", "shape",
               "N", "d", "d_t", "h", "k", "production_s", "literal_s", "ratio", "max_rel_diff",
               "GEMM_GF/s", "GFLOP", "gram_eig_s", "floor_s", "prod/floor");
   nlohmann::json json = nlohmann::json::array();
   for (const auto& name : options.shapes) {
-    const auto r = measure_shape(find_shape(name), options.repeat);
+    const auto r = measure_shape(find_shape(name), options.repeat, device);
     std::printf("%-12s %6lld %5lld %5lld %5lld %5lld | %12.3f %10.3f %6.2fx %12.2e | %8.1f %7.1f %10.3f %8.3f %9.2fx\n",
                 r.shape.c_str(), r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s,
                 r.ratio, r.max_rel_diff, r.gemm_gflops, r.production_gflop, r.eig_s, r.floor_s,
@@ -146,7 +161,10 @@ void run_objective_bench(const ObjectiveBenchOptions& options) {
                     {"h", r.h}, {"k", r.k}, {"production_s", r.production_s},
                     {"literal_s", r.literal_s}, {"ratio", r.ratio}, {"max_rel_diff", r.max_rel_diff},
                     {"gemm_gflops", r.gemm_gflops}, {"production_gflop", r.production_gflop},
-                    {"eig_s", r.eig_s}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor}});
+                    {"eig_s", r.eig_s}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor},
+                    {"device", device.str()},
+                    {"production_peak_bytes", r.production_peak_bytes ? nlohmann::json(*r.production_peak_bytes)
+                                                                      : nlohmann::json(nullptr)}});
   }
   if (!options.json_path.empty()) write_file_atomically(options.json_path, json.dump(2) + "\n");
 }

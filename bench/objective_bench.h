@@ -6,6 +6,8 @@
 // eigen-decomposition time.
 #pragma once
 
+#include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -14,6 +16,7 @@ namespace fibertune {
 struct ObjectiveBenchOptions {
   std::vector<std::string> shapes = {"pi05", "openvla-oft"};
   int repeat = 3;
+  std::string device = "cpu";  // cpu, cuda, cuda:N (timings synchronise the device)
   std::string json_path;  // optional JSON copy of the table
 };
 
@@ -22,6 +25,7 @@ struct ObjectiveBenchRow {
   long long b, t, d, dt, h, k;
   double production_s, literal_s, ratio, max_rel_diff;
   double gemm_gflops, production_gflop, eig_s, floor_s, over_floor;
+  std::optional<uint64_t> production_peak_bytes;  // over the production path's warm-up call
 };
 
 void run_objective_bench(const ObjectiveBenchOptions& options);

@@ -13,6 +13,7 @@
 #include "bench/timing.h"
 #include "core/error.h"
 #include "models/radio.h"
+#include "nn/device.h"
 #include "nn/runtime.h"
 
 namespace fibertune {
@@ -32,9 +33,9 @@ double encode_flops(const RadioOptions& o, int64_t batch, int64_t patches) {
 }
 
 // GEMM rate at the model's MLP shape, [B T, D] x [D, M], in GFLOP/s.
-double gemm_rate(const RadioOptions& o, int64_t rows, int repeat) {
-  const auto a = torch::randn({rows, o.width});
-  const auto w = torch::randn({o.width, o.mlp_dim});
+double gemm_rate(const RadioOptions& o, int64_t rows, int repeat, const torch::Device& device) {
+  const auto a = torch::randn({rows, o.width}).to(device);
+  const auto w = torch::randn({o.width, o.mlp_dim}).to(device);
   torch::Tensor out = torch::matmul(a, w);  // warm-up
   std::vector<double> times;
   // Enough multiplies per timing that a tiny shape is not all call overhead.
@@ -42,6 +43,7 @@ double gemm_rate(const RadioOptions& o, int64_t rows, int repeat) {
   for (int r = 0; r < repeat; ++r)
     times.push_back(seconds([&] {
                       for (int i = 0; i < inner; ++i) out = torch::matmul(a, w);
+                      synchronize(device);
                     }) /
                     inner);
   return 2.0 * rows * o.width * o.mlp_dim / median(times) / 1e9;
@@ -52,6 +54,7 @@ double gemm_rate(const RadioOptions& o, int64_t rows, int repeat) {
 std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
   check(options.batch >= 1 && options.repeat >= 1 && options.size >= 1,
         "model bench-teacher: --batch, --repeat and --size must be positive");
+  const torch::Device device = parse_device(options.device, "model bench-teacher --device");
   std::vector<RadioBenchRow> rows;
   for (const auto& name : options.variants) {
     const auto o = radio_options(name);
@@ -59,10 +62,18 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
           " is not a multiple of ", name, "'s patch size ", o.patch_size);
     torch::manual_seed(0);
     Radio radio(o);
-    const auto images = torch::rand({options.batch, 3, options.size, options.size});
+    radio->to(device);
+    const auto images = torch::rand({options.batch, 3, options.size, options.size}).to(device);
+    torch::NoGradGuard no_grad;  // the teacher is frozen
+    reset_peak_memory(device);
     radio->encode(images);  // warm-up: first-touch of weights and the allocator
+    synchronize(device);
     std::vector<double> times;
-    for (int r = 0; r < options.repeat; ++r) times.push_back(seconds([&] { radio->encode(images); }));
+    for (int r = 0; r < options.repeat; ++r)
+      times.push_back(seconds([&] {
+        radio->encode(images);
+        synchronize(device);
+      }));
     const int64_t patches = radio->num_tokens(options.size, options.size);
     RadioBenchRow row;
     row.variant = name;
@@ -72,19 +83,22 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
     row.encode_s = median(times);
     row.gflop = encode_flops(o, options.batch, patches) / 1e9;
     row.gflops = row.gflop / row.encode_s;
-    row.gemm_gflops = gemm_rate(o, options.batch * (patches + o.num_prefix_tokens()), options.repeat);
+    row.peak_bytes = peak_memory_bytes(device);
+    row.gemm_gflops = gemm_rate(o, options.batch * (patches + o.num_prefix_tokens()), options.repeat, device);
     row.floor_s = row.gflop / row.gemm_gflops;
     row.over_floor = row.encode_s / row.floor_s;
     rows.push_back(row);
   }
 
-  std::printf("RADIO teacher encode, %d x %d, batch %d, median of %d (%s)\n", options.size, options.size,
-              options.batch, options.repeat, runtime_summary().c_str());
-  std::printf("%-11s %7s %10s %9s %9s %10s %10s %8s\n", "variant", "tokens", "encode_ms", "GFLOP",
-              "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor");
+  std::printf("RADIO teacher encode on %s, %d x %d, batch %d, median of %d (%s); peak memory: %s\n",
+              device.str().c_str(), options.size, options.size, options.batch, options.repeat,
+              runtime_summary().c_str(), memory_source(device).c_str());
+  std::printf("%-11s %7s %10s %9s %9s %10s %10s %8s %9s\n", "variant", "tokens", "encode_ms", "GFLOP",
+              "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor", "peak_MiB");
   for (const auto& r : rows)
-    std::printf("%-11s %7lld %10.2f %9.3f %9.1f %10.1f %10.2f %8.2f\n", r.variant.c_str(), r.tokens,
-                r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor);
+    std::printf("%-11s %7lld %10.2f %9.3f %9.1f %10.1f %10.2f %8.2f %9s\n", r.variant.c_str(), r.tokens,
+                r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor,
+                r.peak_bytes ? std::to_string(*r.peak_bytes >> 20).c_str() : "n/a");
   for (size_t i = 1; i < rows.size(); ++i)
     std::printf("%s / %s encode time: %.1fx\n", rows[i].variant.c_str(), rows[0].variant.c_str(),
                 rows[i].encode_s / rows[0].encode_s);
@@ -94,7 +108,9 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
     for (const auto& r : rows)
       j.push_back({{"variant", r.variant}, {"batch", r.batch}, {"size", r.size}, {"tokens", r.tokens},
                    {"encode_s", r.encode_s}, {"gflop", r.gflop}, {"gflops", r.gflops},
-                   {"gemm_gflops", r.gemm_gflops}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor}});
+                   {"gemm_gflops", r.gemm_gflops}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor},
+                   {"device", device.str()},
+                   {"peak_bytes", r.peak_bytes ? nlohmann::ordered_json(*r.peak_bytes) : nlohmann::ordered_json(nullptr)}});
     write_file_atomically(options.json_path, j.dump(2) + "\n");
   }
   return rows;

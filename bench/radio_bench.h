@@ -5,6 +5,8 @@
 // own MLP shape ([T, D] x [D, 4D]), so `over_floor` says how far encode is from that GEMM.
 #pragma once
 
+#include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -15,6 +17,7 @@ struct RadioBenchOptions {
   int size = 224;  // square input side in pixels (a multiple of each variant's patch size)
   int batch = 1;
   int repeat = 5;
+  std::string device = "cpu";  // cpu, cuda, cuda:N (timings synchronise the device)
   std::string json_path;  // optional JSON copy of the table
 };
 
@@ -22,6 +25,7 @@ struct RadioBenchRow {
   std::string variant;
   long long batch, size, tokens;
   double encode_s, gflop, gflops, gemm_gflops, floor_s, over_floor;
+  std::optional<uint64_t> peak_bytes;  // over the warm-up and timed encodes
 };
 
 // Runs the measurements, prints the table and returns its rows. Throws on an unknown variant

@@ -15,6 +15,7 @@
 #include "data/lerobot_info.h"
 #include "data/lerobot_writer.h"
 #include "data/loader.h"
+#include "nn/device.h"
 #include "nn/runtime.h"
 #include "train/trainer.h"
 
@@ -26,13 +27,14 @@ namespace fs = std::filesystem;
 const char* kFront = "observation.images.front";
 const char* kWrist = "observation.images.wrist";
 
-// Four episodes of 40 frames with a front and a wrist camera at the policy's 64 x 64.
+// Four episodes of 40 frames with a front and a wrist camera at the policy's 64 x 64, stored as
+// PNG `image` features so that builds without FFmpeg (FIBERTUNE_MINIMAL) run the bench too.
 void write_bench_dataset(const fs::path& dir) {
   std::vector<FeatureSpec> features = {
       {"observation.state", FeatureType::kFloat32, {6}, {}, nullptr},
       {"action", FeatureType::kFloat32, {6}, {}, nullptr},
-      {kFront, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
-      {kWrist, FeatureType::kVideo, {64, 64, 3}, {}, nullptr},
+      {kFront, FeatureType::kImage, {64, 64, 3}, {}, nullptr},
+      {kWrist, FeatureType::kImage, {64, 64, 3}, {}, nullptr},
   };
   LeRobotWriter writer(dir, features, {});
   for (int64_t e = 0; e < 4; ++e) {
@@ -64,6 +66,7 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
   const fs::path dataset = work / "dataset";
   write_bench_dataset(dataset);
 
+  const torch::Device device = parse_device(options.device, "train bench --device");
   const auto quiet = log_level();
   nlohmann::json rows = nlohmann::json::array(), ratios = nlohmann::json::array();
   std::map<int, double> loader_s;
@@ -81,18 +84,22 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
       o.data.dataset = dataset;
       o.data.loader.batch_size = options.batch_size;
       o.data.loader.num_workers = 0;
+      o.device = options.device;
       o.policy.name = options.policy;
+      o.policy.dtype = options.dtype;
       o.teacher.name = options.teacher;
       o.objective.variant = variant;
       o.objective.adapter_hidden = options.adapter_hidden;
       o.objective.schedule.warmup_steps = 0;  // the terms are computed from step 0
       std::vector<double> step_s;
       set_log_level(LogLevel::kError);
+      reset_peak_memory(device);
       train(o, [&](const StepMetrics& m) {
         if (m.step >= options.warmup_steps && m.samples_per_s > 0)
           step_s.push_back(static_cast<double>(options.batch_size * options.grad_accum) / m.samples_per_s);
       });
       set_log_level(quiet);
+      const auto peak = peak_memory_bytes(device);
       double mean = 0;
       for (double s : step_s) mean += s / static_cast<double>(step_s.size());
       const double med = median(step_s);
@@ -101,7 +108,8 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
                       {"variant", name},
                       {"median_step_s", med},
                       {"mean_step_s", mean},
-                      {"samples_per_s", static_cast<double>(options.batch_size * options.grad_accum) / med}});
+                      {"samples_per_s", static_cast<double>(options.batch_size * options.grad_accum) / med},
+                      {"peak_bytes", peak ? nlohmann::json(*peak) : nlohmann::json(nullptr)}});
       fs::remove_all(o.output_dir);
     }
     ratios.push_back({{"threads", threads}, {"fibertune_over_baseline", median_of["fibertune"] / median_of["baseline"]}});
@@ -125,6 +133,9 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
   for (const auto& [t, s] : loader_s) loader[std::to_string(t)] = s;
   return {{"policy", options.policy},
           {"teacher", options.teacher},
+          {"device", device.str()},
+          {"dtype", options.dtype},
+          {"peak_memory_source", memory_source(device)},
           {"batch_size", options.batch_size},
           {"grad_accum", options.grad_accum},
           {"adapter_hidden", options.adapter_hidden},
@@ -138,13 +149,19 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
 std::string format_train_bench(const nlohmann::json& r) {
   std::ostringstream out;
   out << "train bench: " << r["policy"].get<std::string>() << ", batch " << r["batch_size"] << " x accum "
-      << r["grad_accum"] << ", adapter h " << r["adapter_hidden"] << ", median of " << r["timed_steps"] << " steps (loader inline)\n";
+      << r["grad_accum"] << ", adapter h " << r["adapter_hidden"] << ", " << r["dtype"].get<std::string>() << " on "
+      << r["device"].get<std::string>() << ", median of " << r["timed_steps"] << " steps (loader inline)\n";
   out << std::left << std::setw(9) << "threads" << std::setw(11) << "variant" << std::setw(14) << "s/step"
-      << "samples/s\n";
-  for (const auto& row : r["rows"])
+      << std::setw(12) << "samples/s" << "peak MiB\n";
+  for (const auto& row : r["rows"]) {
     out << std::left << std::setw(9) << row["threads"].get<int>() << std::setw(11)
         << row["variant"].get<std::string>() << std::setw(14) << std::setprecision(4)
-        << row["median_step_s"].get<double>() << std::setprecision(4) << row["samples_per_s"].get<double>() << "\n";
+        << row["median_step_s"].get<double>() << std::setw(12) << std::setprecision(4)
+        << row["samples_per_s"].get<double>();
+    if (row["peak_bytes"].is_null()) out << "n/a\n";
+    else out << std::fixed << std::setprecision(0) << row["peak_bytes"].get<double>() / (1 << 20) << std::defaultfloat << "\n";
+  }
+  out << "peak memory: " << r["peak_memory_source"].get<std::string>() << "\n";
   for (const auto& ratio : r["ratios"])
     out << "threads " << ratio["threads"].get<int>() << ": fibertune / baseline = " << std::setprecision(3)
         << ratio["fibertune_over_baseline"].get<double>() << "; loader alone "

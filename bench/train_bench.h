@@ -21,11 +21,13 @@ struct TrainBenchOptions {
   int64_t warmup_steps = 2;     // steps run before timing (allocator, first-touch)
   int64_t steps = 10;           // timed steps per variant
   std::vector<int> threads = {1, 2};
+  std::string device = "cpu";     // train.device
+  std::string dtype = "float32";  // policy.dtype (bfloat16 on CUDA)
   std::filesystem::path work_dir;  // empty: a fresh directory under the system temp dir
 };
 
 // Runs every (threads, variant) pair, the variants interleaved per thread count, and returns
-// {"rows": [{threads, variant, median_step_s, mean_step_s, samples_per_s}], "ratios": [...],
+// {"rows": [{threads, variant, median_step_s, mean_step_s, samples_per_s, peak_bytes}], "ratios": [...],
 // "loader_batch_s": ...}. The step time includes the data loader run inline (0 workers),
 // identical for both variants; loader_batch_s measures that share alone.
 nlohmann::json run_train_bench(const TrainBenchOptions& options);

@@ -1,10 +1,29 @@
 # Finds what fibertune builds against. Required: LibTorch (Debian's libtorch-dev 1.13, or the
 # LibTorch inside a PyTorch 2.x install via -DCMAKE_PREFIX_PATH=$(python3 -c 'import torch;
-# print(torch.utils.cmake_prefix_path)')) and the header-only nlohmann-json and CLI11.
-# Optional components say so in one line when absent and switch off cleanly.
+# print(torch.utils.cmake_prefix_path)')), zlib, and the header-only nlohmann-json, CLI11 and
+# toml++. Optional components say so in one line when absent and switch off cleanly; with
+# FIBERTUNE_MINIMAL they are all off.
+
+# fibertune_component_off(<what> <library and its Debian packages>): the one-line message of an
+# optional component that is off, because FIBERTUNE_MINIMAL says so or its library is missing.
+function(fibertune_component_off what missing)
+  if(FIBERTUNE_MINIMAL)
+    message(STATUS "fibertune: ${what}: off (FIBERTUNE_MINIMAL)")
+  else()
+    message(STATUS "fibertune: ${what}: off (${missing} not found)")
+  endif()
+endfunction()
 
 find_package(Torch REQUIRED)
 message(STATUS "fibertune: LibTorch ${Torch_VERSION} (${TORCH_INSTALL_PREFIX})")
+
+# zlib: PNG images, npz members, Parquet GZIP pages. A host without zlib1g-dev can point
+# ZLIB_ROOT at a folder with include/zlib.h and lib/libz.a (docs/gpu.md).
+find_package(ZLIB)
+if(NOT ZLIB_FOUND)
+  message(FATAL_ERROR "fibertune: zlib not found (Debian: zlib1g-dev; or -DZLIB_ROOT=<folder with "
+                      "include/zlib.h and lib/libz.a>)")
+endif()
 
 # Header-only libraries: from the system, or from a folder given as FIBERTUNE_HEADERS_DIR
 # (e.g. headers copied from a Debian machine onto a host that cannot install packages).
@@ -25,19 +44,25 @@ if(NOT TOMLPLUSPLUS_INCLUDE)
 endif()
 add_library(fibertune_headers INTERFACE)
 target_include_directories(fibertune_headers SYSTEM INTERFACE ${NLOHMANN_JSON_INCLUDE} ${CLI11_INCLUDE})
+# LibTorch's required flags (a PyTorch wheel's _GLIBCXX_USE_CXX11_ABI) on every target, torch-free
+# ones included: they share std::string and friends with the torch targets they link into.
+separate_arguments(FIBERTUNE_TORCH_CXX_FLAGS UNIX_COMMAND "${TORCH_CXX_FLAGS}")
+target_compile_options(fibertune_headers INTERFACE ${FIBERTUNE_TORCH_CXX_FLAGS})
 
 # OpenBLAS: LibTorch's CPU BLAS on Debian (through the libblas.so.3 alternative). We also call
 # its CBLAS syrk and LAPACK syevd directly for the symmetric kernels of the rank prior
 # (src/nn/linalg.cpp); without it those kernels fall back to LibTorch's generic ops.
-find_library(OPENBLAS_LIBRARY NAMES openblas)
-find_path(CBLAS_INCLUDE cblas.h PATH_SUFFIXES openblas x86_64-linux-gnu/openblas-pthread)
+set(FIBERTUNE_HAVE_OPENBLAS OFF)
+if(NOT FIBERTUNE_MINIMAL)
+  find_library(OPENBLAS_LIBRARY NAMES openblas)
+  find_path(CBLAS_INCLUDE cblas.h PATH_SUFFIXES openblas x86_64-linux-gnu/openblas-pthread)
+endif()
 if(OPENBLAS_LIBRARY AND CBLAS_INCLUDE)
   message(STATUS "fibertune: OpenBLAS ${OPENBLAS_LIBRARY} (direct syrk/syevd kernels on)")
   set(FIBERTUNE_HAVE_OPENBLAS ON)
 else()
-  message(STATUS "fibertune: OpenBLAS not found (Debian: libopenblas-dev); "
-                 "symmetric kernels use LibTorch's generic ops")
-  set(FIBERTUNE_HAVE_OPENBLAS OFF)
+  fibertune_component_off("OpenBLAS syrk/syevd kernels (LibTorch's generic ops instead)"
+                          "OpenBLAS (Debian: libopenblas-dev)")
 endif()
 
 find_package(GTest QUIET)

@@ -76,31 +76,22 @@ set_tests_properties(safetensors_fuzz_bounded PROPERTIES FIXTURES_REQUIRED safet
 
 # npy headers, the restricted unpickler and the zip reader; seeds are the NumPy-written fixtures.
 file(GLOB numpy_sources CONFIGURE_DEPENDS ${src_dir}/io/numpy/*.cpp)
-find_package(ZLIB QUIET)
-set(numpy_zlib)
-if(ZLIB_FOUND)
-  set(numpy_zlib DEFINES -DFIBERTUNE_HAVE_ZLIB=1 LIBS -lz)
-endif()
 fibertune_add_fuzzer(NAME npy_fuzz
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/npy_fuzz.cpp ${numpy_sources}
-  ${numpy_zlib}
+  LIBS -lz
   SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures/numpy)
 
 # The parquet reader (footer, thrift, pages, levels, codecs); seeds are the fixtures written by
 # independent implementations. Codecs follow what src/io/parquet found.
 file(GLOB parquet_sources CONFIGURE_DEPENDS ${src_dir}/io/parquet/*.cpp)
 set(parquet_defines)
-set(parquet_libs)
+set(parquet_libs -lz)
 foreach(codec SNAPPY ZSTD)
   if(${codec}_INCLUDE AND ${codec}_LIBRARY)
     list(APPEND parquet_defines -DFIBERTUNE_HAVE_${codec}=1)
     list(APPEND parquet_libs ${${codec}_LIBRARY})
   endif()
 endforeach()
-if(ZLIB_FOUND)
-  list(APPEND parquet_defines -DFIBERTUNE_HAVE_ZLIB=1)
-  list(APPEND parquet_libs -lz)
-endif()
 # Only the .parquet files: the fixture folder may also hold the npm packages that made them.
 file(GLOB parquet_seeds ${CMAKE_CURRENT_SOURCE_DIR}/../tests/fixtures/parquet/*.parquet)
 file(COPY ${parquet_seeds} DESTINATION ${CMAKE_CURRENT_BINARY_DIR}/parquet_seeds)

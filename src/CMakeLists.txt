@@ -12,10 +12,11 @@ add_library(fibertune_base STATIC
   core/mapped_file.cpp
   core/safe_path.cpp
   core/toml_ascii.cpp
+  io/png.cpp
   io/safetensors.cpp
 )
 target_include_directories(fibertune_base PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads)
+target_link_libraries(fibertune_base PUBLIC fibertune_headers Threads::Threads PRIVATE ZLIB::ZLIB)
 target_include_directories(fibertune_base SYSTEM PRIVATE ${TOMLPLUSPLUS_INCLUDE})
 # The source tree's assets/, the fallback when FIBERTUNE_ASSETS is unset (core/assets.h).
 set_source_files_properties(core/assets.cpp PROPERTIES
@@ -30,6 +31,7 @@ add_subdirectory(io/video)
 add_library(fibertune_ml STATIC
   nn/attention.cpp
   nn/cpu_allocator.cpp
+  nn/device.cpp
   nn/linalg.cpp
   nn/mlp.cpp
   nn/recompute.cpp
@@ -61,6 +63,28 @@ if(FIBERTUNE_HAVE_OPENBLAS)
   set_property(SOURCE nn/linalg.cpp nn/runtime.cpp APPEND PROPERTY COMPILE_DEFINITIONS FIBERTUNE_HAVE_OPENBLAS=1)
   target_include_directories(fibertune_ml SYSTEM PRIVATE ${CBLAS_INCLUDE})
   target_link_libraries(fibertune_ml PRIVATE ${OPENBLAS_LIBRARY})
+endif()
+# Peak GPU memory (nn/device.cpp) from the CUDA caching allocator, where this LibTorch has CUDA
+# and its allocator header offers getDeviceStats / resetPeakStats (their namespace has moved
+# between releases, so a test program decides).
+if(TARGET torch_cuda)
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_LIBRARIES ${TORCH_LIBRARIES})
+  set(CMAKE_REQUIRED_QUIET ON)
+  check_cxx_source_compiles([[
+    #include <c10/cuda/CUDACachingAllocator.h>
+    int main() {
+      c10::cuda::CUDACachingAllocator::resetPeakStats(0);
+      return c10::cuda::CUDACachingAllocator::getDeviceStats(0).allocated_bytes[0].peak > 0;
+    }
+  ]] FIBERTUNE_CUDA_MEMORY_STATS)
+  unset(CMAKE_REQUIRED_LIBRARIES)
+  if(FIBERTUNE_CUDA_MEMORY_STATS)
+    set_property(SOURCE nn/device.cpp APPEND PROPERTY COMPILE_DEFINITIONS FIBERTUNE_HAVE_CUDA_MEMORY_STATS=1)
+    message(STATUS "fibertune: CUDA caching allocator statistics on (peak GPU memory in benches)")
+  else()
+    message(STATUS "fibertune: this LibTorch's CUDA allocator statistics do not compile; peak GPU memory is not reported")
+  endif()
 endif()
 
 add_subdirectory(io/hdf5)

@@ -37,7 +37,7 @@ struct Limits {
   uint64_t parquet_max_schema_depth = 64;
   uint64_t pickle_max_depth = 200;
   uint64_t npy_max_dims = 64;  // NumPy 2's NPY_MAXDIMS
-  uint64_t video_max_pixels = uint64_t{8192} * 8192;  // one frame's width x height (8K square)
+  uint64_t video_max_pixels = uint64_t{8192} * 8192;  // a video frame's or image's width x height
   uint64_t path_template_max_width = 20;
 };
 

@@ -2,14 +2,17 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <mutex>
 #include <set>
+#include <variant>
 
 #include "core/error.h"
 #include "core/safe_path.h"
 #include "data/lerobot_columns.h"
 #include "data/lerobot_tables.h"
 #include "io/parquet/reader.h"
+#include "io/png.h"
 #include "io/video/decoder.h"
 
 namespace fibertune {
@@ -84,7 +87,9 @@ class LeRobotDataset::Impl {
   std::map<int64_t, size_t> position;    // episode_index -> position in `episodes`
   std::vector<FeatureSpec> columns;      // numeric features held in memory, defaults included
   std::map<std::string, torch::Tensor> values;  // [N, *shape] by global frame index
-  std::vector<std::string> cameras;
+  std::vector<std::string> cameras;        // every visual feature, info.json order
+  std::vector<std::string> video_cameras;  // those stored as video
+  std::map<std::string, std::vector<std::string>> images;  // image features: PNG bytes by global frame
   std::map<fs::path, std::unique_ptr<DecoderPool>> pools;  // fixed after open()
   int64_t frames = 0;
 
@@ -92,7 +97,9 @@ class LeRobotDataset::Impl {
     root = dir;
     check(fs::is_directory(root), root.string(), ": not a directory");
     info = read_lerobot_info(root / "meta" / "info.json");
-    for (const auto* f : info.video_features()) cameras.push_back(f->key);
+    for (const auto& f : info.features)
+      if (f.is_visual()) cameras.push_back(f.key);
+    for (const auto* f : info.video_features()) video_cameras.push_back(f->key);
     for (const auto& f : info.features)
       if (is_numeric_feature(f)) columns.push_back(f);
     for (const auto& d : default_frame_features())
@@ -110,7 +117,7 @@ class LeRobotDataset::Impl {
       std::sort(files.begin(), files.end());
       check(!files.empty(), dir_episodes.string(), ": no episodes files");
       for (const auto& file : files) {
-        auto part = read_episodes_parquet(file, cameras);
+        auto part = read_episodes_parquet(file, video_cameras);
         records.insert(records.end(), part.begin(), part.end());
       }
     } else {
@@ -118,7 +125,7 @@ class LeRobotDataset::Impl {
       records = read_episodes_jsonl(root / "meta" / "episodes.jsonl");
       for (auto& r : records) {
         const double duration = static_cast<double>(r.length) / info.fps;
-        for (const auto& key : cameras) r.videos[key] = {0, 0, 0.0, duration};  // one file per episode
+        for (const auto& key : video_cameras) r.videos[key] = {0, 0, 0.0, duration};  // one file per episode
       }
     }
     std::sort(records.begin(), records.end(),
@@ -134,7 +141,7 @@ class LeRobotDataset::Impl {
       // The templates come from info.json: the files they name must lie inside the dataset.
       const std::string episode = root.string() + ": episode " + std::to_string(r.episode_index);
       e.data_file = resolve_under(root, data_path(r), episode + " data file");
-      for (const auto& key : cameras) {
+      for (const auto& key : video_cameras) {
         const auto& v = r.videos.at(key);
         e.videos[key] = {resolve_under(root, video_path(r, key), episode + " video '" + key + "'"),
                          v.from_timestamp, v.to_timestamp};
@@ -201,6 +208,8 @@ class LeRobotDataset::Impl {
         check_column_schema(d, f, file.string());
         parts[f.key].push_back(tensor_from_column(reader.read_column(f.key), d, f, file.string()));
       }
+      for (const auto& key : cameras)
+        if (info.find(key)->type == FeatureType::kImage) append_image_column(reader, key, images[key]);
       rows.emplace_back(i, reader.num_rows());
     }
     for (auto& [key, p] : parts) values[key] = torch::cat(p, 0);
@@ -229,9 +238,29 @@ class LeRobotDataset::Impl {
     const auto order = torch::argsort(index);
     bool sorted = true;
     for (int64_t r = 0; r < frames && sorted; ++r) sorted = idx[r] == r;
-    if (!sorted)
+    if (!sorted) {
       for (auto& [_, t] : values) t = t.index_select(0, order).contiguous();
+      const auto* o = order.data_ptr<int64_t>();
+      for (auto& [_, column] : images) {
+        std::vector<std::string> by_index(column.size());
+        for (int64_t r = 0; r < frames; ++r) by_index[static_cast<size_t>(r)] = std::move(column[static_cast<size_t>(o[r])]);
+        column = std::move(by_index);
+      }
+    }
     row_files_ = files;
+  }
+
+  // The PNG bytes of image feature `key` (its "<key>.bytes" struct field), appended row by row.
+  void append_image_column(const parquet::Reader& reader, const std::string& key, std::vector<std::string>& out) const {
+    const std::string path = key + ".bytes";
+    check(reader.has_column(path), reader.name(), ": missing column '", path, "' of image feature '", key, "'");
+    const auto column = reader.read_column(path);
+    const auto* png = std::get_if<std::vector<std::string>>(&column.values);
+    check(png != nullptr && column.offsets.empty(), reader.name(), ": column '", path, "' is not binary");
+    for (int64_t r = 0; r < column.num_rows; ++r)
+      check(!column.is_null(r), reader.name(), ": row ", r, " of image feature '", key,
+            "' has no embedded bytes (images stored as paths are not read)");
+    out.insert(out.end(), png->begin(), png->end());
   }
 
   // The episodes table against the data: ranges inside the data, lengths, episode and frame
@@ -276,9 +305,9 @@ class LeRobotDataset::Impl {
     return episodes[position.at(std::prev(it)->episode_index)];
   }
 
-  const FeatureSpec& video_feature(const std::string& key) const {
+  const FeatureSpec& camera_feature(const std::string& key) const {
     const auto* f = info.find(key);
-    check(f != nullptr && f->type == FeatureType::kVideo, root.string(), ": '", key, "' is not a video feature");
+    check(f != nullptr && f->is_visual(), root.string(), ": '", key, "' is not a camera (video or image feature)");
     return *f;
   }
 
@@ -286,7 +315,8 @@ class LeRobotDataset::Impl {
   // [n, H, W, 3] uint8.
   torch::Tensor decode(const LeRobotEpisode& e, const std::string& key, const std::vector<double>& timestamps,
                        int64_t first_frame) const {
-    const auto& f = video_feature(key);
+    const auto& f = camera_feature(key);
+    if (f.type == FeatureType::kImage) return decode_png(e, f, timestamps);
     const auto& v = e.videos.at(key);
     auto& pool = *pools.at(v.file);
     std::vector<double> at;
@@ -303,6 +333,25 @@ class LeRobotDataset::Impl {
     } catch (const Error& error) {
       fail(rel(root, v.file), ": camera '", key, "', episode ", e.episode_index, ", frame ", first_frame, ": ",
            error.what());
+    }
+    return out;
+  }
+
+  // Image features: the frame at each timestamp is the one at round(t * fps) of the episode.
+  torch::Tensor decode_png(const LeRobotEpisode& e, const FeatureSpec& f, const std::vector<double>& timestamps) const {
+    auto out = torch::empty({static_cast<int64_t>(timestamps.size()), f.shape[0], f.shape[1], 3}, torch::kByte);
+    const auto frame_bytes = static_cast<size_t>(f.shape[0] * f.shape[1] * 3);
+    const auto& column = images.at(f.key);
+    for (size_t i = 0; i < timestamps.size(); ++i) {
+      const int64_t frame = std::llround(timestamps[i] * info.fps);
+      const std::string where = rel(root, e.data_file) + ": camera '" + f.key + "', episode " +
+                                std::to_string(e.episode_index) + ", frame " + std::to_string(frame);
+      check(frame >= 0 && frame < e.length, where, ": outside the episode (", e.length, " frames)");
+      const auto& png = column[static_cast<size_t>(e.from + frame)];
+      const auto image = png::decode({reinterpret_cast<const uint8_t*>(png.data()), png.size()}, where);
+      check(image.width == f.shape[1] && image.height == f.shape[0], where, ": the image is ", image.width, "x",
+            image.height, " but info.json declares ", f.shape[1], "x", f.shape[0]);
+      std::memcpy(out.data_ptr<uint8_t>() + i * frame_bytes, image.rgb.data(), frame_bytes);
     }
     return out;
   }

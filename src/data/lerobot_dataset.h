@@ -9,10 +9,13 @@
 // small pool of decoders per file so that each thread decodes with its own. get() is
 // thread-safe.
 //
+// `image` features (PNG in the data files, Hugging Face datasets' Image with embedded bytes) are
+// cameras too: their PNG bytes are read into memory by open() and decoded on demand, the frame
+// at round(timestamp x fps); they need no video decoder. Images stored as paths only are refused.
+//
 // Statistics come from meta/stats.json, or for v2.1 without one, are aggregated from
-// meta/episodes_stats.jsonl as LeRobot v2.1 does. Features of dtype `string` and `image` (PNG in
-// parquet) are listed in info() but not read: get() returns neither, and camera_keys() lists
-// only video features.
+// meta/episodes_stats.jsonl as LeRobot v2.1 does. Features of dtype `string` are listed in info()
+// but not read.
 #pragma once
 
 #include <filesystem>

@@ -57,13 +57,13 @@ void check_stats(const LeRobotDataset& ds, Problems& problems) {
   if (info.version == LeRobotVersion::kV30)
     for (const char* q : {"q01", "q10", "q50", "q90", "q99"}) wanted.push_back(q);
   for (const auto& f : info.features) {
-    if (!is_numeric_feature(f) && f.type != FeatureType::kVideo) continue;
+    if (!is_numeric_feature(f) && !f.is_visual()) continue;
     const auto it = ds.stats().find(f.key);
     if (it == ds.stats().end()) {
       problems.add(root.string(), ": meta/stats.json has no statistics for '", f.key, "'");
       continue;
     }
-    const int64_t width = f.type == FeatureType::kVideo ? f.shape[2] : (f.shape.empty() ? 1 : f.shape[0]);
+    const int64_t width = f.is_visual() ? f.shape[2] : (f.shape.empty() ? 1 : f.shape[0]);
     for (const auto& name : wanted) {
       const auto& t = stat_by_name(it->second, name);
       if (!t.defined()) problems.add(root.string(), ": meta/stats.json: '", f.key, "' lacks '", name, "'");
@@ -81,6 +81,7 @@ void check_videos(const LeRobotDataset& ds, VerifyReport& report, Problems& prob
   const auto* t = ts.data_ptr<double>();
   for (const auto& key : ds.camera_keys()) {
     const auto* f = info.find(key);
+    if (f->type != FeatureType::kVideo) continue;
     // Episodes by video file, in stream order.
     std::map<fs::path, std::vector<const LeRobotEpisode*>> by_file;
     for (int64_t k = 0; k < ds.num_episodes(); ++k) {
@@ -123,6 +124,21 @@ void check_videos(const LeRobotDataset& ds, VerifyReport& report, Problems& prob
         }
       } catch (const Error& error) {
         problems.add(name, ": ", error.what());
+      }
+    }
+  }
+}
+
+// Every frame of every image feature decodes (LeRobotDataset checks the PNG and its size).
+void check_images(const LeRobotDataset& ds, VerifyReport& report, Problems& problems) {
+  for (const auto& key : ds.camera_keys()) {
+    if (ds.info().find(key)->type != FeatureType::kImage) continue;
+    for (int64_t g = 0; g < ds.num_frames(); ++g) {
+      try {
+        ds.get(g, {}, {key});
+        ++report.image_frames_decoded;
+      } catch (const Error& error) {
+        problems.add(error.what());
       }
     }
   }
@@ -185,6 +201,7 @@ VerifyReport verify_lerobot_dataset(const fs::path& root, size_t max_problems) {
   }
   report.data_files = static_cast<int64_t>(data_files.size());
   check_videos(ds, report, problems);
+  check_images(ds, report, problems);
   check_stats(ds, problems);
   return report;
 }

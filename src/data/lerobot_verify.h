@@ -19,6 +19,7 @@ struct VerifyReport {
   int64_t data_files = 0;
   int64_t video_files = 0;
   int64_t video_frames_decoded = 0;
+  int64_t image_frames_decoded = 0;  // PNG frames of `image` features
   bool ok() const { return problems.empty(); }
 };
 
@@ -27,7 +28,8 @@ struct VerifyReport {
 // index = dataset_from_index + frame_index, episode ranges inside the data), that the totals
 // in info.json match, that timestamp = frame_index / fps within 1e-4 s, that each episode's
 // tasks name its frames' task, that every video's stream matches info.json and every frame
-// decodes at from_timestamp + timestamp, and that meta/stats.json (or v2.1's
+// decodes at from_timestamp + timestamp, that every frame of an image feature decodes at its
+// declared size, and that meta/stats.json (or v2.1's
 // episodes_stats.jsonl) gives every feature its statistics. Problems are collected, not thrown;
 // when the dataset does not open, the reason is the only problem. At most `max_problems` are
 // listed, then one line says how many more there were.

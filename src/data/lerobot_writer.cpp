@@ -1,5 +1,6 @@
 #include "data/lerobot_writer.h"
 
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <optional>
@@ -16,6 +17,7 @@
 #include "data/lerobot_tables.h"
 #include "data/stats.h"
 #include "io/parquet/writer.h"
+#include "io/png.h"
 
 namespace fibertune {
 namespace {
@@ -41,14 +43,32 @@ std::string codec_of_encoder(const std::string& encoder) {
 // Hugging Face `datasets` features of the data files, stored as the "huggingface" key of the
 // Parquet metadata so that datasets.load_dataset sees LeRobot's types. ref: utils.py
 // get_hf_features_from_features.
-Json hf_features(const std::vector<FeatureSpec>& columns) {
+Json hf_features(const std::vector<FeatureSpec>& columns, const std::vector<std::string>& images) {
   Json features = Json::object();
   for (const auto& f : columns) {
     const auto layout = column_layout(f);
     const Json value = {{"dtype", feature_type_name(f.type)}, {"_type", "Value"}};
     features[f.key] = layout.list ? Json{{"feature", value}, {"length", layout.width}, {"_type", "Sequence"}} : value;
   }
+  for (const auto& key : images) features[key] = Json{{"_type", "Image"}};
   return Json{{"info", {{"features", features}}}};
+}
+
+// One parquet row per frame of `frames` [T, H, W, 3] uint8: the PNG bytes, and a null path
+// (datasets' Image with embedded bytes).
+std::array<parquet::Column, 2> png_columns(const torch::Tensor& frames) {
+  const int64_t n = frames.size(0), height = frames.size(1), width = frames.size(2);
+  const auto frame_bytes = static_cast<size_t>(height * width * 3);
+  std::vector<std::string> png(static_cast<size_t>(n));
+  const auto* data = frames.data_ptr<uint8_t>();
+  for (int64_t i = 0; i < n; ++i)
+    png[static_cast<size_t>(i)] = png::encode({data + static_cast<size_t>(i) * frame_bytes, frame_bytes}, width, height);
+  parquet::Column bytes, path;
+  bytes.values = std::move(png);
+  bytes.num_rows = path.num_rows = n;
+  path.values = std::vector<std::string>(static_cast<size_t>(n));
+  path.validity.assign(static_cast<size_t>(n), 0);
+  return {std::move(bytes), std::move(path)};
 }
 
 }  // namespace
@@ -74,9 +94,14 @@ class LeRobotWriter::Impl {
     for (auto& f : features) {
       check(!f.key.empty(), "LeRobot writer: a feature has an empty key");
       check(keys.insert(f.key).second, "LeRobot writer: feature '", f.key, "' is declared twice or is a default column");
-      if (f.type == FeatureType::kVideo) {
+      if (f.is_visual()) {
         check(f.shape.size() == 3 && f.shape[2] == 3 && f.shape[0] > 0 && f.shape[1] > 0, "LeRobot writer: camera '",
               f.key, "' must have shape [H, W, 3]");
+        if (f.names.empty()) f.names = {"height", "width", "channels"};
+      }
+      if (f.type == FeatureType::kImage) {
+        images_.push_back(f.key);  // PNG in the data files
+      } else if (f.type == FeatureType::kVideo) {
         check(f.shape[0] % 2 == 0 && f.shape[1] % 2 == 0, "LeRobot writer: camera '", f.key, "' is ", f.shape[1], "x",
               f.shape[0], "; yuv420p video needs an even width and height");
         check(options_.video.encoder != "libsvtav1" || (f.shape[0] >= 64 && f.shape[1] >= 64), "LeRobot writer: camera '",
@@ -84,13 +109,10 @@ class LeRobotWriter::Impl {
               "; SVT-AV1 encodes 64x64 and larger (choose another encoder, e.g. libx264, for smaller frames)");
         check(std::floor(options_.fps) == options_.fps, "LeRobot writer: camera '", f.key,
               "' needs an integer fps for its video stream, got ", options_.fps);
-        if (f.names.empty()) f.names = {"height", "width", "channels"};
         // The key names the camera's video folder: one file name, never a path.
         check_path_component(f.key, "LeRobot writer: camera");
         cameras_.push_back(f.key);
       } else {
-        check(f.type != FeatureType::kImage, "LeRobot writer: feature '", f.key,
-              "' has dtype image (PNG in parquet), which this writer does not write; declare it as video");
         column_layout(f);  // throws for what cannot be stored
         numeric_.push_back(f.key);
       }
@@ -106,6 +128,7 @@ class LeRobotWriter::Impl {
       else schema_.column(c.key, layout.type);
       row_bytes_ += static_cast<double>(layout.width) * static_cast<double>(element_size(c));
     }
+    for (const auto& key : images_) schema_.image(key);
     try {
       // Only a folder this writer made (its marker inside) is removed; anything else there is
       // somebody's data.
@@ -161,11 +184,11 @@ class LeRobotWriter::Impl {
     }
     for (const auto& [key, _] : episode.features)
       check(std::find(numeric_.begin(), numeric_.end(), key) != numeric_.end(), where, ": feature '", key,
-            "' is not declared", std::find(cameras_.begin(), cameras_.end(), key) != cameras_.end()
-                                        ? " as a feature (it is a camera; put it in Episode::cameras)" : "");
+            "' is not declared", find(key) != nullptr ? " as a feature (it is a camera; put it in Episode::cameras)" : "");
     std::map<std::string, torch::Tensor> cameras;
-    for (const auto& key : cameras_) {
-      const auto& f = *find(key);
+    for (const auto& f : features_) {
+      if (!f.is_visual()) continue;
+      const std::string& key = f.key;
       const auto it = episode.cameras.find(key);
       check(it != episode.cameras.end(), where, ": camera '", key, "' is missing");
       const auto& t = it->second;
@@ -195,7 +218,7 @@ class LeRobotWriter::Impl {
     record.stats = episode_stats(numeric, cameras);
 
     try {
-      write_data(numeric, length, record);
+      write_data(numeric, cameras, length, record);
       for (const auto& key : cameras_) write_video(key, cameras.at(key), length, record);
     } catch (const fs::filesystem_error& e) {
       broken_ = true;
@@ -313,11 +336,19 @@ class LeRobotWriter::Impl {
     }
   }
 
-  void write_data(const std::map<std::string, torch::Tensor>& numeric, int64_t length, EpisodeRecord& record) {
+  void write_data(const std::map<std::string, torch::Tensor>& numeric, const std::map<std::string, torch::Tensor>& cameras,
+                  int64_t length, EpisodeRecord& record) {
+    std::vector<parquet::Column> columns;
+    for (const auto& c : columns_) columns.push_back(column_from_tensor(numeric.at(c.key), c));
     // Roll before the episode would carry the file past its size (LeRobot's test in
-    // _save_episode_data). The size is the uncompressed column bytes: Parquet compresses
-    // these small numeric rows little, and the estimate is the same on every machine.
-    const double episode_bytes = row_bytes_ * static_cast<double>(length);
+    // _save_episode_data). The size is the uncompressed column bytes and the PNG bytes: Parquet
+    // compresses these small numeric rows little, and the estimate is the same on every machine.
+    double episode_bytes = row_bytes_ * static_cast<double>(length);
+    for (const auto& key : images_)
+      for (auto& column : png_columns(cameras.at(key))) {
+        for (const auto& png : column.get<std::string>()) episode_bytes += static_cast<double>(png.size());
+        columns.push_back(std::move(column));
+      }
     if (data_.writer && data_.frames > 0 &&
         (data_.bytes + episode_bytes) / kBytesPerMb >= options_.data_files_size_in_mb) {
       data_.writer->close();
@@ -331,11 +362,9 @@ class LeRobotWriter::Impl {
                                                                         {"file_index", data_.file}});
       fs::create_directories(path.parent_path());
       parquet::WriterOptions options;
-      options.key_value_metadata.push_back({"huggingface", hf_features(columns_).dump()});
+      options.key_value_metadata.push_back({"huggingface", hf_features(columns_, images_).dump()});
       data_.writer = std::make_unique<parquet::Writer>(path, schema_, options);
     }
-    std::vector<parquet::Column> columns;
-    for (const auto& c : columns_) columns.push_back(column_from_tensor(numeric.at(c.key), c));
     data_.writer->write_row_group(columns);  // one row group per episode
     record.data_chunk = data_.chunk;
     record.data_file = data_.file;
@@ -383,7 +412,9 @@ class LeRobotWriter::Impl {
   LeRobotWriterOptions options_;
   std::vector<FeatureSpec> features_;  // as declared, info.json order
   std::vector<FeatureSpec> columns_;   // the data file columns: numeric features + defaults
-  std::vector<std::string> numeric_, cameras_;
+  std::vector<std::string> numeric_;
+  std::vector<std::string> cameras_;  // video features
+  std::vector<std::string> images_;   // image features (PNG in the data files)
   parquet::SchemaBuilder schema_;
   double row_bytes_ = 0;
   std::vector<std::string> tasks_;

@@ -1,6 +1,8 @@
 // Writing a LeRobot v3.0 dataset: meta/info.json, meta/stats.json, meta/tasks.parquet,
 // meta/episodes/chunk-XXX/file-YYY.parquet, data/chunk-XXX/file-YYY.parquet and one video
-// stream per camera in videos/<key>/chunk-XXX/file-YYY.mp4, many episodes per file.
+// stream per `video` camera in videos/<key>/chunk-XXX/file-YYY.mp4, many episodes per file.
+// `image` cameras are PNG frames in the data files instead (a struct {bytes, path} column,
+// as Hugging Face datasets embed images): no video codec is needed to write or read them.
 // ref: lerobot datasets/lerobot_dataset.py (v3.0 layout), datasets/utils.py.
 //
 // The dataset appears atomically: everything is written under `<dir>.partial`, and finish()
@@ -11,8 +13,8 @@
 // Each episode is one row group of the current data file and a run of frames appended to each
 // camera's current video (from_timestamp of an episode = the frames before it in that file /
 // fps). A new file starts when the episode would take the current one past its size limit:
-// for data files the size counted is the uncompressed column bytes (deterministic; Parquet
-// barely compresses these rows), for videos the bytes the encoder has written so far plus the
+// for data files the size counted is the uncompressed column bytes plus the PNG bytes
+// (deterministic; Parquet barely compresses these rows), for videos the bytes the encoder has written so far plus the
 // file's bytes per frame times the episode's frames (LeRobot's prediction).
 //
 // Statistics: per episode as LeRobot computes them (compute_stats.py; camera frames sampled
@@ -21,8 +23,7 @@
 // meta/stats.json. The episodes table holds camera statistics as flat lists of C values where
 // LeRobot nests them [C, 1, 1]: our Parquet writer writes one level of LIST.
 //
-// Not written: `image` features (PNG in parquet; declare cameras as video), `string` features,
-// and features of more than one dimension.
+// Not written: `string` features, and non-visual features of more than one dimension.
 #pragma once
 
 #include <cstdint>
@@ -52,7 +53,7 @@ struct LeRobotWriterOptions {
 class LeRobotWriter {
  public:
   // Declares the dataset's features: the non-visual ones (shape [D] or [], dtypes as in
-  // LeRobotInfo) and the cameras (type kVideo, shape [H, W, 3]). The default frame columns
+  // LeRobotInfo) and the cameras (type kVideo or kImage, shape [H, W, 3]). The default frame columns
   // (timestamp, frame_index, episode_index, index, task_index) are added by the writer.
   // Throws fibertune::Error if `dir` exists, a feature is malformed or cannot be stored, a key
   // repeats or names a default column, or a camera cannot be encoded (odd sizes for yuv420p,

@@ -10,6 +10,7 @@
 #include "data/lerobot_dataset.h"
 #include "data/loader.h"
 #include "data/sampler.h"
+#include "nn/device.h"
 #include "objective/token_pairing.h"
 #include "train/checkpoint.h"
 #include "train/policy_source.h"
@@ -82,7 +83,7 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
   hook.enabled = true;
   const int64_t hook_tokens = policy->hook_shape(hook).first;
   auto teacher = make_teacher(options.teacher, policy->image_size());
-  const torch::Device device(options.device);
+  const torch::Device device = parse_device(options.device, "diagnose --device");
   if (!device.is_cpu()) {
     policy->to(device);
     teacher->to(device);

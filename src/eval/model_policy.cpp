@@ -11,6 +11,7 @@
 #include "data/image_transforms.h"
 #include "data/normalize.h"
 #include "data/sampler.h"
+#include "nn/device.h"
 #include "train/policy_source.h"
 
 namespace fibertune::eval {
@@ -19,23 +20,6 @@ namespace {
 // A stream identifier of its own, so the sampling noise is unrelated to the loader's order,
 // split and augmentation streams (data/sampler.h RngStream 1..3) under the same seed.
 constexpr uint64_t kSampleStream = 0x65766121;  // "eva!"
-
-torch::Device parse_device(const std::string& name) {
-  std::optional<torch::Device> device;
-  try {
-    device.emplace(name);
-  } catch (const c10::Error&) {
-    fail("eval: unknown device '", name, "' (expected cpu, cuda or cuda:N)");
-  }
-  if (device->is_cuda()) {
-    check(torch::cuda::is_available(), "eval: device '", name, "' needs CUDA, and this LibTorch has no CUDA device");
-    check(!device->has_index() || device->index() < static_cast<int64_t>(torch::cuda::device_count()),
-          "eval: device '", name, "' does not exist (", torch::cuda::device_count(), " CUDA devices)");
-  } else {
-    check(device->is_cpu(), "eval: device '", name, "' is not supported (expected cpu, cuda or cuda:N)");
-  }
-  return *device;
-}
 
 std::string image_names(const sim::Observation& obs) {
   std::string names;
@@ -135,7 +119,7 @@ Batch observation_batch(const sim::Observation& obs, const PolicyProcessor& proc
 }
 
 ModelPolicy::ModelPolicy(const std::filesystem::path& path, const ModelPolicyOptions& options)
-    : device_(parse_device(options.device)) {
+    : device_(parse_device(options.device, "eval --device")) {
   const CheckpointRead read = read_policy(path, {options.stats, options.tokenizer});
   dir_ = read.dir;
   processor_ = read.processor;

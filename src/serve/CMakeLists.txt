@@ -3,11 +3,12 @@
 # checkpoint behind it and a served policy behind the evaluation seam. Both need Boost.Beast and
 # msgpack-cxx, header-only (Debian: libboost-dev libmsgpack-cxx-dev); without them neither is
 # built and `fibertune serve` / `eval --server` say so.
-find_path(FIBERTUNE_BEAST_INCLUDE boost/beast/websocket.hpp)
-find_path(FIBERTUNE_MSGPACK_INCLUDE msgpack.hpp)
+if(NOT FIBERTUNE_MINIMAL)
+  find_path(FIBERTUNE_BEAST_INCLUDE boost/beast/websocket.hpp)
+  find_path(FIBERTUNE_MSGPACK_INCLUDE msgpack.hpp)
+endif()
 if(NOT FIBERTUNE_BEAST_INCLUDE OR NOT FIBERTUNE_MSGPACK_INCLUDE)
-  message(STATUS "fibertune: Boost.Beast or msgpack-cxx not found (Debian: libboost-dev "
-                 "libmsgpack-cxx-dev); serve is off")
+  fibertune_component_off("serve" "Boost.Beast or msgpack-cxx (Debian: libboost-dev libmsgpack-cxx-dev)")
   return()
 endif()
 message(STATUS "fibertune: Boost.Beast and msgpack-cxx found (serve is on)")

@@ -6,18 +6,21 @@
 # Found by header and library rather than Debian's mujocoConfig.cmake, whose imported target
 # lists include folders the package does not ship (/usr/include/libqhull_r), which fails CMake's
 # generate step.
+if(FIBERTUNE_MINIMAL)
+  fibertune_component_off("the pick-place benchmark" "")
+  return()
+endif()
 find_path(FIBERTUNE_MUJOCO_INCLUDE mujoco/mujoco.h)
 find_library(FIBERTUNE_MUJOCO_LIBRARY mujoco)
 find_path(FIBERTUNE_OSMESA_INCLUDE GL/osmesa.h)
 find_path(FIBERTUNE_EGL_INCLUDE EGL/egl.h)
 
 if(NOT FIBERTUNE_MUJOCO_INCLUDE OR NOT FIBERTUNE_MUJOCO_LIBRARY)
-  message(STATUS "fibertune: MuJoCo not found (Debian: libmujoco-dev); the pick-place benchmark is off")
+  fibertune_component_off("the pick-place benchmark" "MuJoCo (Debian: libmujoco-dev)")
   return()
 endif()
 if(NOT FIBERTUNE_OSMESA_INCLUDE OR NOT FIBERTUNE_EGL_INCLUDE)
-  message(STATUS "fibertune: GL/osmesa.h or EGL/egl.h not found (Debian: libosmesa6-dev libegl-dev); "
-                 "the pick-place benchmark is off")
+  fibertune_component_off("the pick-place benchmark" "GL/osmesa.h or EGL/egl.h (Debian: libosmesa6-dev libegl-dev)")
   return()
 endif()
 file(STRINGS "${FIBERTUNE_MUJOCO_INCLUDE}/mujoco/mujoco.h" _mj_version REGEX "define mjVERSION_HEADER")

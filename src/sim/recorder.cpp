@@ -59,12 +59,12 @@ uint64_t demonstration_seed(uint64_t base, const std::string& color, int64_t att
   return derive_seed(base, name_hash(color), static_cast<uint64_t>(attempt));
 }
 
-std::vector<FeatureSpec> demonstration_features(int width, int height) {
+std::vector<FeatureSpec> demonstration_features(int width, int height, FeatureType camera_type) {
   std::vector<FeatureSpec> f;
   f.push_back({"observation.state", FeatureType::kFloat32, {kNumJoints}, joint_feature_names(), nullptr});
   f.push_back({"action", FeatureType::kFloat32, {kNumJoints}, joint_feature_names(), nullptr});
   for (const char* cam : {"observation.images.front", "observation.images.wrist"})
-    f.push_back({cam, FeatureType::kVideo, {height, width, 3}, {"height", "width", "channels"}, nullptr});
+    f.push_back({cam, camera_type, {height, width, 3}, {"height", "width", "channels"}, nullptr});
   return f;
 }
 
@@ -145,8 +145,8 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
   wo.video = options.video;
   wo.video.fps = static_cast<int>(std::lround(first.control_hz()));
   LeRobotWriter writer(options.out,
-                       demonstration_features(env_options.scene.image_width,
-                                              env_options.scene.image_height),
+                       demonstration_features(env_options.scene.image_width, env_options.scene.image_height,
+                                              options.camera_type),
                        wo);
   RecordSummary summary;
   std::vector<int64_t> next_attempt(options.colors.size(), 0);

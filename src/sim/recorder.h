@@ -3,7 +3,7 @@
 // Table C.2 ("90 SO-101 demonstrations").
 //
 // Each frame t holds the observation before action t and that action (LeRobot's convention):
-// observation.images.front / .wrist (video), observation.state [6] float32 and action [6]
+// observation.images.front / .wrist (video, or PNG `image` features), observation.state [6] float32 and action [6]
 // float32 in LeRobot SO-101 units, named shoulder_pan.pos .. gripper.pos. Only successful
 // expert episodes are kept; a failed attempt is skipped and counted, and the next attempt
 // seed is used, so the dataset always has the requested number of episodes.
@@ -39,6 +39,9 @@ struct RecordOptions {
   // action stays the expert's target (DART; recorder.cpp). 0: the expert's own motion.
   double action_noise_deg = 0;
   int64_t max_attempts_per_episode = 5;
+  // kVideo (LeRobot's default), or kImage: PNG frames in the data files, which builds without
+  // FFmpeg read (docs/gpu.md).
+  FeatureType camera_type = FeatureType::kVideo;
   video::WriterOptions video;
   std::function<void(int64_t done, int64_t total)> progress;
 };
@@ -65,6 +68,6 @@ RecordSummary record_demonstrations(const RecordOptions& options);
 uint64_t demonstration_seed(uint64_t base, const std::string& color, int64_t attempt);
 
 // The recorded dataset's features (shared with tests and the CLI help).
-std::vector<FeatureSpec> demonstration_features(int width, int height);
+std::vector<FeatureSpec> demonstration_features(int width, int height, FeatureType camera_type = FeatureType::kVideo);
 
 }  // namespace fibertune::sim

@@ -23,6 +23,7 @@
 #include "data/lerobot_dataset.h"
 #include "data/sampler.h"
 #include "data/split.h"
+#include "nn/device.h"
 #include "nn/runtime.h"
 #include "train/checkpoint.h"
 #include "train/policy_source.h"
@@ -80,18 +81,6 @@ void validate(const TrainOptions& o) {
   check(o.diagnose_every >= 0, "train.diagnose_every must be >= 0, got ", o.diagnose_every);
   check(o.diagnose_every == 0 || o.data.val_fraction > 0,
         "train.diagnose_every needs held-out episodes: set data.val_fraction > 0");
-}
-
-torch::Device resolve_device(const std::string& name, int64_t local_rank) {
-  if (name == "cpu") return torch::kCPU;
-  check(name == "cuda" || name.rfind("cuda:", 0) == 0, "train.device: expected cpu, cuda or cuda:N, got '", name, "'");
-  check(torch::cuda::is_available(), "train.device '", name, "': CUDA is not available in this build or on this machine");
-  if (name == "cuda") return torch::Device(torch::kCUDA, static_cast<c10::DeviceIndex>(local_rank));
-  try {
-    return torch::Device(name);
-  } catch (const c10::Error&) {
-    fail("train.device: malformed device '", name, "'");
-  }
 }
 
 std::string utc_now() {
@@ -159,7 +148,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   validate(options);
   const auto started = utc_now();
   const ProcessPlacement placement = placement_from_environment();
-  const torch::Device device = resolve_device(options.device, placement.local_rank);
+  const torch::Device device = parse_device(options.device, "train.device", placement.local_rank);
   ProcessGroup group(placement, options.distributed, device);
   const bool main_rank = group.is_main();
   const fs::path run_dir = options.output_dir;

@@ -11,7 +11,7 @@ target_precompile_headers(loader_test REUSE_FROM fibertune_ml)
 # The LeRobot writer and reader: camera round trips need FFmpeg (property of fibertune_video).
 get_target_property(FIBERTUNE_DATA_HAS_FFMPEG fibertune_video FIBERTUNE_HAVE_FFMPEG)
 fibertune_add_test(NAME lerobot_test LABEL unit
-  SOURCES lerobot_writer_test.cpp lerobot_dataset_test.cpp lerobot_v21_test.cpp
+  SOURCES lerobot_writer_test.cpp lerobot_dataset_test.cpp lerobot_v21_test.cpp lerobot_image_test.cpp
   LIBS fibertune_data)
 target_precompile_headers(lerobot_test REUSE_FROM fibertune_ml)
 if(FIBERTUNE_DATA_HAS_FFMPEG)

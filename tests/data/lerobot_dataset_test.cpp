@@ -136,7 +136,7 @@ TEST_F(LeRobotDatasetTest, BadQueriesAreErrors) {
   EXPECT_NE(error_of([&] { ds->get(0, {{"reward", {0}}}, {}); }).find("'reward', which is not a numeric feature"),
             std::string::npos);
   EXPECT_NE(error_of([&] { ds->get(0, {{kCamera, {0}}}, {}); }).find("not supported"), std::string::npos);
-  EXPECT_NE(error_of([&] { ds->get(0, {}, {"observation.images.wrist"}); }).find("is not a video feature"),
+  EXPECT_NE(error_of([&] { ds->get(0, {}, {"observation.images.wrist"}); }).find("is not a camera (video or image feature)"),
             std::string::npos);
   EXPECT_NE(error_of([&] { ds->read_episode(3); }).find("no episode 3"), std::string::npos);
 }

@@ -327,7 +327,7 @@ TEST_F(ModelPolicyTest, LoadErrorsAreOneLine) {
   const auto missing = message(g_shared->root / "nowhere");
   EXPECT_NE(missing.find("no such checkpoint"), std::string::npos) << missing;
   const auto device = message(g_shared->run, "tpu");
-  EXPECT_NE(device.find("unknown device 'tpu'"), std::string::npos) << device;
+  EXPECT_NE(device.find("expected cpu, cuda or cuda:N, got 'tpu'"), std::string::npos) << device;
   const auto dtype = message(g_shared->run, "cpu", "float16");
   EXPECT_NE(dtype.find("unknown dtype 'float16'"), std::string::npos) << dtype;
 }

@@ -1,5 +1,5 @@
 fibertune_add_test(NAME io_test LABEL unit
-  SOURCES safetensors_test.cpp safetensors_validation_test.cpp checkpoint_test.cpp
+  SOURCES safetensors_test.cpp safetensors_validation_test.cpp checkpoint_test.cpp png_test.cpp
   LIBS fibertune_base)
 
 # Creates a sparse file over 4 GiB (skipped where the filesystem has no sparse files).

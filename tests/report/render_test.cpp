@@ -8,7 +8,7 @@
 #include <fstream>
 #include <string>
 
-#include "png_image.h"
+#include "io/png.h"
 #include "report/experiment_report.h"
 #include "report_documents.h"
 
@@ -33,10 +33,10 @@ fs::path find_on_path(std::initializer_list<const char*> names) {
 }
 
 // Pixels of the charts' first series colour (#1f77b4), allowing for anti-aliasing.
-int series_pixels(const testing::RgbImage& img, int x0, int y0, int w, int h) {
+int series_pixels(const png::Image& img, int64_t x0, int64_t y0, int64_t w, int64_t h) {
   int n = 0;
-  for (int y = y0; y < std::min(y0 + h, img.height); ++y)
-    for (int x = x0; x < std::min(x0 + w, img.width); ++x) {
+  for (int64_t y = y0; y < std::min(y0 + h, img.height); ++y)
+    for (int64_t x = x0; x < std::min(x0 + w, img.width); ++x) {
       const uint8_t* p = img.at(x, y);
       n += std::abs(p[0] - 0x1f) < 40 && std::abs(p[1] - 0x77) < 40 && std::abs(p[2] - 0xb4) < 40;
     }
@@ -66,7 +66,7 @@ TEST(ReportRender, ChromiumDrawsTheCharts) {
                           " --window-size=1064,1600 --screenshot=" + shot.string() + " file://" +
                           (dir / "charts.html").string() + " >" + (dir / "chromium.log").string() + " 2>&1";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << "chromium failed; see " << (dir / "chromium.log");
-  const auto img = testing::read_png(shot);
+  const auto img = png::read_file(shot);
   ASSERT_EQ(img.width, 1064);
   const auto chart = [&](int k) { return series_pixels(img, (k % 2) * 532, (k / 2) * 312, 520, 300); };
   // The document's curves: task loss (0), rho_aux (2), alignment cosine (3) and removed energy

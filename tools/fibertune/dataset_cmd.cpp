@@ -93,7 +93,9 @@ void run_verify(const DatasetArgs& args) {
   }
   std::cout << "ok: " << args.dir << ": " << report.episodes << " episodes, " << report.frames << " frames, "
             << report.data_files << " data files, " << report.video_files << " video files, "
-            << report.video_frames_decoded << " video frames decoded\n";
+            << report.video_frames_decoded << " video frames decoded"
+            << (report.image_frames_decoded ? ", " + std::to_string(report.image_frames_decoded) + " images decoded" : "")
+            << "\n";
 }
 
 void run_stats(const DatasetArgs& args) {

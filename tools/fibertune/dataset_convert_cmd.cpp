@@ -23,6 +23,7 @@ struct ConvertSettings {
   double fps = 0;  // 0: the source's
   int64_t max_episodes = -1;
   std::string encoder = "libsvtav1";
+  std::string cameras;  // empty: as the source stores them
   int crf = -1;  // < 0: the encoder's default
   std::string robot_type;
   std::string calvin_actions = "rel_actions";
@@ -51,6 +52,7 @@ void run_convert(const ConvertSettings& s) {
   options.max_episodes = s.max_episodes;
   options.writer.robot_type = s.robot_type;
   options.writer.video.encoder = s.encoder;
+  if (!s.cameras.empty()) options.camera_type = s.cameras == "image" ? FeatureType::kImage : FeatureType::kVideo;
   if (s.crf >= 0) options.writer.video.crf = s.crf;
   const auto progress = [](int64_t done, int64_t total, int64_t frames, const std::string& what) {
     log_info("convert: [", done, "/", total, "] ", frames, " frames; ", what);
@@ -80,6 +82,10 @@ void register_dataset_convert(CLI::App& dataset, Action& action) {
       ->check(CLI::PositiveNumber);
   c->add_option("--max-episodes", s.max_episodes, "Convert only the first N episodes")->check(CLI::PositiveNumber);
   c->add_option("--encoder", s.encoder, "Video encoder (libsvtav1 as LeRobot; libx264 for H.264)")->capture_default_str();
+  c->add_option("--cameras", s.cameras,
+                "Store cameras as video or image (PNG in the data files, readable without FFmpeg); default: "
+                "video, or as a LeRobot source has them")
+      ->check(CLI::IsMember({"video", "image"}));
   c->add_option("--crf", s.crf, "Constant rate factor (default: the encoder's: 30 for SVT-AV1, 23 for x264)");
   c->add_option("--robot-type", s.robot_type, "robot_type for info.json (default: the source's, e.g. panda)");
   c->add_option("--calvin-actions", s.calvin_actions, "CALVIN array that becomes `action`")

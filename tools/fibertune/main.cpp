@@ -42,6 +42,8 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   int blas_threads = 0;
   app.add_option("--blas-threads", blas_threads, "OpenBLAS threads (0: as --threads)")->capture_default_str();
+  // fibertune's version and git revision, LibTorch's, and whether CUDA and OpenBLAS are in.
+  app.set_version_flag("--version", [] { return fibertune::runtime_summary(); });
   app.add_option_function<std::vector<std::string>>(
          "--limit",
          [](const std::vector<std::string>& assignments) {

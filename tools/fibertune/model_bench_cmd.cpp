@@ -14,6 +14,10 @@ void register_model_bench(CLI::App& app, Action& action) {
   b->add_option("--cameras", bench.cameras, "Camera slots per sample")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--repeat", bench.repeat, "Timed repeats per row (median reported)")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--device", bench.device, "cpu, cuda or cuda:N")->capture_default_str();
+  b->add_option("--dtype", bench.dtype, "Policy precision: float32 or bfloat16")
+      ->check(CLI::IsMember({"float32", "bfloat16"}))
+      ->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_model_bench(bench); }; });
   register_model_bench_optim(app, action);

@@ -239,6 +239,7 @@ void register_model(CLI::App& app, Action& action) {
   b->add_option("--batch", bench.batch, "Images per encode")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--repeat", bench.repeat, "Timed encodes per variant (median reported)")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--device", bench.device, "cpu, cuda or cuda:N")->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_radio_bench(bench); }; });
 }

@@ -148,6 +148,7 @@ void register_objective(CLI::App& app, Action& action) {
       ->capture_default_str();
   b->add_option("--repeat", bench.repeat, "Timed repeats per path (median reported)")
       ->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--device", bench.device, "cpu, cuda or cuda:N")->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_objective_bench(bench); }; });
 }

@@ -36,6 +36,7 @@ struct RecordArgs {
   int steps_after_success = 15;
   std::string encoder = "libsvtav1";
   std::string preset;
+  std::string cameras = "video";
 };
 
 struct MjcfArgs {
@@ -59,6 +60,7 @@ void run_record(const RecordArgs& a) {
   o.steps_after_success = a.steps_after_success;
   o.video.encoder = a.encoder;
   o.video.preset = a.preset;
+  o.camera_type = a.cameras == "image" ? FeatureType::kImage : FeatureType::kVideo;
   o.progress = [](int64_t done, int64_t total) {
     std::fprintf(stderr, "\rsim record: %lld/%lld episodes", static_cast<long long>(done),
                  static_cast<long long>(total));
@@ -111,6 +113,11 @@ void register_sim(CLI::App& app, Action& action) {
                 "Frames kept after success")->capture_default_str();
   r->add_option("--video-encoder", record.encoder, "FFmpeg encoder")->capture_default_str();
   r->add_option("--video-preset", record.preset, "Encoder preset (libsvtav1: 0..13)");
+  r->add_option("--cameras", record.cameras,
+                "How cameras are stored: video (LeRobot's default) or image (PNG in the data files, readable "
+                "without FFmpeg)")
+      ->check(CLI::IsMember({"video", "image"}))
+      ->capture_default_str();
   r->callback([&action] { action = [] { run_record(record); }; });
 
   static SimBenchOptions bench;

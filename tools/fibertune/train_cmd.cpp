@@ -139,6 +139,10 @@ void register_train(CLI::App& app, Action& action) {
   b->add_option("--threads-list", bench_args->options.threads, "thread counts to measure")
       ->delimiter(',')
       ->capture_default_str();
+  b->add_option("--device", bench_args->options.device, "cpu, cuda or cuda:N")->capture_default_str();
+  b->add_option("--dtype", bench_args->options.dtype, "policy precision: float32 or bfloat16 (CUDA)")
+      ->check(CLI::IsMember({"float32", "bfloat16"}))
+      ->capture_default_str();
   b->add_option("--json", bench_args->json, "also write the results as JSON to this file");
   b->callback([bench_args, &action] {
     action = [bench_args] {

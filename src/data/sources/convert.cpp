@@ -26,9 +26,13 @@ ConvertReport convert_to_lerobot(const EpisodeSource& source, const std::filesys
         writer_options.fps);
   if (writer_options.robot_type.empty()) writer_options.robot_type = source.robot_type();
   writer_options.video.fps = static_cast<int>(std::lround(writer_options.fps));
-  for (const auto& f : source.features()) {
+  std::vector<FeatureSpec> features = source.features();
+  for (auto& f : features)
+    if (f.is_visual() && options.camera_type) f.type = *options.camera_type;
+  for (const auto& f : features) {
+    if (f.type != FeatureType::kVideo) continue;
     // ref: SVT-AV1 refuses frames under 64x64 (the writer checks it too).
-    if (f.is_visual() && writer_options.video.encoder == "libsvtav1" && (f.shape[0] < 64 || f.shape[1] < 64)) {
+    if (writer_options.video.encoder == "libsvtav1" && (f.shape[0] < 64 || f.shape[1] < 64)) {
       log_warn("convert: camera '", f.key, "' is ", f.shape[1], "x", f.shape[0],
                ", below SVT-AV1's 64x64 minimum; encoding H.264 (libx264) instead");
       writer_options.video.encoder = "libx264";
@@ -40,7 +44,7 @@ ConvertReport convert_to_lerobot(const EpisodeSource& source, const std::filesys
                                                  : std::min(options.max_episodes, source.num_episodes());
   check(total > 0, "convert: nothing to convert (", source.num_episodes(), " episodes, --max-episodes ",
         options.max_episodes, ")");
-  LeRobotWriter writer(out, source.features(), writer_options);
+  LeRobotWriter writer(out, features, writer_options);
   ConvertReport report;
   report.encoder = writer_options.video.encoder;
   for (int64_t i = 0; i < total; ++i) {

@@ -23,6 +23,8 @@ std::unique_ptr<EpisodeSource> open_episode_source(std::string_view format, cons
 struct ConvertOptions {
   std::optional<double> fps;     // unset: the source's fps()
   int64_t max_episodes = -1;     // < 0: all
+  // How cameras are stored: kVideo or kImage (PNG in the data files); unset: as the source has them.
+  std::optional<FeatureType> camera_type;
   // Writer settings; fps and robot_type are filled from the fields above and the source.
   LeRobotWriterOptions writer;
 };

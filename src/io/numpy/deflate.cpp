@@ -1,32 +1,17 @@
 #include "io/numpy/deflate.h"
 
+#include <zlib.h>
+
 #include <algorithm>
 #include <array>
 #include <limits>
 
 #include "core/error.h"
 
-#ifdef FIBERTUNE_HAVE_ZLIB
-#include <zlib.h>
-#endif
-
 namespace fibertune::numpy {
 
 namespace {
 
-constexpr std::array<uint32_t, 256> make_crc_table() {
-  std::array<uint32_t, 256> table{};
-  for (uint32_t i = 0; i < 256; ++i) {
-    uint32_t c = i;
-    for (int bit = 0; bit < 8; ++bit) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
-    table[i] = c;
-  }
-  return table;
-}
-
-constexpr std::array<uint32_t, 256> kCrcTable = make_crc_table();
-
-#ifdef FIBERTUNE_HAVE_ZLIB
 // zlib counts input and output in 32-bit uInt; larger buffers are fed in slices of this size.
 constexpr size_t kMaxSlice = size_t{1} << 30;
 // ref: RFC 1951 / zlib FAQ — DEFLATE's best case is about 1032:1, so a declared size beyond
@@ -35,19 +20,19 @@ constexpr uint64_t kMaxDeflateRatio = 1032;
 // A raw DEFLATE stream: negative window bits turn off the zlib header and checksum.
 constexpr int kRawWindowBits = -15;
 constexpr int kDefaultMemLevel = 8;
-#endif
 
 }  // namespace
 
 uint32_t crc32(std::span<const std::byte> data, uint32_t crc) {
-  crc = ~crc;
-  for (std::byte b : data) crc = kCrcTable[(crc ^ static_cast<uint8_t>(b)) & 0xff] ^ (crc >> 8);
-  return ~crc;
+  // zlib's crc32 takes 32-bit lengths: feed large buffers in slices.
+  size_t pos = 0;
+  do {
+    const size_t n = std::min(data.size() - pos, kMaxSlice);
+    crc = static_cast<uint32_t>(::crc32(crc, reinterpret_cast<const Bytef*>(data.data() + pos), static_cast<uInt>(n)));
+    pos += n;
+  } while (pos < data.size());
+  return crc;
 }
-
-#ifdef FIBERTUNE_HAVE_ZLIB
-
-bool have_deflate() { return true; }
 
 std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64_t size,
                                    const std::string& context) {
@@ -122,19 +107,5 @@ std::vector<std::byte> deflate_raw(std::span<const std::byte> data, const std::s
   deflateEnd(&stream);
   return out;
 }
-
-#else
-
-bool have_deflate() { return false; }
-
-std::vector<std::byte> inflate_raw(std::span<const std::byte>, uint64_t, const std::string& context) {
-  fail(context, ": member is DEFLATED but fibertune was built without zlib (Debian: zlib1g-dev)");
-}
-
-std::vector<std::byte> deflate_raw(std::span<const std::byte>, const std::string& context) {
-  fail(context, ": DEFLATED output needs zlib, which this build lacks (Debian: zlib1g-dev)");
-}
-
-#endif
 
 }  // namespace fibertune::numpy

@@ -11,9 +11,7 @@
 #ifdef FIBERTUNE_HAVE_ZSTD
 #include <zstd.h>
 #endif
-#ifdef FIBERTUNE_HAVE_ZLIB
 #include <zlib.h>
-#endif
 
 namespace fibertune::parquet {
 namespace {
@@ -21,7 +19,6 @@ namespace {
 [[noreturn]] void unavailable(Codec codec) {
   const char* library = codec == Codec::kSnappy ? "libsnappy (Debian: libsnappy-dev)"
                         : codec == Codec::kZstd ? "libzstd (Debian: libzstd-dev)"
-                        : codec == Codec::kGzip ? "zlib (Debian: zlib1g-dev)"
                                                 : nullptr;
   if (library != nullptr) fail("codec ", to_string(codec), " is unavailable: fibertune was built without ", library);
   fail("codec ", to_string(codec), " is not supported");
@@ -60,7 +57,6 @@ class StreamOutput {
   std::string out_;
 };
 
-#ifdef FIBERTUNE_HAVE_ZLIB
 // Inflates gzip (or zlib) streams, including several concatenated gzip members.
 std::string gunzip(std::span<const uint8_t> data, size_t uncompressed_size) {
   z_stream stream{};
@@ -84,7 +80,6 @@ std::string gunzip(std::span<const uint8_t> data, size_t uncompressed_size) {
   }
   return out.finish(produced);
 }
-#endif
 
 #ifdef FIBERTUNE_HAVE_ZSTD
 // Decompresses one or more concatenated ZSTD frames.
@@ -137,9 +132,7 @@ bool codec_available(Codec codec) {
 #ifdef FIBERTUNE_HAVE_ZSTD
     case Codec::kZstd: return true;
 #endif
-#ifdef FIBERTUNE_HAVE_ZLIB
     case Codec::kGzip: return true;
-#endif
     default: return false;
   }
 }
@@ -158,9 +151,7 @@ std::string decompress(Codec codec, std::span<const uint8_t> data, size_t uncomp
 #ifdef FIBERTUNE_HAVE_ZSTD
     case Codec::kZstd: return unzstd(data, uncompressed_size);
 #endif
-#ifdef FIBERTUNE_HAVE_ZLIB
     case Codec::kGzip: return gunzip(data, uncompressed_size);
-#endif
     default: unavailable(codec);
   }
 }
@@ -186,7 +177,6 @@ std::string compress(Codec codec, std::string_view data) {
       return out;
     }
 #endif
-#ifdef FIBERTUNE_HAVE_ZLIB
     case Codec::kGzip: {
       z_stream stream{};
       // ref: zlib deflateInit2, windowBits 15 + 16 writes a gzip header, as Parquet GZIP requires.
@@ -203,7 +193,6 @@ std::string compress(Codec codec, std::string_view data) {
       check(status == Z_STREAM_END, "GZIP compression failed");
       return out;
     }
-#endif
     default: unavailable(codec);
   }
 }

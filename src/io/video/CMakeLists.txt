@@ -4,7 +4,7 @@
 # sources are compiled decides this, so no source needs a FIBERTUNE_HAVE_FFMPEG #if; the
 # choice is recorded on the target for the tests (property FIBERTUNE_HAVE_FFMPEG).
 find_package(PkgConfig QUIET)
-if(PkgConfig_FOUND)
+if(PkgConfig_FOUND AND NOT FIBERTUNE_MINIMAL)
   pkg_check_modules(FFMPEG QUIET IMPORTED_TARGET libavformat libavcodec libavutil libswscale)
 endif()
 
@@ -17,8 +17,7 @@ if(FFMPEG_FOUND)
   )
   target_link_libraries(fibertune_video PRIVATE PkgConfig::FFMPEG)
 else()
-  message(STATUS "fibertune: FFmpeg not found (Debian: libavformat-dev libavcodec-dev "
-                 "libavutil-dev libswscale-dev); video is off")
+  fibertune_component_off("video" "FFmpeg (Debian: libavformat-dev libavcodec-dev libavutil-dev libswscale-dev)")
   add_library(fibertune_video STATIC unavailable.cpp)
 endif()
 target_link_libraries(fibertune_video PUBLIC fibertune_base)

@@ -32,12 +32,10 @@ void expect_savez_arrays(const NpzFile& npz) {
 TEST_F(NpzTest, ReadsSavez) { expect_savez_arrays(NpzFile(fixture("savez.npz"))); }
 
 TEST_F(NpzTest, ReadsSavezCompressed) {
-  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
   expect_savez_arrays(NpzFile(fixture("savez_compressed.npz")));
 }
 
 TEST_F(NpzTest, ReadsCalvinEpisode) {
-  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
   const NpzFile episode(fixture("episode_0000000.npz"));
   EXPECT_TRUE(episode.contains("rel_actions"));
   EXPECT_FALSE(episode.contains("depth_static"));
@@ -72,7 +70,6 @@ TEST_F(NpzTest, RoundTripsStoredAndDeflated) {
   const Array empty(DType::Int8, {0});
   const Array scalar = Array::from_values<uint16_t>({}, std::vector<uint16_t>{7});
   for (auto compression : {NpzCompression::Stored, NpzCompression::Deflated}) {
-    if (compression == NpzCompression::Deflated && !have_deflate()) continue;
     const auto path = dir_ / "out.npz";
     write_npz(path, {{"a", a}, {"empty", empty}, {"scalar", scalar}}, compression);
     const NpzFile npz(path);
@@ -155,17 +152,15 @@ TEST_F(NpzTest, RejectsBadArchives) {
   directory[end + 16] = 0x7f;
   expect_error([&] { read_member(directory); }, {"central directory", "out of bounds"});
 
-  if (have_deflate()) {
-    std::string deflated = archive(std::string(1000, 'z'), true);
-    EXPECT_EQ(read_member(deflated).size(), 1000u);
-    const size_t deflated_central = deflated.find("PK\x01\x02");
-    std::string lying = deflated;
-    lying[deflated_central + 24] = static_cast<char>(0xe9);  // declares 1001 bytes
-    expect_error([&] { read_member(lying); }, {"member 'x.npy'", "declared 1001"});
-    std::string garbage = deflated;
-    garbage[data_offset] = static_cast<char>(0xff);
-    expect_error([&] { read_member(garbage); }, {"member 'x.npy'"});
-  }
+  std::string deflated = archive(std::string(1000, 'z'), true);
+  EXPECT_EQ(read_member(deflated).size(), 1000u);
+  const size_t deflated_central = deflated.find("PK\x01\x02");
+  std::string lying = deflated;
+  lying[deflated_central + 24] = static_cast<char>(0xe9);  // declares 1001 bytes
+  expect_error([&] { read_member(lying); }, {"member 'x.npy'", "declared 1001"});
+  std::string garbage = deflated;
+  garbage[data_offset] = static_cast<char>(0xff);
+  expect_error([&] { read_member(garbage); }, {"member 'x.npy'"});
 }
 
 TEST_F(NpzTest, ReportsBadMembersWithTheirName) {
@@ -175,7 +170,6 @@ TEST_F(NpzTest, ReportsBadMembersWithTheirName) {
 }
 
 TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
-  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
   // Three members of 400 kB of zeros, each deflated about 1000:1 (within what DEFLATE can do,
   // which inflate_raw checks per member), in an archive of a few kB whose budget is the floor.
   ScopedLimits floor;
@@ -202,7 +196,6 @@ TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
 }
 
 TEST_F(NpzTest, RefusesADeflateBombBeforeInflatingIt) {
-  if (!have_deflate()) GTEST_SKIP() << "built without zlib";
   ScopedLimits floor;
   floor->decode_floor_bytes = 1 << 20;
   const std::string bomb = archive(std::string(2'000'000, '\0'), true);
