@@ -20,6 +20,23 @@ namespace {
 
 namespace fs = std::filesystem;
 
+// Row `index` of a default column held in memory ([N] or [N, 1]), read in place: get() runs
+// per sample, and a tensor op per field would cost more than the read.
+double value_at(const torch::Tensor& column, int64_t index) {
+  const int64_t at = index * column.stride(0);
+  switch (column.scalar_type()) {
+    case torch::kLong: return static_cast<double>(column.data_ptr<int64_t>()[at]);
+    case torch::kInt: return column.data_ptr<int32_t>()[at];
+    case torch::kFloat: return column.data_ptr<float>()[at];
+    case torch::kDouble: return column.data_ptr<double>()[at];
+    default: fail("LeRobot dataset: column of dtype ", column.scalar_type(), " read as a number");
+  }
+}
+
+int64_t index_at(const torch::Tensor& column, int64_t index) {
+  return static_cast<int64_t>(value_at(column, index));
+}
+
 const char* const kDefaultColumns[] = {"timestamp", "frame_index", "episode_index", "index", "task_index"};
 
 bool is_default_column(const std::string& key) {
@@ -397,9 +414,9 @@ FrameSample LeRobotDataset::get(int64_t index, const DeltaIndices& deltas,
   FrameSample s;
   s.index = index;
   s.episode_index = e.episode_index;
-  s.frame_index = m.values.at("frame_index")[index].item<int64_t>();
-  s.timestamp = m.values.at("timestamp")[index].item().toDouble();
-  s.task = m.tasks[static_cast<size_t>(m.values.at("task_index")[index].item<int64_t>())];
+  s.frame_index = index_at(m.values.at("frame_index"), index);
+  s.timestamp = value_at(m.values.at("timestamp"), index);
+  s.task = m.tasks[static_cast<size_t>(index_at(m.values.at("task_index"), index))];
   for (const auto& [key, offsets] : deltas)
     check(m.values.count(key), m.root.string(), ": delta indices for '", key, "', which is not a numeric feature",
           std::find(m.cameras.begin(), m.cameras.end(), key) != m.cameras.end()
@@ -431,7 +448,7 @@ Episode LeRobotDataset::read_episode(int64_t episode_index) const {
   const auto& m = *impl_;
   const auto& e = episode(episode_index);
   Episode out;
-  const int64_t first_task = m.values.at("task_index")[e.from].item<int64_t>();
+  const int64_t first_task = index_at(m.values.at("task_index"), e.from);
   out.task = m.tasks[static_cast<size_t>(first_task)];
   for (const auto& f : m.columns)
     if (!is_default_column(f.key)) out.features[f.key] = m.values.at(f.key).slice(0, e.from, e.to).clone();

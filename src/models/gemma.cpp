@@ -1,5 +1,6 @@
 #include "models/gemma.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/error.h"
@@ -42,10 +43,15 @@ GemmaModelImpl::GemmaModelImpl(const GemmaOptions& options_) : options(options_)
 torch::Tensor GemmaModelImpl::embed(const torch::Tensor& tokens) {
   check(!embed_tokens.is_empty(), "Gemma: this stack has no token embedding");
   check(tokens.dim() == 2, "Gemma: tokens must be [B, L], got ", tokens.sizes());
-  if (tokens.numel() > 0) {
-    const auto lo = tokens.min().item<int64_t>(), hi = tokens.max().item<int64_t>();
-    check(lo >= 0 && hi < options.vocab, "Gemma: token ids must lie in [0, ", options.vocab, "), got [", lo, ", ",
-          hi, "]");
+  if (tokens.numel() > 0 && tokens.is_cpu()) {
+    // Scanned where they lie (a few hundred ids), without tensor ops.
+    const auto ids = tokens.to(torch::kLong).contiguous();
+    const auto [lo, hi] = std::minmax_element(ids.data_ptr<int64_t>(), ids.data_ptr<int64_t>() + ids.numel());
+    check(*lo >= 0 && *hi < options.vocab, "Gemma: token ids must lie in [0, ", options.vocab, "), got [", *lo, ", ",
+          *hi, "]");
+  } else if (tokens.numel() > 0) {
+    // On a GPU the range is asserted on the device, so the forward pass never waits for it.
+    torch::_assert_async(tokens.ge(0).logical_and(tokens.lt(options.vocab)).all());
   }
   // ref: openpi gemma.py Embedder.encode; HF GemmaModel (normalizer in the hidden dtype)
   const auto e = embed_tokens(tokens);

@@ -1,6 +1,7 @@
 #include "objective/action_probe.h"
 
 #include "core/error.h"
+#include "objective/ridge_filter.h"
 
 #include <cmath>
 
@@ -52,21 +53,33 @@ void ActionProbe::update(const torch::Tensor& pooled_in, const torch::Tensor& ta
   torch::NoGradGuard no_grad;
   const auto r = pooled_in.detach().to(weight_.options());
   const auto a = targets_in.detach().to(weight_.options());
-  last_mse_ = (torch::mm(r, weight_.t()) - a).pow(2).mean().item<double>();
-  if (options_.solver == ProbeSolver::kRecursiveLeastSquares) {
-    s_rr_.mul_(options_.forgetting).addmm_(r.t(), r);
-    s_ar_.mul_(options_.forgetting).addmm_(a.t(), r);
+  const auto residual = torch::mm(r, weight_.t()) - a;  // [B, k], before this update
+  const bool rls = options_.solver == ProbeSolver::kRecursiveLeastSquares;
+  // The batch's sufficient statistics: squared error, count, then r^T r and a^T r (RLS) or
+  // the summed gradient direction (r W^T - a)^T r (Adam / SGD); summed over the ranks.
+  std::vector<torch::Tensor> batch = {residual.pow(2).sum().reshape({1}),
+                                      torch::full({1}, static_cast<double>(r.size(0)), weight_.options())};
+  if (rls) {
+    batch.push_back(torch::mm(r.t(), r));
+    batch.push_back(torch::mm(a.t(), r));
+  } else {
+    batch.push_back(torch::mm(residual.t(), r));
+  }
+  if (reducer_) reducer_(batch);
+  const auto count = batch[1] * static_cast<double>(targets_);  // B k over every rank
+  last_mse_ = (batch[0] / count).reshape({});
+  if (rls) {
+    s_rr_.mul_(options_.forgetting).add_(batch[2]);
+    s_ar_.mul_(options_.forgetting).add_(batch[3]);
     solve_least_squares();
   } else {
-    gradient_step(r, a);
+    // d/dW mean_{b,j} (r_b W^T - a_b)_j^2 = 2 / (B k) (r W^T - a)^T r
+    gradient_step(batch[2] * (2.0 / count));
   }
   ++updates_;
 }
 
-void ActionProbe::gradient_step(const torch::Tensor& r, const torch::Tensor& a) {
-  // d/dW mean_{b,j} (r_b W^T - a_b)_j^2 = 2 / (B k) (r W^T - a)^T r
-  const double scale = 2.0 / static_cast<double>(r.size(0) * targets_);
-  const auto grad = torch::mm((torch::mm(r, weight_.t()) - a).t(), r) * scale;
+void ActionProbe::gradient_step(const torch::Tensor& grad) {
   if (options_.solver == ProbeSolver::kSgd) {
     weight_.sub_(grad, options_.learning_rate);
     return;
@@ -81,14 +94,16 @@ void ActionProbe::gradient_step(const torch::Tensor& r, const torch::Tensor& a) 
 }
 
 void ActionProbe::solve_least_squares() {
-  const double trace = s_rr_.trace().item<double>();
-  if (trace <= 0) return;  // no signal yet: keep W = 0 (P = 0)
-  const double delta = options_.ridge * trace / static_cast<double>(features_);
+  // Computed on the device without reading anything back: delta = ridge tr(S_rr) / d, and while
+  // S_rr is still zero (no signal yet) W stays 0 (P = 0).
+  const auto trace = s_rr_.trace();
   auto regularised = s_rr_.clone();
-  regularised.diagonal().add_(delta);
-  // W^T = (S_rr + delta I)^-1 S_ar^T
-  const auto chol = torch::linalg_cholesky(regularised);
-  weight_ = torch::cholesky_solve(s_ar_.t(), chol).t().contiguous();
+  regularised.diagonal().add_(trace * (options_.ridge / static_cast<double>(features_)));
+  // W^T = (S_rr + delta I)^-1 S_ar^T. Without error checks (which would wait for the device):
+  // S_rr + delta I is positive definite whenever tr(S_rr) > 0.
+  const auto chol = std::get<0>(torch::linalg_cholesky_ex(regularised, false, false));
+  const auto solved = cholesky_solve_unchecked(chol, s_ar_.t()).t();
+  weight_ = torch::where(trace > 0, solved, weight_).contiguous();
 }
 
 torch::Tensor ActionProbe::weight() const { return weight_.to(out_dtype_); }

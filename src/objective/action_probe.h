@@ -20,13 +20,18 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <string>
 #include <string_view>
+#include <vector>
 
 namespace fibertune {
 
 enum class ProbeSolver { kRecursiveLeastSquares, kAdam, kSgd };
+
+// Sums tensors over the data-parallel ranks, in place (train/distributed.h ProcessGroup::sum).
+using StatisticsReducer = std::function<void(std::vector<torch::Tensor>&)>;
 
 std::string_view probe_solver_name(ProbeSolver solver);   // "rls", "adam", "sgd"
 ProbeSolver parse_probe_solver(std::string_view name);
@@ -46,12 +51,20 @@ class ActionProbe {
   // One update from pooled features [B, d] and targets [B, k]; inputs are detached here.
   void update(const torch::Tensor& pooled, const torch::Tensor& targets);
 
+  // With several data-parallel ranks: every update first sums its batch statistics over them
+  // (RLS: r^T r and a^T r; Adam / SGD: the gradient; the MSE's squared error and count), so
+  // every rank holds the probe of the global micro-batch and forms the same filter: two ranks
+  // of B samples update exactly as one rank of 2B (Section 3.2's one filter per step).
+  void set_reducer(StatisticsReducer reducer) { reducer_ = std::move(reducer); }
+
   // W [k, d] in float32 (or the dtype of the last update's features); zeros before data.
   torch::Tensor weight() const;
 
   // The probe's MSE on the last batch, measured before that batch's update (a held-out
-  // estimate of how well the probe tracks the action).
-  double last_mse() const { return last_mse_; }
+  // estimate of how well the probe tracks the action): a 0-dim float64 tensor on the probe's
+  // device (undefined before the first update), read by the caller when it logs, so an update
+  // never waits for the device.
+  const torch::Tensor& last_mse() const { return last_mse_; }
   int64_t updates() const { return updates_; }
 
   // Named state for checkpoints ("probe.weight", "probe.s_rr", ...); load_state restores it
@@ -63,7 +76,7 @@ class ActionProbe {
 
  private:
   void solve_least_squares();
-  void gradient_step(const torch::Tensor& pooled, const torch::Tensor& targets);
+  void gradient_step(const torch::Tensor& grad);
 
   ActionProbeOptions options_;
   int64_t features_, targets_;
@@ -73,8 +86,9 @@ class ActionProbe {
   torch::Tensor adam_m_;   // [k, d] float64 first moment (Adam)
   torch::Tensor adam_v_;   // [k, d] float64 second moment (Adam)
   torch::ScalarType out_dtype_ = torch::kFloat;
-  double last_mse_ = 0;
+  torch::Tensor last_mse_;
   int64_t updates_ = 0;
+  StatisticsReducer reducer_;
 };
 
 }  // namespace fibertune

@@ -72,22 +72,21 @@ AuxTerms Objective::compute(const torch::Tensor& tokens_in, const torch::Tensor&
   if (spec_.align) terms.weighted = terms.weighted + terms.lambda_align * terms.losses.align;
   if (spec_.rank) {
     terms.weighted = terms.weighted + terms.lambda_rank * terms.losses.rank;
-    terms.h_shape = -terms.losses.rank.item<double>();
+    terms.h_shape = -terms.losses.rank.detach();
   }
   if (spec_.filter) {
     torch::NoGradGuard no_grad;
-    terms.removed_energy = (filter->projection(tokens).pow(2).sum() /
-                            tokens.pow(2).sum().clamp_min(1e-30)).item<double>();
+    terms.removed_energy = filter->projection(tokens).pow(2).sum() / tokens.pow(2).sum().clamp_min(1e-30);
   }
   return terms;
 }
 
-double Objective::pressure(const AuxTerms& terms, double task_loss) {
-  if (!(task_loss > 0)) return 0;
-  double aux = 0;
-  if (terms.losses.align.defined()) aux += terms.lambda_align * std::abs(terms.losses.align.item<double>());
-  if (terms.losses.rank.defined()) aux += terms.lambda_rank * std::abs(terms.losses.rank.item<double>());
-  return aux / task_loss;
+torch::Tensor Objective::pressure(const AuxTerms& terms, const torch::Tensor& task_loss) {
+  const auto task = task_loss.detach().to(torch::kDouble);
+  auto aux = torch::zeros({}, task.options());
+  if (terms.losses.align.defined()) aux = aux + terms.lambda_align * terms.losses.align.detach().abs();
+  if (terms.losses.rank.defined()) aux = aux + terms.lambda_rank * terms.losses.rank.detach().abs();
+  return torch::where(task > 0, aux / task, torch::zeros_like(aux));
 }
 
 std::map<std::string, torch::Tensor> Objective::state() const {

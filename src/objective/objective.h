@@ -53,10 +53,12 @@ struct AuxTerms {
   torch::Tensor weighted;     // lambda_align(s) L_align + lambda_rank(s) L_rank; undefined for baseline
   double lambda_align = 0;    // effective coefficients at this step
   double lambda_rank = 0;
-  // Metrics (NaN when the quantity is not computed by this variant).
-  double h_shape = std::nan("");             // H_shape of the residual
-  double removed_energy = std::nan("");      // ||R P||^2 / ||R||^2: share removed by the filter
-  double probe_mse = std::nan("");           // probe MSE on this batch before its update
+  // Metrics: detached 0-dim tensors on the tokens' device, undefined when this variant does
+  // not compute the quantity. Computing them never waits for the device; the trainer reads them
+  // when it logs.
+  torch::Tensor h_shape;         // H_shape of the residual
+  torch::Tensor removed_energy;  // ||R P||^2 / ||R||^2: share removed by the filter
+  torch::Tensor probe_mse;       // probe MSE on this batch before its update (float64)
 };
 
 class Objective {
@@ -69,8 +71,9 @@ class Objective {
   AuxTerms compute(const torch::Tensor& tokens, const torch::Tensor& teacher,
                    const torch::Tensor& probe_target, int64_t step);
 
-  // rho_aux of computed terms against a task loss value (Appendix B.5).
-  static double pressure(const AuxTerms& terms, double task_loss);
+  // rho_aux of computed terms against the task loss (Appendix B.5): a detached 0-dim tensor,
+  // 0 for the baseline or a task loss that is not positive.
+  static torch::Tensor pressure(const AuxTerms& terms, const torch::Tensor& task_loss);
 
   const ObjectiveOptions& options() const { return options_; }
   const VariantSpec& spec() const { return spec_; }

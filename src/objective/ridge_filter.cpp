@@ -4,6 +4,11 @@
 
 namespace fibertune {
 
+torch::Tensor cholesky_solve_unchecked(const torch::Tensor& l, const torch::Tensor& b) {
+  const auto y = torch::linalg_solve_triangular(l, b, /*upper=*/false);
+  return torch::linalg_solve_triangular(l.transpose(-2, -1), y, /*upper=*/true);
+}
+
 RidgeFilter::RidgeFilter(const torch::Tensor& probe_weight, double eta) : eta_(eta) {
   check(probe_weight.dim() == 2, "probe weight W: expected [k, d], got ", probe_weight.sizes());
   check(eta > 0, "ridge eta must be positive, got ", eta);
@@ -12,7 +17,11 @@ RidgeFilter::RidgeFilter(const torch::Tensor& probe_weight, double eta) : eta_(e
   const auto w64 = w_.to(torch::kDouble);
   const auto gram = torch::mm(w64, w64.t()) +
                     eta * torch::eye(w64.size(0), w64.options());
-  m_ = torch::cholesky_inverse(torch::linalg_cholesky(gram)).to(w_.scalar_type());
+  // M = (W W^T + eta I)^-1 through its Cholesky factor L and two triangular solves: W W^T + eta I
+  // is positive definite for eta > 0, so no error check (which would wait for the device) is
+  // needed.
+  const auto l = std::get<0>(torch::linalg_cholesky_ex(gram, false, false));
+  m_ = cholesky_solve_unchecked(l, torch::eye(w64.size(0), w64.options())).to(w_.scalar_type());
 }
 
 torch::Tensor RidgeFilter::projection(const torch::Tensor& tokens) const {

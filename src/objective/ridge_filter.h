@@ -11,6 +11,10 @@ namespace fibertune {
 
 inline constexpr double kDefaultRidgeEta = 1e-4;
 
+// X = (L L^T)^-1 B for a lower Cholesky factor L, by two triangular solves: unlike
+// torch::cholesky_solve nothing reads an error flag back from the device.
+torch::Tensor cholesky_solve_unchecked(const torch::Tensor& l, const torch::Tensor& b);
+
 class RidgeFilter {
  public:
   RidgeFilter() = default;

@@ -239,7 +239,7 @@ torch::Tensor checked_grad(const std::string& name, const torch::Tensor& p) {
 
 }  // namespace
 
-double AdamW::clip_gradients() {
+torch::Tensor AdamW::clip_gradients() {
   torch::NoGradGuard no_grad;
   // Gradients grouped by dtype: float32 / float64 lists take one batched norm each; reduced
   // precision gradients are reduced in float32 (a bfloat16 norm would carry three digits).
@@ -252,7 +252,7 @@ double AdamW::clip_gradients() {
     groups[static_cast<int>(g.scalar_type())].push_back(g);
   }
   grad_scale_ = 1.0;
-  if (groups.empty()) return 0.0;
+  if (groups.empty()) return torch::zeros({}, torch::TensorOptions().dtype(torch::kDouble));
   const auto total_dtype = any_double ? torch::kDouble : torch::kFloat;
   std::vector<torch::Tensor> norms;
   for (const auto& [dtype, grads] : groups) {
@@ -266,7 +266,15 @@ double AdamW::clip_gradients() {
   }
   // ref: torch/nn/utils/clip_grad.h: the norm of the per-tensor norms.
   const auto total = norms.size() == 1 ? norms.front() : at::stack(norms).norm();
-  const double norm = total.item<double>();
+  if (options_.grad_clip_norm > 0 && !total.is_cpu()) {
+    // max_norm / (norm + 1e-6), clamped to 1, applied on the device (clip_grad_norm_'s form).
+    const auto coef = (options_.grad_clip_norm / (total + 1e-6)).clamp_max(1.0);
+    for (auto& [dtype, grads] : groups)
+      for (auto& g : grads) g.mul_(coef.to(g.scalar_type()));
+    return total;
+  }
+  // A CPU tensor is read where it lies: there is no device to wait for.
+  const double norm = total_dtype == torch::kDouble ? *total.data_ptr<double>() : *total.data_ptr<float>();
   if (options_.grad_clip_norm > 0) {
     // max_norm / (norm + 1e-6) in the total's dtype, as clip_grad_norm_ forms it.
     const double coef = total_dtype == torch::kDouble
@@ -275,7 +283,7 @@ double AdamW::clip_gradients() {
                                                   (static_cast<float>(norm) + static_cast<float>(1e-6)));
     if (coef < 1.0) grad_scale_ = coef;  // applied by step() as it reads the gradients
   }
-  return norm;
+  return total;
 }
 
 void AdamW::step(double lr) {

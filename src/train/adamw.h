@@ -55,17 +55,18 @@ class AdamW {
   AdamW(std::vector<std::pair<std::string, torch::Tensor>> parameters, AdamWOptions options,
         AdamWKernel kernel = AdamWKernel::kAuto);
 
-  // The global L2 norm of all gradients (missing gradients count as zero) before clipping;
-  // the next step() uses the gradients scaled by max_norm / (norm + 1e-6) when that is below
-  // 1, so their norm is at most grad_clip_norm (ref: torch.nn.utils.clip_grad_norm_). The
-  // gradient tensors are not rewritten: step() applies the coefficient as it reads them, which
-  // saves a read-write pass over every gradient (reading one in between gives the unclipped
-  // value). zero_grad() and load_state() drop a pending coefficient; calling this again
-  // recomputes it. With grad_clip_norm 0 it only measures. Call after backward (and after
-  // gradients are averaged across data-parallel ranks), right before step(). The one host
-  // synchronisation of a step (it returns the norm). Throws fibertune::Error if a gradient's
-  // shape or device differs from its parameter's.
-  double clip_gradients();
+  // The global L2 norm of all gradients (missing gradients count as zero) before clipping, a
+  // 0-dim tensor on the parameters' device; the next step() uses the gradients scaled by
+  // max_norm / (norm + 1e-6) when that is below 1, so their norm is at most grad_clip_norm
+  // (ref: torch.nn.utils.clip_grad_norm_). On the CPU the gradient tensors are not rewritten:
+  // step() applies the coefficient as it reads them, which saves a read-write pass over every
+  // gradient (reading one in between gives the unclipped value). On a GPU the gradients are
+  // multiplied by the clamped coefficient in place, as clip_grad_norm_ does, so that nothing
+  // waits for the device. zero_grad() and load_state() drop a pending coefficient; calling this
+  // again recomputes it. With grad_clip_norm 0 it only measures. Call after backward (and after
+  // gradients are averaged across data-parallel ranks), right before step(). Throws
+  // fibertune::Error if a gradient's shape or device differs from its parameter's.
+  torch::Tensor clip_gradients();
   // The clipping coefficient the next step() applies (1 when none is pending).
   double pending_grad_scale() const { return grad_scale_; }
   // One update at learning rate `lr` (the schedule's value for this step). A parameter whose

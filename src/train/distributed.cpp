@@ -403,6 +403,23 @@ std::vector<double> ProcessGroup::mean(const std::vector<double>& values) {
   return {t.data_ptr<double>(), t.data_ptr<double>() + t.numel()};
 }
 
+void ProcessGroup::sum(std::vector<torch::Tensor>& tensors) {
+  if (world_size() == 1 || tensors.empty()) return;
+  std::vector<torch::Tensor> flat;
+  for (const auto& t : tensors) {
+    check(t.scalar_type() == tensors[0].scalar_type() && t.device() == tensors[0].device(),
+          "sum: every tensor must have one dtype and device");
+    flat.push_back(t.reshape({-1}));
+  }
+  auto buffer = torch::cat(flat);
+  impl_->wait(impl_->allreduce(buffer, c10d::ReduceOp::SUM, "sum"), "sum");
+  int64_t at = 0;
+  for (auto& t : tensors) {
+    t.copy_(buffer.narrow(0, at, t.numel()).view(t.sizes()));
+    at += t.numel();
+  }
+}
+
 void ProcessGroup::barrier() {
   if (world_size() == 1) return;
   // A one-element all-reduce: nobody returns before everybody contributed. Unlike NCCL's

@@ -72,6 +72,9 @@ class ProcessGroup {
   void average_gradients(const std::vector<torch::Tensor>& parameters, int64_t bucket_bytes = 25 << 20);
   // The mean over ranks of per-rank scalars (metrics), in one float64 all-reduce.
   std::vector<double> mean(const std::vector<double>& values);
+  // Replaces each tensor by its sum over the ranks, in place, in one all-reduce of their
+  // concatenation (all of one dtype and device; the online probe's float64 batch statistics).
+  void sum(std::vector<torch::Tensor>& tensors);
   // Returns once every rank has called it.
   void barrier();
   // Collectives throw fibertune::Error naming the operation and the group's address when a peer

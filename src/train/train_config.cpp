@@ -1,6 +1,7 @@
 // Every setting of a training run bound to its TOML key (train/trainer.h, train/train_config.h).
 #include "train/train_config.h"
 
+#include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
@@ -167,6 +168,21 @@ void bind_train_options(Config& config, TrainOptions& options) {
   bind_optim(config, options.optim, options.schedule);
   bind_data(config, options.data);
   bind_distributed(config, options.distributed);
+}
+
+std::string effective_batch_warning(const TrainOptions& options, int64_t world_size) {
+  if (options.preset.empty()) return {};
+  const auto& row = protocol_preset(options.preset);
+  const int64_t paper = row.batch_size * row.accumulation * row.gpus;
+  const int64_t run = options.data.loader.batch_size * options.grad_accum * world_size;
+  if (paper == run) return {};
+  std::ostringstream out;
+  out << "train.preset " << row.name << ": the paper trains on " << row.batch_size << " x " << row.accumulation
+      << " x " << row.gpus << " GPU" << (row.gpus == 1 ? "" : "s") << " = " << paper
+      << " samples per step; this run takes " << options.data.loader.batch_size << " x " << options.grad_accum
+      << " x " << world_size << " rank" << (world_size == 1 ? "" : "s") << " = " << run
+      << " (set train.grad_accum or data.batch_size, or run " << row.gpus << " ranks, to match)";
+  return out.str();
 }
 
 void apply_protocol_preset(const ProtocolPreset& preset, TrainOptions& options) {

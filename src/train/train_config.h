@@ -32,6 +32,11 @@ struct ConfigSource {
 // the device count the paper used (the per-device batch is what the preset sets).
 void apply_protocol_preset(const ProtocolPreset& preset, TrainOptions& options);
 
+// With train.preset set: a warning when this run's samples per optimiser step (data.batch_size
+// x train.grad_accum x world_size ranks) differ from the paper's row (per-device batch x
+// accumulation x its GPU count), saying how to match it; empty when they agree or no preset is set.
+std::string effective_batch_warning(const TrainOptions& options, int64_t world_size);
+
 // Fills `options` from `sources` as described above and returns the Config bound to it (for
 // to_toml, help and was_set; it refers to `options`, which must outlive it). Throws
 // fibertune::Error naming the source and key on any bad source, and naming train.preset's

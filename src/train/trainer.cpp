@@ -27,6 +27,7 @@
 #include "nn/runtime.h"
 #include "train/checkpoint.h"
 #include "train/policy_source.h"
+#include "train/train_config.h"
 #include "train/validation.h"
 
 #ifndef FIBERTUNE_GIT_REVISION
@@ -64,6 +65,9 @@ nlohmann::json StepMetrics::to_json() const {
 }
 
 namespace {
+
+// The per-step sums the trainer keeps on the device, in this order (metrics.jsonl's means).
+enum StepSum : int64_t { kTask, kAux, kAlign, kRank, kRho, kHShape, kRemoved, kProbeMse, kStepSums };
 
 void validate(const TrainOptions& o) {
   check(!o.output_dir.empty(), "train.output_dir: the run directory is required");
@@ -233,6 +237,9 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     (void)tokens;
     objective.emplace(options.objective, token_dim, teacher ? teacher->dim() : 0, loader.action_dim(), device);
     if (resumed) objective->load_state(resumed->objective);
+    // Every rank updates the probe with the whole step's micro-batch, so all hold one filter.
+    if (group.world_size() > 1 && objective->probe())
+      objective->probe()->set_reducer([&group](std::vector<torch::Tensor>& t) { group.sum(t); });
   }
 
   // Optimiser and schedule.
@@ -320,6 +327,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
     log_info("train: ", variant_name(options.objective.variant), " run of ", options.steps, " steps into ",
              run_dir.string(), " (", group.world_size(), " x ", loader_options.batch_size, " x ",
              options.grad_accum, " samples per step)");
+  if (const auto warning = effective_batch_warning(options, group.world_size()); main_rank && !warning.empty())
+    log_warn(warning);
   if (main_rank && start_step >= options.steps)
     log_warn("train: ", run_dir.string(), " already has ", start_step, " steps (train.steps ", options.steps,
              "); nothing to do");
@@ -358,8 +367,10 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   for (int64_t step = start_step; step < options.steps; ++step) {
     const auto t0 = std::chrono::steady_clock::now();
     optimizer.zero_grad();
-    double task_sum = 0, aux_sum = 0, align_sum = 0, rank_sum = 0, rho_sum = 0, h_sum = 0;
-    double removed_sum = 0, probe_sum = 0;
+    // The step's metrics are summed on the device (StepSums) and read back once, after the
+    // backward passes: one host synchronisation per step.
+    auto sums = torch::zeros({kStepSums}, torch::TensorOptions().dtype(torch::kDouble).device(device));
+    std::vector<torch::Tensor> micro_losses;  // (task, aux) of each micro-batch, for the finite check
     uint64_t step_hash = 0;
     double lambda_align = 0, lambda_rank = 0;
     for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
@@ -377,8 +388,8 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
                       static_cast<uint64_t>(micro), static_cast<uint64_t>(group.rank())}));
       PolicyTrainOutput out = policy->forward_train(batch, hook, generator);
       torch::Tensor loss = out.task_loss;
-      const double task = out.task_loss.item<double>();
-      double aux = 0;
+      std::vector<torch::Tensor> parts(kStepSums, torch::zeros({}, sums.options()));
+      parts[kTask] = out.task_loss.detach();
       if (objective) {
         torch::Tensor teacher_tokens;
         if (teacher) teacher_tokens = teacher->encode(batch.images.select(1, hook.camera));
@@ -386,67 +397,76 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
         const auto target = batch.actions.select(1, 0).narrow(-1, 0, batch.action_dim).to(torch::kFloat);
         AuxTerms terms = objective->compute(out.hooked, teacher_tokens, target, step);
         loss = loss + terms.weighted.to(loss.scalar_type());
-        aux = terms.weighted.item<double>();
-        if (terms.losses.align.defined()) align_sum += terms.losses.align.item<double>();
-        if (terms.losses.rank.defined()) rank_sum += terms.losses.rank.item<double>();
-        rho_sum += Objective::pressure(terms, task);
-        h_sum += terms.h_shape;
-        if (spec.filter) {
-          removed_sum += terms.removed_energy;
-          probe_sum += terms.probe_mse;
-        }
+        parts[kAux] = terms.weighted.detach();
+        if (terms.losses.align.defined()) parts[kAlign] = terms.losses.align.detach();
+        if (terms.losses.rank.defined()) parts[kRank] = terms.losses.rank.detach();
+        parts[kRho] = Objective::pressure(terms, out.task_loss);
+        if (terms.h_shape.defined()) parts[kHShape] = terms.h_shape;
+        if (terms.removed_energy.defined()) parts[kRemoved] = terms.removed_energy;
+        if (terms.probe_mse.defined()) parts[kProbeMse] = terms.probe_mse;
         lambda_align = terms.lambda_align;
         lambda_rank = terms.lambda_rank;
       }
-      check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
-            micro, ": task ", task, ", aux ", aux, ")",
-            result.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
-                                                                 result.last_checkpoint.string() + " is intact");
+      for (auto& p : parts) p = p.to(torch::kDouble).reshape({});
+      sums += torch::stack(parts);
+      micro_losses.push_back(torch::stack({parts[kTask], parts[kAux]}));
       (loss / static_cast<double>(options.grad_accum)).backward();
-      task_sum += task;
-      aux_sum += aux;
     }
     if (out_of_data) {
       if (main_rank) log_info("train: the loader's data.epochs (", loader_options.epochs, ") ran out at step ", step);
       break;
     }
     group.average_gradients(trainable);
-    const double grad_norm = optimizer.clip_gradients();
+    const auto grad_norm_tensor = optimizer.clip_gradients();
+    // The one read from the device: the sums, each micro-batch's losses and the gradient norm.
+    const auto host = torch::cat({sums, torch::cat(micro_losses), grad_norm_tensor.to(torch::kDouble).reshape({1})})
+                          .to(torch::kCPU)
+                          .contiguous();
+    const double* values = host.data_ptr<double>();
+    for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
+      const double task = values[kStepSums + 2 * micro], aux = values[kStepSums + 2 * micro + 1];
+      check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
+            micro, ": task ", task, ", aux ", aux, ")",
+            result.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
+                                                                 result.last_checkpoint.string() + " is intact");
+    }
+    const double grad_norm = values[host.numel() - 1];
     const double lr = lr_at(step);
     optimizer.step(lr);
     result.steps_done = step + 1;
 
     const double n = static_cast<double>(options.grad_accum);
-    auto means = group.mean({task_sum / n, aux_sum / n, align_sum / n, rank_sum / n, rho_sum / n, h_sum / n,
-                             removed_sum / n, probe_sum / n});
+    std::vector<double> means(values, values + kStepSums);
+    for (double& m : means) m /= n;
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const bool last = step + 1 == options.steps;
     const bool val_now = validation && options.val_every > 0 && (step % options.val_every == 0 || last);
     const bool diag_now = validation && diagnose && (step % options.diagnose_every == 0 || last);
     const bool log_now = step % options.log_every == 0 || last || val_now || diag_now;
+    if (log_now) means = group.mean(means);  // the same steps on every rank
     if (log_now) {
       StepMetrics m;
       m.step = step;
       m.lr = lr;
-      m.task_loss = means[0];
-      m.aux_weighted = means[1];
+      m.task_loss = means[kTask];
+      m.aux_weighted = means[kAux];
       m.lambda_align = lambda_align;
       m.lambda_rank = lambda_rank;
       if (spec.align) {
-        m.align = means[2];
-        m.align_cosine = -means[2];
+        m.align = means[kAlign];
+        m.align_cosine = -means[kAlign];
       }
       if (spec.filter) {
-        m.removed_energy = means[6];
-        m.probe_mse = means[7];
+        m.removed_energy = means[kRemoved];
+        m.probe_mse = means[kProbeMse];
       }
       m.batch_hash = hash_hex(step_hash);
       m.batch_chain = hash_hex(batch_chain);
       if (spec.rank) {
-        m.rank = means[3];
-        m.h_shape = means[5];
+        m.rank = means[kRank];
+        m.h_shape = means[kHShape];
       }
-      if (spec.any()) m.rho_aux = means[4];
+      if (spec.any()) m.rho_aux = means[kRho];
       m.grad_norm = grad_norm;
       m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step) / seconds : 0;
       if (val_now) m.val_task_loss = validation->task_loss(*policy, options.seed);

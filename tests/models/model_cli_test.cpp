@@ -13,6 +13,7 @@
 
 #include "io/safetensors.h"
 #include "nn/tensor_file.h"
+#include "pi05_support.h"
 #include "../io/test_support.h"
 
 namespace fibertune {
@@ -154,6 +155,49 @@ TEST_F(ModelCliTest, BenchTeacherWritesRows) {
   const auto bad = run("model bench-teacher --variants radio-tiny --size 30");
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find("not a multiple of radio-tiny's patch size 8"), std::string::npos) << bad.err;
+}
+
+// `model dump` on the reference case of make_pi05_parity.py reproduces its outputs to float32
+// precision: the velocity, the hooked tokens, the per-element loss (its mean over the real
+// action dimensions is the reference's scalar loss) and 10-step sampling.
+TEST_F(ModelCliTest, DumpReproducesTheParityFixture) {
+  const auto& ref = testing::pi05_reference();
+  std::vector<std::pair<std::string, torch::Tensor>> weights;
+  for (const auto& [name, t] : ref.weights()) weights.emplace_back(name, t);
+  save_tensors(dir_ / "weights.safetensors", weights);
+  std::vector<std::pair<std::string, torch::Tensor>> in;
+  for (const char* name : {"in.images", "in.image_masks", "in.tokens", "in.token_masks", "in.actions", "in.noise",
+                           "in.time", "in.action_dim"})
+    in.emplace_back(name, ref[name]);
+  in.emplace_back("in.sample_noise", ref["in.noise"]);
+  save_tensors(dir_ / "case.safetensors", in);
+  const std::string args = "model dump --policy pi05-tiny --weights " + (dir_ / "weights.safetensors").string() +
+                           " --in " + (dir_ / "case.safetensors").string() + " --hook-layer " +
+                           std::to_string(ref["in.hook_layer"].item<int64_t>()) + " --hook-camera " +
+                           std::to_string(ref["in.hook_camera"].item<int64_t>()) + " --out ";
+  const auto r = run(args + (dir_ / "out.safetensors").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto out = load_tensors(dir_ / "out.safetensors");
+  EXPECT_LE(testing::relative_error(out.at("out.v_t"), ref["out.v_t"]), 1e-5);
+  EXPECT_LE(testing::relative_error(out.at("out.hook"), ref["out.hook"]), 1e-5);
+  EXPECT_LE(testing::relative_error(out.at("out.sample_actions"), ref["out.sample.actions"]), 1e-5);
+  const int64_t action_dim = ref["in.action_dim"].item<int64_t>();
+  EXPECT_EQ(out.at("out.loss").sizes(), ref["out.v_t"].sizes());
+  EXPECT_LE(testing::relative_error(out.at("out.loss").narrow(-1, 0, action_dim).mean(), ref["out.loss"]), 1e-5);
+
+  // A missing or mis-shaped input is one line naming the tensor.
+  in.pop_back();
+  save_tensors(dir_ / "no_sample_noise.safetensors", in);
+  auto bad = run("model dump --weights " + (dir_ / "weights.safetensors").string() + " --in " +
+                 (dir_ / "no_sample_noise.safetensors").string() + " --out " + (dir_ / "x.safetensors").string());
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("missing tensor 'in.sample_noise' [B, H, A]"), std::string::npos) << bad.err;
+  in.emplace_back("in.sample_noise", ref["in.noise"].narrow(1, 0, 10));
+  save_tensors(dir_ / "short_noise.safetensors", in);
+  bad = run("model dump --weights " + (dir_ / "weights.safetensors").string() + " --in " +
+            (dir_ / "short_noise.safetensors").string() + " --out " + (dir_ / "x.safetensors").string());
+  EXPECT_NE(bad.err.find("tensor 'in.sample_noise' has shape"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "x.safetensors"));
 }
 
 }  // namespace

@@ -32,7 +32,7 @@ TEST(Objective, BaselineAddsNothing) {
   EXPECT_FALSE(terms.weighted.defined());
   EXPECT_FALSE(terms.losses.align.defined());
   EXPECT_EQ(objective.probe(), nullptr);
-  EXPECT_EQ(Objective::pressure(terms, 1.0), 0.0);
+  EXPECT_EQ(Objective::pressure(terms, torch::tensor(1.0)).item<double>(), 0.0);
 }
 
 TEST(Objective, EachVariantComputesExactlyItsTerms) {
@@ -53,11 +53,11 @@ TEST(Objective, EachVariantComputesExactlyItsTerms) {
     EXPECT_TRUE(b.tokens.grad().defined()) << variant_name(v);
     if (spec.filter) {
       EXPECT_EQ(objective.probe()->updates(), 1);
-      EXPECT_GT(terms.removed_energy, 0.0);
+      EXPECT_GT(terms.removed_energy.item<double>(), 0.0);
     } else {
       EXPECT_TRUE(terms.losses.residual.is_same(b.tokens));
     }
-    EXPECT_GT(Objective::pressure(terms, 2.0), 0.0);
+    EXPECT_GT(Objective::pressure(terms, torch::tensor(2.0)).item<double>(), 0.0);
   }
   EXPECT_THROW(parse_variant("full"), Error);
 }

@@ -32,7 +32,7 @@ TEST(ActionProbe, LeastSquaresRecoversPlantedMap) {
   ActionProbe probe(24, 7, {.solver = ProbeSolver::kRecursiveLeastSquares, .forgetting = 0.999, .ridge = 1e-6});
   feed(probe, planted, 200, 0.01);
   EXPECT_LT(relative_distance(probe.weight(), planted.j), 5e-3);
-  EXPECT_LT(probe.last_mse(), 1e-3);
+  EXPECT_LT(probe.last_mse().item<double>(), 1e-3);
 }
 
 TEST(ActionProbe, AdamAndSgdConvergeTowardsThePlantedMap) {

@@ -114,7 +114,7 @@ TEST_P(AdamWParity, MatchesTorchAdamWInFloat64) {
     set_grads(ours_p, s, 3.0);
     set_grads(ref_p, s, 3.0);
     if (clip) {
-      const double norm = ours.clip_gradients();
+      const double norm = ours.clip_gradients().item<double>();
       const double ref_norm = torch::nn::utils::clip_grad_norm_(tensors(ref_p), 1.0);
       EXPECT_NEAR(norm, ref_norm, 1e-12 * ref_norm) << "step " << s;
       EXPECT_GT(norm, 1.0);  // clipping is active
@@ -152,16 +152,16 @@ TEST(AdamW, ClippingBelowTheLimitLeavesGradientsAlone) {
     before.push_back(p.grad().clone());
     expected += p.grad().pow(2).sum().item<double>();
   }
-  EXPECT_NEAR(opt.clip_gradients(), std::sqrt(expected), 1e-12 * std::sqrt(expected));
+  EXPECT_NEAR(opt.clip_gradients().item<double>(), std::sqrt(expected), 1e-12 * std::sqrt(expected));
   for (size_t i = 0; i < params.size(); ++i) EXPECT_TRUE(torch::equal(params[i].second.grad(), before[i]));
   // grad_clip_norm 0 measures without scaling; no gradients at all measure 0.
   AdamW measure(params, test_options(0.0));
   set_grads(params, 0, 100.0);
-  EXPECT_GT(measure.clip_gradients(), 100.0);
+  EXPECT_GT(measure.clip_gradients().item<double>(), 100.0);
   EXPECT_TRUE(torch::equal(params[0].second.grad(), grad_for(0, 0, 100.0, torch::kFloat64)));
   measure.zero_grad();
   EXPECT_FALSE(params[0].second.grad().defined());
-  EXPECT_EQ(measure.clip_gradients(), 0.0);
+  EXPECT_EQ(measure.clip_gradients().item<double>(), 0.0);
 }
 
 // The coefficient is applied by the next step() as it reads the gradients (they are not
@@ -171,7 +171,7 @@ TEST(AdamW, ClippingCoefficientIsAppliedByTheNextStep) {
   AdamW opt(params, test_options(1.0));
   set_grads(params, 0, 3.0);
   const auto g0 = params[0].second.grad().clone();
-  const double norm = opt.clip_gradients();
+  const double norm = opt.clip_gradients().item<double>();
   ASSERT_GT(norm, 1.0);
   EXPECT_DOUBLE_EQ(opt.pending_grad_scale(), 1.0 / (norm + 1e-6));
   EXPECT_TRUE(torch::equal(params[0].second.grad(), g0));
@@ -361,7 +361,7 @@ TEST(AdamW, FusedAndForeachAgreeInFloat32) {
   for (int64_t s = 0; s < 20; ++s) {
     set_grads(a_p, s, 3.0);
     set_grads(b_p, s, 3.0);
-    EXPECT_EQ(a.clip_gradients(), b.clip_gradients());
+    EXPECT_EQ(a.clip_gradients().item<double>(), b.clip_gradients().item<double>());
     a.step(lr_at(s));
     b.step(lr_at(s));
   }

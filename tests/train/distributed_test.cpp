@@ -7,8 +7,12 @@
 #include "train/launch.h"
 
 #include "core/error.h"
+#include "objective/action_probe.h"
+#include "objective/objective.h"
+#include "objective/ridge_filter.h"
 #include "../io/test_support.h"
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <gmock/gmock.h>
@@ -446,6 +450,68 @@ TEST(DistributedGloo, DataParallelEqualsFullBatch) {
   double moved = 0;
   for (size_t i = 0; i < want.size(); ++i) moved = std::max(moved, std::abs(want[i] - initial[i]));
   EXPECT_GT(moved, 1e-3);
+}
+
+// The online probe on 2 ranks of 4 samples is the probe of 1 rank of 8 (its statistics are
+// summed over the ranks), and so are the filter and the alignment loss built on it.
+struct ProbeCase {
+  static constexpr int64_t kBatch = 8, kTokens = 5, kDim = 12, kTeacherDim = 6, kActions = 3, kSteps = 4;
+  torch::Tensor tokens, teacher, targets;  // [steps, 8, T, d], [steps, 8, T, d_t], [steps, 8, k]
+  ProbeCase() {
+    auto gen = at::make_generator<at::CPUGeneratorImpl>(11);
+    tokens = torch::randn({kSteps, kBatch, kTokens, kDim}, gen);
+    teacher = torch::randn({kSteps, kBatch, kTokens, kTeacherDim}, gen);
+    targets = torch::randn({kSteps, kBatch, kActions}, gen);
+  }
+};
+
+// For each step: the probe weight, the filtered residual of step 0's tokens, the probe MSE and
+// L_align of the micro-batch (ranks: their share of the samples; L_align is a mean over samples,
+// so two equal shares average to the whole batch's).
+std::vector<double> probe_run(ProbeSolver solver, int64_t rank, int64_t world, ProcessGroup* group) {
+  const ProbeCase c;
+  ObjectiveOptions options;
+  options.variant = Variant::kFiberTune;
+  options.adapter_hidden = 16;
+  options.probe.solver = solver;
+  options.schedule.warmup_steps = 0;
+  Objective objective(options, ProbeCase::kDim, ProbeCase::kTeacherDim, ProbeCase::kActions);
+  if (group != nullptr) objective.probe()->set_reducer([group](std::vector<torch::Tensor>& t) { group->sum(t); });
+  const int64_t share = ProbeCase::kBatch / world;
+  std::vector<double> out;
+  for (int64_t step = 0; step < ProbeCase::kSteps; ++step) {
+    const auto part = [&](const torch::Tensor& t) { return t[step].narrow(0, rank * share, share); };
+    const auto terms = objective.compute(part(c.tokens), part(c.teacher), part(c.targets), step);
+    const RidgeFilter filter(objective.probe()->weight());
+    for (const auto& t : {objective.probe()->weight(), filter.residual(c.tokens[0])})
+      out.insert(out.end(), t.data_ptr<float>(), t.data_ptr<float>() + t.numel());
+    out.push_back(terms.probe_mse.item<double>());
+    auto align = terms.losses.align.to(torch::kDouble).reshape({1});
+    if (group != nullptr) {
+      std::vector<torch::Tensor> sum = {align};
+      group->sum(sum);
+      align = sum[0] / static_cast<double>(world);
+    }
+    out.push_back(align.item<double>());
+  }
+  return out;
+}
+
+TEST(DistributedGloo, TwoRanksOfFourHoldTheProbeOfOneRankOfEight) {
+  SKIP_WITHOUT_GLOO();
+  for (const ProbeSolver solver : {ProbeSolver::kRecursiveLeastSquares, ProbeSolver::kAdam}) {
+    const auto results = run_ranks(2, [solver](ProcessGroup& group) {
+      return probe_run(solver, group.rank(), 2, &group);
+    });
+    expect_ranks_ok(results);
+    const auto want = probe_run(solver, 0, 1, nullptr);
+    for (const auto& r : results) expect_near(r.values, want, 2e-5, std::string(probe_solver_name(solver)));
+    // Without the reduction the ranks' probes differ: the comparison can tell.
+    const auto alone = probe_run(solver, 0, 2, nullptr);
+    double apart = 0;
+    for (size_t i = 0; i < want.size(); ++i) apart = std::max(apart, std::abs(alone[i] - want[i]));
+    EXPECT_GT(apart, 1e-2) << probe_solver_name(solver);
+  }
 }
 
 TEST(DistributedGloo, RendezvousTimeoutNamesTheAddress) {

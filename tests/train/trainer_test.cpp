@@ -1,11 +1,14 @@
 // The training loop end to end on the tiny pi0.5 and the random tiny RADIO teacher, on a small
 // synthetic LeRobot v3.0 dataset: run files, exact resumption, the controlled comparison's
 // shared step 0, refusals, the command line, presets and the shipped example configs.
+#include <ATen/record_function.h>
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cmath>
+#include <cstring>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -419,6 +422,41 @@ TEST_F(TrainerTest, NonFiniteLossNamesTheStep) {
   EXPECT_TRUE(fs::exists(root_ / "nan" / "checkpoints" / "000001" / "pretrained_model" / "model.safetensors"));
 }
 
+// Host reads of tensor scalars while `f` runs: every Tensor::item() goes through
+// aten::_local_scalar_dense, and on a GPU each one waits for the device.
+std::atomic<int64_t> scalar_reads{0};
+
+std::unique_ptr<at::ObserverContext> count_scalar_read(const at::RecordFunction& fn) {
+  if (std::strcmp(fn.name(), "aten::_local_scalar_dense") == 0) ++scalar_reads;
+  return nullptr;
+}
+
+int64_t scalar_reads_during(const std::function<void()>& f) {
+  const auto handle = at::addGlobalCallback(at::RecordFunctionCallback(&count_scalar_read));
+  const int64_t before = scalar_reads.load();
+  f();
+  at::removeCallback(handle);
+  return scalar_reads.load() - before;
+}
+
+TEST_F(TrainerTest, ASteadyStateStepReadsNothingBackPerMicroBatch) {
+  ASSERT_EQ(scalar_reads_during([] { (void)torch::ones({1}).item<float>(); }), 1);  // the counter counts
+  // Runs of 3 and 7 steps that log, validate and checkpoint alike (at step 0 and at the end):
+  // their difference is what 4 steady-state steps of FiberTune (2 micro-batches each) read.
+  const auto run = [&](const std::string& name, int64_t steps) {
+    auto o = tiny(name);
+    o.steps = steps;
+    o.log_every = 1000;
+    o.save_every = 1000;
+    return scalar_reads_during([&] { train(o); });
+  };
+  const int64_t short_run = run("reads3", 3), long_run = run("reads7", 7);
+  const double per_step = static_cast<double>(long_run - short_run) / 4.0;
+  RecordProperty("scalar_reads_per_step", std::to_string(per_step));
+  // The trainer's own read per step is one copy of the step's sums to the host, not a scalar read.
+  EXPECT_LE(per_step, 1.0) << "3 steps: " << short_run << " reads, 7 steps: " << long_run;
+}
+
 TEST_F(TrainerTest, CommandLineWritesARunDirectory) {
   const fs::path config = root_ / "cli.toml", run = root_ / "cli_run";
   std::ofstream(config) << "[train]\noutput_dir = \"" << run.string() << "\"\nsteps = 50\ngrad_accum = 1\n"
@@ -471,6 +509,18 @@ TEST(TrainConfig, PresetAppliesUnderExplicitKeys) {
   EXPECT_EQ(o.objective.schedule.decay_start, row.aux.decay_start);
   EXPECT_TRUE(config.was_set("optim.lr"));
   EXPECT_FALSE(config.was_set("train.steps"));
+
+  // The row's GPU count is not a setting: a run on fewer devices is told its effective batch.
+  o.data.loader.batch_size = row.batch_size;
+  EXPECT_EQ(effective_batch_warning(o, row.gpus), "");
+  if (row.gpus > 1) {
+    const auto warning = effective_batch_warning(o, 1);
+    EXPECT_NE(warning.find("train.preset so101-pi05: the paper trains on"), std::string::npos) << warning;
+    EXPECT_NE(warning.find("x 1 rank = "), std::string::npos) << warning;
+  } else {
+    EXPECT_NE(effective_batch_warning(o, 2).find("x 2 ranks = "), std::string::npos);
+  }
+  EXPECT_EQ(effective_batch_warning(TrainOptions{}, 1), "");
 
   TrainOptions oft;
   resolve_train_options({{ConfigSource::Kind::kOverride, "train.preset=libero-oft-general"}}, oft);

@@ -3,6 +3,7 @@ add_executable(fibertune
   model_cmd.cpp
   model_bench_cmd.cpp
   model_bench_optim_cmd.cpp
+  model_dump_cmd.cpp
   dataset_cmd.cpp
   dataset_convert_cmd.cpp
   compare_cmd.cpp

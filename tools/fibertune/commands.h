@@ -20,6 +20,8 @@ void register_model(CLI::App& app, Action& action);
 void register_model_bench(CLI::App& app, Action& action);
 // `model bench-optim` (AdamW step), registered by register_model_bench (model_bench_optim_cmd.cpp).
 void register_model_bench_optim(CLI::App& app, Action& action);
+// `model dump` (model_dump_cmd.cpp): one pi0.5 pass on given inputs, for parity with LeRobot.
+void register_model_dump(CLI::App& app, Action& action);
 void register_sim(CLI::App& app, Action& action);
 void register_eval(CLI::App& app, Action& action);
 void register_train(CLI::App& app, Action& action);

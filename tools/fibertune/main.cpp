@@ -60,6 +60,7 @@ int main(int argc, char** argv) {
   fibertune::cli::register_dataset(app, action);
   fibertune::cli::register_model(app, action);
   fibertune::cli::register_model_bench(app, action);
+  fibertune::cli::register_model_dump(app, action);
   fibertune::cli::register_sim(app, action);
   fibertune::cli::register_eval(app, action);
   fibertune::cli::register_train(app, action);
