@@ -79,7 +79,7 @@ configure_and_build() {
   local prefix="${TORCH_PREFIX:-$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)' 2>/dev/null)}"
   local args=(-DFIBERTUNE_MINIMAL=ON -DFIBERTUNE_BUILD_TESTS=OFF -DFIBERTUNE_BUILD_FUZZERS=OFF
               -DCMAKE_BUILD_TYPE=Release -DFIBERTUNE_HEADERS_DIR="$CARRY/headers"
-              -DFIBERTUNE_SENTENCEPIECE_ROOT="$CARRY/sentencepiece")
+              -DFIBERTUNE_SENTENCEPIECE_ROOT="$CARRY/sentencepiece" -DFIBERTUNE_CODECS_ROOT="$CARRY/codecs")
   [[ -n "$prefix" ]] && args+=(-DCMAKE_PREFIX_PATH="$prefix")
   # The host's zlib when it has the headers, else the carried static copy.
   [[ -e /usr/include/zlib.h ]] || args+=(-DZLIB_ROOT="$CARRY/zlib")
@@ -89,13 +89,17 @@ configure_and_build() {
     "$ft" --version
 }
 
-# train NAME DTYPE STEPS [extra overrides]: a pi05-tiny FiberTune run on the carried dataset.
+# train NAME DTYPE STEPS [extra overrides]: a pi05-tiny FiberTune run on the carried dataset. The
+# learning-rate schedule is fixed in steps (not scaled to train.steps), so that a run stopped
+# at step 10 and resumed follows the same schedule as one run straight through.
 train() {
   local name="$1" dtype="$2" steps="$3"; shift 3
   "$ft" train --train.output_dir="$runs/$name" --train.steps="$steps" --train.device="$DEVICE" \
     --train.log_every=1 --train.save_every=10 --train.keep_last=0 --train.seed=7 \
     --policy.name=pi05-tiny --policy.dtype="$dtype" --teacher.name=radio-tiny \
     --data.dataset="$dataset" --data.batch_size=8 --data.num_workers=2 \
+    --optim.lr=1e-3 --schedule.peak_lr=1e-3 --schedule.decay_lr=1e-4 --schedule.warmup_steps=5 \
+    --schedule.decay_steps=50 --schedule.scale_to_steps=false \
     --objective.variant=fibertune --objective.aux_warmup_steps=0 "$@"
 }
 

@@ -367,7 +367,7 @@ TrainResult train(const TrainOptions& options, const std::function<void(const St
   for (int64_t step = start_step; step < options.steps; ++step) {
     const auto t0 = std::chrono::steady_clock::now();
     optimizer.zero_grad();
-    // The step's metrics are summed on the device (StepSums) and read back once, after the
+    // The step's metrics are summed on the device (StepSum) and read back once, after the
     // backward passes: one host synchronisation per step.
     auto sums = torch::zeros({kStepSums}, torch::TensorOptions().dtype(torch::kDouble).device(device));
     std::vector<torch::Tensor> micro_losses;  // (task, aux) of each micro-batch, for the finite check
