@@ -3,7 +3,7 @@
 # (docs/gpu.md): copies of what Debian installed here, and a small pick-place dataset whose
 # cameras are PNG `image` features (the minimal build reads no video).
 #
-#   scripts/gpu_carry.sh [DIR]      (default: .carry, git-ignored; about 5 MB)
+#   scripts/gpu_carry.sh [DIR]      (default: .carry, git-ignored; about 6 MB)
 #
 # Needs this machine's full build (scripts/setup.sh) for `fibertune sim record`.
 #   DIR/headers/       nlohmann/, CLI/, toml++/      -> -DFIBERTUNE_HEADERS_DIR

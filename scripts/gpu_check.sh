@@ -5,7 +5,7 @@
 #
 # Prepare here, on the Debian machine with the full build (once per change of the carried files):
 #   scripts/gpu_carry.sh                       # .carry/: header-only libraries, zlib, SentencePiece,
-#                                              # a 4-episode PNG pick-place dataset (about 5 MB)
+#                                              # a 4-episode PNG pick-place dataset (about 6 MB)
 # On the GPU host, from the repository root, with .carry/ beside it (16 cores: about 10 minutes):
 #   OUT=/path/to/results scripts/gpu_check.sh
 # Dry run on this CPU (the full pi05 rows and NCCL are skipped there):

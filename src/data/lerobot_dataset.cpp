@@ -231,6 +231,9 @@ class LeRobotDataset::Impl {
     }
     for (auto& [key, p] : parts) values[key] = torch::cat(p, 0);
     frames = values.at("index").size(0);
+    for (const auto& [key, column] : images)
+      check(static_cast<int64_t>(column.size()) == frames, root.string(), ": image feature '", key, "' has ",
+            column.size(), " rows in the data files, the other columns ", frames);
     // Rows may come in any file order; `index` says where each belongs.
     const auto index = values.at("index").reshape({frames});
     const auto* idx = index.data_ptr<int64_t>();

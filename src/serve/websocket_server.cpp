@@ -137,8 +137,18 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
     // (and its io_context) outlives every reply's post.
     auto work = net::make_work_guard(ws_.get_executor());
     shared_.handler.handle({std::move(frame), prev_total_ms_}, [self, work = std::move(work)](Response r) mutable {
-      net::post(self->ws_.get_executor(), [self, r = std::move(r)]() mutable { self->on_response(std::move(r)); });
-      work.reset();
+      // The Handler's thread lets go of everything tied to the io_context while the guard still
+      // keeps run() going: first the session (the posted reply holds the only reference), then
+      // the guard with its executor. Otherwise a session or strand could end on this thread
+      // after run() has returned and the io_context is gone.
+      {
+        auto session = std::move(self);
+        auto executor = session->ws_.get_executor();
+        net::post(executor, [session = std::move(session), r = std::move(r)]() mutable {
+          session->on_response(std::move(r));
+        });
+      }
+      { auto guard = std::move(work); }
     });
   }
 
