@@ -8,6 +8,7 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 
+#include "bench/timing.h"
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "models/configs.h"
@@ -58,13 +59,6 @@ torch::Tensor sample_uncached(Pi05& model, const Pi05Observation& obs, const tor
   return x;
 }
 
-std::string megabytes(const std::optional<uint64_t>& bytes) {
-  if (!bytes) return "n/a";
-  char text[32];
-  std::snprintf(text, sizeof text, "%.0f", static_cast<double>(*bytes) / (1 << 20));
-  return text;
-}
-
 void print_table(const ModelBenchOptions& o, const torch::Device& device, int64_t len,
                  const std::vector<ModelBenchRow>& rows, double diff) {
   std::printf("pi0.5 %s, %s on %s, batch %d, %d camera%s, %lld prompt slots, %d threads, median of %d\n",
@@ -73,7 +67,7 @@ void print_table(const ModelBenchOptions& o, const torch::Device& device, int64_
   std::printf("%-20s %12s %12s %8s %10s %10s\n", "row", "median ms", "min ms", "ratio", "samples/s", "peak MiB");
   for (const auto& r : rows)
     std::printf("%-20s %12.2f %12.2f %8.2f %10.1f %10s\n", r.name.c_str(), r.median_s * 1e3, r.min_s * 1e3, r.ratio,
-                r.samples_per_s, megabytes(r.peak_bytes).c_str());
+                r.samples_per_s, bench::peak_mib(r.peak_bytes).c_str());
   std::printf("peak memory: %s\n", memory_source(device).c_str());
   std::printf("cached vs uncached sampling: max |difference| %.3g\n", diff);
 }

@@ -98,7 +98,7 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
   for (const auto& r : rows)
     std::printf("%-11s %7lld %10.2f %9.3f %9.1f %10.1f %10.2f %8.2f %9s\n", r.variant.c_str(), r.tokens,
                 r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor,
-                r.peak_bytes ? std::to_string(*r.peak_bytes >> 20).c_str() : "n/a");
+                bench::peak_mib(r.peak_bytes).c_str());
   for (size_t i = 1; i < rows.size(); ++i)
     std::printf("%s / %s encode time: %.1fx\n", rows[i].variant.c_str(), rows[0].variant.c_str(),
                 rows[i].encode_s / rows[0].encode_s);

@@ -3,10 +3,20 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstdint>
 #include <functional>
+#include <optional>
+#include <string>
 #include <vector>
 
 namespace fibertune::bench {
+
+// Peak memory (nn/device.h) for a table: whole MiB, or "n/a" where the device cannot tell.
+inline std::string peak_mib(const std::optional<uint64_t>& bytes) {
+  if (!bytes) return "n/a";
+  return std::to_string(std::llround(static_cast<double>(*bytes) / (1 << 20)));
+}
 
 // Seconds f() takes, on the steady clock.
 inline double seconds(const std::function<void()>& f) {

@@ -158,8 +158,8 @@ std::string format_train_bench(const nlohmann::json& r) {
         << row["variant"].get<std::string>() << std::setw(14) << std::setprecision(4)
         << row["median_step_s"].get<double>() << std::setw(12) << std::setprecision(4)
         << row["samples_per_s"].get<double>();
-    if (row["peak_bytes"].is_null()) out << "n/a\n";
-    else out << std::fixed << std::setprecision(0) << row["peak_bytes"].get<double>() / (1 << 20) << std::defaultfloat << "\n";
+    const auto& peak = row["peak_bytes"];
+    out << peak_mib(peak.is_null() ? std::nullopt : std::optional<uint64_t>(peak.get<uint64_t>())) << "\n";
   }
   out << "peak memory: " << r["peak_memory_source"].get<std::string>() << "\n";
   for (const auto& ratio : r["ratios"])
