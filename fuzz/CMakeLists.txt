@@ -117,3 +117,11 @@ fibertune_add_fuzzer(NAME lerobot_meta_fuzz
 fibertune_add_fuzzer(NAME path_template_fuzz
   SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/path_template_fuzz.cpp ${src_dir}/data/lerobot_info.cpp
   SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/path_template_seeds)
+
+# A checkpoint's JSON files (training_step.json, fibertune_processor.json, config.json) through
+# their torch-free readers; seeds are the shipped base policy's files and a run's progress.
+fibertune_add_fuzzer(NAME checkpoint_json_fuzz
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_json_fuzz.cpp ${src_dir}/train/training_progress.cpp
+          ${src_dir}/train/processor_settings.cpp ${src_dir}/data/loader_state.cpp ${src_dir}/data/norm_mode.cpp
+          ${src_dir}/data/delta_dims.cpp ${src_dir}/models/configs.cpp
+  SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_json_seeds)

@@ -6,6 +6,7 @@ add_library(fibertune_base STATIC
   core/assets.cpp
   core/atomic_file.cpp
   core/config.cpp
+  core/json.cpp
   core/json_file.cpp
   core/limits.cpp
   core/log.cpp

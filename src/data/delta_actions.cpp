@@ -1,7 +1,6 @@
 #include "data/delta_actions.h"
 
 #include <algorithm>
-#include <set>
 
 #include "core/error.h"
 #include "data/stats.h"
@@ -25,16 +24,6 @@ torch::Tensor state_in_dims(const torch::Tensor& like, const torch::Tensor& stat
 }
 
 }  // namespace
-
-void check_delta_dims(const std::vector<int64_t>& dims, int64_t action_dim, int64_t state_dim,
-                      const std::string& what) {
-  std::set<int64_t> seen;
-  for (const int64_t j : dims) {
-    check(j >= 0 && j < action_dim && j < state_dim, what, ": dimension ", j, " is outside the action (", action_dim,
-          " values) or the state (", state_dim, " values)");
-    check(seen.insert(j).second, what, ": dimension ", j, " is listed twice");
-  }
-}
 
 torch::Tensor to_delta_actions(const torch::Tensor& actions, const torch::Tensor& state,
                                const std::vector<int64_t>& dims) {

@@ -18,15 +18,11 @@
 #include <string>
 #include <vector>
 
+#include "data/delta_dims.h"
 #include "data/frame_source.h"
 #include "data/normalize.h"
 
 namespace fibertune {
-
-// Checks that every entry of `dims` is in [0, min(action_dim, state_dim)) and appears once;
-// throws fibertune::Error naming `what` (the config key) otherwise.
-void check_delta_dims(const std::vector<int64_t>& dims, int64_t action_dim, int64_t state_dim,
-                      const std::string& what);
 
 // actions [..., H, Da] (or [..., Da]) minus state [..., Ds] in the listed dimensions.
 torch::Tensor to_delta_actions(const torch::Tensor& actions, const torch::Tensor& state,

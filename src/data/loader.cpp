@@ -23,42 +23,6 @@
 namespace fibertune {
 
 // ---------------------------------------------------------------------------------------------
-// LoaderState <-> JSON
-
-nlohmann::json to_json(const LoaderState& state) {
-  return {{"seed", state.seed},
-          {"epoch", state.epoch},
-          {"batch_in_epoch", state.batch_in_epoch},
-          {"batch_size", state.batch_size},
-          {"epoch_frames", state.epoch_frames}};
-}
-
-LoaderState loader_state_from_json(const nlohmann::json& json) {
-  check(json.is_object(), "loader state: expected a JSON object, got ", json.type_name());
-  auto field = [&](const char* key) -> const nlohmann::json& {
-    const auto it = json.find(key);
-    check(it != json.end(), "loader state: missing field '", key, "'");
-    check(it->is_number_integer(), "loader state: field '", key, "' must be an integer, got ", it->dump());
-    check(it->is_number_unsigned() || it->get<int64_t>() >= 0, "loader state: field '", key,
-          "' must not be negative, got ", it->dump());
-    return *it;
-  };
-  auto count = [&](const char* key) {
-    const auto& v = field(key);
-    check(v.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max()),
-          "loader state: field '", key, "' is out of range: ", v.dump());
-    return v.get<int64_t>();
-  };
-  LoaderState state;
-  state.seed = field("seed").get<uint64_t>();
-  state.epoch = count("epoch");
-  state.batch_in_epoch = count("batch_in_epoch");
-  state.batch_size = count("batch_size");
-  state.epoch_frames = count("epoch_frames");
-  return state;
-}
-
-// ---------------------------------------------------------------------------------------------
 // openpi's augmentation as a transform
 
 ImageTransform openpi_augment_transform(const AugmentOptions& options) {

@@ -31,20 +31,13 @@
 
 #include "data/augment.h"
 #include "data/batch.h"
+#include "data/camera_slot.h"
 #include "data/frame_source.h"
+#include "data/loader_state.h"
 #include "data/normalize.h"
 #include "data/stats.h"
 
 namespace fibertune {
-
-// One camera slot of the policy: its name (e.g. pi0.5's "base_0_rgb") and the dataset camera
-// key that fills it ("observation.images.front"). An empty key, or a key the dataset lacks,
-// makes the slot an empty camera: all -1 with mask false (pi0.5's treatment of missing and
-// `empty_cameras` slots).
-struct CameraSlot {
-  std::string name;
-  std::string key;
-};
 
 // What an image transform (augmentation) is told about the image it gets.
 struct ImageTransformContext {
@@ -132,24 +125,6 @@ struct LoaderOptions {
   // default.
   ImageTransform image_transform;
 };
-
-// The loader's position, saved in a checkpoint to resume the data stream exactly.
-struct LoaderState {
-  uint64_t seed = 0;
-  int64_t epoch = 0;
-  int64_t batch_in_epoch = 0;  // the batch next() returns next
-  // What the position is relative to; a resumed loader checks them so that a changed dataset,
-  // split or batch size fails loudly instead of silently yielding other data. batch_size is the
-  // global batch (batch_size x world_size), so a run may resume on another device count.
-  int64_t batch_size = 0;
-  int64_t epoch_frames = 0;
-
-  bool operator==(const LoaderState&) const = default;
-};
-
-nlohmann::json to_json(const LoaderState& state);
-// Throws fibertune::Error naming the field that is missing, of the wrong type or negative.
-LoaderState loader_state_from_json(const nlohmann::json& json);
 
 // One consumer thread calls next() and state(); the workers are internal.
 class Loader {

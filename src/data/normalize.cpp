@@ -45,22 +45,6 @@ Affine affine_for(const torch::Tensor& x, const FeatureStats& s, NormMode mode,
 
 }  // namespace
 
-std::string_view norm_mode_name(NormMode mode) {
-  switch (mode) {
-    case NormMode::kIdentity: return "IDENTITY";
-    case NormMode::kMeanStd: return "MEAN_STD";
-    case NormMode::kMinMax: return "MIN_MAX";
-    case NormMode::kQuantiles: return "QUANTILES";
-  }
-  return "?";
-}
-
-NormMode parse_norm_mode(std::string_view name) {
-  for (auto mode : {NormMode::kIdentity, NormMode::kMeanStd, NormMode::kMinMax, NormMode::kQuantiles})
-    if (name == norm_mode_name(mode)) return mode;
-  fail("unknown normalisation mode '", name, "' (expected IDENTITY, MEAN_STD, MIN_MAX or QUANTILES)");
-}
-
 torch::Tensor normalize(const torch::Tensor& x, const FeatureStats& stats, NormMode mode,
                         std::string_view feature) {
   if (mode == NormMode::kIdentity) return x;

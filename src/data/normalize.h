@@ -15,12 +15,9 @@
 #include <string>
 #include <string_view>
 
+#include "data/norm_mode.h"
+
 namespace fibertune {
-
-enum class NormMode { kIdentity, kMeanStd, kMinMax, kQuantiles };
-
-std::string_view norm_mode_name(NormMode mode);  // "IDENTITY", "MEAN_STD", "MIN_MAX", "QUANTILES"
-NormMode parse_norm_mode(std::string_view name);  // throws on an unknown name
 
 // The statistics LeRobot keeps per feature in meta/stats.json; any may be undefined when the
 // file lacks it. Shapes: [D] for vectors, [C, 1, 1] for images.

@@ -33,27 +33,12 @@ torch::Tensor shaped(const torch::Tensor& stat, int64_t sample_dims) {
 
 }  // namespace
 
+torch::Tensor stat_tensor(const json::NumberArray& array) {
+  return torch::tensor(array.values, torch::kDouble).reshape(array.shape);
+}
+
 torch::Tensor stat_tensor_from_json(const Json& value, const std::string& where) {
-  std::vector<int64_t> shape;
-  const Json* probe = &value;
-  while (probe->is_array()) {
-    shape.push_back(static_cast<int64_t>(probe->size()));
-    if (probe->empty()) break;
-    probe = &probe->front();
-  }
-  std::vector<double> flat;
-  std::function<void(const Json&, size_t)> walk = [&](const Json& v, size_t depth) {
-    if (depth == shape.size()) {
-      check(v.is_number(), where, ": expected a number, got ", v.type_name());
-      flat.push_back(v.get<double>());
-      return;
-    }
-    check(v.is_array() && static_cast<int64_t>(v.size()) == shape[depth], where,
-          ": expected a rectangular list (", shape[depth], " entries at depth ", depth, ")");
-    for (const auto& item : v) walk(item, depth + 1);
-  };
-  walk(value, 0);
-  return torch::tensor(flat, torch::kDouble).reshape(shape);
+  return stat_tensor(json::number_array(value, where));
 }
 
 Json stat_tensor_to_json(const torch::Tensor& t) {
@@ -62,12 +47,6 @@ Json stat_tensor_to_json(const torch::Tensor& t) {
   Json out = Json::array();
   for (int64_t i = 0; i < x.size(0); ++i) out.push_back(stat_tensor_to_json(x[i]));
   return out;
-}
-
-const std::vector<std::string>& stat_names() {
-  static const std::vector<std::string> kNames = {"min", "max", "mean", "std", "count",
-                                                  "q01", "q10", "q50", "q90", "q99"};
-  return kNames;
 }
 
 torch::Tensor& stat_by_name(FeatureStats& s, const std::string& name) {

@@ -16,14 +16,12 @@
 #include <string>
 #include <vector>
 
+#include "core/json.h"
 #include "data/normalize.h"
 
 namespace fibertune {
 
 using StatsTable = std::map<std::string, FeatureStats>;
-
-// The statistic names in file order, and the quantile levels of the q-statistics.
-const std::vector<std::string>& stat_names();
 
 // Statistics of samples [N, D] (vectors) or [N, C, H, W] (images, already in [0, 1]).
 FeatureStats compute_stats(const torch::Tensor& samples);
@@ -36,6 +34,8 @@ FeatureStats aggregate_stats(const std::vector<FeatureStats>& parts);
 // Nested JSON lists of numbers (any depth) -> a float64 tensor of that shape (a number -> a
 // 0-dim tensor). Throws fibertune::Error naming `where` for a non-number or a ragged list.
 torch::Tensor stat_tensor_from_json(const nlohmann::json& value, const std::string& where);
+// A float64 tensor of the array's shape and values.
+torch::Tensor stat_tensor(const json::NumberArray& array);
 // A float64 copy of `t` as nested JSON lists (a 0-dim tensor as a number).
 nlohmann::json stat_tensor_to_json(const torch::Tensor& t);
 

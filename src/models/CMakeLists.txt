@@ -14,6 +14,8 @@ add_library(fibertune_models STATIC
 )
 target_link_libraries(fibertune_models PUBLIC fibertune_ml)
 target_precompile_headers(fibertune_models REUSE_FROM fibertune_ml)
+# Torch-free (the checkpoint fuzzer compiles it without LibTorch): no precompiled torch header.
+set_source_files_properties(configs.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
 # SentencePiece (the pi0.5 tokenizer), optional: without it Tokenizer::load fails with one line.
 # The library is dlopen()ed at run time, not linked (tokenizer.cpp says why: its bundled

@@ -1,6 +1,8 @@
 #include "models/configs.h"
 
 #include "core/error.h"
+#include "core/json.h"
+#include "core/json_file.h"
 
 namespace fibertune {
 namespace {
@@ -57,6 +59,44 @@ Pi05Config pi05_config(const std::string& name) {
   if (name == "pi05-tiny") return tiny();
   if (name == "pi05-mini") return mini();
   fail("unknown pi0.5 config '", name, "' (known: pi05, pi05-tiny, pi05-mini)");
+}
+
+Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
+  return pi05_config_from_json(read_json_file(config_json), config_json.string());
+}
+
+Pi05Config pi05_config_from_json(const nlohmann::json& j, const std::string& label) {
+  check(j.is_object(), label, ": the policy config must be a JSON object");
+  if (j.contains("type")) {
+    check(j["type"].is_string() && j["type"].get<std::string>() == "pi05", label, ": field 'type' is ",
+          j["type"].dump(), ", expected \"pi05\"");
+  }
+  Pi05Config c;
+  if (j.contains("fibertune_config")) {
+    check(j["fibertune_config"].is_string(), label, ": field 'fibertune_config' must be a string");
+    c = pi05_config(j["fibertune_config"].get<std::string>());
+  } else {
+    const auto variant = [&](const char* key, const char* fallback) {
+      if (!j.contains(key)) return std::string(fallback);
+      check(j[key].is_string(), label, ": field '", key, "' must be a string");
+      return j[key].get<std::string>();
+    };
+    const auto vlm = variant("paligemma_variant", "gemma_2b");
+    const auto expert = variant("action_expert_variant", "gemma_300m");
+    check(vlm == "gemma_2b" && expert == "gemma_300m", label, ": paligemma_variant '", vlm,
+          "' with action_expert_variant '", expert, "' is not supported (only gemma_2b + gemma_300m)");
+    c = pi05_config("pi05");
+  }
+  // These size buffers before any weight is checked against them, so each has a range (every
+  // released pi0 / pi0.5 config lies well inside it: chunk 50, dims 32, prompt 200-250).
+  c.chunk_size = json::size_field_or(j, "chunk_size", c.chunk_size, 1024, label);
+  c.max_action_dim = json::size_field_or(j, "max_action_dim", c.max_action_dim, 1024, label);
+  c.max_state_dim = json::size_field_or(j, "max_state_dim", c.max_state_dim, 1024, label);
+  c.tokenizer_max_length = json::size_field_or(j, "tokenizer_max_length", c.tokenizer_max_length, 8192, label);
+  c.num_inference_steps = json::size_field_or(j, "num_inference_steps", c.num_inference_steps, 1000, label);
+  c.min_period = json::number_field_or(j, "min_period", c.min_period, label);
+  c.max_period = json::number_field_or(j, "max_period", c.max_period, label);
+  return c;
 }
 
 std::vector<std::string> pi05_config_names() { return {"pi05", "pi05-tiny", "pi05-mini"}; }

@@ -3,11 +3,13 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <string>
 #include <vector>
 
-#include "models/gemma.h"
-#include "models/siglip.h"
+#include <nlohmann/json.hpp>
+
+#include "models/part_options.h"
 
 namespace fibertune {
 
@@ -33,5 +35,14 @@ struct Pi05Config {
 // Throws fibertune::Error naming the known variants for any other name.
 Pi05Config pi05_config(const std::string& name);
 std::vector<std::string> pi05_config_names();
+
+// The named config a LeRobot config.json describes: "fibertune_config" when present (configs
+// we write), else pi05 for paligemma_variant gemma_2b + action_expert_variant gemma_300m (the
+// defaults when absent), with chunk_size, max_action_dim, max_state_dim, tokenizer_max_length,
+// num_inference_steps, min_period and max_period taken from the file. Throws fibertune::Error
+// naming the file and field for another "type" or unknown variants.
+Pi05Config pi05_config_from_json(const std::filesystem::path& config_json);
+// The same from parsed JSON; `label` names it in errors. Torch-free (the checkpoint fuzzer runs it).
+Pi05Config pi05_config_from_json(const nlohmann::json& config, const std::string& label);
 
 }  // namespace fibertune

@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "models/part_options.h"
 #include "nn/mlp.h"
 #include "nn/rms_norm.h"
 #include "nn/rope.h"
@@ -27,19 +28,6 @@ namespace fibertune {
 // The additive mask value Gemma and openpi use: finite, so a row with every key masked gets
 // uniform attention instead of NaN. ref: openpi pi0.py / gemma.py (-2.3819763e38)
 constexpr float kMaskValue = -2.3819763e38F;
-
-struct GemmaOptions {
-  int64_t width = 2048;
-  int64_t depth = 18;
-  int64_t heads = 8;
-  int64_t kv_heads = 1;
-  int64_t head_dim = 256;
-  int64_t mlp = 16384;
-  int64_t vocab = 257152;  // 0: no token embedding (the action expert)
-  double rms_eps = 1e-6;
-  double rope_theta = 10000.0;
-  int64_t adarms_cond_dim = 0;  // > 0: every norm is an adaRMSNorm conditioned on [B, this]
-};
 
 class GemmaAttentionImpl : public torch::nn::Module {
  public:

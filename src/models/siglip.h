@@ -14,22 +14,10 @@
 
 #include <cstdint>
 
+#include "models/part_options.h"
 #include "nn/mlp.h"
 
 namespace fibertune {
-
-struct SiglipOptions {
-  int64_t image_size = 224;
-  int64_t patch_size = 14;
-  int64_t width = 1152;
-  int64_t depth = 27;
-  int64_t heads = 16;
-  int64_t mlp = 4304;
-  double layer_norm_eps = 1e-6;
-
-  int64_t grid() const { return image_size / patch_size; }
-  int64_t num_patches() const { return grid() * grid(); }
-};
 
 class SiglipVisionEmbeddingsImpl : public torch::nn::Module {
  public:

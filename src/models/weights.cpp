@@ -116,22 +116,6 @@ WeightsReport load_from_sources(Pi05Impl& model, std::map<std::string, Source> r
   return report;
 }
 
-// The sizes size buffers before any weight is checked against them, so each has a range
-// (every released pi0 / pi0.5 config lies well inside it: chunk 50, dims 32, prompt 200-250).
-int64_t int_field(const Json& j, const char* key, int64_t fallback, const std::string& label, int64_t max) {
-  if (!j.contains(key) || j[key].is_null()) return fallback;
-  check(j[key].is_number_integer(), label, ": field '", key, "' must be an integer");
-  const auto value = j[key].get<int64_t>();
-  check(value > 0 && value <= max, label, ": field '", key, "' is ", value, ", expected 1..", max);
-  return value;
-}
-
-double number_field(const Json& j, const char* key, double fallback, const std::string& label) {
-  if (!j.contains(key) || j[key].is_null()) return fallback;
-  check(j[key].is_number(), label, ": field '", key, "' must be a number");
-  return j[key].get<double>();
-}
-
 }  // namespace
 
 WeightsReport load_pi05_weights(Pi05Impl& model, const std::filesystem::path& checkpoint) {
@@ -168,40 +152,6 @@ std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05I
   }
   if (expert_lm_head.defined()) out.emplace_back(kExpertLmHead, expert_lm_head.detach());
   return out;
-}
-
-Pi05Config pi05_config_from_json(const std::filesystem::path& config_json) {
-  const std::string label = config_json.string();
-  const Json j = read_json_file(config_json);
-  check(j.is_object(), label, ": the policy config must be a JSON object");
-  if (j.contains("type")) {
-    check(j["type"].is_string() && j["type"].get<std::string>() == "pi05", label, ": field 'type' is ",
-          j["type"].dump(), ", expected \"pi05\"");
-  }
-  Pi05Config c;
-  if (j.contains("fibertune_config")) {
-    check(j["fibertune_config"].is_string(), label, ": field 'fibertune_config' must be a string");
-    c = pi05_config(j["fibertune_config"].get<std::string>());
-  } else {
-    const auto variant = [&](const char* key, const char* fallback) {
-      if (!j.contains(key)) return std::string(fallback);
-      check(j[key].is_string(), label, ": field '", key, "' must be a string");
-      return j[key].get<std::string>();
-    };
-    const auto vlm = variant("paligemma_variant", "gemma_2b");
-    const auto expert = variant("action_expert_variant", "gemma_300m");
-    check(vlm == "gemma_2b" && expert == "gemma_300m", label, ": paligemma_variant '", vlm,
-          "' with action_expert_variant '", expert, "' is not supported (only gemma_2b + gemma_300m)");
-    c = pi05_config("pi05");
-  }
-  c.chunk_size = int_field(j, "chunk_size", c.chunk_size, label, 1024);
-  c.max_action_dim = int_field(j, "max_action_dim", c.max_action_dim, label, 1024);
-  c.max_state_dim = int_field(j, "max_state_dim", c.max_state_dim, label, 1024);
-  c.tokenizer_max_length = int_field(j, "tokenizer_max_length", c.tokenizer_max_length, label, 8192);
-  c.num_inference_steps = int_field(j, "num_inference_steps", c.num_inference_steps, label, 1000);
-  c.min_period = number_field(j, "min_period", c.min_period, label);
-  c.max_period = number_field(j, "max_period", c.max_period, label);
-  return c;
 }
 
 void save_pi05_lerobot(Pi05Impl& model, const std::filesystem::path& dir, std::optional<torch::ScalarType> dtype,

@@ -46,13 +46,6 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, tor
 std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
                                                                           const torch::Tensor& expert_lm_head = {});
 
-// The named config a LeRobot config.json describes: "fibertune_config" when present (configs
-// we write), else pi05 for paligemma_variant gemma_2b + action_expert_variant gemma_300m (the
-// defaults when absent), with chunk_size, max_action_dim, max_state_dim, tokenizer_max_length,
-// num_inference_steps, min_period and max_period taken from the file. Throws fibertune::Error
-// naming the file and field for another "type" or unknown variants.
-Pi05Config pi05_config_from_json(const std::filesystem::path& config_json);
-
 // Writes `dir`/model.safetensors (pi05_checkpoint_tensors) and `dir`/config.json (type pi05,
 // the variant names and the fields above), each file atomically. `dtype` kFloat or kBFloat16
 // converts every tensor; std::nullopt keeps each tensor's own dtype, so a mixed-precision model

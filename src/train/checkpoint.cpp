@@ -27,53 +27,6 @@ namespace {
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
 
-constexpr int kProcessorVersion = 1;
-constexpr const char* kProcessorFormat = "fibertune_processor";
-
-// ---- JSON field access: every error names the file (origin) and the field ----------------
-
-const Json& field(const Json& object, const char* key, const std::string& where) {
-  check(object.is_object(), where, ": expected a JSON object, got ", object.type_name());
-  const auto it = object.find(key);
-  check(it != object.end(), where, ": missing field '", key, "'");
-  return *it;
-}
-
-std::string where_in(const std::string& where, const char* key) { return where + "." + key; }
-
-std::string get_string(const Json& object, const char* key, const std::string& where) {
-  const auto& v = field(object, key, where);
-  check(v.is_string(), where_in(where, key), ": expected a string, got ", v.dump());
-  return v.get<std::string>();
-}
-
-bool get_bool(const Json& object, const char* key, const std::string& where) {
-  const auto& v = field(object, key, where);
-  check(v.is_boolean(), where_in(where, key), ": expected true or false, got ", v.dump());
-  return v.get<bool>();
-}
-
-int64_t get_count(const Json& object, const char* key, const std::string& where) {
-  const auto& v = field(object, key, where);
-  check(v.is_number_integer() && (v.is_number_unsigned() || v.get<int64_t>() >= 0) &&
-            v.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max()),
-        where_in(where, key), ": expected a non-negative integer, got ", v.dump());
-  return v.get<int64_t>();
-}
-
-uint64_t get_u64(const Json& object, const char* key, const std::string& where) {
-  const auto& v = field(object, key, where);
-  check(v.is_number_integer() && (v.is_number_unsigned() || v.get<int64_t>() >= 0),
-        where_in(where, key), ": expected a non-negative integer, got ", v.dump());
-  return v.get<uint64_t>();
-}
-
-double get_number(const Json& object, const char* key, const std::string& where) {
-  const auto& v = field(object, key, where);
-  check(v.is_number(), where_in(where, key), ": expected a number, got ", v.dump());
-  return v.get<double>();
-}
-
 // ---- statistics as JSON lists (the meta/stats.json convention of data/stats.h) ------------
 
 // A float64 copy of `t` as nested lists. JSON has no NaN or infinity (they would be written
@@ -93,23 +46,10 @@ Json stats_to_json(const FeatureStats& stats, const std::string& where) {
   return out;
 }
 
-FeatureStats stats_from_json(const Json& json, const std::string& where) {
-  check(json.is_object(), where, ": expected an object of statistics, got ", json.type_name());
+FeatureStats feature_stats(const StatsArrays& arrays) {
   FeatureStats stats;
-  for (const auto& name : stat_names()) {
-    const auto it = json.find(name);
-    if (it != json.end()) stat_by_name(stats, name) = stat_tensor_from_json(*it, where + "." + name);
-  }
+  for (const auto& [name, array] : arrays) stat_by_name(stats, name) = stat_tensor(array);
   return stats;
-}
-
-NormMode get_norm_mode(const Json& object, const char* key, const std::string& where) {
-  const auto name = get_string(object, key, where);
-  try {
-    return parse_norm_mode(name);
-  } catch (const std::exception& e) {
-    fail(where_in(where, key), ": ", e.what());
-  }
 }
 
 // ---- files -------------------------------------------------------------------------------
@@ -192,119 +132,18 @@ std::vector<std::pair<int64_t, fs::path>> step_directories(const fs::path& check
 // ---- PolicyProcessor -----------------------------------------------------------------------
 
 nlohmann::json to_json(const PolicyProcessor& p) {
-  const auto& o = p.policy;
-  Json cameras = Json::array();
-  for (const auto& c : p.cameras) cameras.push_back({{"name", c.name}, {"key", c.key}});
-  return {{"format", kProcessorFormat},
-          {"version", kProcessorVersion},
-          {"policy",
-           {{"name", o.name},
-            {"pretrained", o.pretrained.string()},
-            {"init_seed", o.init_seed},
-            {"tokenizer", o.tokenizer.string()},
-            {"dtype", o.dtype},
-            {"freeze_vision_encoder", o.freeze_vision_encoder},
-            {"train_expert_only", o.train_expert_only},
-            {"gradient_checkpointing", o.gradient_checkpointing},
-            {"discrete_state", o.discrete_state}}},
-          {"cameras", cameras},
-          {"image_size", p.image_size},
-          {"state_key", p.state_key},
-          {"action_key", p.action_key},
-          {"state_dim", p.state_dim},
-          {"action_dim", p.action_dim},
-          {"state_norm", std::string(norm_mode_name(p.state_norm))},
-          {"action_norm", std::string(norm_mode_name(p.action_norm))},
-          {"state_stats", stats_to_json(p.state_stats, "state_stats")},
-          {"action_stats", stats_to_json(p.action_stats, "action_stats")},
-          {"delta_action_dims", p.delta_action_dims},
-          {"fps", p.fps},
-          {"robot_type", p.robot_type}};
+  Json json = to_json(static_cast<const ProcessorSettings&>(p));
+  json["state_stats"] = stats_to_json(p.state_stats, "state_stats");
+  json["action_stats"] = stats_to_json(p.action_stats, "action_stats");
+  return json;
 }
 
 PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin) {
-  check(json.is_object(), origin, ": expected a JSON object, got ", json.type_name());
-  const auto format = get_string(json, "format", origin);
-  check(format == kProcessorFormat, origin, ".format: expected '", kProcessorFormat, "', got '", format, "'");
-  const auto version = get_count(json, "version", origin);
-  check(version == kProcessorVersion, origin, ".version: this build reads version ", kProcessorVersion,
-        ", the file has ", version);
+  ProcessorFile file = processor_file_from_json(json, origin);
   PolicyProcessor p;
-  const auto& policy = field(json, "policy", origin);
-  const auto pw = origin + ".policy";
-  p.policy.name = get_string(policy, "name", pw);
-  p.policy.pretrained = get_string(policy, "pretrained", pw);
-  p.policy.init_seed = get_u64(policy, "init_seed", pw);
-  p.policy.tokenizer = get_string(policy, "tokenizer", pw);
-  p.policy.dtype = get_string(policy, "dtype", pw);
-  p.policy.freeze_vision_encoder = get_bool(policy, "freeze_vision_encoder", pw);
-  p.policy.train_expert_only = get_bool(policy, "train_expert_only", pw);
-  p.policy.gradient_checkpointing = get_bool(policy, "gradient_checkpointing", pw);
-  p.policy.discrete_state = get_bool(policy, "discrete_state", pw);
-  const auto& cameras = field(json, "cameras", origin);
-  check(cameras.is_array(), origin, ".cameras: expected a list, got ", cameras.type_name());
-  for (size_t i = 0; i < cameras.size(); ++i) {
-    const auto cw = origin + ".cameras[" + std::to_string(i) + "]";
-    p.cameras.push_back({get_string(cameras[i], "name", cw), get_string(cameras[i], "key", cw)});
-  }
-  p.image_size = get_count(json, "image_size", origin);
-  p.state_key = get_string(json, "state_key", origin);
-  p.action_key = get_string(json, "action_key", origin);
-  p.state_dim = get_count(json, "state_dim", origin);
-  p.action_dim = get_count(json, "action_dim", origin);
-  p.state_norm = get_norm_mode(json, "state_norm", origin);
-  p.action_norm = get_norm_mode(json, "action_norm", origin);
-  p.state_stats = stats_from_json(field(json, "state_stats", origin), origin + ".state_stats");
-  p.action_stats = stats_from_json(field(json, "action_stats", origin), origin + ".action_stats");
-  // Absent in files written before offsets existed: absolute actions.
-  if (json.contains("delta_action_dims")) {
-    const auto& dims = json["delta_action_dims"];
-    check(dims.is_array(), origin, ".delta_action_dims: expected a list of integers, got ", dims.type_name());
-    for (const auto& d : dims) {
-      check(d.is_number_integer(), origin, ".delta_action_dims: expected integers, got ", d.dump());
-      p.delta_action_dims.push_back(d.get<int64_t>());
-    }
-    check_delta_dims(p.delta_action_dims, p.action_dim, p.state_dim, origin + ".delta_action_dims");
-  }
-  p.fps = get_number(json, "fps", origin);
-  p.robot_type = get_string(json, "robot_type", origin);
-  return p;
-}
-
-// ---- TrainingProgress ----------------------------------------------------------------------
-
-nlohmann::json to_json(const TrainingProgress& progress) {
-  // `step` first-level, as LeRobot's training_step.json has it.
-  return {{"step", progress.step},
-          {"loader", to_json(progress.loader)},
-          {"samples_seen", progress.samples_seen},
-          {"seed", progress.seed},
-          {"batch_chain", progress.batch_chain},
-          {"metrics", progress.metrics.is_null() ? Json::object() : progress.metrics}};
-}
-
-TrainingProgress training_progress_from_json(const nlohmann::json& json, const std::string& origin) {
-  check(json.is_object(), origin, ": expected a JSON object, got ", json.type_name());
-  TrainingProgress p;
-  p.step = get_count(json, "step", origin);
-  try {
-    p.loader = loader_state_from_json(field(json, "loader", origin));
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    if (message.rfind(origin, 0) == 0) throw;  // already names the file
-    fail(origin, ".loader: ", message);
-  }
-  p.samples_seen = get_count(json, "samples_seen", origin);
-  p.seed = get_u64(json, "seed", origin);
-  if (const auto chain = json.find("batch_chain"); chain != json.end()) {
-    check(chain->is_string() && (chain->get<std::string>().empty() ||
-                                 chain->get<std::string>().find_first_not_of("0123456789abcdef") == std::string::npos),
-          origin, ": batch_chain must be a string of hex digits");
-    p.batch_chain = chain->get<std::string>();
-    check(p.batch_chain.size() <= 16, origin, ": batch_chain must hold at most 16 hex digits");
-  }
-  const auto it = json.find("metrics");
-  p.metrics = it == json.end() ? Json::object() : *it;
+  static_cast<ProcessorSettings&>(p) = std::move(file.settings);
+  p.state_stats = feature_stats(file.state_stats);
+  p.action_stats = feature_stats(file.action_stats);
   return p;
 }
 

@@ -39,32 +39,22 @@
 #include "data/loader.h"
 #include "data/normalize.h"
 #include "models/policy.h"
+#include "train/processor_settings.h"
+#include "train/training_progress.h"
 
 namespace fibertune {
 
 // What turns robot observations into policy inputs and policy outputs into robot actions,
-// besides the weights: the dataset's camera keys, widths and normalisation. Saved next to the
+// besides the weights: the dataset's camera keys, widths and normalisation (the settings of
+// train/processor_settings.h) and the statistics the run normalised with. Saved next to the
 // weights so that eval and serve reproduce the training preprocessing exactly.
-struct PolicyProcessor {
-  PolicyOptions policy;              // architecture config name, tokenizer, prompt options
-  std::vector<CameraSlot> cameras;   // policy slot -> dataset camera key
-  int64_t image_size = 0;
-  std::string state_key = "observation.state";
-  std::string action_key = "action";
-  int64_t state_dim = 0;             // the dataset's widths (before zero padding)
-  int64_t action_dim = 0;
-  NormMode state_norm = NormMode::kQuantiles;
-  NormMode action_norm = NormMode::kQuantiles;
-  FeatureStats state_stats;          // the statistics the run normalised with
-  FeatureStats action_stats;         // of the offsets in delta_action_dims (data/delta_actions.h)
-  std::vector<int64_t> delta_action_dims;  // action dimensions predicted as offsets from the state
-  double fps = 0;                    // the dataset's control rate
-  std::string robot_type;
+struct PolicyProcessor : ProcessorSettings {
+  FeatureStats state_stats;
+  FeatureStats action_stats;  // of the offsets in delta_action_dims (data/delta_actions.h)
 };
 
-// {"format": "fibertune_processor", "version": 1, "policy": {...PolicyOptions}, "cameras":
-// [{"name", "key"}], ..., "state_norm": "QUANTILES", "state_stats": {"min": [...], ...}, ...}.
-// Statistics are written as nested lists of float64 (float32 statistics widen exactly) like
+// fibertune_processor.json: the settings (train/processor_settings.h) with "state_stats" and
+// "action_stats" as nested lists of float64 (float32 statistics widen exactly) like
 // meta/stats.json, undefined ones left out; JSON has no NaN or infinity, so a non-finite
 // statistic throws fibertune::Error naming it.
 nlohmann::json to_json(const PolicyProcessor& processor);
@@ -76,22 +66,6 @@ PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std
 // FOLDER/tokenizer.model and named relatively, so that the folder carries everything inference
 // needs and never points elsewhere on the machine that wrote it.
 void write_policy_processor(const std::filesystem::path& folder, const PolicyProcessor& processor);
-
-// The run's position and bookkeeping at a checkpoint.
-struct TrainingProgress {
-  int64_t step = 0;                  // optimiser steps completed
-  LoaderState loader;                // where the data stream resumes
-  int64_t samples_seen = 0;          // global samples consumed
-  uint64_t seed = 0;                 // the run seed (flow noise streams derive from it)
-  // The hash of every batch of steps 0 .. step-1, chained (16 hex digits; data/batch_hash.h),
-  // so that a resumed run continues metrics.jsonl's batch_chain. Empty in older checkpoints:
-  // the chain then restarts at the resumed step.
-  std::string batch_chain;
-  nlohmann::json metrics;            // the last logged metrics (informational)
-};
-
-nlohmann::json to_json(const TrainingProgress& progress);
-TrainingProgress training_progress_from_json(const nlohmann::json& json, const std::string& origin);
 
 struct CheckpointWrite {
   Policy* policy = nullptr;                                 // required

@@ -293,10 +293,14 @@ TEST(LoaderState, JsonRoundTripAndErrors) {
   auto negative = j;
   negative["batch_in_epoch"] = -1;
   EXPECT_EQ(error_of([&] { loader_state_from_json(negative); }),
-            "loader state: field 'batch_in_epoch' must not be negative, got -1");
+            "loader state.batch_in_epoch: expected a non-negative integer, got -1");
   auto text = j;
   text["seed"] = "7";
-  EXPECT_EQ(error_of([&] { loader_state_from_json(text); }), "loader state: field 'seed' must be an integer, got \"7\"");
+  EXPECT_EQ(error_of([&] { loader_state_from_json(text); }),
+            "loader state.seed: expected a non-negative integer, got \"7\"");
+  // A checkpoint names its file: training_progress_from_json passes "FILE.loader".
+  EXPECT_EQ(error_of([&] { loader_state_from_json(missing, "run/training_step.json.loader"); }),
+            "run/training_step.json.loader: missing field 'epoch'");
   EXPECT_EQ(error_of([&] { loader_state_from_json(nlohmann::json::array()); }),
             "loader state: expected a JSON object, got array");
 }

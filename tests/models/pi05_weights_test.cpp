@@ -144,7 +144,7 @@ TEST_F(Pi05Weights, LeRobotConfigJson) {
     pi05_config_from_json(path);
     FAIL();
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("field 'max_action_dim' is 100000000, expected 1..1024"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find(".max_action_dim: is 100000000, expected 1..1024"), std::string::npos)
         << e.what();
   }
 }
