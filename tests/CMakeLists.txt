@@ -6,12 +6,14 @@
 include(GoogleTest)
 option(FIBERTUNE_TEST_PER_CASE "Register each GoogleTest case as its own ctest test" OFF)
 set(FIBERTUNE_TEST_DATA "${CMAKE_CURRENT_SOURCE_DIR}/fixtures")
+set(FIBERTUNE_TESTS_DIR "${CMAKE_CURRENT_SOURCE_DIR}")  # for "support/..." includes
 
 # fibertune_add_test(NAME <exe> LABEL <label> SOURCES <files...> [LIBS <libs...>])
 function(fibertune_add_test)
   cmake_parse_arguments(T "" "NAME;LABEL" "SOURCES;LIBS" ${ARGN})
   add_executable(${T_NAME} ${T_SOURCES})
   target_link_libraries(${T_NAME} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  target_include_directories(${T_NAME} PRIVATE ${FIBERTUNE_TESTS_DIR})
   target_compile_definitions(${T_NAME} PRIVATE
     FIBERTUNE_TEST_DATA_DIR="${FIBERTUNE_TEST_DATA}"
     FIBERTUNE_CLI_PATH="$<TARGET_FILE:fibertune>")

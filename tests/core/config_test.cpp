@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "core/error.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

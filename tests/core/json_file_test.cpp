@@ -6,14 +6,14 @@
 #include <fstream>
 #include <string>
 
-#include "../io/test_support.h"
 #include "core/error.h"
 #include "core/temp_dir.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
-using testing::error_of;  // tests/io/test_support.h
+using testing::error_of;  // tests/support/test_support.h
 
 TEST(ParseJson, ParsesWithinTheLimits) {
   const auto j = parse_json(R"({"a": [1, {"b": "c"}]})", "x.json");

@@ -5,13 +5,13 @@
 #include <cstdlib>
 #include <string>
 
-#include "../io/test_support.h"
 #include "core/error.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
-using testing::error_of;  // tests/io/test_support.h
+using testing::error_of;  // tests/support/test_support.h
 
 TEST(Limits, SetLimitChangesThisProcessAndTheChildrensEnvironment) {
   ScopedLimits restore;

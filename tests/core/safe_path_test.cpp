@@ -4,17 +4,17 @@
 
 #include <fstream>
 
-#include "../io/test_support.h"
 #include "core/error.h"
 #include "core/log.h"
 #include "core/temp_dir.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
 namespace fs = std::filesystem;
 
-using testing::error_of;  // tests/io/test_support.h
+using testing::error_of;  // tests/support/test_support.h
 
 TEST(CheckRelativePath, AcceptsNormalRelativePaths) {
   EXPECT_NO_THROW(check_relative_path("data/chunk-000/file-000.parquet", "x"));

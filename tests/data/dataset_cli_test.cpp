@@ -8,11 +8,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "data/stats.h"
 #include "io/parquet/reader.h"
 #include "io/parquet/writer.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {

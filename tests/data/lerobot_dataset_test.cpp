@@ -12,11 +12,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "data/lerobot_tables.h"
 #include "io/parquet/reader.h"
 #include "io/parquet/writer.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {
@@ -99,7 +99,7 @@ class LeRobotDatasetTest : public TempDirTest {
       const auto ds = LeRobotDataset::open(root);
       if (frame >= 0) ds->get(frame, {}, {kCamera});
     });
-    ASSERT_FALSE(message.empty()) << "no error";
+    ASSERT_NE(message, "(no fibertune::Error)");
     EXPECT_EQ(message.find('\n'), std::string::npos) << message;
     for (const auto& n : needles) EXPECT_NE(message.find(n), std::string::npos) << "'" << n << "' not in: " << message;
   }

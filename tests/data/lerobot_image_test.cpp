@@ -7,12 +7,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "data/lerobot_dataset.h"
 #include "data/lerobot_verify.h"
 #include "data/lerobot_writer.h"
 #include "io/parquet/reader.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {

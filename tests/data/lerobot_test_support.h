@@ -17,6 +17,7 @@
 #include "data/episode.h"
 #include "data/lerobot_info.h"
 #include "data/lerobot_writer.h"
+#include "support/test_support.h"
 
 // Camera tests need FFmpeg; in a build without it they say so and skip.
 #ifdef FIBERTUNE_TEST_HAVE_VIDEO
@@ -81,19 +82,6 @@ inline void write_small_dataset(const std::filesystem::path& dir, const std::vec
     writer.add_episode(synthetic_episode(static_cast<int64_t>(k), lengths[k],
                                          k % 2 == 0 ? "pick up the red block" : "open the drawer", camera));
   writer.finish();
-}
-
-// The message of the fibertune::Error that `call` throws ("" if none).
-template <typename Call>
-std::string error_of(Call&& call) {
-  try {
-    call();
-  } catch (const Error& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    return std::string("not a fibertune::Error: ") + e.what();
-  }
-  return "";
 }
 
 }  // namespace fibertune::testing

@@ -3,10 +3,10 @@
 // libsvtav1, arrow-rs). The formulas below are those of the scripts.
 #include <gtest/gtest.h>
 
-#include "../io/test_support.h"
 #include "data/lerobot_dataset.h"
 #include "data/lerobot_verify.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {

@@ -10,12 +10,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "data/lerobot_dataset.h"
 #include "data/lerobot_episode_stats.h"
 #include "io/parquet/reader.h"
 #include "io/video/decoder.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {

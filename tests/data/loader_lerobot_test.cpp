@@ -7,12 +7,12 @@
 #include <numeric>
 #include <set>
 
-#include "../io/test_support.h"
 #include "data/image_transforms.h"
 #include "data/lerobot_dataset.h"
 #include "data/loader.h"
 #include "data/split.h"
 #include "lerobot_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::testing {
 namespace {

@@ -15,10 +15,12 @@
 #include "data/loader.h"
 #include "data/sampler.h"
 #include "memory_source.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
+using testing::error_of;
 using testing::action_of;
 using testing::image_of;
 using testing::kFront;
@@ -87,15 +89,6 @@ void expect_same(const Batch& a, const Batch& b, const std::string& what) {
   EXPECT_TRUE(torch::equal(a.indices, b.indices));
   EXPECT_TRUE(torch::equal(a.episode_indices, b.episode_indices));
   EXPECT_TRUE(torch::equal(a.frame_indices, b.frame_indices));
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
 }
 
 TEST(Loader, SameBatchesForAnyWorkerCount) {

@@ -14,11 +14,11 @@
 #include "data/lerobot_verify.h"
 #include "data/sources/calvin.h"
 #include "data/sources/convert.h"
-#include "data/sources/libero.h"
 #include "data/sources/lerobot_v21.h"
+#include "data/sources/libero.h"
 #include "io/hdf5/hdf5.h"
 #include "io/numpy/npz.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 #if FIBERTUNE_TEST_HAVE_HDF5
 #include "../io/hdf5/hdf5_writer.h"
 #endif

@@ -7,9 +7,12 @@
 
 #include "core/error.h"
 #include "data/split.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::error_of;
 
 std::vector<EpisodeRange> table(int64_t n, int64_t first = 0) {
   std::vector<EpisodeRange> t;
@@ -35,15 +38,6 @@ SplitOptions both_kinds() {
   auto o = lists({}, {11});
   o.validation_fraction = 0.2;
   return o;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
 }
 
 TEST(Split, FractionIsDisjointCompleteAndDeterministic) {

@@ -5,7 +5,7 @@
 
 #include "core/error.h"
 #include "data/stats.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

@@ -10,7 +10,7 @@
 #include "core/error.h"
 #include "eval/runner.h"
 #include "eval/wilson.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::eval {
 namespace {

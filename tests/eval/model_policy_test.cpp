@@ -22,7 +22,6 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "core/error.h"
 #include "data/image_transforms.h"
 #include "data/lerobot_dataset.h"
@@ -33,6 +32,7 @@
 #include "sim/expert.h"
 #include "sim/pickplace_env.h"
 #include "sim/recorder.h"
+#include "support/test_support.h"
 #include "train/checkpoint.h"
 
 namespace fibertune::eval {

@@ -9,11 +9,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "core/assets.h"
 #include "core/json_file.h"
 #include "data/stats.h"
 #include "eval/model_policy.h"
+#include "support/test_support.h"
 #include "train/policy_source.h"
 
 namespace fibertune {

@@ -2,7 +2,7 @@
 
 #include "core/error.h"
 #include "io/safetensors.h"
-#include "test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::safetensors {
 namespace {

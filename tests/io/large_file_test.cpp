@@ -5,7 +5,7 @@
 #include <cstring>
 
 #include "io/safetensors.h"
-#include "test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::safetensors {
 namespace {

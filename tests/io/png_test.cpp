@@ -9,7 +9,7 @@
 #include <iterator>
 
 #include "core/limits.h"
-#include "test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::png {
 namespace {

@@ -14,7 +14,7 @@
 #include "io/safetensors.h"
 #include "nn/tensor_file.h"
 #include "pi05_support.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

@@ -11,9 +11,12 @@
 
 #include "core/error.h"
 #include "models/pi05_prompt.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::error_of;
 
 const std::filesystem::path kTinyModel =
     std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets" / "tokenizer" / "tiny.model";
@@ -22,15 +25,6 @@ const std::filesystem::path kTinyModel =
 std::vector<int> ids_of(const torch::Tensor& t) {
   const auto c = t.contiguous();
   return std::vector<int>(c.data_ptr<int64_t>(), c.data_ptr<int64_t>() + c.numel());
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
 }
 
 TEST(Pi05Prompt, CleanTask) {

@@ -11,10 +11,10 @@
 #include <fstream>
 #include <set>
 
-#include "../io/test_support.h"
 #include "core/assets.h"
 #include "models/policy.h"
 #include "pi05_support.h"
+#include "support/test_support.h"
 #include "train/checkpoint.h"
 
 namespace fibertune {

@@ -4,10 +4,12 @@
 
 #include "core/error.h"
 #include "pi05_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
+using testing::error_of;
 using testing::pi05_reference;
 using testing::relative_error;
 
@@ -18,15 +20,6 @@ struct Fixture {
   int64_t action_dim = pi05_reference()["in.action_dim"].item<int64_t>();
   FlowSample sample{pi05_reference()["in.noise"], pi05_reference()["in.time"]};
 };
-
-std::string error_of(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 TEST(Pi05, HookedTokensDoNotDependOnTimeOrNoise) {
   Fixture f;

@@ -4,9 +4,9 @@
 
 #include <fstream>
 
-#include "../io/test_support.h"
 #include "core/error.h"
 #include "pi05_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

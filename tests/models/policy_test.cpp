@@ -8,7 +8,6 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "core/assets.h"
 #include "core/error.h"
 #include "models/pi05_policy.h"
@@ -16,6 +15,7 @@
 #include "models/policy.h"
 #include "models/weights.h"
 #include "nn/tensor_file.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

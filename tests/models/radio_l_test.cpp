@@ -10,7 +10,7 @@
 
 #include "models/radio.h"
 #include "nn/tensor_file.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

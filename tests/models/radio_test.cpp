@@ -11,10 +11,12 @@
 #include "io/safetensors.h"
 #include "models/radio.h"
 #include "nn/tensor_file.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::error_of;
 
 const std::filesystem::path kFixtures = std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / "models";
 const auto kWeights = kFixtures / "radio_tiny.safetensors";
@@ -26,15 +28,6 @@ double rel_err(const torch::Tensor& a, const torch::Tensor& b) {
   if (a.sizes() != b.sizes()) return 1e9;
   const auto d = a.to(torch::kDouble) - b.to(torch::kDouble);
   return d.norm().item<double>() / std::max(b.to(torch::kDouble).norm().item<double>(), 1e-30);
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
 }
 
 using RadioTest = testing::TempDirTest;

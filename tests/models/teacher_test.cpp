@@ -13,21 +13,15 @@
 #include "models/radio.h"
 #include "models/teacher.h"
 #include "nn/tensor_file.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
+using testing::error_of;
+
 const std::filesystem::path kFixtures = std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / "models";
 const auto kRadioWeights = kFixtures / "radio_tiny.safetensors";
-
-std::string teacher_error(const std::function<void()>& fn) {
-  try {
-    fn();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
 
 TeacherOptions tiny_teacher(int64_t image_size = 0) {
   TeacherOptions o;
@@ -84,7 +78,7 @@ TEST(TeacherSeam, ResolutionDefaultsToThePolicySizeRoundedDownToThePatch) {
   EXPECT_EQ(teacher->tokens(70), 64);
   EXPECT_EQ(teacher->tokens(1), 64);  // every input is resized to the resolution first
   EXPECT_EQ(teacher->encode(torch::zeros({1, 3, 70, 70})).sizes(), torch::IntArrayRef({1, 64, 32}));
-  EXPECT_NE(teacher_error([&] { teacher->tokens(0); }).find("image size must be positive, got 0"), std::string::npos);
+  EXPECT_NE(error_of([&] { teacher->tokens(0); }).find("image size must be positive, got 0"), std::string::npos);
 }
 
 TEST(TeacherSeam, RandomTeachersAreSeededAndLeaveTheGlobalStreamAlone) {
@@ -118,7 +112,7 @@ TEST(TeacherSeam, Bfloat16TeacherReturnsFloat32) {
 
 TEST(TeacherSeam, ErrorsNameTheSettingOrTensor) {
   const auto expect = [](const std::function<void()>& fn, const std::string& text) {
-    const auto msg = teacher_error(fn);
+    const auto msg = error_of(fn);
     EXPECT_NE(msg.find(text), std::string::npos) << msg;
     EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
   };

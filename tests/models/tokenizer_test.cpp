@@ -10,10 +10,12 @@
 
 #include "core/error.h"
 #include "models/tokenizer.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::error_of;
 
 const std::filesystem::path kTinyModel =
     std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets" / "tokenizer" / "tiny.model";
@@ -25,15 +27,6 @@ class TokenizerTest : public testing::TempDirTest {
     TempDirTest::SetUp();
   }
 };
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "(no error)";
-}
 
 TEST_F(TokenizerTest, SpecialIdsFollowPaliGemma) {
   const auto tok = Tokenizer::load(kTinyModel);

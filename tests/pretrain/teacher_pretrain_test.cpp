@@ -8,7 +8,7 @@
 #include "pretrain/scene_set.h"
 #include "pretrain/teacher_pretrain.h"
 #include "sim/pickplace_env.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::pretrain {
 namespace {

@@ -16,13 +16,13 @@
 #include <thread>
 #include <vector>
 
-#include "../io/test_support.h"
 #include "serve/batcher.h"
 #include "serve/msgpack_numpy.h"
 #include "serve/obs_map.h"
 #include "serve/policy_service.h"
 #include "serve/websocket_client.h"
 #include "serve/websocket_server.h"
+#include "support/test_support.h"
 
 namespace fibertune::serve {
 namespace {

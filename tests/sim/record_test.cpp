@@ -12,7 +12,7 @@
 #include "data/lerobot_dataset.h"
 #include "data/lerobot_verify.h"
 #include "sim/recorder.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::sim {
 namespace {

@@ -22,7 +22,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {

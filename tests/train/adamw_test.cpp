@@ -10,7 +10,7 @@
 #include <utility>
 #include <vector>
 
-#include "../io/test_support.h"
+#include "support/test_support.h"
 #include "train/adamw.h"
 
 namespace fibertune {

@@ -14,11 +14,11 @@
 
 #include <nlohmann/json.hpp>
 
-#include "../io/test_support.h"
 #include "core/error.h"
 #include "io/safetensors.h"
 #include "models/weights.h"
 #include "nn/tensor_file.h"
+#include "support/test_support.h"
 #include "train/checkpoint.h"
 
 namespace fibertune {

@@ -10,7 +10,7 @@
 #include "objective/action_probe.h"
 #include "objective/objective.h"
 #include "objective/ridge_filter.h"
-#include "../io/test_support.h"
+#include "support/test_support.h"
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <arpa/inet.h>

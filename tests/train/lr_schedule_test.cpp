@@ -9,7 +9,7 @@
 //   [print(s, repr(p * lam(s))) for s in (0, 1, W - 1, W, 15000, D, 40000)]"
 #include <gtest/gtest.h>
 
-#include "../io/test_support.h"
+#include "support/test_support.h"
 #include "train/lr_schedule.h"
 
 namespace fibertune {

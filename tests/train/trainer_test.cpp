@@ -24,10 +24,10 @@
 #include "data/lerobot_info.h"
 #include "data/lerobot_writer.h"
 #include "models/tokenizer.h"
+#include "support/test_support.h"
 #include "train/checkpoint.h"
 #include "train/train_config.h"
 #include "train/trainer.h"
-#include "../io/test_support.h"
 
 namespace fibertune {
 namespace {

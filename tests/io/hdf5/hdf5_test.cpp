@@ -11,7 +11,7 @@
 
 #include "core/error.h"
 #include "io/hdf5/hdf5.h"
-#include "../test_support.h"
+#include "support/test_support.h"
 #if FIBERTUNE_TEST_HAVE_HDF5
 #include "hdf5_writer.h"
 #endif

@@ -7,8 +7,8 @@
 #include "core/limits.h"
 #include "io/numpy/header_literal.h"
 #include "io/numpy/npy.h"
-#include "../test_support.h"
 #include "numpy_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::numpy {
 namespace {

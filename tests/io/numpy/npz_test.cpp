@@ -7,8 +7,8 @@
 #include "io/numpy/npy.h"
 #include "io/numpy/npz.h"
 #include "io/numpy/zip.h"
-#include "../test_support.h"
 #include "numpy_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::numpy {
 namespace {

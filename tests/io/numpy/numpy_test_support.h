@@ -12,7 +12,7 @@
 
 #include "core/limits.h"
 #include "io/numpy/dtype.h"
-#include "../test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::numpy::testing {
 

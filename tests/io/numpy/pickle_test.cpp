@@ -3,8 +3,8 @@
 #include <cmath>
 
 #include "io/numpy/pickle.h"
-#include "../test_support.h"
 #include "numpy_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::numpy {
 namespace {

@@ -8,8 +8,8 @@
 
 #include "io/parquet/metadata.h"
 #include "io/parquet/reader.h"
-#include "../test_support.h"
 #include "parquet_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::parquet {
 namespace {

@@ -19,8 +19,8 @@
 #include "io/parquet/rle.h"
 #include "io/parquet/thrift_compact.h"
 #include "io/parquet/writer.h"
-#include "../test_support.h"
 #include "parquet_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::parquet {
 namespace {

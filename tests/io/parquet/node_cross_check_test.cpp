@@ -9,8 +9,8 @@
 #include <string>
 
 #include "io/parquet/writer.h"
-#include "../test_support.h"
 #include "parquet_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::parquet {
 namespace {

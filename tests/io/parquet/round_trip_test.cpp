@@ -5,8 +5,8 @@
 
 #include "io/parquet/reader.h"
 #include "io/parquet/writer.h"
-#include "../test_support.h"
 #include "parquet_test_support.h"
+#include "support/test_support.h"
 
 namespace fibertune::parquet {
 namespace {

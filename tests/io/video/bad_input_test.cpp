@@ -6,10 +6,10 @@
 #include <random>
 #include <string>
 
-#include "../test_support.h"
 #include "core/error.h"
 #include "core/limits.h"
 #include "io/video/decoder.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {

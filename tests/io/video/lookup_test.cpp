@@ -9,24 +9,13 @@
 #include <string>
 #include <vector>
 
-#include "../test_support.h"
 #include "core/error.h"
 #include "io/video/decoder.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {
 namespace {
-
-// The message of the fibertune::Error that `call` throws ("" if it throws none).
-template <typename Call>
-std::string error_of(Call&& call) {
-  try {
-    call();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
 
 int marker_at(video::Decoder& decoder, double timestamp_s,
               double tolerance_s = video::kDefaultToleranceS) {

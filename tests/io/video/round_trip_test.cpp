@@ -6,8 +6,8 @@
 #include <string>
 #include <vector>
 
-#include "../test_support.h"
 #include "io/video/decoder.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {

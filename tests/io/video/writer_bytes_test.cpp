@@ -4,8 +4,8 @@
 #include <filesystem>
 #include <vector>
 
-#include "../test_support.h"
 #include "io/video/writer.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {

@@ -5,8 +5,8 @@
 #include <pthread.h>
 #include <sched.h>
 
-#include "../test_support.h"
 #include "io/video/writer.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {

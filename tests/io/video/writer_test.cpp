@@ -7,9 +7,9 @@
 #include <stdexcept>
 #include <string>
 
-#include "../test_support.h"
 #include "core/error.h"
 #include "io/video/decoder.h"
+#include "support/test_support.h"
 #include "synthetic_video.h"
 
 namespace fibertune::testing {
@@ -19,17 +19,6 @@ class VideoWriter : public TempDirTest {
  protected:
   // Whether dir_ holds nothing at all (no final file, no temporary one).
   bool dir_is_empty() const { return std::filesystem::is_empty(dir_); }
-
-  // The message of the fibertune::Error that `call` throws ("" if none).
-  template <typename Call>
-  static std::string error_of(Call&& call) {
-    try {
-      call();
-    } catch (const Error& e) {
-      return e.what();
-    }
-    return "";
-  }
 
   static inline const video::WriterOptions kFast{.encoder = "libx264", .preset = "ultrafast"};
 };

@@ -9,6 +9,7 @@
 
 #include <cstdint>
 #include <cstring>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -35,13 +36,17 @@ inline void expect_error(const std::function<void()>& action,
   }
 }
 
-// The message of the fibertune::Error that `action` throws, or "(no fibertune::Error)" when it
-// throws none (so a substring check on the result fails with a readable value).
-inline std::string error_of(const std::function<void()>& action) {
+// The message of the fibertune::Error that `action` throws; "not a fibertune::Error: WHAT" for
+// another exception and "(no fibertune::Error)" for none, so that a check on the result fails
+// with a readable value.
+template <typename Action>
+std::string error_of(Action&& action) {
   try {
     action();
   } catch (const Error& error) {
     return error.what();
+  } catch (const std::exception& error) {
+    return std::string("not a fibertune::Error: ") + error.what();
   }
   return "(no fibertune::Error)";
 }
