@@ -8,7 +8,6 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
-#include "core/json_file.h"
 #include "io/safetensors.h"
 #include "nn/tensor_file.h"
 

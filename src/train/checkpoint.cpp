@@ -5,19 +5,15 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
-#include <functional>
-#include <limits>
 #include <system_error>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/json_file.h"
 #include "core/safe_path.h"
-#include "data/delta_actions.h"
 #include "data/stats.h"
 #include "nn/tensor_file.h"
 
