@@ -7,6 +7,7 @@ add_library(fibertune_eval STATIC
   features.cpp
   model_policy.cpp
   runner.cpp
+  temporal_ensemble.cpp
   wilson.cpp
 )
 target_link_libraries(fibertune_eval PUBLIC fibertune_ml fibertune_video fibertune_train)

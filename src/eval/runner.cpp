@@ -1,11 +1,14 @@
 #include "eval/runner.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <memory>
 #include <optional>
 
 #include "core/error.h"
+#include "core/rng.h"
+#include "eval/temporal_ensemble.h"
 #include "eval/wilson.h"
 #include "io/video/writer.h"
 
@@ -16,13 +19,6 @@ uint64_t fnv1a(const std::string& s) {
   uint64_t h = 0xcbf29ce484222325ull;
   for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ull;
   return h;
-}
-
-uint64_t mix(uint64_t z) {
-  // SplitMix64's finaliser.
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
 }
 
 nlohmann::json counts_json(const StageCounts& c) {
@@ -62,8 +58,8 @@ std::vector<uint8_t> side_by_side(const sim::Observation& obs, int& width, int& 
 }  // namespace
 
 uint64_t trial_seed(uint64_t base, const std::string& condition, int64_t trial) {
-  return mix(mix(base + 0x9E3779B97F4A7C15ull) ^ fnv1a(condition) ^
-             mix(static_cast<uint64_t>(trial) + 1));
+  return splitmix64_mix(splitmix64_mix(base + kSplitMixGamma) ^ fnv1a(condition) ^
+                        splitmix64_mix(static_cast<uint64_t>(trial) + 1));
 }
 
 void StageCounts::add(const TrialResult& t) {
@@ -80,6 +76,8 @@ nlohmann::json EvalReport::to_json() const {
   j["seed"] = options.seed;
   j["trials_per_condition"] = options.trials_per_condition;
   j["replan_steps"] = options.replan_steps;
+  j["temporal_ensemble"] = options.temporal_ensemble ? nlohmann::json(*options.temporal_ensemble)
+                                                     : nlohmann::json(nullptr);
   j["conditions"] = options.conditions;
   j["held_out"] = options.held_out;
   for (const auto& [name, c] : per_condition) j["per_condition"][name] = counts_json(c);
@@ -123,6 +121,9 @@ EvalReport EvalReport::from_json(const nlohmann::json& j, const std::string& lab
     r.options.seed = field(j, "seed").get<uint64_t>();
     r.options.trials_per_condition = field(j, "trials_per_condition").get<int>();
     r.options.replan_steps = field(j, "replan_steps").get<int>();
+    // Reports written before temporal ensembling existed have no such field.
+    if (j.contains("temporal_ensemble") && !j["temporal_ensemble"].is_null())
+      r.options.temporal_ensemble = j["temporal_ensemble"].get<double>();
     r.options.conditions = field(j, "conditions").get<std::vector<std::string>>();
     r.options.held_out = field(j, "held_out").get<std::vector<std::string>>();
     for (const auto& t : field(j, "trials")) {
@@ -167,12 +168,15 @@ std::string EvalReport::table() const {
   return out;
 }
 
-EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& options,
-                          const std::string& env_name) {
+namespace {
+
+void check_options(const sim::Env& env, const RunnerOptions& options, const std::string& env_name) {
   check(!options.conditions.empty(), "eval: no conditions to evaluate");
   check(options.trials_per_condition >= 1, "eval: trials per condition must be >= 1, got ",
         options.trials_per_condition);
   check(options.replan_steps >= 1, "eval: replan steps must be >= 1, got ", options.replan_steps);
+  check(!options.temporal_ensemble || std::isfinite(*options.temporal_ensemble),
+        "eval: temporal ensemble coefficient must be finite");
   check(options.videos_per_condition >= 0, "eval: videos per condition must be >= 0");
   const auto known = env.conditions();
   for (const auto& c : options.conditions)
@@ -182,7 +186,89 @@ EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& op
     check(std::find(options.conditions.begin(), options.conditions.end(), c) !=
               options.conditions.end(),
           "eval: held-out condition '", c, "' is not among the evaluated conditions");
+}
 
+// Saves an episode's frames as one video under options.video_dir, opened at the first frame.
+class RolloutVideo {
+ public:
+  RolloutVideo(const RunnerOptions& options, const std::string& condition, int64_t trial,
+               double fps)
+      : path_(options.video_dir / (condition + "_" + std::to_string(trial) + ".mp4")),
+        fps_(static_cast<int>(std::lround(fps))) {}
+  void write(const sim::Observation& obs) {
+    int w = 0, h = 0;
+    frame_ = side_by_side(obs, w, h);
+    if (!writer_) {
+      std::filesystem::create_directories(path_.parent_path());
+      video::WriterOptions vo;
+      vo.fps = fps_;
+      writer_.emplace(path_.string(), w, h, vo);
+    }
+    writer_->write(frame_);
+  }
+  std::string close() {
+    if (!writer_) return "";
+    writer_->close();
+    return path_.string();
+  }
+
+ private:
+  std::filesystem::path path_;
+  int fps_;
+  std::optional<video::Writer> writer_;
+  std::vector<uint8_t> frame_;
+};
+
+// One episode: query a chunk, execute replan_steps of its actions (or of the temporal
+// ensemble), repeat until the environment ends the episode.
+TrialResult run_trial(sim::Env& env, Policy& policy, const RunnerOptions& options,
+                      const std::string& condition, int64_t trial) {
+  TrialResult result;
+  result.condition = condition;
+  result.trial = trial;
+  result.seed = trial_seed(options.seed, condition, trial);
+  const bool record = trial < options.videos_per_condition && !options.video_dir.empty();
+  env.set_render(policy.needs_images() || record);
+  policy.reset(result.seed);
+  sim::Observation obs = env.reset(result.seed);
+  std::optional<RolloutVideo> video;
+  if (record) video.emplace(options, condition, trial, env.control_hz());
+  if (video) video->write(obs);
+
+  const int action_dim = env.action_dim();
+  std::optional<TemporalEnsemble> ensemble;
+  if (options.temporal_ensemble) ensemble.emplace(action_dim, *options.temporal_ensemble);
+  sim::StepResult step;
+  while (!step.done) {
+    torch::Tensor chunk = policy.sample_actions(obs).to(torch::kFloat32).contiguous();
+    check(chunk.dim() == 2 && chunk.size(0) >= 1 && chunk.size(1) == action_dim,
+          "eval: policy ", policy.name(), " returned actions of shape ", chunk.sizes(),
+          ", expected [horizon, ", action_dim, "]");
+    const int64_t n = std::min<int64_t>(options.replan_steps, chunk.size(0));
+    const float* a = chunk.data_ptr<float>();
+    if (ensemble)
+      ensemble->add(obs.step, {a, static_cast<size_t>(chunk.numel())}, chunk.size(0));
+    std::vector<float> mixed;
+    for (int64_t i = 0; i < n && !step.done; ++i) {
+      std::span<const float> action(a + i * action_dim, action_dim);
+      if (ensemble) action = mixed = ensemble->action(obs.step);
+      step = env.step(action);
+      obs = std::move(step.observation);
+      if (video) video->write(obs);
+    }
+  }
+  if (video) result.video = video->close();
+  result.first_step = env.stage_steps();
+  result.steps = obs.step;
+  result.failure = result.first_step.success >= 0 ? "" : step.failure;
+  return result;
+}
+
+}  // namespace
+
+EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& options,
+                          const std::string& env_name) {
+  check_options(env, options, env_name);
   EvalReport report;
   report.policy = policy.name();
   report.env = env_name;
@@ -190,56 +276,11 @@ EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& op
   report.options.progress = nullptr;
   const int64_t total =
       static_cast<int64_t>(options.conditions.size()) * options.trials_per_condition;
-  const int action_dim = env.action_dim();
   int64_t finished = 0;
   for (const auto& condition : options.conditions) {
     env.set_condition(condition);
     for (int64_t trial = 0; trial < options.trials_per_condition; ++trial) {
-      TrialResult result;
-      result.condition = condition;
-      result.trial = trial;
-      result.seed = trial_seed(options.seed, condition, trial);
-      const bool record = trial < options.videos_per_condition && !options.video_dir.empty();
-      env.set_render(policy.needs_images() || record);
-      policy.reset(result.seed);
-      sim::Observation obs = env.reset(result.seed);
-
-      std::optional<video::Writer> writer;
-      std::vector<uint8_t> frame;
-      const auto write_frame = [&](const sim::Observation& o) {
-        int w = 0, h = 0;
-        frame = side_by_side(o, w, h);
-        if (!writer) {
-          std::filesystem::create_directories(options.video_dir);
-          result.video = (options.video_dir / (condition + "_" + std::to_string(trial) + ".mp4"))
-                             .string();
-          video::WriterOptions vo;
-          vo.fps = static_cast<int>(std::lround(env.control_hz()));
-          writer.emplace(result.video, w, h, vo);
-        }
-        writer->write(frame);
-      };
-      if (record) write_frame(obs);
-
-      sim::StepResult step;
-      while (!step.done) {
-        torch::Tensor chunk = policy.sample_actions(obs).to(torch::kFloat32).contiguous();
-        check(chunk.dim() == 2 && chunk.size(0) >= 1 && chunk.size(1) == action_dim,
-              "eval: policy ", policy.name(), " returned actions of shape ", chunk.sizes(),
-              ", expected [horizon, ", action_dim, "]");
-        const int64_t n = std::min<int64_t>(options.replan_steps, chunk.size(0));
-        const float* a = chunk.data_ptr<float>();
-        for (int64_t i = 0; i < n && !step.done; ++i) {
-          step = env.step(std::span<const float>(a + i * action_dim, action_dim));
-          obs = std::move(step.observation);
-          if (record) write_frame(obs);
-        }
-      }
-      if (writer) writer->close();
-      result.first_step = env.stage_steps();
-      result.steps = obs.step;
-      result.failure = result.first_step.success >= 0 ? "" : step.failure;
-      report.add(std::move(result));
+      report.add(run_trial(env, policy, options, condition, trial));
       if (options.progress) options.progress(++finished, total);
     }
   }

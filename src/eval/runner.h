@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -25,6 +26,10 @@ struct RunnerOptions {
   int trials_per_condition = 32;
   uint64_t seed = 0;                    // base of the paired episode seeds
   int replan_steps = 5;                 // actions executed from each chunk before re-querying
+  // When set, the runner queries every replan_steps steps and executes the temporal ensemble
+  // of every chunk covering the step with this coefficient (eval/temporal_ensemble.h) instead
+  // of the newest chunk's actions.
+  std::optional<double> temporal_ensemble;
   // Rollout videos (front | wrist side by side) for the first `videos_per_condition` trials of
   // each condition, under `video_dir` (nothing saved when empty).
   int videos_per_condition = 0;

@@ -2,6 +2,8 @@
 // runner's chunking, replanning, seed pairing and counting on a scripted in-memory Env.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <limits>
 #include <map>
 #include <set>
 #include <string>
@@ -9,6 +11,7 @@
 
 #include "core/error.h"
 #include "eval/runner.h"
+#include "eval/temporal_ensemble.h"
 #include "eval/wilson.h"
 #include "support/test_support.h"
 
@@ -94,6 +97,49 @@ class ScriptedEnv : public sim::Env {
   sim::StageSteps stages_;
 };
 
+TEST(TemporalEnsemble, WeightsEveryChunkCoveringTheStepOldestFirst) {
+  // Two-step chunks of one action each: the chunk from step 0 predicts 10, 11; from step 1,
+  // 20, 21; from step 2, 30, 31.
+  TemporalEnsemble uniform(1, 0.0);
+  const std::vector<float> c0 = {10, 11}, c1 = {20, 21}, c2 = {30, 31};
+  uniform.add(0, c0, 2);
+  EXPECT_EQ(uniform.action(0), std::vector<float>{10});
+  uniform.add(1, c1, 2);
+  EXPECT_EQ(uniform.action(1), std::vector<float>{15.5f});  // (11 + 20) / 2
+  uniform.add(2, c2, 2);
+  EXPECT_EQ(uniform.action(2), std::vector<float>{25.5f});  // chunk 0 no longer covers step 2
+
+  // w_i = exp(-coeff i), i = 0 the oldest: coeff ln 3 weighs the older chunk 3:1.
+  TemporalEnsemble older(1, std::log(3.0));
+  older.add(0, c0, 2);
+  older.add(1, c1, 2);
+  EXPECT_NEAR(older.action(1)[0], (3 * 11 + 1 * 20) / 4.0f, 1e-5);
+  TemporalEnsemble newer(1, -std::log(3.0));
+  newer.add(0, c0, 2);
+  newer.add(1, c1, 2);
+  EXPECT_NEAR(newer.action(1)[0], (1 * 11 + 3 * 20) / 4.0f, 1e-5);
+
+  // Every dimension on its own; reset forgets.
+  TemporalEnsemble two(2, 0.0);
+  two.add(0, std::vector<float>{1, -1}, 1);
+  two.add(0, std::vector<float>{3, -3}, 1);
+  EXPECT_EQ(two.action(0), (std::vector<float>{2, -2}));
+  two.reset();
+  fibertune::testing::expect_error([&] { two.action(0); }, {"no stored chunk covers step 0"});
+}
+
+TEST(TemporalEnsemble, RejectsMisshapenChunksAndSteppingBack) {
+  TemporalEnsemble e(2, 0.01);
+  fibertune::testing::expect_error([&] { e.add(0, std::vector<float>{1, 2, 3}, 2); },
+                                   {"chunk of 3 values, expected 2 x 2"});
+  e.add(5, std::vector<float>{1, 2}, 1);
+  fibertune::testing::expect_error([&] { e.add(4, std::vector<float>{1, 2}, 1); },
+                                   {"chunk at step 4 after one at step 5"});
+  fibertune::testing::expect_error([&] { e.action(6); }, {"no stored chunk covers step 6"});
+  EXPECT_THROW(TemporalEnsemble(0, 0.0), Error);
+  EXPECT_THROW(TemporalEnsemble(1, std::nan("")), Error);
+}
+
 // Returns chunks whose actions are (query step, index in chunk).
 class CountingPolicy : public Policy {
  public:
@@ -135,6 +181,40 @@ TEST(Runner, ExecutesTheFirstNActionsOfEachChunk) {
   run_evaluation(env2, short_policy, o, "scripted");
   EXPECT_EQ(env2.actions[2][0], 2.0f);
   EXPECT_EQ(env2.actions[2][1], 0.0f);
+}
+
+TEST(Runner, ExecutesTheTemporalEnsembleWhenAsked) {
+  // Queried every step with 8-step chunks of (query step, index): the uniform ensemble at step
+  // t averages the chunks from steps max(0, t - 7) .. t.
+  ScriptedEnv env;
+  CountingPolicy policy(8);
+  RunnerOptions o;
+  o.conditions = {"a"};
+  o.trials_per_condition = 1;
+  o.replan_steps = 1;
+  o.temporal_ensemble = 0.0;
+  const auto report = run_evaluation(env, policy, o, "scripted");
+  ASSERT_EQ(env.actions.size(), 12u);
+  for (size_t t = 0; t < env.actions.size(); ++t) {
+    const double first = t >= 7 ? t - 7.0 : 0.0;
+    const double mean_query = (first + t) / 2, mean_index = t - mean_query;
+    EXPECT_FLOAT_EQ(env.actions[t][0], static_cast<float>(mean_query)) << t;
+    EXPECT_FLOAT_EQ(env.actions[t][1], static_cast<float>(mean_index)) << t;
+  }
+  EXPECT_EQ(policy.queries, 12);
+  // Queried every 3 steps, step 4 mixes the chunks from steps 0 and 3.
+  ScriptedEnv env3;
+  o.replan_steps = 3;
+  run_evaluation(env3, policy, o, "scripted");
+  EXPECT_FLOAT_EQ(env3.actions[4][0], 1.5f);
+  EXPECT_FLOAT_EQ(env3.actions[4][1], 2.5f);  // (4 + 1) / 2
+  // The coefficient travels with the report; a report without the field has none.
+  const auto j = report.to_json();
+  EXPECT_EQ(j["temporal_ensemble"], 0.0);
+  EXPECT_EQ(EvalReport::from_json(j, "eval.json").options.temporal_ensemble, 0.0);
+  auto old = j;
+  old.erase("temporal_ensemble");
+  EXPECT_FALSE(EvalReport::from_json(old, "eval.json").options.temporal_ensemble);
 }
 
 TEST(Runner, SeedsArePairedAcrossPoliciesAndIndependentOfConditionOrder) {
@@ -243,6 +323,9 @@ TEST(Runner, RejectsBadChunksAndOptions) {
   EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
   o.held_out = {};
   o.replan_steps = 0;
+  EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
+  o.replan_steps = 1;
+  o.temporal_ensemble = std::numeric_limits<double>::infinity();
   EXPECT_THROW(run_evaluation(env, good, o, "scripted"), Error);
 }
 

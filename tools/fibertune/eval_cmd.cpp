@@ -52,6 +52,8 @@ struct EvalArgs {
   std::vector<std::string> held_out = {"green"};
   uint64_t seed = 0;
   int replan_steps = 5;
+  double temporal_ensemble = 0.0;
+  bool ensemble_given = false;  // --temporal-ensemble appeared on the command line
   int horizon = 10;
   int videos = 2;
   std::string out;
@@ -176,6 +178,7 @@ void run_eval(const EvalArgs& a) {
   ro.trials_per_condition = a.trials_per_color;
   ro.seed = a.seed;
   ro.replan_steps = a.replan_steps;
+  if (a.ensemble_given) ro.temporal_ensemble = a.temporal_ensemble;
   if (!a.out.empty()) {
     ro.videos_per_condition = a.videos;
     ro.video_dir = std::filesystem::path(a.out) / "videos";
@@ -193,6 +196,7 @@ void run_eval(const EvalArgs& a) {
   nlohmann::json config = {{"policy", learned ? "checkpoint" : remote ? "server" : a.policy}, {"env", a.env},
                            {"trials_per_color", a.trials_per_color}, {"colors", a.colors},
                            {"held_out", ro.held_out}, {"seed", a.seed}, {"replan_steps", a.replan_steps},
+                           {"temporal_ensemble", a.ensemble_given ? nlohmann::json(a.temporal_ensemble) : nlohmann::json(nullptr)},
                            {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors}, {"layout", a.layout},
                            {"renderer", a.renderer}, {"control_hz", env.control_hz()},
                            {"max_steps", env.max_steps()}};
@@ -264,6 +268,9 @@ void register_eval(CLI::App& app, Action& action) {
   e->add_option("--seed", args.seed, "Base of the paired episode seeds")->capture_default_str();
   e->add_option("--replan-steps", args.replan_steps, "Actions executed per chunk before replanning")
       ->capture_default_str();
+  auto* ensemble = e->add_option("--temporal-ensemble", args.temporal_ensemble,
+                                 "Execute the mean of every chunk covering a step, weights exp(-COEFF i) with i = 0 the "
+                                 "oldest (ACT's temporal ensembling; use with --replan-steps 1)");
   e->add_option("--horizon", args.horizon, "Expert chunk length (a checkpoint uses its own)")->capture_default_str();
   e->add_option("--videos", args.videos, "Rollout videos saved per colour (with --out)")
       ->capture_default_str();
@@ -275,8 +282,9 @@ void register_eval(CLI::App& app, Action& action) {
   e->add_option("--layout", args.layout, "Block and box placement: standard, mirrored or near-box")->capture_default_str();
   e->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   e->add_flag("--json", args.json, "Print the report as one JSON object");
-  e->callback([&action, policy] {
+  e->callback([&action, policy, ensemble] {
     args.policy_given = policy->count() > 0;
+    args.ensemble_given = ensemble->count() > 0;
     action = [] { run_eval(args); };
   });
 }
