@@ -14,6 +14,46 @@ function(fibertune_component_off what missing)
   endif()
 endfunction()
 
+# fibertune_links_with_torch(<result> SOURCE <code> [INCLUDE <dir>] [DEFINE <name>]): whether
+# <code> compiles and links against LibTorch, with <dir> on the include path and -D<name> (a
+# backend's headers alone do not say whether this LibTorch was built with it, and some APIs
+# move between releases). Quiet: the caller says the outcome in its own words.
+function(fibertune_links_with_torch result)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "SOURCE;INCLUDE;DEFINE" "")
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_INCLUDES ${arg_INCLUDE})
+  set(CMAKE_REQUIRED_DEFINITIONS "")
+  if(arg_DEFINE)
+    set(CMAKE_REQUIRED_DEFINITIONS -D${arg_DEFINE})
+  endif()
+  set(CMAKE_REQUIRED_LIBRARIES ${TORCH_LIBRARIES})
+  set(CMAKE_REQUIRED_QUIET ON)
+  check_cxx_source_compiles("${arg_SOURCE}" ${result})
+  set(${result} ${${result}} PARENT_SCOPE)
+endfunction()
+
+# fibertune_find_system_library(<prefix> <header> <name>): <prefix>_INCLUDE and
+# <prefix>_LIBRARY for the optional library lib<name>, and <prefix>_FOUND when both exist.
+# FIBERTUNE_CODECS_ROOT (include/ and lib/) is searched first; a FIBERTUNE_MINIMAL build looks
+# nowhere else and prefers the static lib<name>.a, since its host has no shared copy to load.
+function(fibertune_find_system_library prefix header name)
+  set(names ${name})
+  set(only_root "")
+  if(FIBERTUNE_MINIMAL)
+    set(names lib${name}.a ${name})
+    set(only_root NO_DEFAULT_PATH)
+  endif()
+  if(FIBERTUNE_CODECS_ROOT OR NOT FIBERTUNE_MINIMAL)
+    find_path(${prefix}_INCLUDE ${header} HINTS ${FIBERTUNE_CODECS_ROOT}/include ${only_root})
+    find_library(${prefix}_LIBRARY NAMES ${names} HINTS ${FIBERTUNE_CODECS_ROOT}/lib ${only_root})
+  endif()
+  if(${prefix}_INCLUDE AND ${prefix}_LIBRARY)
+    set(${prefix}_FOUND ON PARENT_SCOPE)
+  else()
+    set(${prefix}_FOUND OFF PARENT_SCOPE)
+  endif()
+endfunction()
+
 find_package(Torch REQUIRED)
 message(STATUS "fibertune: LibTorch ${Torch_VERSION} (${TORCH_INSTALL_PREFIX})")
 

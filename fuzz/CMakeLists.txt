@@ -112,10 +112,10 @@ fibertune_add_fuzzer(NAME config_fuzz
 # A LeRobot dataset's meta files (info.json, .jsonl tables) and the path templates they name,
 # and the path-template formatter on its own; seeds are the fixture's info.json and variants.
 fibertune_add_fuzzer(NAME lerobot_meta_fuzz
-  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/lerobot_meta_fuzz.cpp ${src_dir}/data/lerobot_info.cpp
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/lerobot_meta_fuzz.cpp ${src_dir}/data/lerobot/info.cpp
   SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/lerobot_meta_seeds)
 fibertune_add_fuzzer(NAME path_template_fuzz
-  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/path_template_fuzz.cpp ${src_dir}/data/lerobot_info.cpp
+  SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/path_template_fuzz.cpp ${src_dir}/data/lerobot/info.cpp
   SEEDS ${CMAKE_CURRENT_SOURCE_DIR}/path_template_seeds)
 
 # A checkpoint's JSON files (training_step.json, fibertune_processor.json, config.json) through

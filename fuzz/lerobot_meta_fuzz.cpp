@@ -1,4 +1,4 @@
-// libFuzzer harness for a LeRobot dataset's meta files (src/data/lerobot_info.cpp and the bounded
+// libFuzzer harness for a LeRobot dataset's meta files (src/data/lerobot/info.cpp and the bounded
 // JSON reader under it, src/core/json_file.cpp): the input is written to a file and read as
 // meta/info.json, then as a .jsonl table, and every path template the info names is expanded
 // with typical fields. Every input must be read or refused with fibertune::Error; a crash, a
@@ -17,7 +17,7 @@
 
 #include "core/error.h"
 #include "core/json_file.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 
 namespace {
 

@@ -1,5 +1,5 @@
 // libFuzzer harness for the path-template formatter (format_path_template in
-// src/data/lerobot_info.cpp), which expands Python str.format templates from a dataset's
+// src/data/lerobot/info.cpp), which expands Python str.format templates from a dataset's
 // info.json. Every input must expand or be refused with fibertune::Error, and an expansion may
 // not be longer than the template plus 20 digits (the width limit) or a string field per
 // placeholder: a template cannot make fibertune build a path of gigabytes.
@@ -9,7 +9,7 @@
 #include <string>
 
 #include "core/error.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string pattern(reinterpret_cast<const char*>(data), size);

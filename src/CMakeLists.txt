@@ -6,11 +6,13 @@ add_library(fibertune_base STATIC
   core/assets.cpp
   core/atomic_file.cpp
   core/config.cpp
+  core/config_text.cpp
   core/json.cpp
   core/json_file.cpp
   core/limits.cpp
   core/log.cpp
   core/mapped_file.cpp
+  core/rng.cpp
   core/safe_path.cpp
   core/toml_ascii.cpp
   io/png.cpp
@@ -69,17 +71,13 @@ endif()
 # and its allocator header offers getDeviceStats / resetPeakStats (their namespace has moved
 # between releases, so a test program decides).
 if(TARGET torch_cuda)
-  include(CheckCXXSourceCompiles)
-  set(CMAKE_REQUIRED_LIBRARIES ${TORCH_LIBRARIES})
-  set(CMAKE_REQUIRED_QUIET ON)
-  check_cxx_source_compiles([[
+  fibertune_links_with_torch(FIBERTUNE_CUDA_MEMORY_STATS SOURCE [[
     #include <c10/cuda/CUDACachingAllocator.h>
     int main() {
       c10::cuda::CUDACachingAllocator::resetPeakStats(0);
       return c10::cuda::CUDACachingAllocator::getDeviceStats(0).allocated_bytes[0].peak > 0;
     }
-  ]] FIBERTUNE_CUDA_MEMORY_STATS)
-  unset(CMAKE_REQUIRED_LIBRARIES)
+  ]])
   if(FIBERTUNE_CUDA_MEMORY_STATS)
     set_property(SOURCE nn/device.cpp APPEND PROPERTY COMPILE_DEFINITIONS FIBERTUNE_HAVE_CUDA_MEMORY_STATS=1)
     message(STATUS "fibertune: CUDA caching allocator statistics on (peak GPU memory in benches)")

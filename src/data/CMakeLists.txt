@@ -7,13 +7,13 @@ add_library(fibertune_data STATIC
   delta_dims.cpp
   episode.cpp
   image_transforms.cpp
-  lerobot_columns.cpp
-  lerobot_dataset.cpp
-  lerobot_episode_stats.cpp
-  lerobot_info.cpp
-  lerobot_tables.cpp
-  lerobot_verify.cpp
-  lerobot_writer.cpp
+  lerobot/columns.cpp
+  lerobot/dataset.cpp
+  lerobot/episode_stats.cpp
+  lerobot/info.cpp
+  lerobot/tables.cpp
+  lerobot/verify.cpp
+  lerobot/writer.cpp
   loader.cpp
   loader_state.cpp
   norm_mode.cpp

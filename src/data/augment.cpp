@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "core/error.h"
+#include "core/rng.h"
 
 namespace fibertune {
 namespace {
@@ -15,28 +16,20 @@ constexpr double kPi = 3.14159265358979323846;
 // ref: openpi preprocessing_pytorch.py: `if torch.abs(angle) > 0.1` (degrees).
 constexpr double kMinRotationDeg = 0.1;
 
-uint64_t splitmix64(uint64_t& state) {
-  uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
 // A small generator over one image's seed: every draw is taken, in a fixed order, whether or
 // not the camera uses it, so the colour factors of a seed do not depend on the camera type.
 class Draws {
  public:
-  explicit Draws(uint64_t seed) : state_(seed) {}
-  // Uniform in [0, 1) with 53 random bits.
-  double unit() { return static_cast<double>(splitmix64(state_) >> 11) * 0x1.0p-53; }
-  double uniform(double lo, double hi) { return lo + (hi - lo) * unit(); }
+  explicit Draws(uint64_t seed) : rng_(seed) {}
+  double unit() { return rng_.uniform(); }
+  double uniform(double lo, double hi) { return rng_.uniform(lo, hi); }
   // Uniform integer in [0, n].
   int64_t integer(int64_t n) {
     return std::min(n, static_cast<int64_t>(unit() * static_cast<double>(n + 1)));
   }
 
  private:
-  uint64_t state_;
+  SplitMix64 rng_;
 };
 
 void check_options(const AugmentOptions& o) {
@@ -105,12 +98,8 @@ bool is_wrist_camera(std::string_view camera_key) {
 }
 
 uint64_t augment_seed(uint64_t run_seed, uint64_t epoch, uint64_t sample_index, uint64_t camera) {
-  uint64_t state = run_seed;
-  uint64_t h = splitmix64(state);
-  for (const uint64_t part : {epoch, sample_index, camera}) {
-    state = h ^ part;
-    h = splitmix64(state);
-  }
+  uint64_t h = SplitMix64(run_seed).next();
+  for (const uint64_t part : {epoch, sample_index, camera}) h = SplitMix64(h ^ part).next();
   return h;
 }
 

@@ -3,7 +3,7 @@
 #include <cstdio>
 #include <cstring>
 
-#include "data/sampler.h"
+#include "core/rng.h"
 
 namespace fibertune {
 namespace {

@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <string>
 
-#include "data/batch.h"
+#include "nn/batch.h"
 
 namespace fibertune {
 

@@ -30,12 +30,12 @@
 #include <vector>
 
 #include "data/augment.h"
-#include "data/batch.h"
 #include "data/camera_slot.h"
 #include "data/frame_source.h"
 #include "data/loader_state.h"
 #include "data/normalize.h"
 #include "data/stats.h"
+#include "nn/batch.h"
 
 namespace fibertune {
 

@@ -6,42 +6,12 @@
 #pragma once
 
 #include <cstdint>
-#include <initializer_list>
 #include <map>
 #include <vector>
 
+#include "core/rng.h"
+
 namespace fibertune {
-
-// SplitMix64 (ref: Steele, Lea, Flood 2014; Vigna's splitmix64.c): output i of a generator
-// started at `state` is splitmix64_mix(state + (i + 1) * kSplitMixGamma). Every output is a
-// bijective mix of its counter, so any position of the stream can be computed directly.
-inline constexpr uint64_t kSplitMixGamma = 0x9e3779b97f4a7c15ULL;
-
-constexpr uint64_t splitmix64_mix(uint64_t z) {
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-// A sequential view of the SplitMix64 stream started at `state`.
-class SplitMix64 {
- public:
-  explicit constexpr SplitMix64(uint64_t state) : state_(state) {}
-  constexpr uint64_t next() { return splitmix64_mix(state_ += kSplitMixGamma); }
-  // Uniform in [0, bound) without modulo bias (Lemire's multiply-and-reject); bound > 0.
-  uint64_t below(uint64_t bound);
-
- private:
-  uint64_t state_;
-};
-
-// Random-stream identifiers, so that the order, the split and the augmentation draw from
-// unrelated streams even under one user seed.
-enum class RngStream : uint64_t { kOrder = 1, kSplit = 2, kAugment = 3, kFlow = 4, kValidation = 5 };
-
-// A 64-bit key from a sequence of integers (seed, stream, epoch, ...): each part is mixed into
-// the running key, so keys of different tuples are unrelated.
-uint64_t derive_key(std::initializer_list<uint64_t> parts);
 
 // The positions 0 .. n-1 in the order of epoch `epoch`: a Fisher-Yates shuffle driven by
 // SplitMix64(derive_key({seed, kOrder, epoch})), or the identity when `shuffle` is false.

@@ -8,7 +8,7 @@
 #include <string>
 
 #include "core/error.h"
-#include "data/sampler.h"
+#include "core/rng.h"
 
 namespace fibertune {
 namespace {

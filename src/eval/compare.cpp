@@ -7,7 +7,7 @@
 #include <tuple>
 
 #include "core/error.h"
-#include "data/sampler.h"
+#include "core/rng.h"
 #include "eval/wilson.h"
 
 namespace fibertune::eval {

@@ -7,9 +7,9 @@
 #include <sstream>
 
 #include "core/error.h"
-#include "data/lerobot_dataset.h"
+#include "core/rng.h"
+#include "data/lerobot/dataset.h"
 #include "data/loader.h"
-#include "data/sampler.h"
 #include "nn/device.h"
 #include "objective/token_pairing.h"
 #include "train/checkpoint.h"
@@ -31,7 +31,7 @@ int64_t color_of(const std::string& task, const std::vector<std::string>& colors
 }
 
 // The loader the run trained with, reading every frame of `episodes` once, in order.
-LoaderOptions loader_for(const PolicyProcessor& p, const Policy& policy, const FeatureOptions& o) {
+LoaderOptions loader_for(const PolicyProcessor& p, const PolicyModel& policy, const FeatureOptions& o) {
   LoaderOptions l;
   l.batch_size = o.batch_size;
   l.num_workers = 2;

@@ -7,10 +7,10 @@
 
 #include "core/error.h"
 #include "core/log.h"
+#include "core/rng.h"
 #include "data/delta_actions.h"
 #include "data/image_transforms.h"
 #include "data/normalize.h"
-#include "data/sampler.h"
 #include "nn/device.h"
 #include "train/policy_source.h"
 
@@ -18,7 +18,7 @@ namespace fibertune::eval {
 namespace {
 
 // A stream identifier of its own, so the sampling noise is unrelated to the loader's order,
-// split and augmentation streams (data/sampler.h RngStream 1..3) under the same seed.
+// split and augmentation streams (core/rng.h RngStream 1..3) under the same seed.
 constexpr uint64_t kSampleStream = 0x65766121;  // "eva!"
 
 std::string image_names(const sim::Observation& obs) {

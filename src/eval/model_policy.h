@@ -3,7 +3,7 @@
 // (data/loader.h) and the normalisation statistics saved with the checkpoint
 // (train/checkpoint.h PolicyProcessor).
 //
-//   sim::Observation -> one-sample Batch -> fibertune::Policy::sample_actions -> [H, action_dim]
+//   sim::Observation -> one-sample Batch -> fibertune::PolicyModel::sample_actions -> [H, action_dim]
 //
 // Cameras. Each processor camera slot names the dataset key that filled it in training; the
 // recorder (sim/recorder.h) stores the simulator camera "front" as observation.images.front, so
@@ -30,8 +30,8 @@
 #include <string_view>
 #include <vector>
 
-#include "data/batch.h"
 #include "eval/policy.h"
+#include "nn/batch.h"
 #include "sim/env.h"
 #include "train/checkpoint.h"
 
@@ -102,13 +102,13 @@ class ModelPolicy : public Policy {
   // What sample_actions feeds the policy for `obs` (on the CPU).
   Batch make_batch(const sim::Observation& obs) const;
   const PolicyProcessor& processor() const { return processor_; }
-  fibertune::Policy& policy() { return *policy_; }
+  fibertune::PolicyModel& policy() { return *policy_; }
   int64_t horizon() const { return shape_.horizon; }
 
  private:
   std::filesystem::path dir_;
   PolicyProcessor processor_;
-  std::unique_ptr<fibertune::Policy> policy_;
+  std::unique_ptr<fibertune::PolicyModel> policy_;
   BatchShape shape_;
   torch::Device device_;
   uint64_t episode_seed_ = 0;

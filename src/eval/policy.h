@@ -1,5 +1,6 @@
-// The Policy seam (DESIGN.md) as the evaluation runner sees it: given an observation, a chunk
-// of future actions. The runner executes the first n of them and asks again (action chunking
+// eval::Policy, the environment side of the Policy seam (DESIGN.md), as the evaluation runner
+// sees it: given an observation, a chunk of future actions in the environment's units (a
+// trained network, models/policy.h PolicyModel, gets here through eval::ModelPolicy). The runner executes the first n of them and asks again (action chunking
 // with replanning every n steps, as pi0.5 and OpenVLA-OFT are deployed).
 #pragma once
 

@@ -15,9 +15,11 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json.h"
 #include "core/json_file.h"
 #include "core/mapped_file.h"
 #include "core/safe_path.h"
+#include "core/shape_text.h"
 
 namespace fibertune::safetensors {
 
@@ -27,7 +29,6 @@ static_assert(std::endian::native == std::endian::little, "safetensors I/O assum
 
 namespace fs = std::filesystem;
 using Json = nlohmann::json;
-
 
 namespace {
 
@@ -62,14 +63,6 @@ const DTypeEntry& dtype_entry(DType dtype) {
     if (entry.dtype == dtype) return entry;
   }
   fail("safetensors: invalid DType value ", static_cast<int>(dtype));
-}
-
-std::string format_shape(const std::vector<int64_t>& shape) {
-  std::ostringstream out;
-  out << '[';
-  for (size_t i = 0; i < shape.size(); ++i) out << (i ? ", " : "") << shape[i];
-  out << ']';
-  return out.str();
 }
 
 // 'text' for an error message: control characters escaped so the message stays on one line,
@@ -113,12 +106,6 @@ Json parse_json_strict(std::string_view text, const std::string& label, std::str
   return parse_json(text, label + ": " + std::string(what), limits);
 }
 
-const Json& required_field(const Json& entry, const std::string& key, const std::string& where) {
-  const auto it = entry.find(key);
-  if (it == entry.end()) fail(where, ": missing \"", key, "\"");
-  return *it;
-}
-
 std::vector<int64_t> parse_shape(const Json& value, const std::string& where) {
   check(value.is_array(), where, ": \"shape\" must be an array of integers");
   std::vector<int64_t> shape;
@@ -147,17 +134,17 @@ TensorInfo parse_tensor(const std::string& name, const Json& entry, uint64_t dat
   TensorInfo info;
   info.name = name;
 
-  const Json& dtype = required_field(entry, "dtype", where);
+  const Json& dtype = json::field(entry, "dtype", where);
   check(dtype.is_string(), where, ": \"dtype\" must be a string");
   info.dtype = parse_dtype(dtype.get_ref<const std::string&>(), where);
 
-  info.shape = parse_shape(required_field(entry, "shape", where), where);
+  info.shape = parse_shape(json::field(entry, "shape", where), where);
   uint64_t expected = 0;
   if (!checked_byte_size(info.shape, info.dtype, &expected)) {
-    fail(where, ": shape ", format_shape(info.shape), " overflows a 64-bit byte count");
+    fail(where, ": shape ", shape_text(info.shape), " overflows a 64-bit byte count");
   }
 
-  const Json& offsets = required_field(entry, "data_offsets", where);
+  const Json& offsets = json::field(entry, "data_offsets", where);
   check(offsets.is_array() && offsets.size() == 2 && offsets[0].is_number_unsigned() &&
             offsets[1].is_number_unsigned(),
         where, ": \"data_offsets\" must be [begin, end] with non-negative integers");
@@ -169,7 +156,7 @@ TensorInfo parse_tensor(const std::string& name, const Json& entry, uint64_t dat
         " is beyond the data section (", data_size, " bytes)");
   if (info.byte_size() != expected) {
     fail(where, ": data_offsets span ", info.byte_size(), " bytes but shape ",
-         format_shape(info.shape), " of ", dtype_name(info.dtype), " needs ", expected);
+         shape_text(info.shape), " of ", dtype_name(info.dtype), " needs ", expected);
   }
   return info;
 }
@@ -262,10 +249,10 @@ std::string encode_header(const std::vector<TensorView>& tensors,
     for (int64_t dim : tensor.shape) check(dim >= 0, where, ": negative dimension ", dim);
     uint64_t expected = 0;
     if (!checked_byte_size(tensor.shape, tensor.dtype, &expected)) {
-      fail(where, ": shape ", format_shape(tensor.shape), " overflows a 64-bit byte count");
+      fail(where, ": shape ", shape_text(tensor.shape), " overflows a 64-bit byte count");
     }
     if (expected != tensor.bytes.size()) {
-      fail(where, ": shape ", format_shape(tensor.shape), " of ", dtype_name(tensor.dtype),
+      fail(where, ": shape ", shape_text(tensor.shape), " of ", dtype_name(tensor.dtype),
            " needs ", expected, " bytes but ", tensor.bytes.size(), " were given");
     }
     header[tensor.name] = {{"dtype", std::string(dtype_name(tensor.dtype))},
@@ -296,7 +283,7 @@ DType parse_dtype(std::string_view name, const std::string& context) {
 int64_t TensorInfo::numel() const {
   int64_t numel = 0;
   if (!multiply_shape(shape, &numel)) {
-    fail("tensor ", quote(name), ": shape ", format_shape(shape), " overflows int64");
+    fail("tensor ", quote(name), ": shape ", shape_text(shape), " overflows int64");
   }
   return numel;
 }

@@ -9,7 +9,7 @@ add_library(fibertune_models STATIC
   radio.cpp
   radio_teacher.cpp
   siglip.cpp
-  weights.cpp
+  pi05_weights.cpp
   tokenizer.cpp
 )
 target_link_libraries(fibertune_models PUBLIC fibertune_ml)

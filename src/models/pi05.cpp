@@ -6,6 +6,7 @@
 
 #include "core/error.h"
 #include "nn/recompute.h"
+#include "nn/shape_of.h"
 
 namespace fibertune {
 namespace {
@@ -17,8 +18,6 @@ std::vector<torch::Tensor> params_of(std::initializer_list<torch::nn::Module*> m
   }
   return out;
 }
-
-std::string shape_of(const torch::Tensor& t) { return t.defined() ? c10::str(t.sizes()) : std::string("undefined"); }
 
 }  // namespace
 

@@ -21,7 +21,7 @@
 // paligemma_with_expert.paligemma.model.{vision_tower.vision_model, multi_modal_projector,
 // language_model}, paligemma_with_expert.gemma_expert.model, action_in_proj, action_out_proj,
 // time_mlp_in, time_mlp_out. The tied PaliGemma lm_head is language_model.embed_tokens here and
-// the expert's unused lm_head is not held (models/weights.h maps both).
+// the expert's unused lm_head is not held (models/pi05_weights.h maps both).
 #pragma once
 
 #include <torch/torch.h>

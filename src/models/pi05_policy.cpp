@@ -1,12 +1,11 @@
 #include "models/pi05_policy.h"
 
 #include "core/error.h"
-#include "models/weights.h"
+#include "models/pi05_weights.h"
+#include "nn/shape_of.h"
 
 namespace fibertune {
 namespace {
-
-std::string shape_of(const torch::Tensor& t) { return t.defined() ? c10::str(t.sizes()) : std::string("undefined"); }
 
 // Puts the module in eval mode for its lifetime and restores the previous mode, also on a throw.
 class EvalModeGuard {

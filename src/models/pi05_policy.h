@@ -1,4 +1,4 @@
-// pi0.5 behind the Policy seam (models/policy.h): a Pi05 with its tokenizer and prompt options.
+// pi0.5 as a PolicyModel (models/policy.h): a Pi05 with its tokenizer and prompt options.
 //
 // The seam's Batch becomes a Pi05Observation here: images and camera masks pass through as
 // they are (the loader already resized with padding to S and mapped to [-1, 1]); the prompt is
@@ -16,15 +16,15 @@
 #include <utility>
 #include <vector>
 
-#include "data/batch.h"
 #include "models/pi05.h"
 #include "models/pi05_prompt.h"
 #include "models/policy.h"
 #include "models/tokenizer.h"
+#include "nn/batch.h"
 
 namespace fibertune {
 
-class Pi05Policy : public Policy {
+class Pi05Policy : public PolicyModel {
  public:
   // Takes the model as it is (precision, freezing and checkpointing already applied; see
   // make_policy). prompt.max_length is set from the model's tokenizer_max_length. Throws

@@ -1,4 +1,4 @@
-#include "models/weights.h"
+#include "models/pi05_weights.h"
 
 #include <fstream>
 #include <functional>
@@ -8,6 +8,7 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/shape_text.h"
 #include "io/safetensors.h"
 #include "nn/tensor_file.h"
 
@@ -28,17 +29,10 @@ struct Source {
   std::function<torch::Tensor()> read;
 };
 
-bool starts_with(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
-bool ends_with(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
-std::string shape_text(const std::vector<int64_t>& shape) { return c10::str(torch::IntArrayRef(shape)); }
-
 // LeRobot's renames and prefix, applied to one checkpoint name.
 std::string canonical_name(std::string name) {
-  if (starts_with(name, "model.")) name = name.substr(6);
-  if (starts_with(name, "action_time_mlp_")) name = "time_mlp_" + name.substr(16);
+  if (name.starts_with("model.")) name = name.substr(6);
+  if (name.starts_with("action_time_mlp_")) name = "time_mlp_" + name.substr(16);
   return name;
 }
 
@@ -46,8 +40,8 @@ std::string canonical_name(std::string name) {
 std::string ignore_reason(const std::string& name, bool has_embed) {
   if (name == kExpertLmHead) return "the action expert's lm_head is unused by pi0.5";
   if (name == kLmHead && has_embed) return "tied to embed_tokens, which the checkpoint also holds (that one is used)";
-  if (starts_with(name, "state_proj.")) return "pi0's state projection; pi0.5 has no state token";
-  if (starts_with(name, kExpertPrefix) && ends_with(name, "norm.weight"))
+  if (name.starts_with("state_proj.")) return "pi0's state projection; pi0.5 has no state token";
+  if (name.starts_with(kExpertPrefix) && name.ends_with("norm.weight"))
     return "the expert's norms are adaRMS (dense only, no weight)";
   return "";
 }

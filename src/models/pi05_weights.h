@@ -42,7 +42,7 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, tor
 
 // The checkpoint names and tensors of `model` in the pi05_base layout (the embedding as
 // paligemma.lm_head.weight), in module order. `expert_lm_head`, when defined, is written as the
-// expert's unused lm_head (pi05_base has one; see weights.cpp).
+// expert's unused lm_head (pi05_base has one; see pi05_weights.cpp).
 std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
                                                                           const torch::Tensor& expert_lm_head = {});
 

@@ -1,4 +1,4 @@
-// make_policy: the named configs behind the Policy seam.
+// make_policy: the named configs as PolicyModels.
 #include "models/policy.h"
 
 #include <algorithm>
@@ -8,8 +8,8 @@
 #include "core/log.h"
 #include "models/configs.h"
 #include "models/pi05_policy.h"
+#include "models/pi05_weights.h"
 #include "models/seeded_init.h"
-#include "models/weights.h"
 
 namespace fibertune {
 namespace {
@@ -70,7 +70,7 @@ Pi05 pi05_model(const PolicyOptions& options, torch::ScalarType dtype) {
 
 }  // namespace
 
-std::unique_ptr<Policy> make_policy(const PolicyOptions& options) {
+std::unique_ptr<PolicyModel> make_policy(const PolicyOptions& options) {
   const auto names = pi05_config_names();
   check(std::find(names.begin(), names.end(), options.name) != names.end(), "policy.name: unknown policy '",
         options.name, "' (known: ", known_policies(), ")");

@@ -1,5 +1,6 @@
-// The Policy seam (DESIGN.md): what the trainer, the evaluator and the server need from a VLA,
-// whatever its architecture. It consumes the loader's Batch (images in [-1, 1] with camera
+// PolicyModel, the model side of the Policy seam (DESIGN.md): what the trainer, the evaluator
+// and the server need from a VLA network, whatever its architecture (eval::Policy is the
+// environment side: observations in, actions in the environment's units out). It consumes the loader's Batch (images in [-1, 1] with camera
 // masks, task text, normalised and padded state and actions) and works in normalised action
 // units; normalisation statistics live with the checkpoint (train/checkpoint.h), not here.
 //
@@ -21,8 +22,8 @@
 #include <utility>
 #include <vector>
 
-#include "data/batch.h"
 #include "models/policy_options.h"
+#include "nn/batch.h"
 
 namespace fibertune {
 
@@ -37,9 +38,9 @@ struct PolicyTrainOutput {
   torch::Tensor hooked;     // [B, T, d] (undefined when the hook is off)
 };
 
-class Policy {
+class PolicyModel {
  public:
-  virtual ~Policy() = default;
+  virtual ~PolicyModel() = default;
 
   virtual std::string architecture() const = 0;  // "pi05"
   virtual std::string config_name() const = 0;   // "pi05-tiny"
@@ -89,7 +90,7 @@ class Policy {
 // bit-exact). Throws fibertune::Error for an unknown name or dtype, a missing tokenizer
 // (the full pi05 needs PaliGemma's by path), a pretrained directory of another variant (checked
 // from its config.json before any weights are read), or weights that do not fit (every problem
-// in one message; see models/weights.h).
-std::unique_ptr<Policy> make_policy(const PolicyOptions& options);
+// in one message; see models/pi05_weights.h).
+std::unique_ptr<PolicyModel> make_policy(const PolicyOptions& options);
 
 }  // namespace fibertune

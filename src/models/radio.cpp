@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/shape_text.h"
 #include "io/safetensors.h"
 #include "nn/attention.h"
 #include "nn/tensor_file.h"
@@ -14,14 +15,6 @@ namespace fibertune {
 namespace {
 
 namespace F = torch::nn::functional;
-
-bool starts_with(std::string_view s, std::string_view prefix) {
-  return s.substr(0, prefix.size()) == prefix;
-}
-
-bool ends_with(std::string_view s, std::string_view suffix) {
-  return s.size() >= suffix.size() && s.substr(s.size() - suffix.size()) == suffix;
-}
 
 void check_options(const RadioOptions& o) {
   check(o.patch_size > 0 && o.width > 0 && o.depth > 0 && o.heads > 0 && o.mlp_dim > 0 &&
@@ -262,15 +255,7 @@ LayoutNames layout_names(RadioLayout layout) {
 }
 
 bool matches(std::string_view name, const std::string& pattern) {
-  return ends_with(pattern, ".") ? starts_with(name, pattern) : name == pattern;
-}
-
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::ostringstream out;
-  out << '[';
-  for (size_t i = 0; i < shape.size(); ++i) out << (i ? ", " : "") << shape[i];
-  out << ']';
-  return out.str();
+  return pattern.ends_with(".") ? name.starts_with(pattern) : name == pattern;
 }
 
 std::string join(const std::vector<std::string>& names) {
@@ -284,8 +269,8 @@ std::string join(const std::vector<std::string>& names) {
 RadioLayout detect_radio_layout(const safetensors::Checkpoint& checkpoint) {
   bool hf = false, hub = false;
   for (const auto& name : checkpoint.names()) {
-    hf = hf || starts_with(name, "radio_model.model.");
-    hub = hub || starts_with(name, "base_model.");
+    hf = hf || name.starts_with("radio_model.model.");
+    hub = hub || name.starts_with("base_model.");
   }
   check(hf != hub, checkpoint.path().string(),
         hf ? ": mixes RADIO layouts (names under both radio_model.model. and base_model.)"
@@ -314,13 +299,13 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
     }
     std::string target;
     for (const auto& [from, to] : names.renames) {
-      if (starts_with(name, from)) {
+      if (name.starts_with(from)) {
         target = to + name.substr(from.size());
         break;
       }
     }
     // ref: radio/dinov2_arch.py LayerScale._load_from_state_dict accepts `gamma` for `grandma`.
-    if (ends_with(target, ".gamma") && target.find(".ls") != std::string::npos)
+    if (target.ends_with(".gamma") && target.find(".ls") != std::string::npos)
       target = target.substr(0, target.size() - 5) + "grandma";
     const auto it = target.empty() ? targets.end() : targets.find(target);
     if (it == targets.end()) {
@@ -352,7 +337,7 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
   for (const auto& [target, tensor] : targets) {
     // The conditioner's buffers hold RADIO's default OpenAI-CLIP statistics; a checkpoint
     // that leaves them out means those.
-    if (!loaded.count(target) && !starts_with(target, "input_conditioner.")) missing.push_back(target);
+    if (!loaded.count(target) && !target.starts_with("input_conditioner.")) missing.push_back(target);
   }
   if (missing.empty() && unexpected.empty() && misshaped.empty() && bad_dtype.empty()) return report;
   std::string message = label + ": does not match the RADIO model (width " +

@@ -4,13 +4,12 @@
 #include "models/radio.h"
 #include "models/seeded_init.h"
 #include "models/teacher.h"
+#include "nn/shape_of.h"
 
 namespace fibertune {
 namespace {
 
 namespace F = torch::nn::functional;
-
-std::string shape_of(const torch::Tensor& t) { return t.defined() ? c10::str(t.sizes()) : std::string("undefined"); }
 
 class RadioTeacher : public Teacher {
  public:

@@ -2,6 +2,8 @@
 // the task text, the normalised and padded state and action chunk, and where it came from.
 // Shapes follow pi0.5's preprocessing (ref: lerobot policies/pi05/modeling_pi05.py,
 // processor_pi05.py); B = batch size, C = camera slots, S = image size, H = action horizon.
+// The data layer fills it (data/loader.h) and the models read it (models/policy.h), so it lives
+// in nn/, the layer both build on.
 #pragma once
 
 #include <torch/torch.h>

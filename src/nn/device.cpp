@@ -17,7 +17,7 @@ std::optional<uint64_t> process_peak_rss() {
   std::ifstream status("/proc/self/status");
   std::string line;
   while (std::getline(status, line)) {
-    if (line.rfind("VmHWM:", 0) != 0) continue;
+    if (!line.starts_with("VmHWM:")) continue;
     std::istringstream in(line.substr(6));
     uint64_t kib = 0;
     if (in >> kib) return kib * 1024;
@@ -40,7 +40,7 @@ bool reset_process_peak_rss() {
 
 torch::Device parse_device(const std::string& name, const std::string& what, int64_t local_rank) {
   if (name == "cpu") return torch::kCPU;
-  check(name == "cuda" || name.rfind("cuda:", 0) == 0, what, ": expected cpu, cuda or cuda:N, got '", name, "'");
+  check(name == "cuda" || name.starts_with("cuda:"), what, ": expected cpu, cuda or cuda:N, got '", name, "'");
   check(torch::cuda::is_available(), what, ": device '", name,
         "' needs CUDA, which this LibTorch build or this machine does not have");
   const int64_t count = static_cast<int64_t>(torch::cuda::device_count());

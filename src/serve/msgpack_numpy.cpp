@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/shape_text.h"
 
 namespace fibertune::serve {
 namespace {
@@ -288,14 +289,6 @@ NdArray float32_array(const std::vector<int64_t>& shape, const float* values) {
   NdArray a{"<f4", shape, {}};
   a.data.assign(reinterpret_cast<const char*>(values), static_cast<size_t>(a.elements()) * sizeof(float));
   return a;
-}
-
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::ostringstream s;
-  s << "[";
-  for (size_t i = 0; i < shape.size(); ++i) s << (i ? ", " : "") << shape[i];
-  s << "]";
-  return s.str();
 }
 
 }  // namespace fibertune::serve

@@ -80,7 +80,4 @@ std::string encode_message(const Message& m);
 // An NdArray of float32 ("<f4") with `shape` from `values` (which must hold prod(shape)).
 NdArray float32_array(const std::vector<int64_t>& shape, const float* values);
 
-// "[224, 224, 3]"
-std::string shape_text(const std::vector<int64_t>& shape);
-
 }  // namespace fibertune::serve

@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/json_file.h"
+#include "core/shape_text.h"
 
 namespace fibertune::serve {
 namespace {

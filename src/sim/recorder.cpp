@@ -7,7 +7,7 @@
 
 #include "core/error.h"
 #include "core/log.h"
-#include "data/lerobot_writer.h"
+#include "data/lerobot/writer.h"
 #include "sim/rng.h"
 
 namespace fibertune::sim {

@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "data/episode.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 #include "io/video/writer.h"
 #include "sim/expert.h"
 #include "sim/pickplace_env.h"

@@ -7,22 +7,13 @@
 #     its torch_cuda target (as torch_cpu exports USE_C10D_GLOO); it also needs nccl.h (pip: the
 #     nvidia-nccl-cu* package next to torch, or NCCL_ROOT). A test program that links
 #     ProcessGroupNCCL confirms it. Not testable on a machine without CUDA.
-include(CheckCXXSourceCompiles)
-
 set(FIBERTUNE_HAVE_GLOO OFF)
 find_path(GLOO_INCLUDE_DIR gloo/config.h HINTS ${TORCH_INSTALL_PREFIX}/include)
 if(GLOO_INCLUDE_DIR)
-  set(CMAKE_REQUIRED_INCLUDES ${GLOO_INCLUDE_DIR})
-  set(CMAKE_REQUIRED_DEFINITIONS -DUSE_C10D_GLOO)
-  set(CMAKE_REQUIRED_LIBRARIES ${TORCH_LIBRARIES})
-  set(CMAKE_REQUIRED_QUIET ON)
-  check_cxx_source_compiles([[
+  fibertune_links_with_torch(FIBERTUNE_C10D_GLOO_LINKS INCLUDE ${GLOO_INCLUDE_DIR} DEFINE USE_C10D_GLOO SOURCE [[
     #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
     int main() { return c10d::ProcessGroupGloo::createDefaultDevice() ? 0 : 1; }
-  ]] FIBERTUNE_C10D_GLOO_LINKS)
-  unset(CMAKE_REQUIRED_INCLUDES)
-  unset(CMAKE_REQUIRED_DEFINITIONS)
-  unset(CMAKE_REQUIRED_LIBRARIES)
+  ]])
   if(FIBERTUNE_C10D_GLOO_LINKS)
     set(FIBERTUNE_HAVE_GLOO ON)
     message(STATUS "fibertune: c10d Gloo backend on (${GLOO_INCLUDE_DIR}/gloo)")
@@ -47,11 +38,7 @@ else()
             HINTS ${NCCL_ROOT}/include $ENV{NCCL_ROOT}/include $ENV{NCCL_HOME}/include
                   ${TORCH_INSTALL_PREFIX}/../nvidia/nccl/include ${CUDAToolkit_INCLUDE_DIRS})
   if(NCCL_INCLUDE_DIR)
-    set(CMAKE_REQUIRED_INCLUDES ${NCCL_INCLUDE_DIR})
-    set(CMAKE_REQUIRED_DEFINITIONS -DUSE_C10D_NCCL)
-    set(CMAKE_REQUIRED_LIBRARIES ${TORCH_LIBRARIES})
-    set(CMAKE_REQUIRED_QUIET ON)
-    check_cxx_source_compiles([[
+    fibertune_links_with_torch(FIBERTUNE_C10D_NCCL_LINKS INCLUDE ${NCCL_INCLUDE_DIR} DEFINE USE_C10D_NCCL SOURCE [[
       #include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
       int main() {
         auto options = c10d::ProcessGroupNCCL::Options::create();
@@ -60,10 +47,7 @@ else()
       void join(const c10::intrusive_ptr<c10d::Store>& store) {
         c10::make_intrusive<c10d::ProcessGroupNCCL>(store, 0, 1, c10d::ProcessGroupNCCL::Options::create());
       }
-    ]] FIBERTUNE_C10D_NCCL_LINKS)
-    unset(CMAKE_REQUIRED_INCLUDES)
-    unset(CMAKE_REQUIRED_DEFINITIONS)
-    unset(CMAKE_REQUIRED_LIBRARIES)
+    ]])
     if(FIBERTUNE_C10D_NCCL_LINKS)
       set(FIBERTUNE_HAVE_NCCL ON)
       message(STATUS "fibertune: c10d NCCL backend on (${NCCL_INCLUDE_DIR}/nccl.h)")

@@ -68,7 +68,7 @@ PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std
 void write_policy_processor(const std::filesystem::path& folder, const PolicyProcessor& processor);
 
 struct CheckpointWrite {
-  Policy* policy = nullptr;                                 // required
+  PolicyModel* policy = nullptr;                                 // required
   const PolicyProcessor* processor = nullptr;               // required
   const std::map<std::string, torch::Tensor>* optimizer = nullptr;  // AdamW::state(); null: no file
   const std::map<std::string, torch::Tensor>* objective = nullptr;  // Objective::state(); may be null

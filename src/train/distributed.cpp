@@ -285,7 +285,7 @@ ProcessGroup::ProcessGroup(const ProcessPlacement& placement, const DistributedO
       // loopback master means a single-node run, which needs no name resolution at all.
       if (const char* ifname = std::getenv("GLOO_SOCKET_IFNAME")) {
         gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForInterface(ifname));
-      } else if (placement.master_addr == "localhost" || placement.master_addr.rfind("127.", 0) == 0) {
+      } else if (placement.master_addr == "localhost" || placement.master_addr.starts_with("127.")) {
         gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1"));
       } else {
         gloo_options->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());

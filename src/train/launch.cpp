@@ -192,11 +192,7 @@ class SignalScope {
   struct sigaction old_term_ {};
 };
 
-}  // namespace
-
-bool is_launched_worker() { return std::getenv("RANK") != nullptr; }
-
-int launch_workers(const LaunchOptions& options, const std::vector<std::string>& argv) {
+void check_options(const LaunchOptions& options, const std::vector<std::string>& argv) {
   check(options.nproc_per_node >= 1 && options.nproc_per_node <= 1024, "launch: --nproc-per-node=",
         options.nproc_per_node, " must be in 1..1024");
   check(options.nnodes >= 1, "launch: --nnodes=", options.nnodes, " must be at least 1");
@@ -209,124 +205,139 @@ int launch_workers(const LaunchOptions& options, const std::vector<std::string>&
         options.nnodes);
   check(!options.master_addr.empty(), "launch: --master-addr is empty");
   check(!argv.empty() && !argv[0].empty(), "launch: no program to run");
+}
 
-  const std::string program = resolve_program(argv[0]);
-  const int64_t port = options.master_port == 0 ? free_port() : options.master_port;
-  const int64_t world_size = options.nnodes * options.nproc_per_node;
-
-  // Everything the children need is built before fork: between fork and exec only
-  // async-signal-safe calls are allowed (the parent may have other threads).
-  std::vector<std::string> base_env;
+// The environment every worker shares: ours without the variables the launcher owns, then the
+// world's (torchrun's names). Built before fork: between fork and exec only async-signal-safe
+// calls are allowed (the parent may have other threads).
+std::vector<std::string> shared_environment(const LaunchOptions& options, int64_t port) {
+  std::vector<std::string> env;
   const char* kOwned[] = {"RANK=", "WORLD_SIZE=", "LOCAL_RANK=", "LOCAL_WORLD_SIZE=", "GROUP_RANK=",
                           "MASTER_ADDR=", "MASTER_PORT="};
   for (char** e = environ; *e != nullptr; ++e) {
     bool owned = false;
     for (const char* key : kOwned) owned = owned || std::strncmp(*e, key, std::strlen(key)) == 0;
-    if (!owned) base_env.emplace_back(*e);
+    if (!owned) env.emplace_back(*e);
   }
   // Several CPU workers each using every core would oversubscribe them (torchrun sets 1; a
   // share of the cores keeps single-node CPU runs fast). An explicit setting wins.
   if (std::getenv("OMP_NUM_THREADS") == nullptr && options.nproc_per_node > 1) {
     const int64_t cores = std::max<int64_t>(1, std::thread::hardware_concurrency());
-    base_env.push_back("OMP_NUM_THREADS=" + std::to_string(std::max<int64_t>(1, cores / options.nproc_per_node)));
+    env.push_back("OMP_NUM_THREADS=" + std::to_string(std::max<int64_t>(1, cores / options.nproc_per_node)));
   }
-  base_env.push_back("WORLD_SIZE=" + std::to_string(world_size));
-  base_env.push_back("LOCAL_WORLD_SIZE=" + std::to_string(options.nproc_per_node));
-  base_env.push_back("GROUP_RANK=" + std::to_string(options.node_rank));
-  base_env.push_back("MASTER_ADDR=" + options.master_addr);
-  base_env.push_back("MASTER_PORT=" + std::to_string(port));
+  env.push_back("WORLD_SIZE=" + std::to_string(options.nnodes * options.nproc_per_node));
+  env.push_back("LOCAL_WORLD_SIZE=" + std::to_string(options.nproc_per_node));
+  env.push_back("GROUP_RANK=" + std::to_string(options.node_rank));
+  env.push_back("MASTER_ADDR=" + options.master_addr);
+  env.push_back("MASTER_PORT=" + std::to_string(port));
+  return env;
+}
 
-  std::vector<char*> args;
-  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
+// The child's side of the fork: its own process group, so a terminal's Ctrl-C reaches the
+// launcher once and the launcher forwards it once; gone with the launcher if that dies without
+// stopping it; stdout and stderr into the pipes. Reports exec's errno on `exec_fd`.
+[[noreturn]] void exec_worker(pid_t launcher, int out_fd, int err_fd, int exec_fd, const std::string& program,
+                              char* const* args, char* const* envp) {
+  ::setpgid(0, 0);
+  ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+  if (::getppid() != launcher) ::_exit(127);
+  struct sigaction dfl {};
+  dfl.sa_handler = SIG_DFL;
+  ::sigaction(SIGINT, &dfl, nullptr);
+  ::sigaction(SIGTERM, &dfl, nullptr);
+  sigset_t none;
+  sigemptyset(&none);
+  ::sigprocmask(SIG_SETMASK, &none, nullptr);
+  ::dup2(out_fd, STDOUT_FILENO);  // dup2 clears O_CLOEXEC on the copies
+  ::dup2(err_fd, STDERR_FILENO);
+  ::execve(program.c_str(), args, envp);
+  const int err = errno;
+  [[maybe_unused]] ssize_t n = ::write(exec_fd, &err, sizeof(err));
+  ::_exit(127);
+}
 
-  SignalScope signals;
-  std::vector<Worker> workers(static_cast<size_t>(options.nproc_per_node));
+// Starts worker `w` with `env` plus its ranks. Returns "" once it runs, else what went wrong.
+std::string spawn(Worker& w, int64_t local, const std::string& program, char* const* args,
+                  std::vector<std::string> env) {
+  env.push_back("RANK=" + std::to_string(w.rank));
+  env.push_back("LOCAL_RANK=" + std::to_string(local));
+  std::vector<char*> envp;
+  for (const auto& e : env) envp.push_back(const_cast<char*>(e.c_str()));
+  envp.push_back(nullptr);
+
+  int out_pipe[2], err_pipe[2], exec_pipe[2];
+  if (::pipe2(out_pipe, O_CLOEXEC) != 0 || ::pipe2(err_pipe, O_CLOEXEC) != 0 || ::pipe2(exec_pipe, O_CLOEXEC) != 0)
+    return std::string("cannot create pipes: ") + std::strerror(errno);
   const pid_t launcher = ::getpid();
-  std::string start_error;
-  for (int64_t local = 0; local < options.nproc_per_node; ++local) {
-    Worker& w = workers[static_cast<size_t>(local)];
-    w.rank = options.node_rank * options.nproc_per_node + local;
-    w.prefix = w.rank == 0 ? "" : "[rank " + std::to_string(w.rank) + "] ";
-    std::vector<std::string> env = base_env;
-    env.push_back("RANK=" + std::to_string(w.rank));
-    env.push_back("LOCAL_RANK=" + std::to_string(local));
-    std::vector<char*> envp;
-    for (const auto& e : env) envp.push_back(const_cast<char*>(e.c_str()));
-    envp.push_back(nullptr);
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    const std::string error = std::string("fork failed: ") + std::strerror(errno);
+    for (int fd : {out_pipe[0], out_pipe[1], err_pipe[0], err_pipe[1], exec_pipe[0], exec_pipe[1]}) ::close(fd);
+    return error;
+  }
+  if (pid == 0) exec_worker(launcher, out_pipe[1], err_pipe[1], exec_pipe[1], program, args, envp.data());
+  ::setpgid(pid, pid);  // also here: whichever runs first, the group exists before any kill
+  w.pid = pid;
+  ::close(out_pipe[1]);
+  ::close(err_pipe[1]);
+  ::close(exec_pipe[1]);
+  w.out[0] = out_pipe[0];
+  w.out[1] = err_pipe[0];
+  // The exec pipe closes on a successful exec and carries errno otherwise.
+  int err = 0;
+  ssize_t n;
+  do {
+    n = ::read(exec_pipe[0], &err, sizeof(err));
+  } while (n < 0 && errno == EINTR);
+  ::close(exec_pipe[0]);
+  if (n == static_cast<ssize_t>(sizeof(err))) return "cannot run '" + program + "': " + std::strerror(err);
+  return "";
+}
 
-    int out_pipe[2], err_pipe[2], exec_pipe[2];
-    if (::pipe2(out_pipe, O_CLOEXEC) != 0 || ::pipe2(err_pipe, O_CLOEXEC) != 0 || ::pipe2(exec_pipe, O_CLOEXEC) != 0) {
-      start_error = std::string("cannot create pipes: ") + std::strerror(errno);
-      break;
+// Waits for every worker while relaying their output: the first failure (or a forwarded
+// signal) stops the others with SIGTERM, and SIGKILL after kStopGrace.
+class Supervisor {
+ public:
+  Supervisor(std::vector<Worker>& workers, const SignalScope& signals) : workers_(workers), signals_(signals) {}
+
+  // Returns the first failure's exit code (128 + signal for a forwarded one), 0 if none.
+  int run(bool stop_at_once) {
+    if (stop_at_once) stop(0);
+    for (;;) {
+      const bool running = reap();
+      bool open_pipes = false;
+      for (const auto& w : workers_) open_pipes = open_pipes || w.out[0] >= 0 || w.out[1] >= 0;
+      if (!running && !open_pipes) break;
+      if (stopping_ && !killed_ && running && std::chrono::steady_clock::now() > deadline_) {
+        signal_all(workers_, SIGKILL);
+        killed_ = true;
+      }
+      if (!pump(running)) break;
     }
-    const pid_t pid = ::fork();
-    if (pid < 0) {
-      start_error = std::string("fork failed: ") + std::strerror(errno);
-      for (int fd : {out_pipe[0], out_pipe[1], err_pipe[0], err_pipe[1], exec_pipe[0], exec_pipe[1]}) ::close(fd);
-      break;
-    }
-    if (pid == 0) {
-      // Child: its own process group, so a terminal's Ctrl-C reaches the launcher once and the
-      // launcher forwards it once; gone with the launcher if that dies without stopping it.
-      ::setpgid(0, 0);
-      ::prctl(PR_SET_PDEATHSIG, SIGTERM);
-      if (::getppid() != launcher) ::_exit(127);
-      struct sigaction dfl {};
-      dfl.sa_handler = SIG_DFL;
-      ::sigaction(SIGINT, &dfl, nullptr);
-      ::sigaction(SIGTERM, &dfl, nullptr);
-      sigset_t none;
-      sigemptyset(&none);
-      ::sigprocmask(SIG_SETMASK, &none, nullptr);
-      ::dup2(out_pipe[1], STDOUT_FILENO);  // dup2 clears O_CLOEXEC on the copies
-      ::dup2(err_pipe[1], STDERR_FILENO);
-      ::execve(program.c_str(), args.data(), envp.data());
-      const int err = errno;
-      [[maybe_unused]] ssize_t n = ::write(exec_pipe[1], &err, sizeof(err));
-      ::_exit(127);
-    }
-    ::setpgid(pid, pid);  // also here: whichever runs first, the group exists before any kill
-    w.pid = pid;
-    ::close(out_pipe[1]);
-    ::close(err_pipe[1]);
-    ::close(exec_pipe[1]);
-    w.out[0] = out_pipe[0];
-    w.out[1] = err_pipe[0];
-    // The exec pipe closes on a successful exec and carries errno otherwise.
-    int err = 0;
-    ssize_t n;
-    do {
-      n = ::read(exec_pipe[0], &err, sizeof(err));
-    } while (n < 0 && errno == EINTR);
-    ::close(exec_pipe[0]);
-    if (n == static_cast<ssize_t>(sizeof(err))) {
-      start_error = "cannot run '" + program + "': " + std::strerror(err);
-      break;
-    }
+    return first_failure_;
   }
 
-  int first_failure = 0;
-  bool stopping = !start_error.empty();
-  auto stop_deadline = std::chrono::steady_clock::now() + kStopGrace;
-  bool killed = false;
-  if (stopping) signal_all(workers, SIGTERM);
+ private:
+  void stop(int code) {
+    if (stopping_) return;
+    stopping_ = true;
+    deadline_ = std::chrono::steady_clock::now() + kStopGrace;
+    if (first_failure_ == 0) first_failure_ = code;
+  }
 
-  for (;;) {
-    // Reap whoever finished.
+  // Reaps whoever finished; true while any worker runs.
+  bool reap() {
     bool running = false;
-    for (auto& w : workers) {
+    for (auto& w : workers_) {
       if (w.pid <= 0 || w.status >= 0) continue;
       int status = 0;
       const pid_t r = ::waitpid(w.pid, &status, WNOHANG);
       if (r == w.pid) {
         w.status = status;
         const int code = exit_code(status);
-        if (code != 0 && first_failure == 0 && !stopping) {
-          first_failure = code;
-          stopping = true;
-          stop_deadline = std::chrono::steady_clock::now() + kStopGrace;
-          signal_all(workers, SIGTERM);
+        if (code != 0 && !stopping_) {
+          stop(code);
+          signal_all(workers_, SIGTERM);
         }
       } else if (r < 0 && errno == ECHILD) {
         w.status = 0;  // reaped elsewhere (a SIGCHLD handler of the host program)
@@ -334,19 +345,17 @@ int launch_workers(const LaunchOptions& options, const std::vector<std::string>&
         running = true;
       }
     }
-    bool open_pipes = false;
-    for (const auto& w : workers) open_pipes = open_pipes || w.out[0] >= 0 || w.out[1] >= 0;
-    if (!running && !open_pipes) break;
-    if (stopping && !killed && running && std::chrono::steady_clock::now() > stop_deadline) {
-      signal_all(workers, SIGKILL);
-      killed = true;
-    }
+    return running;
+  }
 
+  // Relays what arrived on the workers' pipes and forwards received signals; false on a poll
+  // error.
+  bool pump(bool running) {
     std::vector<pollfd> fds;
     std::vector<std::pair<Worker*, int>> owners;
-    fds.push_back({signals.read_end(), POLLIN, 0});
+    fds.push_back({signals_.read_end(), POLLIN, 0});
     owners.emplace_back(nullptr, 0);
-    for (auto& w : workers) {
+    for (auto& w : workers_) {
       for (int s = 0; s < 2; ++s) {
         if (w.out[s] < 0) continue;
         fds.push_back({w.out[s], POLLIN, 0});
@@ -355,11 +364,10 @@ int launch_workers(const LaunchOptions& options, const std::vector<std::string>&
     }
     // A worker's own children may hold its pipes open after it exited: once no worker runs,
     // take only what is already there.
-    const int timeout_ms = running ? 100 : 0;
-    const int ready = ::poll(fds.data(), fds.size(), timeout_ms);
-    if (ready < 0 && errno != EINTR) break;
+    const int ready = ::poll(fds.data(), fds.size(), running ? 100 : 0);
+    if (ready < 0 && errno != EINTR) return false;
     if (ready == 0 && !running) {
-      for (auto& w : workers) {
+      for (auto& w : workers_) {
         for (int s = 0; s < 2; ++s) {
           if (w.out[s] < 0) continue;
           relay(w, s, true);
@@ -367,26 +375,56 @@ int launch_workers(const LaunchOptions& options, const std::vector<std::string>&
           w.out[s] = -1;
         }
       }
-      continue;
+      return true;
     }
     for (size_t i = 0; i < fds.size(); ++i) {
       if ((fds[i].revents & (POLLIN | POLLHUP | POLLERR)) == 0) continue;
-      if (owners[i].first == nullptr) {
-        unsigned char signo = 0;
-        while (::read(signals.read_end(), &signo, 1) == 1) {
-          // Forwarded as received; a second signal after the grace escalates like a failure does.
-          signal_all(workers, signo);
-          if (!stopping) {
-            stopping = true;
-            stop_deadline = std::chrono::steady_clock::now() + kStopGrace;
-            if (first_failure == 0) first_failure = 128 + signo;
-          }
-        }
-      } else {
+      if (owners[i].first != nullptr) {
         drain(*owners[i].first, owners[i].second);
+        continue;
+      }
+      unsigned char signo = 0;
+      while (::read(signals_.read_end(), &signo, 1) == 1) {
+        // Forwarded as received; a second signal after the grace escalates like a failure does.
+        signal_all(workers_, signo);
+        stop(128 + signo);
       }
     }
+    return true;
   }
+
+  std::vector<Worker>& workers_;
+  const SignalScope& signals_;
+  int first_failure_ = 0;
+  bool stopping_ = false;
+  bool killed_ = false;
+  std::chrono::steady_clock::time_point deadline_ = std::chrono::steady_clock::now() + kStopGrace;
+};
+
+}  // namespace
+
+bool is_launched_worker() { return std::getenv("RANK") != nullptr; }
+
+int launch_workers(const LaunchOptions& options, const std::vector<std::string>& argv) {
+  check_options(options, argv);
+  const std::string program = resolve_program(argv[0]);
+  const int64_t port = options.master_port == 0 ? free_port() : options.master_port;
+  const std::vector<std::string> env = shared_environment(options, port);
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+
+  SignalScope signals;
+  std::vector<Worker> workers(static_cast<size_t>(options.nproc_per_node));
+  std::string start_error;
+  for (int64_t local = 0; local < options.nproc_per_node && start_error.empty(); ++local) {
+    Worker& w = workers[static_cast<size_t>(local)];
+    w.rank = options.node_rank * options.nproc_per_node + local;
+    w.prefix = w.rank == 0 ? "" : "[rank " + std::to_string(w.rank) + "] ";
+    start_error = spawn(w, local, program, args.data(), env);
+  }
+  if (!start_error.empty()) signal_all(workers, SIGTERM);
+  const int first_failure = Supervisor(workers, signals).run(!start_error.empty());
   check(start_error.empty(), "launch: ", start_error);
   if (first_failure != 0) return first_failure;
   for (const auto& w : workers) {

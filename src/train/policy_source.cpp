@@ -6,7 +6,7 @@
 #include "core/json_file.h"
 #include "core/log.h"
 #include "data/stats.h"
-#include "models/weights.h"
+#include "models/pi05_weights.h"
 
 namespace fibertune {
 namespace {

@@ -9,7 +9,9 @@
 #include <ctime>
 #include <fstream>
 #include <iomanip>
+#include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -18,10 +20,10 @@
 #include "core/error.h"
 #include "core/json_file.h"
 #include "core/log.h"
+#include "core/rng.h"
 #include "data/batch_hash.h"
 #include "data/delta_actions.h"
-#include "data/lerobot_dataset.h"
-#include "data/sampler.h"
+#include "data/lerobot/dataset.h"
 #include "data/split.h"
 #include "nn/device.h"
 #include "nn/runtime.h"
@@ -146,357 +148,449 @@ nlohmann::json read_json_or_null(const fs::path& path) {
   }
 }
 
+// The checkpoint a run resumes from: none for a fresh run directory. Refuses a directory that
+// holds one when resuming is off, and one trained under another seed.
+std::optional<CheckpointRead> resume_point(const TrainOptions& options) {
+  const fs::path run_dir = options.output_dir;
+  // symlink_status: a dangling `last` is a damaged run, refused by resolve_checkpoint, not an empty
+  // folder to start afresh in (which would rewrite the run's config.toml and metrics.jsonl).
+  if (!fs::exists(fs::symlink_status(run_dir / "checkpoints" / "last"))) return std::nullopt;
+  const fs::path step_dir = resolve_checkpoint(run_dir);
+  check(options.resume, "train.resume=false, but ", run_dir.string(), " already holds the checkpoint ",
+        step_dir.string(), " (remove it, pick another train.output_dir, or resume)");
+  auto resumed = read_checkpoint(step_dir, /*training_state=*/true);
+  check(resumed.progress.seed == options.seed, "train.seed ", options.seed, " differs from the seed ",
+        resumed.progress.seed, " of the checkpoint ", resumed.dir.string());
+  return resumed;
+}
+
+EpisodeSplit split_for(const TrainOptions& options, const LeRobotDataset& dataset) {
+  if (options.data.val_fraction <= 0) return {};
+  SplitOptions split_options;
+  split_options.validation_fraction = options.data.val_fraction;
+  split_options.seed = options.data.loader.seed;
+  return split_episodes(dataset.episodes(), split_options);
+}
+
+// data.loader completed with this rank's share, the training episodes, the policy's shapes
+// and the dataset's statistics (the action's recomputed for delta actions).
+LoaderOptions loader_options_for(const TrainOptions& options, const LeRobotDataset& dataset,
+                                 const EpisodeSplit& split, const PolicyModel& policy,
+                                 const ProcessGroup& group) {
+  LoaderOptions l = options.data.loader;
+  l.world_size = group.world_size();
+  l.rank = group.rank();
+  l.episodes = split.train;
+  l.cameras = camera_slots(options.data, dataset, policy.max_cameras());
+  l.image_size = policy.image_size();
+  l.action_horizon = policy.horizon();
+  l.max_state_dim = policy.max_state_dim();
+  l.max_action_dim = policy.max_action_dim();
+  l.stats = dataset.stats();
+  if (!l.delta_action_dims.empty())
+    l.stats[l.action_key] = delta_action_stats(dataset, split.train, l.state_key, l.action_key,
+                                               l.action_horizon, l.delta_action_dims);
+  if (options.data.augment.enabled) l.image_transform = openpi_augment_transform(options.data.augment);
+  return l;
+}
+
+// What inference needs besides the weights.
+PolicyProcessor processor_for(const TrainOptions& options, const LoaderOptions& l, const Loader& loader,
+                              const LeRobotDataset& dataset) {
+  PolicyProcessor processor;
+  processor.policy = options.policy;
+  processor.policy.pretrained.clear();
+  processor.cameras = l.cameras;
+  processor.image_size = l.image_size;
+  processor.state_key = l.state_key;
+  processor.action_key = l.action_key;
+  processor.state_dim = loader.state_dim();
+  processor.action_dim = loader.action_dim();
+  processor.state_norm = l.state_norm;
+  processor.action_norm = l.action_norm;
+  processor.delta_action_dims = l.delta_action_dims;
+  if (auto it = l.stats.find(processor.state_key); it != l.stats.end()) processor.state_stats = it->second;
+  if (auto it = l.stats.find(processor.action_key); it != l.stats.end()) processor.action_stats = it->second;
+  processor.fps = dataset.info().fps;
+  processor.robot_type = dataset.info().robot_type;
+  return processor;
+}
+
+// config.toml (the resolved options), run.json (this invocation appended to the earlier ones)
+// and metrics.jsonl (emptied, or cut back to the resumed step). Rank 0 only.
+void write_run_files(const TrainOptions& options, const EpisodeSplit& split, int64_t world_size,
+                     int64_t start_step, bool resumed, const std::string& started) {
+  const fs::path run_dir = options.output_dir;
+  fs::create_directories(run_dir);
+  TrainOptions copy = options;
+  Config resolved;
+  bind_train_options(resolved, copy);
+  write_file_atomically(run_dir / "config.toml", resolved.to_toml());
+
+  nlohmann::json run = read_json_or_null(run_dir / "run.json");
+  if (!resumed || !run.is_object()) run = nlohmann::json::object();
+  run["seed"] = options.seed;
+  run["data_seed"] = options.data.loader.seed;
+  run["git_revision"] = FIBERTUNE_GIT_REVISION;
+  run["libtorch"] = std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
+                    std::to_string(TORCH_VERSION_PATCH);
+  run["runtime"] = runtime_summary();
+  run["world_size"] = world_size;
+  run["variant"] = std::string(variant_name(options.objective.variant));
+  run["train_episodes"] = split.train;
+  run["validation_episodes"] = split.validation;
+  if (!run.contains("invocations")) run["invocations"] = nlohmann::json::array();
+  run["invocations"].push_back(
+      {{"command_line", options.command_line}, {"start_time", started}, {"resumed_from", start_step}});
+  write_file_atomically(run_dir / "run.json", run.dump(2) + "\n");
+  const fs::path metrics_path = run_dir / "metrics.jsonl";
+  if (resumed)
+    truncate_metrics(metrics_path, start_step);
+  else
+    write_file_atomically(metrics_path, "");
+}
+
+// The console line of a logged step.
+std::string progress_line(const StepMetrics& m, int64_t steps, const VariantSpec& spec, bool val, bool diag) {
+  std::ostringstream line;
+  line << std::setprecision(4) << "step " << m.step << "/" << steps << "  lr " << m.lr << "  loss " << m.task_loss;
+  if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
+  if (val) line << "  val " << m.val_task_loss;
+  if (diag) line << "  residual CKA " << m.diag_residual_cka << "  erank " << m.diag_residual_effective_rank;
+  line << "  grad " << m.grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
+  return line.str();
+}
+
+// One training run, set up in the order train() documents (resume, data, policy, objective,
+// optimiser, run files) and stepped until train.steps or the end of the data.
+class TrainingRun {
+ public:
+  explicit TrainingRun(const TrainOptions& options);
+  TrainResult run(const std::function<void(const StepMetrics&)>& on_step);
+
+ private:
+  void set_up_objective();
+  void set_up_optimizer();
+  void open_run_files();
+  void announce() const;
+  void save(int64_t completed);
+  // One optimiser step over grad_accum micro-batches; false when the loader ran out first.
+  bool step(int64_t step, const std::function<void(const StepMetrics&)>& on_step);
+  // The StepSum parts of one micro-batch, [kStepSums] double on the device, after its backward.
+  torch::Tensor micro_step(const Batch& batch, int64_t step, int64_t micro);
+  void log_step(StepMetrics& m, bool val_now, bool diag_now, const std::function<void(const StepMetrics&)>& on_step);
+
+  const TrainOptions& options_;
+  const std::string started_ = utc_now();
+  const ProcessPlacement placement_ = placement_from_environment();
+  const torch::Device device_;
+  ProcessGroup group_;
+  const bool main_rank_;
+  const fs::path run_dir_;
+  const std::optional<CheckpointRead> resumed_;
+  const int64_t start_step_;
+  std::shared_ptr<const LeRobotDataset> dataset_;
+  EpisodeSplit split_;
+  std::unique_ptr<PolicyModel> policy_;
+  LoaderOptions loader_options_;
+  std::optional<Loader> loader_;
+  std::optional<ValidationSet> validation_;
+  VariantSpec spec_;
+  PolicyHook hook_;
+  bool diagnose_ = false;
+  std::unique_ptr<Teacher> teacher_;
+  std::optional<Objective> objective_;
+  std::optional<AdamW> optimizer_;
+  std::vector<torch::Tensor> trainable_;
+  LrScheduleOptions schedule_;
+  PolicyProcessor processor_;
+  std::ofstream metrics_out_;
+  TrainResult result_;
+  int64_t samples_per_step_ = 0;
+  int64_t saved_step_ = 0;
+  nlohmann::json last_metrics_;
+  uint64_t batch_chain_ = 0;
+  // Set by micro_step for the step's metrics.
+  double lambda_align_ = 0, lambda_rank_ = 0;
+};
+
+TrainingRun::TrainingRun(const TrainOptions& options)
+    : options_(options),
+      device_(parse_device(options.device, "train.device", placement_.local_rank)),
+      group_(placement_, options.distributed, device_),
+      main_rank_(group_.is_main()),
+      run_dir_(options.output_dir),
+      // Resume or refuse before anything heavy happens.
+      resumed_(resume_point(options)),
+      start_step_(resumed_ ? resumed_->progress.step : 0) {
+  dataset_ = LeRobotDataset::open(options.data.dataset);
+  split_ = split_for(options, *dataset_);
+
+  // Policy (from the checkpoint's weights on resume), on the device.
+  PolicyOptions policy_options = options.policy;
+  if (resumed_) policy_options.pretrained = resumed_->pretrained_model;
+  // Any policy form (a run, a checkpoint, an exported or LeRobot folder) starts a fine-tune.
+  else if (!policy_options.pretrained.empty()) policy_options.pretrained = policy_weights_folder(policy_options.pretrained);
+  policy_ = make_policy(policy_options);
+  policy_->to(device_);
+  policy_->module().train();
+
+  loader_options_ = loader_options_for(options, *dataset_, split_, *policy_, group_);
+  loader_.emplace(dataset_, loader_options_,
+                  resumed_ ? std::optional<LoaderState>(resumed_->progress.loader) : std::nullopt);
+  if ((options.val_every > 0 || options.diagnose_every > 0) && main_rank_) {
+    LoaderOptions v = loader_options_;
+    v.episodes = split_.validation;
+    validation_.emplace(dataset_, v, options.val_batches, device_);
+  }
+  set_up_objective();
+  set_up_optimizer();
+  processor_ = processor_for(options, loader_options_, *loader_, *dataset_);
+  open_run_files();
+
+  result_.resumed_from = start_step_;
+  result_.steps_done = start_step_;
+  if (resumed_) result_.last_checkpoint = resumed_->dir;
+  samples_per_step_ = group_.world_size() * loader_options_.batch_size * options.grad_accum;
+  saved_step_ = start_step_;
+  last_metrics_ = resumed_ ? resumed_->progress.metrics : nlohmann::json(nullptr);
+  if (resumed_ && !resumed_->progress.batch_chain.empty())
+    batch_chain_ = std::stoull(resumed_->progress.batch_chain, nullptr, 16);
+}
+
+// The objective and, for the aligning variants and the diagnostics, the teacher.
+void TrainingRun::set_up_objective() {
+  spec_ = variant_spec(options_.objective.variant);
+  hook_ = options_.hook;
+  hook_.enabled = spec_.any();
+  diagnose_ = options_.diagnose_every > 0;
+  const auto& cameras = loader_options_.cameras;
+  if (spec_.any() || diagnose_) {
+    check(hook_.camera >= 0 && hook_.camera < static_cast<int64_t>(cameras.size()), "hook.camera ", hook_.camera,
+          " is not one of the ", cameras.size(), " camera slots");
+    check(!cameras[hook_.camera].key.empty(), "hook.camera ", hook_.camera,
+          " is an empty camera slot; the objective needs a real camera");
+  }
+  if (spec_.needs_teacher() || diagnose_) {
+    teacher_ = make_teacher(options_.teacher, policy_->image_size());
+    teacher_->to(device_);
+  }
+  if (!spec_.any()) return;
+  const auto token_dim = policy_->hook_shape(hook_).second;
+  objective_.emplace(options_.objective, token_dim, teacher_ ? teacher_->dim() : 0, loader_->action_dim(), device_);
+  if (resumed_) objective_->load_state(resumed_->objective);
+  // Every rank updates the probe with the whole step's micro-batch, so all hold one filter.
+  if (group_.world_size() > 1 && objective_->probe())
+    objective_->probe()->set_reducer([this](std::vector<torch::Tensor>& t) { group_.sum(t); });
+}
+
+void TrainingRun::set_up_optimizer() {
+  optimizer_.emplace(policy_->trainable_parameters(), options_.optim);
+  if (resumed_) optimizer_->load_state(resumed_->optimizer);
+  for (const auto& [name, p] : optimizer_->parameters()) trainable_.push_back(p);
+  if (!resumed_ && group_.world_size() > 1) {
+    // Every rank starts from rank 0's weights (a resumed run loads the same files everywhere).
+    std::vector<torch::Tensor> state;
+    for (auto& p : policy_->module().parameters()) state.push_back(p);
+    for (auto& b : policy_->module().buffers()) state.push_back(b);
+    torch::NoGradGuard no_grad;
+    group_.broadcast(state);
+  }
+  schedule_ = resolve_schedule(options_.schedule, options_.steps);
+}
+
+void TrainingRun::open_run_files() {
+  if (!main_rank_) return;
+  write_run_files(options_, split_, group_.world_size(), start_step_, resumed_.has_value(), started_);
+  const fs::path metrics_path = run_dir_ / "metrics.jsonl";
+  metrics_out_.open(metrics_path, std::ios::app);
+  check(metrics_out_.good(), "cannot append to ", metrics_path.string());
+}
+
+// Rank 0 speaks for the run; the other ranks report only problems.
+void TrainingRun::announce() const {
+  if (main_rank_ && start_step_ > 0)
+    log_info("train: resuming ", run_dir_.string(), " at step ", start_step_, " of ", options_.steps);
+  else if (main_rank_)
+    log_info("train: ", variant_name(options_.objective.variant), " run of ", options_.steps, " steps into ",
+             run_dir_.string(), " (", group_.world_size(), " x ", loader_options_.batch_size, " x ",
+             options_.grad_accum, " samples per step)");
+  if (const auto warning = effective_batch_warning(options_, group_.world_size()); main_rank_ && !warning.empty())
+    log_warn(warning);
+  if (main_rank_ && start_step_ >= options_.steps)
+    log_warn("train: ", run_dir_.string(), " already has ", start_step_, " steps (train.steps ", options_.steps,
+             "); nothing to do");
+}
+
+void TrainingRun::save(int64_t completed) {
+  group_.barrier();
+  if (main_rank_) {
+    const auto optimizer_state = optimizer_->state();
+    const auto objective_state = objective_ ? objective_->state() : std::map<std::string, torch::Tensor>{};
+    CheckpointWrite what;
+    what.policy = policy_.get();
+    what.processor = &processor_;
+    what.optimizer = &optimizer_state;
+    what.objective = objective_ ? &objective_state : nullptr;
+    what.progress.step = completed;
+    what.progress.loader = loader_->state();
+    what.progress.samples_seen = completed * samples_per_step_;
+    what.progress.seed = options_.seed;
+    what.progress.batch_chain = hash_hex(batch_chain_);
+    what.progress.metrics = last_metrics_;
+    result_.last_checkpoint = write_checkpoint(run_dir_, what, options_.keep_last);
+    log_info("train: checkpoint ", result_.last_checkpoint.string());
+  } else {
+    result_.last_checkpoint = run_dir_ / "checkpoints" / "last";
+  }
+  group_.barrier();
+  saved_step_ = completed;
+}
+
+torch::Tensor TrainingRun::micro_step(const Batch& batch, int64_t step, int64_t micro) {
+  // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
+  auto generator = at::make_generator<at::CPUGeneratorImpl>(
+      derive_key({options_.seed, static_cast<uint64_t>(RngStream::kFlow), static_cast<uint64_t>(step),
+                  static_cast<uint64_t>(micro), static_cast<uint64_t>(group_.rank())}));
+  PolicyTrainOutput out = policy_->forward_train(batch, hook_, generator);
+  torch::Tensor loss = out.task_loss;
+  const auto zero = torch::zeros({}, torch::TensorOptions().dtype(torch::kDouble).device(device_));
+  std::vector<torch::Tensor> parts(kStepSums, zero);
+  parts[kTask] = out.task_loss.detach();
+  if (objective_) {
+    torch::Tensor teacher_tokens;
+    if (teacher_) teacher_tokens = teacher_->encode(batch.images.select(1, hook_.camera));
+    // The probe target: the first action of the chunk, normalised, in its real width.
+    const auto target = batch.actions.select(1, 0).narrow(-1, 0, batch.action_dim).to(torch::kFloat);
+    AuxTerms terms = objective_->compute(out.hooked, teacher_tokens, target, step);
+    loss = loss + terms.weighted.to(loss.scalar_type());
+    parts[kAux] = terms.weighted.detach();
+    if (terms.losses.align.defined()) parts[kAlign] = terms.losses.align.detach();
+    if (terms.losses.rank.defined()) parts[kRank] = terms.losses.rank.detach();
+    parts[kRho] = Objective::pressure(terms, out.task_loss);
+    if (terms.h_shape.defined()) parts[kHShape] = terms.h_shape;
+    if (terms.removed_energy.defined()) parts[kRemoved] = terms.removed_energy;
+    if (terms.probe_mse.defined()) parts[kProbeMse] = terms.probe_mse;
+    lambda_align_ = terms.lambda_align;
+    lambda_rank_ = terms.lambda_rank;
+  }
+  for (auto& p : parts) p = p.to(torch::kDouble).reshape({});
+  auto stacked = torch::stack(parts);
+  (loss / static_cast<double>(options_.grad_accum)).backward();
+  return stacked;
+}
+
+bool TrainingRun::step(int64_t step, const std::function<void(const StepMetrics&)>& on_step) {
+  const auto t0 = std::chrono::steady_clock::now();
+  optimizer_->zero_grad();
+  // The step's metrics are summed on the device (StepSum) and read back once, after the
+  // backward passes: one host synchronisation per step.
+  auto sums = torch::zeros({kStepSums}, torch::TensorOptions().dtype(torch::kDouble).device(device_));
+  std::vector<torch::Tensor> micro_losses;  // (task, aux) of each micro-batch, for the finite check
+  uint64_t step_hash = 0;
+  for (int64_t micro = 0; micro < options_.grad_accum; ++micro) {
+    auto next = loader_->next();
+    if (!next) return false;
+    step_hash = batch_hash(*next, step_hash);
+    batch_chain_ = batch_hash(*next, batch_chain_);
+    const auto parts = micro_step(next->to(device_, loader_options_.pin_memory), step, micro);
+    sums += parts;
+    micro_losses.push_back(parts.index({torch::indexing::Slice(kTask, kAux + 1)}));
+  }
+  group_.average_gradients(trainable_);
+  const auto grad_norm_tensor = optimizer_->clip_gradients();
+  // The one read from the device: the sums, each micro-batch's losses and the gradient norm.
+  const auto host = torch::cat({sums, torch::cat(micro_losses), grad_norm_tensor.to(torch::kDouble).reshape({1})})
+                        .to(torch::kCPU)
+                        .contiguous();
+  const double* values = host.data_ptr<double>();
+  for (int64_t micro = 0; micro < options_.grad_accum; ++micro) {
+    const double task = values[kStepSums + 2 * micro], aux = values[kStepSums + 2 * micro + 1];
+    check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
+          micro, ": task ", task, ", aux ", aux, ")",
+          result_.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
+                                                                result_.last_checkpoint.string() + " is intact");
+  }
+  const double lr = options_.optim.lr * learning_rate(schedule_, step) / schedule_.peak_lr;
+  optimizer_->step(lr);
+  result_.steps_done = step + 1;
+
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const bool last = step + 1 == options_.steps;
+  const bool val_now = validation_ && options_.val_every > 0 && (step % options_.val_every == 0 || last);
+  const bool diag_now = validation_ && diagnose_ && (step % options_.diagnose_every == 0 || last);
+  if (step % options_.log_every == 0 || last || val_now || diag_now) {
+    std::vector<double> means(values, values + kStepSums);
+    for (double& m : means) m /= static_cast<double>(options_.grad_accum);
+    means = group_.mean(means);  // the same steps on every rank
+    StepMetrics m;
+    m.step = step;
+    m.lr = lr;
+    m.task_loss = means[kTask];
+    m.aux_weighted = means[kAux];
+    m.lambda_align = lambda_align_;
+    m.lambda_rank = lambda_rank_;
+    if (spec_.align) {
+      m.align = means[kAlign];
+      m.align_cosine = -means[kAlign];
+    }
+    if (spec_.filter) {
+      m.removed_energy = means[kRemoved];
+      m.probe_mse = means[kProbeMse];
+    }
+    if (spec_.rank) {
+      m.rank = means[kRank];
+      m.h_shape = means[kHShape];
+    }
+    if (spec_.any()) m.rho_aux = means[kRho];
+    m.batch_hash = hash_hex(step_hash);
+    m.batch_chain = hash_hex(batch_chain_);
+    m.grad_norm = values[host.numel() - 1];
+    m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step_) / seconds : 0;
+    log_step(m, val_now, diag_now, on_step);
+  }
+  if ((step + 1) % options_.save_every == 0) save(step + 1);
+  return true;
+}
+
+// Adds the validation loss and diagnostics that are due, then records the step: the result,
+// metrics.jsonl and the console (rank 0).
+void TrainingRun::log_step(StepMetrics& m, bool val_now, bool diag_now,
+                           const std::function<void(const StepMetrics&)>& on_step) {
+  if (val_now) m.val_task_loss = validation_->task_loss(*policy_, options_.seed);
+  if (diag_now) {
+    const Diagnostics d = validation_->diagnostics(*policy_, *teacher_, hook_, options_.seed);
+    m.diag_probe_r2 = d.probe_r2;
+    m.diag_residual_cka = d.residual_cka;
+    m.diag_residual_effective_rank = d.residual_effective_rank;
+    m.diag_h_shape = d.h_shape;
+  }
+  last_metrics_ = m.to_json();
+  result_.logged.push_back(m);
+  if (!main_rank_) return;
+  metrics_out_ << last_metrics_.dump() << "\n";
+  metrics_out_.flush();
+  log_info(progress_line(m, options_.steps, spec_, val_now, diag_now));
+  if (on_step) on_step(m);
+}
+
+TrainResult TrainingRun::run(const std::function<void(const StepMetrics&)>& on_step) {
+  announce();
+  for (int64_t s = start_step_; s < options_.steps; ++s) {
+    if (!step(s, on_step)) {
+      if (main_rank_) log_info("train: the loader's data.epochs (", loader_options_.epochs, ") ran out at step ", s);
+      break;
+    }
+  }
+  if (result_.steps_done > saved_step_) save(result_.steps_done);
+  return result_;
+}
+
 }  // namespace
 
 TrainResult train(const TrainOptions& options, const std::function<void(const StepMetrics&)>& on_step) {
   validate(options);
-  const auto started = utc_now();
-  const ProcessPlacement placement = placement_from_environment();
-  const torch::Device device = parse_device(options.device, "train.device", placement.local_rank);
-  ProcessGroup group(placement, options.distributed, device);
-  const bool main_rank = group.is_main();
-  const fs::path run_dir = options.output_dir;
-
-  // Resume or refuse before anything heavy happens.
-  std::optional<CheckpointRead> resumed;
-  const fs::path last_link = run_dir / "checkpoints" / "last";
-  // symlink_status: a dangling `last` is a damaged run, refused by resolve_checkpoint, not an empty
-  // folder to start afresh in (which would rewrite the run's config.toml and metrics.jsonl).
-  if (fs::exists(fs::symlink_status(last_link))) {
-    const fs::path step_dir = resolve_checkpoint(run_dir);
-    check(options.resume, "train.resume=false, but ", run_dir.string(), " already holds the checkpoint ",
-          step_dir.string(), " (remove it, pick another train.output_dir, or resume)");
-    resumed = read_checkpoint(step_dir, /*training_state=*/true);
-    check(resumed->progress.seed == options.seed, "train.seed ", options.seed, " differs from the seed ",
-          resumed->progress.seed, " of the checkpoint ", resumed->dir.string());
-  }
-  const int64_t start_step = resumed ? resumed->progress.step : 0;
-
-  // Data.
-  std::shared_ptr<const LeRobotDataset> dataset = LeRobotDataset::open(options.data.dataset);
-  EpisodeSplit split;
-  if (options.data.val_fraction > 0) {
-    SplitOptions split_options;
-    split_options.validation_fraction = options.data.val_fraction;
-    split_options.seed = options.data.loader.seed;
-    split = split_episodes(dataset->episodes(), split_options);
-  }
-
-  // Policy (from the checkpoint's weights on resume), on the device.
-  PolicyOptions policy_options = options.policy;
-  if (resumed) policy_options.pretrained = resumed->pretrained_model;
-  // Any policy form (a run, a checkpoint, an exported or LeRobot folder) starts a fine-tune.
-  else if (!policy_options.pretrained.empty()) policy_options.pretrained = policy_weights_folder(policy_options.pretrained);
-  std::unique_ptr<Policy> policy = make_policy(policy_options);
-  policy->to(device);
-  policy->module().train();
-
-  LoaderOptions loader_options = options.data.loader;
-  loader_options.world_size = group.world_size();
-  loader_options.rank = group.rank();
-  loader_options.episodes = split.train;
-  loader_options.cameras = camera_slots(options.data, *dataset, policy->max_cameras());
-  loader_options.image_size = policy->image_size();
-  loader_options.action_horizon = policy->horizon();
-  loader_options.max_state_dim = policy->max_state_dim();
-  loader_options.max_action_dim = policy->max_action_dim();
-  loader_options.stats = dataset->stats();
-  if (!loader_options.delta_action_dims.empty())
-    loader_options.stats[loader_options.action_key] =
-        delta_action_stats(*dataset, split.train, loader_options.state_key, loader_options.action_key,
-                           loader_options.action_horizon, loader_options.delta_action_dims);
-  if (options.data.augment.enabled) loader_options.image_transform = openpi_augment_transform(options.data.augment);
-  Loader loader(dataset, loader_options,
-                resumed ? std::optional<LoaderState>(resumed->progress.loader) : std::nullopt);
-  std::optional<ValidationSet> validation;
-  if ((options.val_every > 0 || options.diagnose_every > 0) && main_rank) {
-    LoaderOptions v = loader_options;
-    v.episodes = split.validation;
-    validation.emplace(dataset, v, options.val_batches, device);
-  }
-
-  // The objective and, for the aligning variants, the teacher.
-  const VariantSpec spec = variant_spec(options.objective.variant);
-  PolicyHook hook = options.hook;
-  hook.enabled = spec.any();
-  const bool diagnose = options.diagnose_every > 0;
-  if (spec.any() || diagnose) {
-    check(hook.camera >= 0 && hook.camera < static_cast<int64_t>(loader_options.cameras.size()), "hook.camera ",
-          hook.camera, " is not one of the ", loader_options.cameras.size(), " camera slots");
-    check(!loader_options.cameras[hook.camera].key.empty(), "hook.camera ", hook.camera,
-          " is an empty camera slot; the objective needs a real camera");
-  }
-  std::unique_ptr<Teacher> teacher;
-  if (spec.needs_teacher() || diagnose) {
-    teacher = make_teacher(options.teacher, policy->image_size());
-    teacher->to(device);
-  }
-  std::optional<Objective> objective;
-  if (spec.any()) {
-    const auto [tokens, token_dim] = policy->hook_shape(hook);
-    (void)tokens;
-    objective.emplace(options.objective, token_dim, teacher ? teacher->dim() : 0, loader.action_dim(), device);
-    if (resumed) objective->load_state(resumed->objective);
-    // Every rank updates the probe with the whole step's micro-batch, so all hold one filter.
-    if (group.world_size() > 1 && objective->probe())
-      objective->probe()->set_reducer([&group](std::vector<torch::Tensor>& t) { group.sum(t); });
-  }
-
-  // Optimiser and schedule.
-  AdamW optimizer(policy->trainable_parameters(), options.optim);
-  if (resumed) optimizer.load_state(resumed->optimizer);
-  std::vector<torch::Tensor> trainable;
-  for (const auto& [name, p] : optimizer.parameters()) trainable.push_back(p);
-  if (!resumed && group.world_size() > 1) {
-    // Every rank starts from rank 0's weights (a resumed run loads the same files everywhere).
-    std::vector<torch::Tensor> state;
-    for (auto& p : policy->module().parameters()) state.push_back(p);
-    for (auto& b : policy->module().buffers()) state.push_back(b);
-    torch::NoGradGuard no_grad;
-    group.broadcast(state);
-  }
-  const LrScheduleOptions schedule = resolve_schedule(options.schedule, options.steps);
-  const auto lr_at = [&](int64_t step) {
-    return options.optim.lr * learning_rate(schedule, step) / schedule.peak_lr;
-  };
-
-  // What inference needs besides the weights.
-  PolicyProcessor processor;
-  processor.policy = options.policy;
-  processor.policy.pretrained.clear();
-  processor.cameras = loader_options.cameras;
-  processor.image_size = loader_options.image_size;
-  processor.state_key = loader_options.state_key;
-  processor.action_key = loader_options.action_key;
-  processor.state_dim = loader.state_dim();
-  processor.action_dim = loader.action_dim();
-  processor.state_norm = loader_options.state_norm;
-  processor.action_norm = loader_options.action_norm;
-  processor.delta_action_dims = loader_options.delta_action_dims;
-  if (auto it = loader_options.stats.find(processor.state_key); it != loader_options.stats.end())
-    processor.state_stats = it->second;
-  if (auto it = loader_options.stats.find(processor.action_key); it != loader_options.stats.end())
-    processor.action_stats = it->second;
-  processor.fps = dataset->info().fps;
-  processor.robot_type = dataset->info().robot_type;
-
-  // Run files.
-  const fs::path metrics_path = run_dir / "metrics.jsonl";
-  if (main_rank) {
-    fs::create_directories(run_dir);
-    TrainOptions copy = options;
-    Config resolved;
-    bind_train_options(resolved, copy);
-    write_file_atomically(run_dir / "config.toml", resolved.to_toml());
-
-    nlohmann::json run = read_json_or_null(run_dir / "run.json");
-    if (!resumed || !run.is_object()) run = nlohmann::json::object();
-    run["seed"] = options.seed;
-    run["data_seed"] = options.data.loader.seed;
-    run["git_revision"] = FIBERTUNE_GIT_REVISION;
-    run["libtorch"] = std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
-                      std::to_string(TORCH_VERSION_PATCH);
-    run["runtime"] = runtime_summary();
-    run["world_size"] = group.world_size();
-    run["variant"] = std::string(variant_name(options.objective.variant));
-    run["train_episodes"] = split.train;
-    run["validation_episodes"] = split.validation;
-    if (!run.contains("invocations")) run["invocations"] = nlohmann::json::array();
-    run["invocations"].push_back(
-        {{"command_line", options.command_line}, {"start_time", started}, {"resumed_from", start_step}});
-    write_file_atomically(run_dir / "run.json", run.dump(2) + "\n");
-    if (resumed)
-      truncate_metrics(metrics_path, start_step);
-    else
-      write_file_atomically(metrics_path, "");
-  }
-  std::ofstream metrics_out;
-  if (main_rank) {
-    metrics_out.open(metrics_path, std::ios::app);
-    check(metrics_out.good(), "cannot append to ", metrics_path.string());
-  }
-
-  TrainResult result;
-  result.resumed_from = start_step;
-  result.steps_done = start_step;
-  if (resumed) result.last_checkpoint = resumed->dir;
-  // Rank 0 speaks for the run; the other ranks report only problems.
-  if (main_rank && start_step > 0)
-    log_info("train: resuming ", run_dir.string(), " at step ", start_step, " of ", options.steps);
-  else if (main_rank)
-    log_info("train: ", variant_name(options.objective.variant), " run of ", options.steps, " steps into ",
-             run_dir.string(), " (", group.world_size(), " x ", loader_options.batch_size, " x ",
-             options.grad_accum, " samples per step)");
-  if (const auto warning = effective_batch_warning(options, group.world_size()); main_rank && !warning.empty())
-    log_warn(warning);
-  if (main_rank && start_step >= options.steps)
-    log_warn("train: ", run_dir.string(), " already has ", start_step, " steps (train.steps ", options.steps,
-             "); nothing to do");
-
-  const int64_t samples_per_step = group.world_size() * loader_options.batch_size * options.grad_accum;
-  int64_t saved_step = start_step;
-  nlohmann::json last_metrics = resumed ? resumed->progress.metrics : nlohmann::json(nullptr);
-  uint64_t batch_chain =
-      resumed && !resumed->progress.batch_chain.empty() ? std::stoull(resumed->progress.batch_chain, nullptr, 16) : 0;
-  const auto save = [&](int64_t completed) {
-    group.barrier();
-    if (main_rank) {
-      const auto optimizer_state = optimizer.state();
-      const auto objective_state = objective ? objective->state() : std::map<std::string, torch::Tensor>{};
-      CheckpointWrite what;
-      what.policy = policy.get();
-      what.processor = &processor;
-      what.optimizer = &optimizer_state;
-      what.objective = objective ? &objective_state : nullptr;
-      what.progress.step = completed;
-      what.progress.loader = loader.state();
-      what.progress.samples_seen = completed * samples_per_step;
-      what.progress.seed = options.seed;
-      what.progress.batch_chain = hash_hex(batch_chain);
-      what.progress.metrics = last_metrics;
-      result.last_checkpoint = write_checkpoint(run_dir, what, options.keep_last);
-      log_info("train: checkpoint ", result.last_checkpoint.string());
-    } else {
-      result.last_checkpoint = run_dir / "checkpoints" / "last";
-    }
-    group.barrier();
-    saved_step = completed;
-  };
-
-  bool out_of_data = false;
-  for (int64_t step = start_step; step < options.steps; ++step) {
-    const auto t0 = std::chrono::steady_clock::now();
-    optimizer.zero_grad();
-    // The step's metrics are summed on the device (StepSum) and read back once, after the
-    // backward passes: one host synchronisation per step.
-    auto sums = torch::zeros({kStepSums}, torch::TensorOptions().dtype(torch::kDouble).device(device));
-    std::vector<torch::Tensor> micro_losses;  // (task, aux) of each micro-batch, for the finite check
-    uint64_t step_hash = 0;
-    double lambda_align = 0, lambda_rank = 0;
-    for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
-      auto next = loader.next();
-      if (!next) {
-        out_of_data = true;
-        break;
-      }
-      step_hash = batch_hash(*next, step_hash);
-      batch_chain = batch_hash(*next, batch_chain);
-      const Batch batch = next->to(device, loader_options.pin_memory);
-      // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
-      auto generator = at::make_generator<at::CPUGeneratorImpl>(
-          derive_key({options.seed, static_cast<uint64_t>(RngStream::kFlow), static_cast<uint64_t>(step),
-                      static_cast<uint64_t>(micro), static_cast<uint64_t>(group.rank())}));
-      PolicyTrainOutput out = policy->forward_train(batch, hook, generator);
-      torch::Tensor loss = out.task_loss;
-      std::vector<torch::Tensor> parts(kStepSums, torch::zeros({}, sums.options()));
-      parts[kTask] = out.task_loss.detach();
-      if (objective) {
-        torch::Tensor teacher_tokens;
-        if (teacher) teacher_tokens = teacher->encode(batch.images.select(1, hook.camera));
-        // The probe target: the first action of the chunk, normalised, in its real width.
-        const auto target = batch.actions.select(1, 0).narrow(-1, 0, batch.action_dim).to(torch::kFloat);
-        AuxTerms terms = objective->compute(out.hooked, teacher_tokens, target, step);
-        loss = loss + terms.weighted.to(loss.scalar_type());
-        parts[kAux] = terms.weighted.detach();
-        if (terms.losses.align.defined()) parts[kAlign] = terms.losses.align.detach();
-        if (terms.losses.rank.defined()) parts[kRank] = terms.losses.rank.detach();
-        parts[kRho] = Objective::pressure(terms, out.task_loss);
-        if (terms.h_shape.defined()) parts[kHShape] = terms.h_shape;
-        if (terms.removed_energy.defined()) parts[kRemoved] = terms.removed_energy;
-        if (terms.probe_mse.defined()) parts[kProbeMse] = terms.probe_mse;
-        lambda_align = terms.lambda_align;
-        lambda_rank = terms.lambda_rank;
-      }
-      for (auto& p : parts) p = p.to(torch::kDouble).reshape({});
-      sums += torch::stack(parts);
-      micro_losses.push_back(torch::stack({parts[kTask], parts[kAux]}));
-      (loss / static_cast<double>(options.grad_accum)).backward();
-    }
-    if (out_of_data) {
-      if (main_rank) log_info("train: the loader's data.epochs (", loader_options.epochs, ") ran out at step ", step);
-      break;
-    }
-    group.average_gradients(trainable);
-    const auto grad_norm_tensor = optimizer.clip_gradients();
-    // The one read from the device: the sums, each micro-batch's losses and the gradient norm.
-    const auto host = torch::cat({sums, torch::cat(micro_losses), grad_norm_tensor.to(torch::kDouble).reshape({1})})
-                          .to(torch::kCPU)
-                          .contiguous();
-    const double* values = host.data_ptr<double>();
-    for (int64_t micro = 0; micro < options.grad_accum; ++micro) {
-      const double task = values[kStepSums + 2 * micro], aux = values[kStepSums + 2 * micro + 1];
-      check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
-            micro, ": task ", task, ", aux ", aux, ")",
-            result.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
-                                                                 result.last_checkpoint.string() + " is intact");
-    }
-    const double grad_norm = values[host.numel() - 1];
-    const double lr = lr_at(step);
-    optimizer.step(lr);
-    result.steps_done = step + 1;
-
-    const double n = static_cast<double>(options.grad_accum);
-    std::vector<double> means(values, values + kStepSums);
-    for (double& m : means) m /= n;
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const bool last = step + 1 == options.steps;
-    const bool val_now = validation && options.val_every > 0 && (step % options.val_every == 0 || last);
-    const bool diag_now = validation && diagnose && (step % options.diagnose_every == 0 || last);
-    const bool log_now = step % options.log_every == 0 || last || val_now || diag_now;
-    if (log_now) means = group.mean(means);  // the same steps on every rank
-    if (log_now) {
-      StepMetrics m;
-      m.step = step;
-      m.lr = lr;
-      m.task_loss = means[kTask];
-      m.aux_weighted = means[kAux];
-      m.lambda_align = lambda_align;
-      m.lambda_rank = lambda_rank;
-      if (spec.align) {
-        m.align = means[kAlign];
-        m.align_cosine = -means[kAlign];
-      }
-      if (spec.filter) {
-        m.removed_energy = means[kRemoved];
-        m.probe_mse = means[kProbeMse];
-      }
-      m.batch_hash = hash_hex(step_hash);
-      m.batch_chain = hash_hex(batch_chain);
-      if (spec.rank) {
-        m.rank = means[kRank];
-        m.h_shape = means[kHShape];
-      }
-      if (spec.any()) m.rho_aux = means[kRho];
-      m.grad_norm = grad_norm;
-      m.samples_per_s = seconds > 0 ? static_cast<double>(samples_per_step) / seconds : 0;
-      if (val_now) m.val_task_loss = validation->task_loss(*policy, options.seed);
-      if (diag_now) {
-        const Diagnostics d = validation->diagnostics(*policy, *teacher, hook, options.seed);
-        m.diag_probe_r2 = d.probe_r2;
-        m.diag_residual_cka = d.residual_cka;
-        m.diag_residual_effective_rank = d.residual_effective_rank;
-        m.diag_h_shape = d.h_shape;
-      }
-      last_metrics = m.to_json();
-      result.logged.push_back(m);
-      if (main_rank) {
-        metrics_out << last_metrics.dump() << "\n";
-        metrics_out.flush();
-        std::ostringstream line;
-        line << std::setprecision(4) << "step " << step << "/" << options.steps << "  lr " << lr << "  loss "
-             << m.task_loss;
-        if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
-        if (val_now) line << "  val " << m.val_task_loss;
-        if (diag_now) line << "  residual CKA " << m.diag_residual_cka << "  erank " << m.diag_residual_effective_rank;
-        line << "  grad " << grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
-        log_info(line.str());
-        if (on_step) on_step(m);
-      }
-    }
-    if ((step + 1) % options.save_every == 0) save(step + 1);
-  }
-  if (result.steps_done > saved_step) save(result.steps_done);
-  return result;
+  return TrainingRun(options).run(on_step);
 }
 
 }  // namespace fibertune

@@ -5,8 +5,8 @@
 #include <utility>
 
 #include "core/error.h"
+#include "core/rng.h"
 #include "data/frame_source.h"
-#include "data/sampler.h"
 #include "models/policy.h"
 #include "models/teacher.h"
 #include "objective/token_pairing.h"
@@ -33,7 +33,7 @@ ValidationSet::ValidationSet(std::shared_ptr<const FrameSource> source, LoaderOp
   }
 }
 
-double ValidationSet::task_loss(Policy& policy, uint64_t seed) const {
+double ValidationSet::task_loss(PolicyModel& policy, uint64_t seed) const {
   torch::NoGradGuard no_grad;
   double sum = 0;
   for (size_t i = 0; i < batches_.size(); ++i) {
@@ -44,7 +44,7 @@ double ValidationSet::task_loss(Policy& policy, uint64_t seed) const {
   return sum / static_cast<double>(batches_.size());
 }
 
-Diagnostics ValidationSet::diagnostics(Policy& policy, Teacher& teacher, PolicyHook hook, uint64_t seed) const {
+Diagnostics ValidationSet::diagnostics(PolicyModel& policy, Teacher& teacher, PolicyHook hook, uint64_t seed) const {
   torch::NoGradGuard no_grad;
   hook.enabled = true;
   std::vector<torch::Tensor> tokens, teacher_tokens, actions, indices;

@@ -13,10 +13,10 @@
 #include <memory>
 #include <vector>
 
-#include "data/batch.h"
 #include "data/loader.h"
 #include "diagnostics/cross_fit.h"
 #include "models/policy.h"
+#include "nn/batch.h"
 
 namespace fibertune {
 
@@ -31,13 +31,13 @@ class ValidationSet {
                 const torch::Device& device);
 
   // The mean task loss over the set, without gradients; `seed` keys the noise (the run seed).
-  double task_loss(Policy& policy, uint64_t seed) const;
+  double task_loss(PolicyModel& policy, uint64_t seed) const;
 
   // The paper's diagnostics (Section 4.4) on the set, without gradients: `hook`'s tokens of
   // every frame, the teacher's tokens of the same camera image (paired), and each frame's first
   // action, with the frames in dataset order so that the cross-fit folds keep an episode's
   // frames together. `seed` keys the flow noise of the forward pass, as for task_loss.
-  Diagnostics diagnostics(Policy& policy, Teacher& teacher, PolicyHook hook, uint64_t seed) const;
+  Diagnostics diagnostics(PolicyModel& policy, Teacher& teacher, PolicyHook hook, uint64_t seed) const;
 
  private:
   std::vector<Batch> batches_;

@@ -82,7 +82,7 @@ TEST_F(DatasetCli, InfoSummarisesTheDataset) {
   for (std::string line; std::getline(lines, line);) {
     std::istringstream words(line);
     std::string key, dtype;
-    if (line.rfind("  ", 0) == 0 && line.find('[') != std::string::npos && words >> key >> dtype) features[key] = dtype + line.substr(line.find('['));
+    if (line.starts_with("  ") && line.find('[') != std::string::npos && words >> key >> dtype) features[key] = dtype + line.substr(line.find('['));
   }
   EXPECT_EQ(features["observation.state"].substr(0, 10), "float32[6]");
   EXPECT_EQ(features[kCamera].substr(0, 17), "video[64, 64, 3] ");

@@ -1,7 +1,7 @@
 // The LeRobot reader: delta-index queries and padding, thread safety, and one clear error per
 // kind of bad input (truncated or corrupt files, missing files, schema mismatches, episode
 // tables that disagree with the data, timestamps outside a video).
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 
 #include <gtest/gtest.h>
 
@@ -12,7 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "data/lerobot_tables.h"
+#include "data/lerobot/tables.h"
 #include "io/parquet/reader.h"
 #include "io/parquet/writer.h"
 #include "lerobot_test_support.h"

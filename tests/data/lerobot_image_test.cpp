@@ -7,9 +7,9 @@
 
 #include <nlohmann/json.hpp>
 
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_verify.h"
-#include "data/lerobot_writer.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/verify.h"
+#include "data/lerobot/writer.h"
 #include "io/parquet/reader.h"
 #include "lerobot_test_support.h"
 #include "support/test_support.h"

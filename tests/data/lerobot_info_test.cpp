@@ -4,7 +4,7 @@
 #include <fstream>
 
 #include "core/error.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 #include "support/test_support.h"
 
 namespace fibertune {
@@ -112,9 +112,13 @@ TEST_F(LeRobotInfoTest, ReadsVersion21) {
 
 TEST_F(LeRobotInfoTest, BadFieldsGetOneLineNamingThem) {
   expect_error(replaced(kV30Info, "\"v3.0\"", "\"v1.6\""), "codebase_version 'v1.6'");
-  expect_error(replaced(kV30Info, "\"fps\": 30", "\"fps\": \"30\""), "'fps'");
-  expect_error(replaced(kV30Info, "\"fps\": 30", "\"fps\": 0"), "'fps'");
-  expect_error(replaced(kV30Info, "\"total_frames\": 27000,", ""), "'total_frames'");
+  expect_error(replaced(kV30Info, "\"fps\": 30", "\"fps\": \"30\""), "info.json.fps: expected a number, got \"30\"");
+  expect_error(replaced(kV30Info, "\"fps\": 30", "\"fps\": 0"), "info.json.fps: expected a positive number, got 0");
+  expect_error(replaced(kV30Info, "\"total_frames\": 27000,", ""), "info.json: missing field 'total_frames'");
+  expect_error(replaced(kV30Info, "\"total_frames\": 27000,", "\"total_frames\": -1,"),
+               "info.json.total_frames: expected a non-negative integer, got -1");
+  expect_error(replaced(kV30Info, "\"chunks_size\": 1000,", "\"chunks_size\": 0,"),
+               "info.json.chunks_size: expected a positive integer");
   expect_error(replaced(kV30Info, "\"dtype\": \"float32\", \"shape\": [6],\n", "\"dtype\": \"float16\", \"shape\": [6],\n"),
                "'action'");
   expect_error(replaced(kV30Info, "\"shape\": [128, 128, 3]", "\"shape\": [128, 128]"), "[H, W, C]");

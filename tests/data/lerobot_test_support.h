@@ -15,8 +15,8 @@
 
 #include "core/error.h"
 #include "data/episode.h"
-#include "data/lerobot_info.h"
-#include "data/lerobot_writer.h"
+#include "data/lerobot/info.h"
+#include "data/lerobot/writer.h"
 #include "support/test_support.h"
 
 // Camera tests need FFmpeg; in a build without it they say so and skip.

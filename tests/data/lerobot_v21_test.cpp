@@ -3,8 +3,8 @@
 // libsvtav1, arrow-rs). The formulas below are those of the scripts.
 #include <gtest/gtest.h>
 
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_verify.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/verify.h"
 #include "lerobot_test_support.h"
 #include "support/test_support.h"
 

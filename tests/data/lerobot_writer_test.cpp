@@ -1,6 +1,6 @@
 // The LeRobot v3.0 writer: round trips through the reader, the v3.0 file layout and columns,
 // statistics, file rolling, atomic appearance and validation of every episode.
-#include "data/lerobot_writer.h"
+#include "data/lerobot/writer.h"
 
 #include <gtest/gtest.h>
 
@@ -10,8 +10,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_episode_stats.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/episode_stats.h"
 #include "io/parquet/reader.h"
 #include "io/video/decoder.h"
 #include "lerobot_test_support.h"

@@ -8,7 +8,7 @@
 #include <set>
 
 #include "data/image_transforms.h"
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 #include "data/loader.h"
 #include "data/split.h"
 #include "lerobot_test_support.h"

@@ -10,8 +10,8 @@
 #include <vector>
 
 #include "core/error.h"
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_verify.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/verify.h"
 #include "data/sources/calvin.h"
 #include "data/sources/convert.h"
 #include "data/sources/lerobot_v21.h"

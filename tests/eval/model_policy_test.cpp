@@ -24,7 +24,7 @@
 
 #include "core/error.h"
 #include "data/image_transforms.h"
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 #include "data/loader.h"
 #include "eval/features.h"
 #include "eval/model_policy.h"

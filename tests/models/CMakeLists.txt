@@ -18,7 +18,7 @@ fibertune_add_test(NAME pi05_test LABEL unit
   LIBS fibertune_models)
 target_precompile_headers(pi05_test REUSE_FROM fibertune_ml)
 
-# The Policy seam over pi0.5 on the tiny config, and core/assets.h.
+# PolicyModel over pi0.5 on the tiny config, and core/assets.h.
 fibertune_add_test(NAME policy_test LABEL unit
   SOURCES policy_test.cpp
   LIBS fibertune_models)

@@ -46,7 +46,7 @@ void expect_matches(Pi05& model, const Run& r, double tol) {
   double worst = 0;
   std::string worst_name;
   for (const auto& [name, expected] : ref.t) {
-    if (name.rfind("out.", 0) != 0 || name.rfind("out.grad.", 0) == 0 || name == "out.sample.actions") continue;
+    if (!name.starts_with("out.") || name.starts_with("out.grad.") || name == "out.sample.actions") continue;
     const auto key = name.substr(4);
     torch::Tensor got;
     if (key == "hook") {
@@ -74,7 +74,7 @@ void expect_matches(Pi05& model, const Run& r, double tol) {
     std::vector<std::string> names;
     std::vector<torch::Tensor> params;
     for (const auto& [name, t] : ref.t) {
-      if (name.rfind(prefix, 0) != 0) continue;
+      if (!name.starts_with(prefix)) continue;
       names.push_back(name);
       params.push_back(param(model, name.substr(prefix.size())));
     }

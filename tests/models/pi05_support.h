@@ -9,7 +9,7 @@
 
 #include "models/configs.h"
 #include "models/pi05.h"
-#include "models/weights.h"
+#include "models/pi05_weights.h"
 #include "nn/tensor_file.h"
 
 namespace fibertune::testing {
@@ -21,7 +21,7 @@ struct Pi05Reference {
   std::map<std::string, torch::Tensor> weights() const {
     std::map<std::string, torch::Tensor> w;
     for (const auto& [name, tensor] : t) {
-      if (name.rfind("w.", 0) == 0) w[name.substr(2)] = tensor;
+      if (name.starts_with("w.")) w[name.substr(2)] = tensor;
     }
     return w;
   }

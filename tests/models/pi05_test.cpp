@@ -124,7 +124,7 @@ TEST(Pi05, FreezeOptions) {
   }
   f.model->set_frozen(false, true);
   for (const auto& p : f.model->named_parameters()) {
-    const bool vlm = p.key().rfind("paligemma_with_expert.paligemma.", 0) == 0;
+    const bool vlm = p.key().starts_with("paligemma_with_expert.paligemma.");
     EXPECT_EQ(p.value().requires_grad(), !vlm) << p.key();
   }
   const auto out = f.model->forward_train(f.obs, f.actions, f.action_dim, {true, 2, 0}, f.sample);
@@ -147,7 +147,7 @@ TEST(Pi05, BFloat16KeepsLeRobotsFloat32Modules) {
     const auto& n = p.key();
     const bool keep = n.find("vision_tower") != std::string::npos || n.find("multi_modal_projector") != std::string::npos ||
                       n.find("layernorm") != std::string::npos || n.find(".norm.") != std::string::npos ||
-                      n.rfind("action_out_proj", 0) == 0;
+                      n.starts_with("action_out_proj");
     EXPECT_EQ(p.value().scalar_type(), keep ? torch::kFloat : torch::kBFloat16) << n;
   }
   const auto out = f.model->forward_train(f.obs, f.actions, f.action_dim, {true, 2, 0}, f.sample);

@@ -72,7 +72,7 @@ TEST_F(Pi05Weights, LeRobotVariantsAreAcceptedAndReported) {
   std::map<std::string, torch::Tensor> w;
   for (const auto& [name, t] : pi05_reference().weights()) {
     auto n = name;
-    if (n.rfind("time_mlp_", 0) == 0) n = "action_" + n;
+    if (n.starts_with("time_mlp_")) n = "action_" + n;
     w["model." + n] = t;
   }
   const auto trained = torch::randn_like(w.at("model." + kLmHead));

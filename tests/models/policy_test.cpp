@@ -1,4 +1,4 @@
-// The Policy seam over pi0.5 (models/policy.h, pi05_policy.h) on the tiny config: the seam's
+// PolicyModel over pi0.5 (models/policy.h, pi05_policy.h) on the tiny config: the seam's
 // passes equal Pi05's on a hand-built observation, seeded initialisation, sampling mode and
 // determinism, freezing, save/load round trips, construction and batch errors; and
 // core/assets.h's lookup.
@@ -12,8 +12,8 @@
 #include "core/error.h"
 #include "models/pi05_policy.h"
 #include "models/pi05_prompt.h"
+#include "models/pi05_weights.h"
 #include "models/policy.h"
-#include "models/weights.h"
 #include "nn/tensor_file.h"
 #include "support/test_support.h"
 
@@ -68,7 +68,7 @@ Pi05Observation hand_built(const Batch& b, bool discrete_state = true) {
   return {b.images, b.image_masks, prompt.tokens, prompt.mask};
 }
 
-Pi05& pi05_of(Policy& policy) { return dynamic_cast<Pi05Policy&>(policy).model(); }
+Pi05& pi05_of(PolicyModel& policy) { return dynamic_cast<Pi05Policy&>(policy).model(); }
 
 bool same_parameters(torch::nn::Module& a, torch::nn::Module& b) {
   const auto pb = b.named_parameters();
@@ -175,7 +175,7 @@ TEST_F(PolicySeam, SampleActionsIsDeterministicAndKeepsTheModesOfTheCaller) {
 }
 
 TEST_F(PolicySeam, TrainableParametersFollowTheFreezeOptions) {
-  const auto names = [](Policy& p) {
+  const auto names = [](PolicyModel& p) {
     std::vector<std::string> out;
     for (const auto& [name, t] : p.trainable_parameters()) {
       EXPECT_TRUE(t.requires_grad()) << name;

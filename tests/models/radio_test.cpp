@@ -133,7 +133,7 @@ TEST_F(RadioTest, TorchHubLayoutAndGammaAlias) {
   rewrite(path, [](auto& tensors) {
     for (auto& [name, t] : tensors) {
       const auto replace_prefix = [&](const std::string& from, const std::string& to) {
-        if (name.rfind(from, 0) == 0) name = to + name.substr(from.size());
+        if (name.starts_with(from)) name = to + name.substr(from.size());
       };
       replace_prefix("radio_model.model.", "base_model.");
       replace_prefix("radio_model.feature_normalizer.", "_feature_normalizer.");

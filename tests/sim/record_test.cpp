@@ -9,8 +9,8 @@
 
 #include <nlohmann/json.hpp>
 
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_verify.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/verify.h"
 #include "sim/recorder.h"
 #include "support/test_support.h"
 

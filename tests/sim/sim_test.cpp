@@ -376,7 +376,7 @@ TEST(SimRender, SceneClassesLabelBlocksByColourAndEveryPartByRole) {
       continue;
     }
     const std::string body = mj_id2name(m, mjOBJ_BODY, m->geom_bodyid[geoms[i]]);
-    if (body == "cube" || body.rfind("distractor", 0) == 0) {
+    if (body == "cube" || body.starts_with("distractor")) {
       EXPECT_EQ(classes[i], colour_class(geoms[i])) << body;
     }
   }

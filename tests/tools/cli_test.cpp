@@ -74,7 +74,7 @@ TEST_F(CliTest, ObjectiveEvalWritesEveryReferenceOutput) {
   const auto got = load_tensors(out);
   const auto want = load_tensors(reference("medium"));
   for (const auto& [name, expected] : want) {
-    if (name.rfind("out.", 0) != 0) continue;
+    if (!name.starts_with("out.")) continue;
     ASSERT_TRUE(got.count(name)) << name;
     ASSERT_EQ(got.at(name).sizes(), expected.sizes()) << name;
     const double scale = std::max(expected.abs().max().item<double>(), 1e-300);

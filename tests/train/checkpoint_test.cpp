@@ -16,7 +16,7 @@
 
 #include "core/error.h"
 #include "io/safetensors.h"
-#include "models/weights.h"
+#include "models/pi05_weights.h"
 #include "nn/tensor_file.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"
@@ -32,7 +32,7 @@ using Json = nlohmann::json;
 // A two-tensor policy: a float32 weight and a bfloat16 buffer, so that saving "each tensor in
 // its own dtype" is observable. save_pretrained writes config.json + model.safetensors as a
 // LeRobot policy does; `fail_save` makes it throw halfway (after model.safetensors).
-class TinyPolicy : public Policy {
+class TinyPolicy : public PolicyModel {
  public:
   explicit TinyPolicy(int64_t seed) {
     torch::manual_seed(seed);
@@ -500,7 +500,7 @@ class ExportCli : public CheckpointFiles {
   // A pi05-tiny checkpoint whose every parameter is random (a fresh model's norms and adaRMS
   // denses are zero, which would hide a dropped or swapped tensor). dtype "bfloat16" gives
   // LeRobot's mixed precision: bf16 with float32 modules.
-  std::unique_ptr<Policy> write_tiny_checkpoint(const std::string& dtype) {
+  std::unique_ptr<PolicyModel> write_tiny_checkpoint(const std::string& dtype) {
     processor_.policy = PolicyOptions{};
     processor_.policy.name = "pi05-tiny";
     processor_.policy.init_seed = 5;
@@ -522,7 +522,7 @@ class ExportCli : public CheckpointFiles {
   }
 
   // Every parameter of the reloaded export equals the policy's, after `dtype`'s rounding.
-  void expect_reload_matches(Policy& policy, const fs::path& out, torch::ScalarType dtype) {
+  void expect_reload_matches(PolicyModel& policy, const fs::path& out, torch::ScalarType dtype) {
     auto loaded = load_pi05(out);
     auto reloaded = loaded->named_parameters(true);
     const auto original = policy.module().named_parameters(true);

@@ -20,9 +20,9 @@
 
 #include "core/error.h"
 #include "data/episode.h"
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_info.h"
-#include "data/lerobot_writer.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/info.h"
+#include "data/lerobot/writer.h"
 #include "models/tokenizer.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"

@@ -8,8 +8,9 @@
 #include "bench/video_bench.h"
 #include "commands.h"
 #include "core/error.h"
-#include "data/lerobot_dataset.h"
-#include "data/lerobot_verify.h"
+#include "core/shape_text.h"
+#include "data/lerobot/dataset.h"
+#include "data/lerobot/verify.h"
 
 namespace fibertune::cli {
 namespace {
@@ -28,12 +29,6 @@ Json tensor_json(const torch::Tensor& t) {
   Json out = Json::array();
   for (int64_t i = 0; i < x.size(0); ++i) out.push_back(tensor_json(x[i]));
   return out;
-}
-
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
-  return out + "]";
 }
 
 void run_info(const DatasetArgs& args) {

@@ -14,6 +14,7 @@
 #include "bench/radio_bench.h"
 #include "commands.h"
 #include "core/error.h"
+#include "core/shape_text.h"
 #include "io/safetensors.h"
 #include "models/radio.h"
 
@@ -30,12 +31,6 @@ struct InspectSettings {
   bool summary = false;
 };
 
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
-  return out + "]";
-}
-
 struct Architecture {
   std::string name = "unknown";
   Json details = Json::object();
@@ -50,7 +45,7 @@ const std::vector<int64_t>* shape_of(const st::Checkpoint& c, const std::string&
 int64_t count_layers(const std::vector<std::string>& names, const std::string& prefix) {
   std::set<std::string> seen;
   for (const auto& n : names) {
-    if (n.rfind(prefix, 0) != 0) continue;
+    if (!n.starts_with(prefix)) continue;
     const auto rest = n.substr(prefix.size());
     const auto dot = rest.find('.');
     if (dot != std::string::npos && dot > 0 &&
@@ -99,7 +94,7 @@ bool detect_pi05(const st::Checkpoint& c, Architecture& arch) {
   std::string p;
   for (const std::string prefix : {"", "model."}) {
     if (std::any_of(names.begin(), names.end(), [&](const std::string& n) {
-          return n.rfind(prefix + "paligemma_with_expert.paligemma.", 0) == 0;
+          return n.starts_with(prefix + "paligemma_with_expert.paligemma.");
         })) {
       p = prefix;
       break;
@@ -108,7 +103,7 @@ bool detect_pi05(const st::Checkpoint& c, Architecture& arch) {
   }
   const bool time_mlp = shape_of(c, p + "time_mlp_in.weight") != nullptr;
   const bool ada_rms = std::any_of(names.begin(), names.end(), [&](const std::string& n) {
-    return n.rfind(p + "paligemma_with_expert.gemma_expert.model.layers.", 0) == 0 &&
+    return n.starts_with(p + "paligemma_with_expert.gemma_expert.model.layers.") &&
            n.find("layernorm.dense.weight") != std::string::npos;
   });
   if (!time_mlp && !ada_rms) {

@@ -7,7 +7,7 @@
 #include "core/error.h"
 #include "models/configs.h"
 #include "models/pi05.h"
-#include "models/weights.h"
+#include "models/pi05_weights.h"
 #include "nn/tensor_file.h"
 #include "tensor_dump.h"
 

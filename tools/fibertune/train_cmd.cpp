@@ -53,11 +53,11 @@ std::vector<ConfigSource> override_sources(const std::vector<std::string>& extra
   std::vector<ConfigSource> out;
   for (size_t i = 0; i < extras.size(); ++i) {
     const std::string& arg = extras[i];
-    check(arg.rfind("--", 0) == 0 && arg.size() > 2, "train: unexpected argument '", arg,
+    check(arg.starts_with("--") && arg.size() > 2, "train: unexpected argument '", arg,
           "' (settings are --key=value, e.g. --train.steps=100)");
     std::string assignment = arg.substr(2);
     if (assignment.find('=') == std::string::npos) {
-      check(i + 1 < extras.size() && extras[i + 1].rfind("--", 0) != 0, "train: the setting '", arg,
+      check(i + 1 < extras.size() && !extras[i + 1].starts_with("--"), "train: the setting '", arg,
             "' has no value (write --key=value)");
       assignment += "=" + extras[++i];
     }

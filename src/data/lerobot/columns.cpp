@@ -1,8 +1,9 @@
-#include "data/lerobot_columns.h"
+#include "data/lerobot/columns.h"
 
 #include <cstring>
 
 #include "core/error.h"
+#include "core/shape_text.h"
 #include "io/parquet/types.h"
 
 namespace fibertune {
@@ -10,12 +11,6 @@ namespace {
 
 using parquet::PhysicalType;
 using parquet::ValueType;
-
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
-  return out + "]";
-}
 
 PhysicalType physical_of(ValueType t) {
   switch (t) {

@@ -8,7 +8,7 @@
 #include <cstdint>
 #include <string>
 
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 #include "io/parquet/column.h"
 #include "io/parquet/schema.h"
 #include "io/parquet/writer.h"

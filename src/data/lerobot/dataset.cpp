@@ -1,4 +1,4 @@
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 
 #include <algorithm>
 #include <cmath>
@@ -9,8 +9,8 @@
 
 #include "core/error.h"
 #include "core/safe_path.h"
-#include "data/lerobot_columns.h"
-#include "data/lerobot_tables.h"
+#include "data/lerobot/columns.h"
+#include "data/lerobot/tables.h"
 #include "io/parquet/reader.h"
 #include "io/png.h"
 #include "io/video/decoder.h"

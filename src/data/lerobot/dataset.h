@@ -27,7 +27,7 @@
 
 #include "data/episode.h"
 #include "data/frame_source.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 #include "data/stats.h"
 
 namespace fibertune {

@@ -1,4 +1,4 @@
-#include "data/lerobot_episode_stats.h"
+#include "data/lerobot/episode_stats.h"
 
 #include <algorithm>
 #include <cmath>

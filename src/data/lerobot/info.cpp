@@ -1,10 +1,11 @@
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 
 #include <algorithm>
 #include <fstream>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
+#include "core/json.h"
 #include "core/json_file.h"
 #include "core/limits.h"
 
@@ -26,32 +27,6 @@ const char* const kKnownFields[] = {"codebase_version", "robot_type", "fps", "to
                                     "total_frames", "total_tasks", "chunks_size",
                                     "data_files_size_in_mb", "video_files_size_in_mb",
                                     "data_path", "video_path", "features"};
-
-class FieldReader {
- public:
-  FieldReader(const Json& root, std::string file) : root_(root), file_(std::move(file)) {}
-
-  const Json& require(const char* name, Json::value_t type) const {
-    const auto it = root_.find(name);
-    check(it != root_.end(), file_, ": missing field '", name, "'");
-    check(it->type() == type || (type == Json::value_t::number_float && it->is_number()) ||
-              (type == Json::value_t::number_integer && it->is_number_integer()),
-          file_, ": field '", name, "' must be ", Json(type).type_name(), ", got ", it->type_name());
-    return *it;
-  }
-  int64_t integer(const char* name) const {
-    const auto v = require(name, Json::value_t::number_integer).get<int64_t>();
-    check(v >= 0, file_, ": field '", name, "' must not be negative, got ", v);
-    return v;
-  }
-  double number(const char* name) const { return require(name, Json::value_t::number_float).get<double>(); }
-  std::string string(const char* name) const { return require(name, Json::value_t::string).get<std::string>(); }
-  bool has(const char* name) const { return root_.contains(name); }
-
- private:
-  const Json& root_;
-  std::string file_;
-};
 
 FeatureType parse_feature_type(const std::string& name, const std::string& where) {
   for (const auto& [type, text] : kTypeNames)
@@ -121,25 +96,28 @@ LeRobotInfo read_lerobot_info(const std::filesystem::path& path) {
   const std::string file = path.string();
   const Json root = read_json_file(path);
   check(root.is_object(), file, ": expected a JSON object");
-  const FieldReader r(root, file);
   LeRobotInfo info;
-  const auto version = r.string("codebase_version");
+  const auto version = json::string_field(root, "codebase_version", file);
   if (version == "v2.1" || version == "v2.0") info.version = LeRobotVersion::kV21;
   else if (version == "v3.0") info.version = LeRobotVersion::kV30;
   else fail(file, ": codebase_version '", version, "' is not supported (expected v2.1 or v3.0)");
   info.robot_type = root.value("robot_type", Json()).is_string() ? root["robot_type"].get<std::string>() : "";
-  info.fps = r.number("fps");
-  check(info.fps > 0, file, ": field 'fps' must be positive, got ", info.fps);
-  info.total_episodes = r.integer("total_episodes");
-  info.total_frames = r.integer("total_frames");
-  info.total_tasks = r.integer("total_tasks");
-  info.chunks_size = r.integer("chunks_size");
-  check(info.chunks_size > 0, file, ": field 'chunks_size' must be positive");
-  if (r.has("data_files_size_in_mb")) info.data_files_size_in_mb = r.number("data_files_size_in_mb");
-  if (r.has("video_files_size_in_mb")) info.video_files_size_in_mb = r.number("video_files_size_in_mb");
-  info.data_path = r.string("data_path");
+  info.fps = json::number_field(root, "fps", file);
+  check(info.fps > 0, json::where_in(file, "fps"), ": expected a positive number, got ", info.fps);
+  info.total_episodes = json::count_field(root, "total_episodes", file);
+  info.total_frames = json::count_field(root, "total_frames", file);
+  info.total_tasks = json::count_field(root, "total_tasks", file);
+  info.chunks_size = json::count_field(root, "chunks_size", file);
+  check(info.chunks_size > 0, json::where_in(file, "chunks_size"), ": expected a positive integer, got 0");
+  info.data_files_size_in_mb =
+      json::number_field_or(root, "data_files_size_in_mb", info.data_files_size_in_mb, file);
+  info.video_files_size_in_mb =
+      json::number_field_or(root, "video_files_size_in_mb", info.video_files_size_in_mb, file);
+  info.data_path = json::string_field(root, "data_path", file);
   if (root.contains("video_path") && root["video_path"].is_string()) info.video_path = root["video_path"].get<std::string>();
-  for (const auto& [key, value] : r.require("features", Json::value_t::object).items())
+  const Json& features = json::field(root, "features", file);
+  check(features.is_object(), json::where_in(file, "features"), ": expected an object, got ", features.type_name());
+  for (const auto& [key, value] : features.items())
     info.features.push_back(parse_feature(key, value, file));
   check(info.video_features().empty() || !info.video_path.empty(), file,
         ": video features are declared but 'video_path' is missing");

@@ -1,4 +1,4 @@
-#include "data/lerobot_tables.h"
+#include "data/lerobot/tables.h"
 
 #include <algorithm>
 #include <cstring>

@@ -1,11 +1,11 @@
-#include "data/lerobot_verify.h"
+#include "data/lerobot/verify.h"
 
 #include <cmath>
 #include <set>
 
 #include "core/error.h"
-#include "data/lerobot_columns.h"
-#include "data/lerobot_episode_stats.h"
+#include "data/lerobot/columns.h"
+#include "data/lerobot/episode_stats.h"
 #include "io/video/decoder.h"
 
 namespace fibertune {

@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 #include "data/stats.h"
 
 namespace fibertune {

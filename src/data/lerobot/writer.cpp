@@ -1,4 +1,4 @@
-#include "data/lerobot_writer.h"
+#include "data/lerobot/writer.h"
 
 #include <array>
 #include <cmath>
@@ -12,9 +12,9 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "core/safe_path.h"
-#include "data/lerobot_columns.h"
-#include "data/lerobot_episode_stats.h"
-#include "data/lerobot_tables.h"
+#include "data/lerobot/columns.h"
+#include "data/lerobot/episode_stats.h"
+#include "data/lerobot/tables.h"
 #include "data/stats.h"
 #include "io/parquet/writer.h"
 #include "io/png.h"

@@ -33,7 +33,7 @@
 #include <vector>
 
 #include "data/episode.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 #include "io/video/writer.h"
 
 namespace fibertune {

@@ -10,7 +10,7 @@
 #include <string>
 #include <string_view>
 
-#include "data/lerobot_writer.h"
+#include "data/lerobot/writer.h"
 #include "data/sources/episode_source.h"
 
 namespace fibertune {

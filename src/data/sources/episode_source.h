@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "data/episode.h"
-#include "data/lerobot_info.h"
+#include "data/lerobot/info.h"
 
 namespace fibertune {
 

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "data/lerobot_dataset.h"
+#include "data/lerobot/dataset.h"
 #include "data/sources/episode_source.h"
 
 namespace fibertune {

@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "core/error.h"
+#include "core/shape_text.h"
 
 namespace fibertune::hdf5 {
 namespace {
@@ -127,12 +128,6 @@ hid_t native_type(ElementType t) {
     case ElementType::kFloat64: return H5T_NATIVE_DOUBLE;
     default: return H5I_INVALID_HID;
   }
-}
-
-std::string shape_string(const std::vector<int64_t>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
-  return out + "]";
 }
 
 std::vector<int64_t> shape_of(hid_t space, const std::string& where) {
@@ -395,7 +390,7 @@ void File::read_into(std::string_view object, ElementType as, std::span<std::byt
   if (as == ElementType::kString || as == ElementType::kOther) refuse();
   if (is_integer(as) && !is_integer(info.type)) refuse();
   const size_t expected = static_cast<size_t>(info.numel()) * native_size(as);
-  check(out.size() == expected, where, ": buffer of ", out.size(), " bytes for ", shape_string(info.shape),
+  check(out.size() == expected, where, ": buffer of ", out.size(), " bytes for ", shape_text(info.shape),
         " ", element_type_name(as), " (", expected, " bytes)");
   if (expected == 0) return;
   Hid ds = impl_->open_dataset(object);

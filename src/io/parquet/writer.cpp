@@ -167,9 +167,10 @@ void Writer::write_row_group(std::span<const Column> columns) {
   metadata_.row_groups.push_back(std::move(group));
 }
 
-ColumnChunk Writer::write_chunk(const Column& column, const ColumnDescriptor& d, int64_t rows, size_t group_index) {
-  const std::string where = "parquet: " + path_.string() + ": column '" + d.path + "' row group " +
-                            std::to_string(group_index) + ": ";
+namespace {
+
+// A column's values, validity and offsets against its descriptor and the group's row count.
+void check_column(const Column& column, const ColumnDescriptor& d, int64_t rows, const std::string& where) {
   check(column.values.index() == empty_values(d.type).index(), where, "values have the wrong type for ",
         to_string(d.type));
   check(column.num_rows == rows, where, column.num_rows, " rows, the first column has ", rows);
@@ -195,86 +196,76 @@ ColumnChunk Writer::write_chunk(const Column& column, const ColumnDescriptor& d,
   const bool nullable_elements = d.is_list() && d.max_definition_level > d.repeated_definition_level;
   for (const uint8_t v : column.validity) check(v != 0 || nullable_rows, where, "null in a required column");
   for (const uint8_t v : column.element_validity) check(v != 0 || nullable_elements, where, "null element in a list of required elements");
+}
 
-  const std::span<const uint8_t> mask = d.is_list() ? std::span<const uint8_t>(column.element_validity)
-                                                    : std::span<const uint8_t>(column.validity);
-  ColumnMetaData meta;
-  meta.type = d.type;
-  meta.encodings = {Encoding::kPlain, Encoding::kRle};
-  meta.path_in_schema = d.schema_path;
-  meta.codec = options_.compression;
-  meta.data_page_offset = offset_;
+// The repetition and definition levels of rows [first, last), the values they cover and the
+// nulls among them.
+struct PageLevels {
+  std::vector<uint32_t> def, rep;
+  size_t begin = 0, end = 0;
   int64_t nulls = 0;
-  const auto max_def = static_cast<uint32_t>(d.max_definition_level);
-  const auto step = static_cast<size_t>(options_.rows_per_page);
-  for (size_t first = 0; first < num_rows || (first == 0 && num_rows == 0); first += step) {
-    const size_t last = std::min(num_rows, first + step);
-    std::vector<uint32_t> def, rep;
-    size_t begin = first, end = last;
-    if (d.is_list()) {
-      begin = static_cast<size_t>(column.offsets[first]);
-      end = static_cast<size_t>(column.offsets[last]);
-      const auto element_def = static_cast<uint32_t>(d.repeated_definition_level);
-      for (size_t r = first; r < last; ++r) {
-        const auto b = static_cast<size_t>(column.offsets[r]), e = static_cast<size_t>(column.offsets[r + 1]);
-        if (column.is_null(static_cast<int64_t>(r))) {
-          check(b == e, where, "null row ", r, " has list elements");
-          rep.push_back(0);
-          def.push_back(element_def - 2);
-          ++nulls;
-          continue;
-        }
-        if (b == e) {
-          rep.push_back(0);
-          def.push_back(element_def - 1);
-          continue;
-        }
-        for (size_t i = b; i < e; ++i) {
-          rep.push_back(i == b ? 0 : 1);
-          const bool present = mask.empty() || mask[i] != 0;
-          def.push_back(present ? max_def : max_def - 1);
-          nulls += present ? 0 : 1;
-        }
-      }
-    } else if (d.max_definition_level > 0) {
-      for (size_t r = first; r < last; ++r) {
-        const bool present = !column.is_null(static_cast<int64_t>(r));
-        def.push_back(present ? max_def : max_def - 1);
-        nulls += present ? 0 : 1;
-      }
-    }
-    // ref: data page v1: [repetition levels][definition levels][values], each level block
-    // prefixed by its 4-byte length.
-    std::string body;
-    for (const auto* levels : {&rep, &def}) {
-      const int16_t max_level = levels == &rep ? d.max_repetition_level : d.max_definition_level;
-      if (max_level == 0) continue;
-      std::string encoded;
-      encode_rle_hybrid(*levels, bit_width_for(static_cast<uint64_t>(max_level)), encoded);
-      const auto length = static_cast<uint32_t>(encoded.size());
-      body.append(reinterpret_cast<const char*>(&length), 4);
-      body.append(encoded);
-    }
-    encode_plain(column.values, begin, end, mask, body);
-    const std::string compressed = compress(options_.compression, body);
-    constexpr size_t kMaxPage = std::numeric_limits<int32_t>::max();
-    check(body.size() <= kMaxPage && compressed.size() <= kMaxPage, where, "a page of ", body.size(),
-          " bytes exceeds the 2 GiB page limit; use smaller rows_per_page");
-    PageHeader header;
-    header.type = PageType::kDataPage;
-    header.uncompressed_page_size = static_cast<int32_t>(body.size());
-    header.compressed_page_size = static_cast<int32_t>(compressed.size());
-    const size_t levels = d.is_list() ? rep.size() : last - first;
-    header.data_page = DataPageHeader{static_cast<int32_t>(levels), Encoding::kPlain, Encoding::kRle, Encoding::kRle};
-    const std::string header_bytes = encode_page_header(header);
-    write_bytes(header_bytes);
-    write_bytes(compressed);
-    meta.num_values += static_cast<int64_t>(levels);
-    meta.total_compressed_size += static_cast<int64_t>(header_bytes.size() + compressed.size());
-    meta.total_uncompressed_size += static_cast<int64_t>(header_bytes.size() + body.size());
-    if (num_rows == 0) break;
-  }
+};
 
+PageLevels page_levels(const Column& column, const ColumnDescriptor& d, size_t first, size_t last,
+                       std::span<const uint8_t> mask, const std::string& where) {
+  PageLevels p;
+  p.begin = first;
+  p.end = last;
+  const auto max_def = static_cast<uint32_t>(d.max_definition_level);
+  if (d.is_list()) {
+    p.begin = static_cast<size_t>(column.offsets[first]);
+    p.end = static_cast<size_t>(column.offsets[last]);
+    const auto element_def = static_cast<uint32_t>(d.repeated_definition_level);
+    for (size_t r = first; r < last; ++r) {
+      const auto b = static_cast<size_t>(column.offsets[r]), e = static_cast<size_t>(column.offsets[r + 1]);
+      if (column.is_null(static_cast<int64_t>(r))) {
+        check(b == e, where, "null row ", r, " has list elements");
+        p.rep.push_back(0);
+        p.def.push_back(element_def - 2);
+        ++p.nulls;
+        continue;
+      }
+      if (b == e) {
+        p.rep.push_back(0);
+        p.def.push_back(element_def - 1);
+        continue;
+      }
+      for (size_t i = b; i < e; ++i) {
+        p.rep.push_back(i == b ? 0 : 1);
+        const bool present = mask.empty() || mask[i] != 0;
+        p.def.push_back(present ? max_def : max_def - 1);
+        p.nulls += present ? 0 : 1;
+      }
+    }
+  } else if (d.max_definition_level > 0) {
+    for (size_t r = first; r < last; ++r) {
+      const bool present = !column.is_null(static_cast<int64_t>(r));
+      p.def.push_back(present ? max_def : max_def - 1);
+      p.nulls += present ? 0 : 1;
+    }
+  }
+  return p;
+}
+
+// ref: data page v1: [repetition levels][definition levels][values], each level block
+// prefixed by its 4-byte length.
+std::string page_body(const Column& column, const ColumnDescriptor& d, const PageLevels& levels,
+                      std::span<const uint8_t> mask) {
+  std::string body;
+  for (const auto* block : {&levels.rep, &levels.def}) {
+    const int16_t max_level = block == &levels.rep ? d.max_repetition_level : d.max_definition_level;
+    if (max_level == 0) continue;
+    std::string encoded;
+    encode_rle_hybrid(*block, bit_width_for(static_cast<uint64_t>(max_level)), encoded);
+    const auto length = static_cast<uint32_t>(encoded.size());
+    body.append(reinterpret_cast<const char*>(&length), 4);
+    body.append(encoded);
+  }
+  encode_plain(column.values, levels.begin, levels.end, mask, body);
+  return body;
+}
+
+Statistics column_statistics(const Column& column, std::span<const uint8_t> mask, int64_t nulls) {
   Statistics stats;
   stats.null_count = nulls;
   std::visit(
@@ -293,7 +284,50 @@ ColumnChunk Writer::write_chunk(const Column& column, const ColumnDescriptor& d,
         }
       },
       column.values);
-  meta.statistics = stats;
+  return stats;
+}
+
+}  // namespace
+
+ColumnChunk Writer::write_chunk(const Column& column, const ColumnDescriptor& d, int64_t rows, size_t group_index) {
+  const std::string where = "parquet: " + path_.string() + ": column '" + d.path + "' row group " +
+                            std::to_string(group_index) + ": ";
+  check_column(column, d, rows, where);
+  const auto num_rows = static_cast<size_t>(rows);
+  const std::span<const uint8_t> mask = d.is_list() ? std::span<const uint8_t>(column.element_validity)
+                                                    : std::span<const uint8_t>(column.validity);
+  ColumnMetaData meta;
+  meta.type = d.type;
+  meta.encodings = {Encoding::kPlain, Encoding::kRle};
+  meta.path_in_schema = d.schema_path;
+  meta.codec = options_.compression;
+  meta.data_page_offset = offset_;
+  int64_t nulls = 0;
+  const auto step = static_cast<size_t>(options_.rows_per_page);
+  for (size_t first = 0; first < num_rows || (first == 0 && num_rows == 0); first += step) {
+    const size_t last = std::min(num_rows, first + step);
+    const PageLevels levels = page_levels(column, d, first, last, mask, where);
+    nulls += levels.nulls;
+    const std::string body = page_body(column, d, levels, mask);
+    const std::string compressed = compress(options_.compression, body);
+    constexpr size_t kMaxPage = std::numeric_limits<int32_t>::max();
+    check(body.size() <= kMaxPage && compressed.size() <= kMaxPage, where, "a page of ", body.size(),
+          " bytes exceeds the 2 GiB page limit; use smaller rows_per_page");
+    PageHeader header;
+    header.type = PageType::kDataPage;
+    header.uncompressed_page_size = static_cast<int32_t>(body.size());
+    header.compressed_page_size = static_cast<int32_t>(compressed.size());
+    const size_t count = d.is_list() ? levels.rep.size() : last - first;
+    header.data_page = DataPageHeader{static_cast<int32_t>(count), Encoding::kPlain, Encoding::kRle, Encoding::kRle};
+    const std::string header_bytes = encode_page_header(header);
+    write_bytes(header_bytes);
+    write_bytes(compressed);
+    meta.num_values += static_cast<int64_t>(count);
+    meta.total_compressed_size += static_cast<int64_t>(header_bytes.size() + compressed.size());
+    meta.total_uncompressed_size += static_cast<int64_t>(header_bytes.size() + body.size());
+    if (num_rows == 0) break;
+  }
+  meta.statistics = column_statistics(column, mask, nulls);
   ColumnChunk chunk;
   chunk.file_offset = meta.data_page_offset;
   chunk.meta_data = std::move(meta);
