@@ -26,6 +26,16 @@ double number(const json& j, const char* key, double fallback = std::nan("")) {
   return j.is_object() && j.contains(key) && j[key].is_number() ? j[key].get<double>() : fallback;
 }
 
+// How the chunks were executed: "chunks replanned every 5 steps", or with temporal ensembling
+// "a chunk queried every 5 steps, each step executing ACT's temporal ensemble (coefficient
+// 0.01) of every chunk covering it" (reports written before that existed have no coefficient).
+std::string execution_phrase(const json& e) {
+  const std::string every = fmt("%g", number(e, "replan_steps"));
+  if (std::isnan(number(e, "temporal_ensemble"))) return "chunks replanned every " + every + " steps";
+  return "a chunk queried every " + every + " steps, each step executing ACT's temporal ensemble (coefficient " +
+         fmt("%g", number(e, "temporal_ensemble")) + ") of every chunk covering it";
+}
+
 const json& at(const json& j, const std::string& key) {
   static const json none;
   return j.is_object() && j.contains(key) ? j[key] : none;
@@ -328,8 +338,7 @@ std::string protocol(const json& doc) {
   out += "- Seeds: " + std::to_string(seeds(doc)) + " (" + p.value("seeding", "") + ").\n";
   out += "- Evaluation: " + count(e, "trials_per_color") +
          " paired trials per colour and seed (every policy meets the same initial states), " + e.value("layout", "") +
-         " layout, " + count(e, "distractors") + " distractor(s), chunks replanned every " + count(e, "replan_steps") +
-         " steps; green held out. Rates pooled over seeds and trials with Wilson 95% intervals; each arm - Baseline over the paired trials with a seed-clustered paired bootstrap 95% interval (10,000 resamples: seeds, then trials within each) and Newcombe's interval and McNemar's exact p on the pooled pairs; \"no difference resolved\" unless both intervals exclude 0, \"borderline\" when they do but p >= 0.05.\n";
+         " layout, " + count(e, "distractors") + " distractor(s), " + execution_phrase(e) + "; green held out. Rates pooled over seeds and trials with Wilson 95% intervals; each arm - Baseline over the paired trials with a seed-clustered paired bootstrap 95% interval (10,000 resamples: seeds, then trials within each) and Newcombe's interval and McNemar's exact p on the pooled pairs; \"no difference resolved\" unless both intervals exclude 0, \"borderline\" when they do but p >= 0.05.\n";
   out += "- Diagnostics: " + count(d, "frames") + " frames evenly spaced over " + count(d, "episodes_per_color") +
          " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens. Fine-tuned arms: mean ± sd over seeds; with several seeds, each arm - Baseline paired by seed with a t 95% interval.\n";
   return out;
@@ -445,7 +454,7 @@ std::string html_text(const std::string& markdown_lines) {
   while (start < markdown_lines.size()) {
     const size_t end = markdown_lines.find('\n', start);
     const auto line = markdown_lines.substr(start, end - start);
-    if (line.rfind("- ", 0) == 0) out += "<li>" + escape_xml(line.substr(2)) + "</li>\n";
+    if (line.starts_with("- ")) out += "<li>" + escape_xml(line.substr(2)) + "</li>\n";
     else if (!line.empty()) out += "</ul><p>" + escape_xml(line) + "</p><ul>\n";
     if (end == std::string::npos) break;
     start = end + 1;

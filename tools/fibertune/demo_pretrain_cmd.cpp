@@ -175,11 +175,13 @@ nlohmann::json eval_stage(const PretrainArgs& a, const Recipe& r, const fs::path
   for (int n : r.source_distractors) {
     if (fs::exists(folder(n) / "eval.json")) continue;
     fs::create_directories(folder(n));
-    children.push_back({"evaluating the base with " + std::to_string(n) + " distractor(s)",
-                        {"--threads", "1", "eval", "--checkpoint", checkpoint.string(), "--trials-per-color",
-                         std::to_string(r.eval_trials), "--colors", colors, "--held-out", "", "--distractors",
-                         std::to_string(n), "--seed", std::to_string(r.eval_seed), "--renderer", a.renderer, "--out",
-                         folder(n).string()},
+    std::vector<std::string> args = {"--threads", "1", "eval", "--checkpoint", checkpoint.string(),
+                                     "--trials-per-color", std::to_string(r.eval_trials), "--colors", colors,
+                                     "--held-out", "", "--distractors", std::to_string(n), "--seed",
+                                     std::to_string(r.eval_seed), "--renderer", a.renderer, "--out",
+                                     folder(n).string()};
+    for (auto& arg : demo::execution_args()) args.push_back(std::move(arg));
+    children.push_back({"evaluating the base with " + std::to_string(n) + " distractor(s)", std::move(args),
                         folder(n) / "eval.log"});
   }
   if (!children.empty()) demo::run_parallel(children);

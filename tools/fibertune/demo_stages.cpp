@@ -5,12 +5,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <cstdio>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
-#include <map>
 #include <iostream>
+#include <map>
+#include <sstream>
 
 #include "core/error.h"
 #include "core/json_file.h"
@@ -37,6 +38,12 @@ const std::vector<std::string>& palette_names() {
     return out;
   }();
   return names;
+}
+
+std::vector<std::string> execution_args() {
+  std::ostringstream coeff;
+  coeff << kTemporalEnsemble;
+  return {"--replan-steps", std::to_string(kReplanSteps), "--temporal-ensemble", coeff.str()};
 }
 
 std::string comma_joined(const std::vector<std::string>& items) {

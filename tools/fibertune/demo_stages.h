@@ -35,6 +35,17 @@ std::string comma_joined(const std::vector<std::string>& items);
 // fibertune::Error naming the file when it is not JSON.
 nlohmann::json read_json_or_empty(const std::filesystem::path& path);
 
+// How the embedded benchmark executes a policy's action chunks, in every evaluation of `demo`,
+// `compare` and `demo pretrain`: queried every kReplanSteps steps, each step's action the
+// temporal ensemble (ACT's, eval/temporal_ensemble.h) of every chunk covering it with
+// coefficient kTemporalEnsemble. Executing the newest chunk alone dithers: each query draws new
+// flow noise and consecutive samples disagree about the approach (on the base's 80-trial
+// protocol, 30/80 successes against 55/80 ensembled; docs/embedded_benchmark.md section 9).
+inline constexpr int kReplanSteps = 5;
+inline constexpr double kTemporalEnsemble = 0.01;  // ACT's default: nearly uniform weights
+// The `fibertune eval` arguments that select this execution.
+std::vector<std::string> execution_args();
+
 // Records `options` into options.out unless a finished dataset is already there.
 void record_stage(sim::RecordOptions options);
 

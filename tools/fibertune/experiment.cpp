@@ -41,7 +41,6 @@ const char* const kStages[] = {"contact", "lift", "success"};
 // the hooked tokens took from the image (pi0.5's prefix attends both ways: the image tokens also
 // see the prompt).
 constexpr const char* kNeutralPrompt = "pick up the block and place it in the box";
-constexpr int kReplanSteps = 5;  // the runner's default, as `fibertune eval` uses it
 // Many episodes with a few frames each: the cross-fit folds are contiguous, so with two
 // episodes a colour each fold trained on one, and the colour probe learned that episode's
 // scene (below chance for every policy; the teacher 0.17 where its own probe over independent
@@ -189,14 +188,15 @@ bool eval_stage(const Options& o, const Paths& p, const TrainOptions& config) {
   for (int s = 1; s <= o.seeds; ++s)
     for (const auto& key : eval_keys(o)) {
       if (fs::exists(p.eval(key, s) / "eval.json")) continue;
-      children.push_back(
-          {"evaluating " + key + " seed " + std::to_string(s),
-           {"--threads", "1", "eval", "--checkpoint", p.checkpoint(key, s).string(), "--trials-per-color",
-            std::to_string(o.trials_per_color), "--colors", demo::comma_joined(kEvalColors), "--held-out",
-            demo::comma_joined(kHeldOut), "--layout", kTargetLayout, "--distractors", std::to_string(o.distractors),
-            "--seed", std::to_string(seeding(o, config, s).eval), "--replan-steps", std::to_string(kReplanSteps),
-            "--videos", s == 1 && !o.quick ? "2" : "0", "--renderer", o.renderer, "--out", p.eval(key, s).string()},
-           p.log("eval_" + key + "_" + Paths::seed_name(s))});
+      std::vector<std::string> args = {
+          "--threads", "1", "eval", "--checkpoint", p.checkpoint(key, s).string(), "--trials-per-color",
+          std::to_string(o.trials_per_color), "--colors", demo::comma_joined(kEvalColors), "--held-out",
+          demo::comma_joined(kHeldOut), "--layout", kTargetLayout, "--distractors", std::to_string(o.distractors),
+          "--seed", std::to_string(seeding(o, config, s).eval), "--videos", s == 1 && !o.quick ? "2" : "0",
+          "--renderer", o.renderer, "--out", p.eval(key, s).string()};
+      for (auto& a : demo::execution_args()) args.push_back(std::move(a));
+      children.push_back({"evaluating " + key + " seed " + std::to_string(s), std::move(args),
+                          p.log("eval_" + key + "_" + Paths::seed_name(s))});
     }
   if (children.empty()) return false;
   std::cout << o.command << ": evaluating the base and every run on " << o.trials_per_color
@@ -340,7 +340,7 @@ json protocol_json(const Options& o, const Paths& p, const TrainOptions& t) {
                     {"aux_warmup_steps", sch.warmup_steps}, {"seed", t.seed}, {"data_seed", t.data.loader.seed}}},
       {"evaluation", {{"trials_per_color", o.trials_per_color}, {"colors", kEvalColors}, {"held_out", kHeldOut},
                       {"layout", kTargetLayout}, {"distractors", o.distractors}, {"seed", o.seed + 1},
-                      {"replan_steps", kReplanSteps}}},
+                      {"replan_steps", demo::kReplanSteps}, {"temporal_ensemble", demo::kTemporalEnsemble}}},
       {"diagnostics", {{"frames", diagnostic_frames(o.quick)},
                        {"episodes_per_color", diagnostic_episodes_per_color(o.quick)}, {"layout", kTargetLayout},
                        {"seed", o.seed + 2}}},
