@@ -175,8 +175,6 @@ void check_options(const sim::Env& env, const RunnerOptions& options, const std:
   check(options.trials_per_condition >= 1, "eval: trials per condition must be >= 1, got ",
         options.trials_per_condition);
   check(options.replan_steps >= 1, "eval: replan steps must be >= 1, got ", options.replan_steps);
-  check(!options.temporal_ensemble || std::isfinite(*options.temporal_ensemble),
-        "eval: temporal ensemble coefficient must be finite");
   check(options.videos_per_condition >= 0, "eval: videos per condition must be >= 0");
   const auto known = env.conditions();
   for (const auto& c : options.conditions)
