@@ -285,6 +285,8 @@ Batch Loader::Impl::allocate(const Plan& plan) const {
   b.images = torch::empty({n, cams, 3, o.image_size, o.image_size}, f32);
   b.image_masks = torch::empty({n, cams}, boolean);
   b.camera_names = camera_names_;
+  b.global_size = o.world_size > 1 ? global_batch_ : n;
+  b.global_offset = o.world_size > 1 ? o.rank * o.batch_size : 0;
   b.tasks.resize(static_cast<size_t>(n));
   b.state = torch::empty({n, o.max_state_dim}, f32);
   b.actions = torch::empty({n, o.action_horizon, o.max_action_dim}, f32);

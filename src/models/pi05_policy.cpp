@@ -94,7 +94,15 @@ PolicyTrainOutput Pi05Policy::forward_train(const Batch& batch, const PolicyHook
   check_batch(batch, /*with_actions=*/true);
   if (hook.enabled) hook_shape(hook);  // range checks with the seam's names
   const FiberTuneHook pi05_hook{hook.enabled, hook.layer, hook.camera};
-  auto out = model_->forward_train(observation(batch), batch.actions, batch.action_dim, pi05_hook, generator);
+  // The flow draw is made for the global batch and sliced to this batch's rows (nn/batch.h).
+  const int64_t b = batch.size(), global = batch.global_size > 0 ? batch.global_size : b;
+  check(batch.global_offset >= 0 && batch.global_offset + b <= global, "batch: rows [", batch.global_offset, ", ",
+        batch.global_offset + b, ") are not inside its global batch of ", global);
+  const auto drawn = draw_flow_sample(global, batch.actions.size(1), batch.actions.size(2), generator);
+  const auto device = batch.actions.device();
+  const FlowSample sample{drawn.noise.narrow(0, batch.global_offset, b).to(device),
+                          drawn.time.narrow(0, batch.global_offset, b).to(device)};
+  auto out = model_->forward_train(observation(batch), batch.actions, batch.action_dim, pi05_hook, sample);
   return {out.task_loss, out.hooked};
 }
 

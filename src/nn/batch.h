@@ -43,6 +43,13 @@ struct Batch {
   // Where this batch sits in the loader's order.
   int64_t epoch = 0;
   int64_t batch_in_epoch = 0;
+  // Where it sits in its global batch (data parallelism, data/loader.h): rows
+  // [global_offset, global_offset + size()) of global_size. A policy draws per-sample randomness
+  // (pi0.5's flow noise and time) for the whole global batch and keeps these rows, so a sample's
+  // draw depends on its place in the global batch, not on how many ranks share it.
+  // global_size 0: the batch is the whole global batch (hand-built batches).
+  int64_t global_size = 0;
+  int64_t global_offset = 0;
 
   int64_t size() const { return static_cast<int64_t>(tasks.size()); }
 

@@ -448,10 +448,11 @@ void TrainingRun::save(int64_t completed) {
 }
 
 torch::Tensor TrainingRun::micro_step(const Batch& batch, int64_t step, int64_t micro) {
-  // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch, rank).
+  // ref: trainer.h: the flow draw is a pure function of (seed, step, micro-batch), the same on
+  // every rank; the policy keeps this rank's rows of it.
   auto generator = at::make_generator<at::CPUGeneratorImpl>(
       derive_key({options_.seed, static_cast<uint64_t>(RngStream::kFlow), static_cast<uint64_t>(step),
-                  static_cast<uint64_t>(micro), static_cast<uint64_t>(group_.rank())}));
+                  static_cast<uint64_t>(micro), 0}));
   PolicyTrainOutput out = policy_->forward_train(batch, hook_, generator);
   torch::Tensor loss = out.task_loss;
   const auto zero = torch::zeros({}, torch::TensorOptions().dtype(torch::kDouble).device(device_));

@@ -15,9 +15,12 @@
 // the defaults and every preset, and then lr(s) is the schedule's value).
 // The probe target A [B, k] is the first action of the chunk (normalised, real dims).
 //
-// The flow-matching draw of micro-batch m of step s on rank r comes from a generator seeded
-// with derive_key({seed, kFlow, s, m, r}): no generator state needs saving, and a resumed run
-// draws exactly what the uninterrupted run would have. Together with the loader's resumable
+// The flow-matching draw of micro-batch m of step s comes from a generator seeded with
+// derive_key({seed, kFlow, s, m, 0}) (the 0 held the rank once; keeping it keeps one-rank runs'
+// draws): each rank draws for the whole global micro-batch and keeps its rows (nn/batch.h), so
+// a sample's noise and time depend on its place in the global batch, and 2 ranks x 4 samples
+// draw what 1 rank x 8 does. No generator state needs saving, and a resumed run draws exactly
+// what the uninterrupted run would have. Together with the loader's resumable
 // order, the checkpointed optimiser and objective state and the saved weights, resuming from a
 // checkpoint reproduces the uninterrupted run's parameters bit for bit (on the same machine and
 // thread count).

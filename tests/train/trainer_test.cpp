@@ -25,7 +25,9 @@
 #include "data/lerobot/writer.h"
 #include "models/tokenizer.h"
 #include "support/test_support.h"
+#include "nn/tensor_file.h"
 #include "train/checkpoint.h"
+#include "train/distributed.h"
 #include "train/train_config.h"
 #include "train/trainer.h"
 
@@ -420,6 +422,62 @@ TEST_F(TrainerTest, NonFiniteLossNamesTheStep) {
   EXPECT_NE(e.find("non-finite loss at step 1"), std::string::npos) << e;
   EXPECT_NE(e.find("000001"), std::string::npos) << e;
   EXPECT_TRUE(fs::exists(root_ / "nan" / "checkpoints" / "000001" / "pretrained_model" / "model.safetensors"));
+}
+
+// Data parallelism end to end, through the command line's launcher: 2 Gloo ranks x 1 sample
+// train as 1 rank x 2 (the loader cuts the same global batches, the flow draw is keyed on the
+// sample's place in the global batch, the probe's statistics and the gradients are reduced), and
+// a 2-rank run resumed at step 2 reproduces the straight 2-rank run bit for bit. residual_align:
+// the rank prior is a covariance over each rank's own tokens, which no reduction makes equal.
+TEST_F(TrainerTest, TwoRanksTrainAsOneAndResumeExactly) {
+  if (!distributed_backend_available("gloo")) GTEST_SKIP() << "this build has no c10d Gloo backend";
+  auto one = tiny("dp_one");
+  one.objective.variant = Variant::kResidualAlign;
+  // A probe fitted to a few samples in d = 64 is ill-conditioned at the default ridge: the
+  // float rounding by which batch-1 and batch-2 matrix products differ (1e-7) comes out of it
+  // 1e3 times larger. A larger ridge compares the reductions, not the conditioning.
+  one.objective.probe.ridge = 1.0;
+  const auto single = train(one);
+  const auto two_ranks = [&](const std::string& name, int64_t steps) {
+    const auto out = root_ / (name + ".out");
+    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 train --nproc-per-node 2 --config " +
+                            (root_ / "dp_one" / "config.toml").string() + " --train.output_dir=" +
+                            (root_ / name).string() + " --data.batch_size=1 --train.steps=" + std::to_string(steps) +
+                            " >" + out.string() + " 2>&1";
+    const int status = std::system(cmd.c_str());
+    EXPECT_EQ(WEXITSTATUS(status), 0) << slurp(out);
+  };
+  two_ranks("dp_two", 4);
+  const auto lines = jsonl(root_ / "dp_two" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 4u);
+  for (size_t s = 0; s < 4; ++s) {
+    EXPECT_NEAR(lines[s]["task_loss"].get<double>(), single.logged[s].task_loss, 1e-5 * single.logged[s].task_loss)
+        << "step " << s;
+    EXPECT_NEAR(lines[s]["align"].get<double>(), single.logged[s].align, 1e-4) << "step " << s;  // a cosine
+  }
+  const auto weights = [&](const std::string& run) {
+    return load_tensors(root_ / run / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors");
+  };
+  // Adam divides by the root of the squared gradient, so a weight whose gradient is ~0 can move
+  // by up to lr on rounding alone: compare the mean difference, against the ~lr x 4 the weights
+  // moved (the largest single difference is ~1e-3 here, the mean ~1e-6).
+  const auto a = weights("dp_one"), b = weights("dp_two");
+  ASSERT_EQ(a.size(), b.size());
+  double diff = 0, count = 0;
+  for (const auto& [name, t] : a) {
+    diff += (t - b.at(name)).abs().sum().item<double>();
+    count += static_cast<double>(t.numel());
+  }
+  EXPECT_LT(diff / count, 1e-5) << "mean weight difference, 2 x 1 against 1 x 2, after 4 steps at lr 1e-3";
+
+  two_ranks("dp_resumed", 2);
+  two_ranks("dp_resumed", 4);
+  const fs::path straight = root_ / "dp_two" / "checkpoints" / "000004";
+  const fs::path resumed = root_ / "dp_resumed" / "checkpoints" / "000004";
+  for (const char* file : {"pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors",
+                           "training_state/objective_state.safetensors"}) {
+    EXPECT_TRUE(slurp(straight / file) == slurp(resumed / file)) << file << " differs after a 2-rank resume";
+  }
 }
 
 // Host reads of tensor scalars while `f` runs: every Tensor::item() goes through
