@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <functional>
 #include <nlohmann/json.hpp>
@@ -69,13 +70,14 @@ void print_table(const ModelBenchOptions& o, const torch::Device& device, int64_
     std::printf("%-20s %12.2f %12.2f %8.2f %10.1f %10s\n", r.name.c_str(), r.median_s * 1e3, r.min_s * 1e3, r.ratio,
                 r.samples_per_s, bench::peak_mib(r.peak_bytes).c_str());
   std::printf("peak memory: %s\n", memory_source(device).c_str());
-  std::printf("cached vs uncached sampling: max |difference| %.3g\n", diff);
+  if (!std::isnan(diff)) std::printf("cached vs uncached sampling: max |difference| %.3g\n", diff);
 }
 
 void write_json(const ModelBenchOptions& o, const torch::Device& device, const std::vector<ModelBenchRow>& rows,
                 double diff) {
   nlohmann::json j = {{"config", o.config}, {"batch", o.batch}, {"cameras", o.cameras}, {"device", device.str()},
-                      {"dtype", o.dtype}, {"threads", torch::get_num_threads()}, {"cache_max_abs_diff", diff},
+                      {"dtype", o.dtype}, {"threads", torch::get_num_threads()},
+                      {"cache_max_abs_diff", std::isnan(diff) ? nlohmann::json(nullptr) : nlohmann::json(diff)},
                       {"peak_memory_source", memory_source(device)}};
   for (const auto& r : rows) {
     nlohmann::json row = {{"name", r.name}, {"median_s", r.median_s}, {"min_s", r.min_s}, {"ratio", r.ratio},
@@ -90,7 +92,7 @@ void write_json(const ModelBenchOptions& o, const torch::Device& device, const s
 
 std::vector<ModelBenchRow> run_model_bench(const ModelBenchOptions& o) {
   check(o.batch > 0 && o.cameras > 0 && o.repeat > 0, "model bench: batch, cameras and repeat must be positive");
-  const auto config = pi05_config(o.config);
+  const auto config = pi05_config_named_or_file(o.config);
   const torch::Device device = parse_device(o.device, "model bench --device");
   torch::manual_seed(0);
   Pi05 model(config);
@@ -131,21 +133,24 @@ std::vector<ModelBenchRow> run_model_bench(const ModelBenchOptions& o) {
   };
   const auto train = time_it(o.repeat, device, [&] { train_step(false); });
   add("train", train, 0);
-  model->gradient_checkpointing = true;
-  add("train+recompute", time_it(o.repeat, device, [&] { train_step(false); }), train.median_s);
-  model->gradient_checkpointing = false;
-  add("fibertune", time_it(o.repeat, device, [&] { train_step(true); }), train.median_s);
-  model->gradient_checkpointing = true;
-  add("fibertune+recompute", time_it(o.repeat, device, [&] { train_step(true); }), train.median_s);
-  model->gradient_checkpointing = false;
+  double diff = std::nan("");
+  if (!o.train_only) {
+    model->gradient_checkpointing = true;
+    add("train+recompute", time_it(o.repeat, device, [&] { train_step(false); }), train.median_s);
+    model->gradient_checkpointing = false;
+    add("fibertune", time_it(o.repeat, device, [&] { train_step(true); }), train.median_s);
+    model->gradient_checkpointing = true;
+    add("fibertune+recompute", time_it(o.repeat, device, [&] { train_step(true); }), train.median_s);
+    model->gradient_checkpointing = false;
 
-  const auto noise = torch::randn({b, config.chunk_size, config.max_action_dim}, gen).to(device);
-  torch::Tensor cached, uncached;
-  const auto sample = time_it(o.repeat, device, [&] { cached = model->sample_actions(obs, noise); });
-  add("sample", sample, 0);
-  add("sample-uncached", time_it(o.repeat, device, [&] { uncached = sample_uncached(model, obs, noise); }),
-      sample.median_s);
-  const double diff = (cached - uncached).abs().max().item<double>();
+    const auto noise = torch::randn({b, config.chunk_size, config.max_action_dim}, gen).to(device);
+    torch::Tensor cached, uncached;
+    const auto sample = time_it(o.repeat, device, [&] { cached = model->sample_actions(obs, noise); });
+    add("sample", sample, 0);
+    add("sample-uncached", time_it(o.repeat, device, [&] { uncached = sample_uncached(model, obs, noise); }),
+        sample.median_s);
+    diff = (cached - uncached).abs().max().item<double>();
+  }
 
   print_table(o, device, len, rows, diff);
   if (!o.json_path.empty()) write_json(o, device, rows, diff);

@@ -22,7 +22,8 @@
 namespace fibertune {
 
 struct ModelBenchOptions {
-  std::string config = "pi05-tiny";
+  std::string config = "pi05-tiny";  // a named config or a config JSON (models/configs.h)
+  bool train_only = false;  // only the `train` row (what bench/pi05_eager.py compares against)
   int batch = 8;
   int cameras = 2;
   int repeat = 5;

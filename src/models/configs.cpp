@@ -52,6 +52,64 @@ Pi05Config mini() {
   return c;
 }
 
+// The optional "vision", "language" and "expert" objects of a config: each key replaces one
+// dimension of the base config. Ranges bound what a typo could allocate (So400m and Gemma 2B lie
+// well inside them); check_dimensions() then checks how the parts fit together.
+void read_vision(const nlohmann::json& j, const std::string& where, SiglipOptions& v) {
+  check(j.is_object(), where, ": expected an object of SigLIP dimensions, got ", j.dump());
+  v.image_size = json::size_field_or(j, "image_size", v.image_size, 4096, where);
+  v.patch_size = json::size_field_or(j, "patch_size", v.patch_size, 256, where);
+  v.width = json::size_field_or(j, "width", v.width, 16384, where);
+  v.depth = json::size_field_or(j, "depth", v.depth, 256, where);
+  v.heads = json::size_field_or(j, "heads", v.heads, 256, where);
+  v.mlp = json::size_field_or(j, "mlp", v.mlp, 65536, where);
+}
+
+void read_gemma(const nlohmann::json& j, const std::string& where, GemmaOptions& g) {
+  check(j.is_object(), where, ": expected an object of Gemma dimensions, got ", j.dump());
+  g.width = json::size_field_or(j, "width", g.width, 16384, where);
+  g.depth = json::size_field_or(j, "depth", g.depth, 256, where);
+  g.heads = json::size_field_or(j, "heads", g.heads, 256, where);
+  g.kv_heads = json::size_field_or(j, "kv_heads", g.kv_heads, 256, where);
+  g.head_dim = json::size_field_or(j, "head_dim", g.head_dim, 1024, where);
+  g.mlp = json::size_field_or(j, "mlp", g.mlp, 65536, where);
+  if (j.contains("vocab")) g.vocab = json::count_field(j, "vocab", where);  // 0: the expert's
+  check(g.vocab <= (int64_t{1} << 22), json::where_in(where, "vocab"), ": is ", g.vocab, ", expected 0..",
+        int64_t{1} << 22);
+  if (j.contains("adarms_cond_dim")) g.adarms_cond_dim = json::count_field(j, "adarms_cond_dim", where);
+}
+
+void read_dimensions(const nlohmann::json& j, const std::string& label, Pi05Config& c) {
+  if (j.contains("vision")) read_vision(j["vision"], json::where_in(label, "vision"), c.vision);
+  if (j.contains("language")) read_gemma(j["language"], json::where_in(label, "language"), c.language);
+  if (j.contains("expert")) read_gemma(j["expert"], json::where_in(label, "expert"), c.expert);
+  if (j.contains("name")) c.name = json::string_field(j, "name", label);
+}
+
+// How pi0.5's parts fit: the two streams share every attention layer (same depth, heads, KV
+// heads and head width; ref: LeRobot PaliGemmaWithExpertModel.forward), the projector maps
+// SigLIP's width to the VLM's, the time MLP conditions every expert norm at the expert's width.
+void check_dimensions(const Pi05Config& c, const std::string& label) {
+  const SiglipOptions& v = c.vision;
+  const GemmaOptions &l = c.language, &e = c.expert;
+  check(v.image_size % v.patch_size == 0, label, ".vision: image_size ", v.image_size,
+        " is not a multiple of patch_size ", v.patch_size);
+  check(v.width % v.heads == 0, label, ".vision: width ", v.width, " is not a multiple of heads ", v.heads);
+  check(l.vocab > 0, label, ".language.vocab: the VLM needs a token embedding, got 0");
+  check(e.vocab == 0, label, ".expert.vocab: the action expert has no token embedding, got ", e.vocab);
+  check(e.depth == l.depth && e.heads == l.heads && e.kv_heads == l.kv_heads && e.head_dim == l.head_dim, label,
+        ": the expert shares every attention layer with the VLM, so depth, heads, kv_heads and head_dim must "
+        "match (language ", l.depth, "/", l.heads, "/", l.kv_heads, "/", l.head_dim, ", expert ", e.depth, "/",
+        e.heads, "/", e.kv_heads, "/", e.head_dim, ")");
+  check(l.heads % l.kv_heads == 0, label, ".language: heads ", l.heads, " is not a multiple of kv_heads ",
+        l.kv_heads);
+  check(l.adarms_cond_dim == 0 && e.adarms_cond_dim == e.width, label,
+        ": adarms_cond_dim must be 0 for the VLM and the expert's width for the expert (got ", l.adarms_cond_dim,
+        " and ", e.adarms_cond_dim, ")");
+  check(c.hook_layer < l.depth, label, ".hook_layer: is ", c.hook_layer, ", expected 0..", l.depth - 1,
+        " (HF hidden_states index of the prefix)");
+}
+
 }  // namespace
 
 Pi05Config pi05_config(const std::string& name) {
@@ -87,6 +145,7 @@ Pi05Config pi05_config_from_json(const nlohmann::json& j, const std::string& lab
           "' with action_expert_variant '", expert, "' is not supported (only gemma_2b + gemma_300m)");
     c = pi05_config("pi05");
   }
+  read_dimensions(j, label, c);
   // These size buffers before any weight is checked against them, so each has a range (every
   // released pi0 / pi0.5 config lies well inside it: chunk 50, dims 32, prompt 200-250).
   c.chunk_size = json::size_field_or(j, "chunk_size", c.chunk_size, 1024, label);
@@ -96,7 +155,40 @@ Pi05Config pi05_config_from_json(const nlohmann::json& j, const std::string& lab
   c.num_inference_steps = json::size_field_or(j, "num_inference_steps", c.num_inference_steps, 1000, label);
   c.min_period = json::number_field_or(j, "min_period", c.min_period, label);
   c.max_period = json::number_field_or(j, "max_period", c.max_period, label);
+  if (j.contains("hook_layer")) c.hook_layer = json::count_field(j, "hook_layer", label);
+  c.num_cameras = json::size_field_or(j, "num_cameras", c.num_cameras, 64, label);
+  check_dimensions(c, label);
   return c;
+}
+
+nlohmann::json pi05_config_to_json(const Pi05Config& c) {
+  const auto gemma = [](const GemmaOptions& g) {
+    return nlohmann::json{{"width", g.width}, {"depth", g.depth}, {"heads", g.heads}, {"kv_heads", g.kv_heads},
+                          {"head_dim", g.head_dim}, {"mlp", g.mlp}, {"vocab", g.vocab},
+                          {"adarms_cond_dim", g.adarms_cond_dim}};
+  };
+  const SiglipOptions& v = c.vision;
+  // No "fibertune_config": the base is then pi05, and every value below replaces one of its.
+  return {{"type", "pi05"},
+          {"name", c.name},
+          {"vision", {{"image_size", v.image_size}, {"patch_size", v.patch_size}, {"width", v.width},
+                      {"depth", v.depth}, {"heads", v.heads}, {"mlp", v.mlp}}},
+          {"language", gemma(c.language)},
+          {"expert", gemma(c.expert)},
+          {"tokenizer_max_length", c.tokenizer_max_length},
+          {"chunk_size", c.chunk_size},
+          {"max_action_dim", c.max_action_dim},
+          {"max_state_dim", c.max_state_dim},
+          {"num_inference_steps", c.num_inference_steps},
+          {"min_period", c.min_period},
+          {"max_period", c.max_period},
+          {"hook_layer", c.hook_layer},
+          {"num_cameras", c.num_cameras}};
+}
+
+Pi05Config pi05_config_named_or_file(const std::string& name_or_path) {
+  if (name_or_path.ends_with(".json")) return pi05_config_from_json(std::filesystem::path(name_or_path));
+  return pi05_config(name_or_path);
 }
 
 std::vector<std::string> pi05_config_names() { return {"pi05", "pi05-tiny", "pi05-mini"}; }

@@ -36,13 +36,28 @@ struct Pi05Config {
 Pi05Config pi05_config(const std::string& name);
 std::vector<std::string> pi05_config_names();
 
-// The named config a LeRobot config.json describes: "fibertune_config" when present (configs
-// we write), else pi05 for paligemma_variant gemma_2b + action_expert_variant gemma_300m (the
-// defaults when absent), with chunk_size, max_action_dim, max_state_dim, tokenizer_max_length,
-// num_inference_steps, min_period and max_period taken from the file. Throws fibertune::Error
-// naming the file and field for another "type" or unknown variants.
+// The config a LeRobot config.json describes. The base is "fibertune_config" when present
+// (configs we write), else pi05 for paligemma_variant gemma_2b + action_expert_variant
+// gemma_300m (the defaults when absent). Any of these keys then replaces a value of the base:
+//   chunk_size, max_action_dim, max_state_dim, tokenizer_max_length, num_inference_steps,
+//   min_period, max_period, hook_layer, num_cameras, name,
+//   vision   {image_size, patch_size, width, depth, heads, mlp}
+//   language {width, depth, heads, kv_heads, head_dim, mlp, vocab}
+//   expert   {width, depth, heads, kv_heads, head_dim, mlp, vocab (0), adarms_cond_dim (= width)}
+// so that one file can give every dimension of a policy (pi05_config_to_json writes such a
+// file). Throws fibertune::Error naming the file and field for another "type", unknown variants,
+// a value out of range, or parts that do not fit together (the expert shares the VLM's
+// attention layout).
 Pi05Config pi05_config_from_json(const std::filesystem::path& config_json);
 // The same from parsed JSON; `label` names it in errors. Torch-free (the checkpoint fuzzer runs it).
 Pi05Config pi05_config_from_json(const nlohmann::json& config, const std::string& label);
+
+// Every dimension of `config` in the schema above, with "name" and without "fibertune_config";
+// pi05_config_from_json reads it back equal.
+nlohmann::json pi05_config_to_json(const Pi05Config& config);
+
+// A named config, or the file when the argument ends in ".json" (the `--config` / `--policy`
+// arguments of the model subcommands).
+Pi05Config pi05_config_named_or_file(const std::string& name_or_path);
 
 }  // namespace fibertune

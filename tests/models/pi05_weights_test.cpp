@@ -149,5 +149,45 @@ TEST_F(Pi05Weights, LeRobotConfigJson) {
   }
 }
 
+// Every dimension of a config in one file: each preset round-trips through pi05_config_to_json,
+// a file changes any dimension over its base, and parts that do not fit together are refused.
+TEST_F(Pi05Weights, ConfigJsonGivesEveryDimension) {
+  for (const auto& name : pi05_config_names()) {
+    const auto c = pi05_config(name);
+    const auto j = pi05_config_to_json(c);
+    EXPECT_EQ(pi05_config_to_json(pi05_config_from_json(j, name)), j) << name;
+  }
+  auto j = pi05_config_to_json(pi05_config("pi05-tiny"));
+  j["name"] = "pi05-wide";
+  j["vision"]["width"] = 48;
+  j["language"]["mlp"] = 96;
+  j["expert"]["width"] = 24;
+  j["expert"]["adarms_cond_dim"] = 24;
+  j["hook_layer"] = 0;
+  const auto c = pi05_config_from_json(j, "wide.json");
+  EXPECT_EQ(c.name, "pi05-wide");
+  EXPECT_EQ(c.vision.width, 48);
+  EXPECT_EQ(c.language.mlp, 96);
+  EXPECT_EQ(c.expert.width, 24);
+  EXPECT_EQ(c.hook_layer, 0);
+  EXPECT_EQ(c.language.width, 64);  // the rest stays pi05-tiny's
+  Pi05 model(c);                    // and builds
+  EXPECT_EQ(model->config.expert.adarms_cond_dim, 24);
+
+  const auto refused = [&](const char* pointer, nlohmann::json value) {
+    auto bad = j;
+    bad[nlohmann::json::json_pointer(pointer)] = std::move(value);
+    return testing::error_of([&] { pi05_config_from_json(bad, "wide.json"); });
+  };
+  EXPECT_NE(refused("/expert/depth", 2).find("expert 2/8/1/8"), std::string::npos);
+  EXPECT_NE(refused("/vision/patch_size", 15).find("wide.json.vision: image_size 64 is not a multiple of patch_size 15"),
+            std::string::npos);
+  EXPECT_NE(refused("/hook_layer", 3).find("wide.json.hook_layer: is 3, expected 0..2"), std::string::npos);
+  EXPECT_NE(refused("/language/width", 0).find("wide.json.language.width: is 0, expected 1..16384"),
+            std::string::npos);
+  EXPECT_NE(refused("/expert/adarms_cond_dim", 32).find("adarms_cond_dim must be 0 for the VLM"), std::string::npos);
+  EXPECT_NE(refused("/language", "big").find("wide.json.language: expected an object"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace fibertune

@@ -22,6 +22,8 @@ void register_model_bench(CLI::App& app, Action& action);
 void register_model_bench_optim(CLI::App& app, Action& action);
 // `model dump` (model_dump_cmd.cpp): one pi0.5 pass on given inputs, for parity with LeRobot.
 void register_model_dump(CLI::App& app, Action& action);
+// `model config`: a config's every dimension as JSON (model_dump_cmd.cpp).
+void register_model_config(CLI::App& app, Action& action);
 void register_sim(CLI::App& app, Action& action);
 void register_eval(CLI::App& app, Action& action);
 void register_train(CLI::App& app, Action& action);

@@ -61,6 +61,7 @@ int main(int argc, char** argv) {
   fibertune::cli::register_model(app, action);
   fibertune::cli::register_model_bench(app, action);
   fibertune::cli::register_model_dump(app, action);
+  fibertune::cli::register_model_config(app, action);
   fibertune::cli::register_sim(app, action);
   fibertune::cli::register_eval(app, action);
   fibertune::cli::register_train(app, action);

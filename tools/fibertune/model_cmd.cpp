@@ -214,7 +214,8 @@ void run_inspect(const InspectSettings& s) {
 }  // namespace
 
 void register_model(CLI::App& app, Action& action) {
-  auto* model = app.add_subcommand("model", "Inspect checkpoints and time the teacher");
+  auto* model = app.add_subcommand(
+      "model", "Inspect checkpoints, print configs, time the policy and the teacher, dump parity cases");
   model->require_subcommand(1);
 
   static InspectSettings inspect;

@@ -3,6 +3,9 @@
 // tensor by tensor, against the same case run through LeRobot (docs/parity_dump.md).
 #include <torch/torch.h>
 
+#include <cstdio>
+#include <string>
+
 #include "commands.h"
 #include "core/error.h"
 #include "models/configs.h"
@@ -22,10 +25,20 @@ struct DumpArgs {
   int64_t num_steps = 0;
 };
 
+// The schema pi05_config_from_json reads (models/configs.h), for --help.
+constexpr const char* kConfigSchema =
+    "A config JSON gives any of: chunk_size, max_action_dim, max_state_dim, tokenizer_max_length,\n"
+    "num_inference_steps, min_period, max_period, hook_layer (HF hidden_states index), num_cameras, name,\n"
+    "  vision   {image_size, patch_size, width, depth, heads, mlp}\n"
+    "  language {width, depth, heads, kv_heads, head_dim, mlp, vocab}\n"
+    "  expert   {width, depth, heads, kv_heads, head_dim, mlp, vocab: 0, adarms_cond_dim: width}\n"
+    "over a base: \"fibertune_config\" (a named config) when present, else pi05 (a LeRobot config.json's\n"
+    "paligemma_variant gemma_2b + action_expert_variant gemma_300m). The expert shares the VLM's attention\n"
+    "layout (depth, heads, kv_heads, head_dim). `fibertune model config NAME` prints every dimension.";
+
 Pi05Config dump_config(const DumpArgs& a) {
-  const bool json = a.policy.size() > 5 && a.policy.substr(a.policy.size() - 5) == ".json";
-  Pi05Config config = json ? pi05_config_from_json(a.policy) : pi05_config(a.policy);
-  check(a.num_steps >= 0, "model dump: --num-steps must be positive, got ", a.num_steps);
+  Pi05Config config = pi05_config_named_or_file(a.policy);
+  check(a.num_steps >= 0, "model dump: --num-steps must be 0 (the config's) or positive, got ", a.num_steps);
   if (a.num_steps > 0) config.num_inference_steps = a.num_steps;
   return config;
 }
@@ -80,9 +93,9 @@ void register_model_dump(CLI::App& app, Action& action) {
       "Outputs (--out): out.v_t [B, H, A]; out.loss [B, H, A], (noise - actions - v_t)^2 per element as LeRobot's\n"
       "forward computes it before slicing to the real action dims; out.hook [B, T, d], the hooked camera's image\n"
       "tokens at the hook layer (HF hidden_states[L] of the prefix); out.sample_actions [B, H, A], Euler sampling\n"
-      "from in.sample_noise. H, A, L and the image side come from --policy: a named config or a LeRobot\n"
-      "config.json (chunk_size, max_action_dim, tokenizer_max_length, num_inference_steps; docs/parity_dump.md).");
-  d->add_option("--policy", args.policy, "Named config (pi05, pi05-tiny, pi05-mini) or a LeRobot config.json")
+      "from in.sample_noise. H, A, L and the image side come from --policy (docs/parity_dump.md).\n" +
+      std::string(kConfigSchema));
+  d->add_option("--policy", args.policy, "Named config (pi05, pi05-tiny, pi05-mini) or a config JSON")
       ->capture_default_str();
   d->add_option("--weights", args.weights, "safetensors file or sharded index, lerobot/pi05_base names")->required();
   d->add_option("--in", args.in, "Input case (safetensors)")->required();
@@ -93,6 +106,17 @@ void register_model_dump(CLI::App& app, Action& action) {
   d->add_option("--num-steps", args.num_steps, "Euler steps of sample_actions (0: the config's)")
       ->capture_default_str();
   d->callback([&action] { action = [] { run_dump(args); }; });
+}
+
+void register_model_config(CLI::App& app, Action& action) {
+  static std::string config = "pi05-tiny";
+  auto* c = app.get_subcommand("model")->add_subcommand(
+      "config", "Print every dimension of a pi0.5 config as JSON (a starting point for --config / --policy files)");
+  c->footer(kConfigSchema);
+  c->add_option("config", config, "Named config (pi05, pi05-tiny, pi05-mini) or a config JSON")->capture_default_str();
+  c->callback([&action] {
+    action = [] { std::printf("%s\n", pi05_config_to_json(pi05_config_named_or_file(config)).dump(2).c_str()); };
+  });
 }
 
 }  // namespace fibertune::cli

@@ -12,6 +12,7 @@
 #include "commands.h"
 #include "core/error.h"
 #include "diagnostics/similarity.h"
+#include "nn/device.h"
 #include "nn/tensor_file.h"
 #include "objective/alignment.h"
 #include "objective/objective.h"
@@ -24,9 +25,11 @@ namespace {
 struct EvalSettings {
   std::string in, out, variant = "fibertune";
   int repeat = 0;
+  std::string device = "cpu";
 };
 
-FixedAdapter adapter_from_dump(const TensorDump& dump, int64_t d, int64_t dt, torch::ScalarType dtype) {
+FixedAdapter adapter_from_dump(const TensorDump& dump, int64_t d, int64_t dt, torch::ScalarType dtype,
+                               const torch::Device& device) {
   const auto fc1_w = dump.get("in.adapter.fc1.w", {-1, d}, "[h, d]");
   const int64_t h = fc1_w.size(0);
   FixedAdapter adapter(FixedAdapterOptions(d, dt).hidden(h));
@@ -40,6 +43,7 @@ FixedAdapter adapter_from_dump(const TensorDump& dump, int64_t d, int64_t dt, to
   adapter->fc2->bias.copy_(dump.get("in.adapter.fc2.b", {h}, "[h]"));
   adapter->fc3->weight.copy_(dump.get("in.adapter.fc3.w", {dt, h}, "[d_t, h]"));
   adapter->fc3->bias.copy_(dump.get("in.adapter.fc3.b", {dt}, "[d_t]"));
+  adapter->to(device);
   return adapter;
 }
 
@@ -50,17 +54,18 @@ torch::Tensor grad_of(const torch::Tensor& loss, const torch::Tensor& input) {
 torch::Tensor scalar(double v, torch::ScalarType dtype) { return torch::tensor({v}, torch::TensorOptions().dtype(dtype)); }
 
 void run_eval(const EvalSettings& s) {
+  const torch::Device device = parse_device(s.device, "objective eval --device");
   const TensorDump dump(s.in);
-  const auto tokens_in = dump.get("in.tokens", {-1, -1, -1}, "[B, T, d]");
+  const auto tokens_in = dump.get("in.tokens", {-1, -1, -1}, "[B, T, d]").to(device);
   const int64_t b = tokens_in.size(0), t = tokens_in.size(1), d = tokens_in.size(2);
   check(b * t >= 2, dump.path().string(), ": in.tokens has B*T = ", b * t, " token samples, need at least 2");
   const auto dtype = tokens_in.scalar_type();
-  const auto teacher = dump.get("in.teacher", {b, t, -1}, "[B, T, d_t]").to(dtype);
-  const auto w = dump.get("in.probe_W", {-1, d}, "[k, d]").to(dtype);
+  const auto teacher = dump.get("in.teacher", {b, t, -1}, "[B, T, d_t]").to(device, dtype);
+  const auto w = dump.get("in.probe_W", {-1, d}, "[k, d]").to(device, dtype);
   const int64_t dt = teacher.size(2);
   if (dump.has("in.actions")) dump.get("in.actions", {b, w.size(0)}, "[B, k]");
   const double eta = dump.metadata_number("eta", kDefaultRidgeEta);
-  auto adapter = adapter_from_dump(dump, d, dt, dtype);
+  auto adapter = adapter_from_dump(dump, d, dt, dtype, device);
   const Variant variant = parse_variant(s.variant);
   const auto spec = variant_spec(variant);
 
@@ -108,10 +113,12 @@ void run_eval(const EvalSettings& s) {
       weighted_loss(x).backward();
     };
     once();  // warm-up
+    synchronize(device);
     std::vector<double> times;
     for (int i = 0; i < s.repeat; ++i) {
       const auto start = std::chrono::steady_clock::now();
       once();
+      synchronize(device);
       times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
     }
     std::nth_element(times.begin(), times.begin() + times.size() / 2, times.end());
@@ -139,6 +146,8 @@ void register_objective(CLI::App& app, Action& action) {
                 "Also time forward + backward of the weighted aux loss N times (after one warm-up) "
                 "and print {\"median_s\": ...}")
       ->check(CLI::NonNegativeNumber);
+  e->add_option("--device", eval.device, "cpu, cuda or cuda:N (outputs are written from the host)")
+      ->capture_default_str();
   e->callback([&action] { action = [] { run_eval(eval); }; });
 
   static ObjectiveBenchOptions bench;
