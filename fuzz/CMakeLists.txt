@@ -31,6 +31,25 @@ file(GLOB core_sources CONFIGURE_DEPENDS ${src_dir}/core/*.cpp)
 list(FILTER core_sources EXCLUDE REGEX "/core/(config|assets)\\.cpp$")
 file(GLOB core_headers CONFIGURE_DEPENDS ${src_dir}/core/*.h)
 
+# Every harness links the core sources: compile them once, as objects with the harnesses'
+# flags, rather than in each harness's clang++ call (~25 s of clang apiece, seven times).
+set(core_objects)
+file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/core_objects)
+foreach(source ${core_sources})
+  get_filename_component(stem ${source} NAME_WE)
+  set(object ${CMAKE_CURRENT_BINARY_DIR}/core_objects/${stem}.o)
+  add_custom_command(
+    OUTPUT ${object}
+    COMMAND ${FIBERTUNE_CLANGXX} ${fuzz_flags} -I${src_dir} -idirafter ${NLOHMANN_JSON_INCLUDE} -c ${source}
+            -o ${object}
+    DEPENDS ${source} ${core_headers}
+    COMMENT "Compiling core/${stem}.cpp for the fuzzers with clang++"
+    VERBATIM)
+  list(APPEND core_objects ${object})
+endforeach()
+# One target owns the objects (generators other than Ninja must not run a rule per harness).
+add_custom_target(fuzz_core_objects DEPENDS ${core_objects})
+
 # fibertune_add_fuzzer(NAME <name> SOURCES <harness + library sources> [DEFINES <-D...>]
 #                      [LIBS <-l...>] [DICT <file>] [SEEDS <read-only seed dirs...>])
 # builds <name> with clang++ and registers the `slow` test <name>_bounded: a minute of fuzzing
@@ -44,11 +63,12 @@ function(fibertune_add_fuzzer)
   add_custom_command(
     OUTPUT ${fuzzer}
     COMMAND ${FIBERTUNE_CLANGXX} ${fuzz_flags} -I${src_dir} -idirafter ${NLOHMANN_JSON_INCLUDE}
-            ${F_DEFINES} ${F_SOURCES} ${core_sources} ${F_LIBS} -o ${fuzzer}
-    DEPENDS ${F_SOURCES} ${core_sources} ${headers}
+            ${F_DEFINES} ${F_SOURCES} ${core_objects} ${F_LIBS} -o ${fuzzer}
+    DEPENDS ${F_SOURCES} ${core_objects} ${headers}
     COMMENT "Building the ${F_NAME} fuzzer with clang++"
     VERBATIM)
   add_custom_target(${F_NAME}_harness ALL DEPENDS ${fuzzer})
+  add_dependencies(${F_NAME}_harness fuzz_core_objects)
   set(corpus ${CMAKE_CURRENT_BINARY_DIR}/${F_NAME}_corpus)
   file(MAKE_DIRECTORY ${corpus})
   set(dict_arg)

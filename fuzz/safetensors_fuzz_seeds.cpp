@@ -22,19 +22,19 @@ int main(int argc, char** argv) {
 
     st::write(dir / "empty.safetensors", {});
     st::write(dir / "metadata.safetensors", {}, {{"eta", "0.0001"}, {"format", "pt"}});
-    st::write(dir / "one.safetensors", {{"w", st::DType::F32, {2, 3}, first(24)}});
+    st::write(dir / "one.safetensors", {{"w", st::DType::kF32, {2, 3}, first(24)}});
     st::write(dir / "mixed.safetensors",
-              {{"a.weight", st::DType::F64, {2, 2}, first(32)},
-               {"a.bias", st::DType::BF16, {2}, first(4)},
-               {"mask", st::DType::BOOL, {3}, first(3)},
-               {"scalar", st::DType::I64, {}, first(8)},
-               {"empty", st::DType::I8, {0, 4}, {}},
-               {"ids", st::DType::I32, {1, 2}, first(8)}},
+              {{"a.weight", st::DType::kF64, {2, 2}, first(32)},
+               {"a.bias", st::DType::kBF16, {2}, first(4)},
+               {"mask", st::DType::kBool, {3}, first(3)},
+               {"scalar", st::DType::kI64, {}, first(8)},
+               {"empty", st::DType::kI8, {0, 4}, {}},
+               {"ids", st::DType::kI32, {1, 2}, first(8)}},
               {{"k", "3"}});
     std::vector<st::TensorView> every_dtype;
     for (auto dtype :
-         {st::DType::F64, st::DType::F32, st::DType::F16, st::DType::BF16, st::DType::I64,
-          st::DType::I32, st::DType::I16, st::DType::I8, st::DType::U8, st::DType::BOOL}) {
+         {st::DType::kF64, st::DType::kF32, st::DType::kF16, st::DType::kBF16, st::DType::kI64,
+          st::DType::kI32, st::DType::kI16, st::DType::kI8, st::DType::kU8, st::DType::kBool}) {
       every_dtype.push_back(
           {std::string(st::dtype_name(dtype)), dtype, {1}, first(st::dtype_size(dtype))});
     }

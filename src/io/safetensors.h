@@ -19,7 +19,7 @@
 
 namespace fibertune::safetensors {
 
-enum class DType { F64, F32, F16, BF16, I64, I32, I16, I8, U8, BOOL };
+enum class DType { kF64, kF32, kF16, kBF16, kI64, kI32, kI16, kI8, kU8, kBool };
 
 // Bytes per element.
 size_t dtype_size(DType dtype);
@@ -30,7 +30,7 @@ DType parse_dtype(std::string_view name, const std::string& context);
 
 struct TensorInfo {
   std::string name;
-  DType dtype = DType::F32;
+  DType dtype = DType::kF32;
   std::vector<int64_t> shape;
   uint64_t begin = 0;  // byte offsets into the data section, [begin, end)
   uint64_t end = 0;
@@ -137,7 +137,7 @@ class Checkpoint {
 // One tensor to write: `bytes` holds numel * dtype_size bytes in row-major order.
 struct TensorView {
   std::string name;
-  DType dtype = DType::F32;
+  DType dtype = DType::kF32;
   std::vector<int64_t> shape;
   std::span<const std::byte> bytes;
 };

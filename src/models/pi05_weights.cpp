@@ -118,8 +118,8 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::filesystem::path& ch
     const auto ref = ckpt->find(name);
     const auto& info = *ref.info;
     const auto dtype = info.dtype;
-    check(dtype == safetensors::DType::F32 || dtype == safetensors::DType::BF16 || dtype == safetensors::DType::F16 ||
-              dtype == safetensors::DType::F64,
+    check(dtype == safetensors::DType::kF32 || dtype == safetensors::DType::kBF16 || dtype == safetensors::DType::kF16 ||
+              dtype == safetensors::DType::kF64,
           ckpt->path().string(), ": tensor '", name, "' has dtype ", safetensors::dtype_name(dtype),
           ", expected a float type");
     // The view keeps the mapping alive; copy_ converts to the parameter's dtype and device.

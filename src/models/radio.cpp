@@ -325,8 +325,8 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
       continue;
     }
     using safetensors::DType;
-    if (info.dtype != DType::F32 && info.dtype != DType::F16 && info.dtype != DType::BF16 &&
-        info.dtype != DType::F64) {
+    if (info.dtype != DType::kF32 && info.dtype != DType::kF16 && info.dtype != DType::kBF16 &&
+        info.dtype != DType::kF64) {
       bad_dtype.push_back(name + " " + std::string(safetensors::dtype_name(info.dtype)));
       continue;
     }

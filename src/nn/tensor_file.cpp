@@ -18,7 +18,7 @@ bool is_aligned(const void* data, size_t alignment) {
 
 torch::Tensor copy_out(std::span<const std::byte> bytes, const safetensors::TensorInfo& info) {
   // Torch assumes bool bytes are 0 or 1, so BOOL goes through uint8 and != 0.
-  const bool is_bool = info.dtype == DType::BOOL;
+  const bool is_bool = info.dtype == DType::kBool;
   auto tensor = torch::empty(info.shape, is_bool ? torch::kByte : to_scalar_type(info.dtype));
   std::memcpy(tensor.data_ptr(), bytes.data(), bytes.size());
   return is_bool ? tensor.ne(0) : tensor;
@@ -28,32 +28,32 @@ torch::Tensor copy_out(std::span<const std::byte> bytes, const safetensors::Tens
 
 safetensors::DType to_dtype(torch::ScalarType type, const std::string& context) {
   switch (type) {
-    case torch::kDouble: return DType::F64;
-    case torch::kFloat: return DType::F32;
-    case torch::kHalf: return DType::F16;
-    case torch::kBFloat16: return DType::BF16;
-    case torch::kLong: return DType::I64;
-    case torch::kInt: return DType::I32;
-    case torch::kShort: return DType::I16;
-    case torch::kChar: return DType::I8;
-    case torch::kByte: return DType::U8;
-    case torch::kBool: return DType::BOOL;
+    case torch::kDouble: return DType::kF64;
+    case torch::kFloat: return DType::kF32;
+    case torch::kHalf: return DType::kF16;
+    case torch::kBFloat16: return DType::kBF16;
+    case torch::kLong: return DType::kI64;
+    case torch::kInt: return DType::kI32;
+    case torch::kShort: return DType::kI16;
+    case torch::kChar: return DType::kI8;
+    case torch::kByte: return DType::kU8;
+    case torch::kBool: return DType::kBool;
     default: fail(context, ": dtype ", c10::toString(type), " cannot be stored in safetensors");
   }
 }
 
 torch::ScalarType to_scalar_type(safetensors::DType dtype) {
   switch (dtype) {
-    case DType::F64: return torch::kDouble;
-    case DType::F32: return torch::kFloat;
-    case DType::F16: return torch::kHalf;
-    case DType::BF16: return torch::kBFloat16;
-    case DType::I64: return torch::kLong;
-    case DType::I32: return torch::kInt;
-    case DType::I16: return torch::kShort;
-    case DType::I8: return torch::kChar;
-    case DType::U8: return torch::kByte;
-    case DType::BOOL: return torch::kBool;
+    case DType::kF64: return torch::kDouble;
+    case DType::kF32: return torch::kFloat;
+    case DType::kF16: return torch::kHalf;
+    case DType::kBF16: return torch::kBFloat16;
+    case DType::kI64: return torch::kLong;
+    case DType::kI32: return torch::kInt;
+    case DType::kI16: return torch::kShort;
+    case DType::kI8: return torch::kChar;
+    case DType::kU8: return torch::kByte;
+    case DType::kBool: return torch::kBool;
   }
   fail("invalid safetensors dtype value ", static_cast<int>(dtype));
 }

@@ -91,24 +91,11 @@ std::vector<BlockColor> parse_palette(const std::string& text) {
   return out;
 }
 
-std::string build_mjcf(const SceneOptions& o) {
-  check(o.image_width >= 16 && o.image_width <= 4096 && o.image_height >= 16 &&
-            o.image_height <= 4096,
-        "sim image size ", o.image_width, "x", o.image_height, ": expected 16..4096 pixels a side");
-  check(o.num_distractors >= 0 && o.num_distractors <= 4, "sim distractors ", o.num_distractors,
-        ": expected 0..4");
-  check(o.offsamples >= 0 && o.offsamples <= 16, "sim offsamples ", o.offsamples,
-        ": expected 0..16");
-  check(o.timestep > 0 && o.timestep <= 0.005, "sim timestep ", o.timestep,
-        ": expected (0, 0.005] seconds");
+namespace {
 
-  // Moving-jaw pad: its centre sits on the cube face (y = half + pad half thickness) at the
-  // pinch angle; expressed in the jaw frame by rotating back by that angle.
-  const double px = 0.098 - kHingeX, py = kCubeHalf + kPadHalf[1] - kHingeY;
-  const double c = std::cos(-kPinchAngle), s = std::sin(-kPinchAngle);
-  const double pad_x = c * px - s * py, pad_y = s * px + c * py;
-
-  std::ostringstream x;
+// <option>, <visual>, <asset> and <default>: the physics and rendering settings and the classes
+// the bodies below use.
+void write_settings(std::ostream& x, const SceneOptions& o) {
   x << R"(<mujoco model="so101_pickplace">
   <compiler angle="radian" autolimits="true"/>
   <!-- ref: so101_libero_calvin.md section 4: Euler at 2 ms, elliptic cone, impratio 10,
@@ -146,8 +133,18 @@ std::string build_mjcf(const SceneOptions& o) {
             rgba="0.15 0.15 0.16 1"/>
     </default>
   </default>
-  <worldbody>
-    <light name="key" directional="true" castshadow="false" pos="0 0 1.5" dir="0 0 -1"
+)";
+}
+
+// The table, the front camera and the SO-101-like arm with its wrist camera and gripper.
+void write_arm(std::ostream& x) {
+  // Moving-jaw pad: its centre sits on the cube face (y = half + pad half thickness) at the
+  // pinch angle; expressed in the jaw frame by rotating back by that angle.
+  const double px = 0.098 - kHingeX, py = kCubeHalf + kPadHalf[1] - kHingeY;
+  const double c = std::cos(-kPinchAngle), s = std::sin(-kPinchAngle);
+  const double pad_x = c * px - s * py, pad_y = s * px + c * py;
+
+  x << R"(    <light name="key" directional="true" castshadow="false" pos="0 0 1.5" dir="0 0 -1"
            diffuse="0.5 0.5 0.5" specular="0 0 0"/>
     <geom name="table" class="world" type="box" pos="0.15 0 -0.02" size="0.45 0.45 0.02"
           rgba="0.62 0.62 0.64 1"/>
@@ -189,7 +186,12 @@ std::string build_mjcf(const SceneOptions& o) {
         </body>
       </body>
     </body>
-    <body name="cube" pos="0.2 -0.08 )" << fmt(kCubeHalf) << R"(">
+)";
+}
+
+// The block, the distractors (parked off the table until randomize() places them) and the box.
+void write_objects(std::ostream& x, const SceneOptions& o) {
+  x << R"(    <body name="cube" pos="0.2 -0.08 )" << fmt(kCubeHalf) << R"(">
       <freejoint name="cube"/>
       <geom name="cube" class="world" type="box" size=")" << vec(kCubeHalf, kCubeHalf, kCubeHalf) << R"(" mass="0.03" rgba="0.95 0.8 0.1 1"/>
     </body>
@@ -217,7 +219,11 @@ std::string build_mjcf(const SceneOptions& o) {
                   : vec(wall_len, kBoxWallThickness / 2, kBoxWallHeight / 2))
       << "\" rgba=\"" << box_rgba << "\"/>\n";
   }
-  x << "    </body>\n  </worldbody>\n  <actuator>\n";
+  x << "    </body>\n";
+}
+
+void write_actuators(std::ostream& x) {
+  x << "  <actuator>\n";
   for (int j = 0; j < kNumJoints - 1; ++j) {
     x << "    <position name=\"" << kJointNames[j] << "\" joint=\"" << kJointNames[j]
       << "\" ctrlrange=\"" << vec(kJointLower[j], kJointUpper[j]) << "\"/>\n";
@@ -227,6 +233,31 @@ std::string build_mjcf(const SceneOptions& o) {
   x << "    <position name=\"gripper\" joint=\"gripper\" kp=\"1\" forcerange=\"-0.3 0.3\" ctrlrange=\""
     << vec(kJointLower[5], kJointUpper[5]) << "\"/>\n";
   x << "  </actuator>\n</mujoco>\n";
+}
+
+void check_scene_options(const SceneOptions& o) {
+  check(o.image_width >= 16 && o.image_width <= 4096 && o.image_height >= 16 &&
+            o.image_height <= 4096,
+        "sim image size ", o.image_width, "x", o.image_height, ": expected 16..4096 pixels a side");
+  check(o.num_distractors >= 0 && o.num_distractors <= 4, "sim distractors ", o.num_distractors,
+        ": expected 0..4");
+  check(o.offsamples >= 0 && o.offsamples <= 16, "sim offsamples ", o.offsamples,
+        ": expected 0..16");
+  check(o.timestep > 0 && o.timestep <= 0.005, "sim timestep ", o.timestep,
+        ": expected (0, 0.005] seconds");
+}
+
+}  // namespace
+
+std::string build_mjcf(const SceneOptions& o) {
+  check_scene_options(o);
+  std::ostringstream x;
+  write_settings(x, o);
+  x << "  <worldbody>\n";
+  write_arm(x);
+  write_objects(x, o);
+  x << "  </worldbody>\n";
+  write_actuators(x);
   return x.str();
 }
 

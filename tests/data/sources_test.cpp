@@ -323,8 +323,8 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
                  int gripper_size = 12, int gripper_width = 10) {
   using numpy::Array;
   using numpy::DType;
-  Array actions(DType::Float64, {7}), rel(DType::Float64, {7}), robot(DType::Float64, {15});
-  Array rgb_static(DType::UInt8, {static_size, static_width, 3}), rgb_gripper(DType::UInt8, {gripper_size, gripper_width, 3});
+  Array actions(DType::kFloat64, {7}), rel(DType::kFloat64, {7}), robot(DType::kFloat64, {15});
+  Array rgb_static(DType::kUInt8, {static_size, static_width, 3}), rgb_gripper(DType::kUInt8, {gripper_size, gripper_width, 3});
   for (Array* image : {&rgb_static, &rgb_gripper}) {
     const int64_t h = image->shape()[0], w = image->shape()[1];
     auto px = image->mutable_values<uint8_t>();
@@ -343,7 +343,7 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
   std::vector<numpy::NpzEntry> entries = {{"actions", actions}, {"rel_actions", rel},
                                           {"rgb_static", rgb_static}, {"rgb_gripper", rgb_gripper}};
   if (robot_obs) entries.push_back({"robot_obs", robot});
-  numpy::write_npz(path, entries, numpy::NpzCompression::Deflated);
+  numpy::write_npz(path, entries, numpy::NpzCompression::kDeflated);
 }
 
 TEST_F(CalvinTest, BuiltFramesWithAnnotationsRead) {

@@ -15,10 +15,10 @@ class CheckpointTest : public TempDirTest {
   // Two shards: shard 1 holds a and b, shard 2 holds c.
   void write_shards() {
     write(dir_ / "model-00001-of-00002.safetensors",
-          {{"a", DType::F32, {2}, std::as_bytes(std::span(a_))},
-           {"b", DType::F32, {1}, std::as_bytes(std::span(b_))}});
+          {{"a", DType::kF32, {2}, std::as_bytes(std::span(a_))},
+           {"b", DType::kF32, {1}, std::as_bytes(std::span(b_))}});
     write(dir_ / "model-00002-of-00002.safetensors",
-          {{"c", DType::F32, {2}, std::as_bytes(std::span(c_))}});
+          {{"c", DType::kF32, {2}, std::as_bytes(std::span(c_))}});
   }
   void write_index(const std::string& weight_map) {
     write_bytes(dir_ / "model.safetensors.index.json",
@@ -70,7 +70,7 @@ TEST_F(CheckpointTest, OpensShardsThroughTheIndex) {
 
 TEST_F(CheckpointTest, OpensASingleFileAndADirectoryHoldingOne) {
   float x[3] = {7, 8, 9};
-  write(dir_ / "model.safetensors", {{"x", DType::F32, {3}, std::as_bytes(std::span(x))}},
+  write(dir_ / "model.safetensors", {{"x", DType::kF32, {3}, std::as_bytes(std::span(x))}},
         {{"eta", "0.1"}});
   for (const auto& path : {dir_ / "model.safetensors", dir_}) {
     const Checkpoint checkpoint = Checkpoint::open(path);

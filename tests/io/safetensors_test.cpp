@@ -18,8 +18,8 @@ using fibertune::testing::read_bytes;
 using fibertune::testing::TempDirTest;
 using fibertune::testing::write_with_hole;
 
-constexpr DType kAllDTypes[] = {DType::F64, DType::F32, DType::F16, DType::BF16, DType::I64,
-                                DType::I32, DType::I16, DType::I8,  DType::U8,   DType::BOOL};
+constexpr DType kAllDTypes[] = {DType::kF64, DType::kF32, DType::kF16, DType::kBF16, DType::kI64,
+                                DType::kI32, DType::kI16, DType::kI8,  DType::kU8,   DType::kBool};
 
 // numel * dtype_size distinct-ish bytes, so a misplaced tensor cannot compare equal.
 std::vector<std::byte> pattern(size_t size, unsigned seed) {
@@ -39,8 +39,8 @@ TEST(DTypeTest, NamesSizesAndParsingAgree) {
     EXPECT_EQ(dtype_size(dtype), sizes[i]) << dtype_name(dtype);
     EXPECT_EQ(parse_dtype(dtype_name(dtype), "ctx"), dtype);
   }
-  EXPECT_EQ(dtype_name(DType::BF16), "BF16");
-  EXPECT_EQ(dtype_name(DType::BOOL), "BOOL");
+  EXPECT_EQ(dtype_name(DType::kBF16), "BF16");
+  EXPECT_EQ(dtype_name(DType::kBool), "BOOL");
 }
 
 TEST(DTypeTest, UnknownDTypeNamesContext) {
@@ -55,7 +55,7 @@ TEST(DTypeTest, UnknownDTypeNamesContext) {
 }
 
 TEST(TensorInfoTest, NumelAndByteSize) {
-  TensorInfo info{"w", DType::F32, {2, 3, 4}, 8, 104};
+  TensorInfo info{"w", DType::kF32, {2, 3, 4}, 8, 104};
   EXPECT_EQ(info.numel(), 24);
   EXPECT_EQ(info.byte_size(), 96u);
   info.shape = {};
@@ -109,7 +109,7 @@ TEST_F(SafetensorsFileTest, DataSectionStartsAtAMultipleOfEightAfterSpacePadding
   const auto data = pattern(3, 0);
   for (size_t length = 1; length <= 16; ++length) {
     const auto path = dir_ / ("pad" + std::to_string(length) + ".safetensors");
-    write(path, {{std::string(length, 'n'), DType::U8, {3}, data}},
+    write(path, {{std::string(length, 'n'), DType::kU8, {3}, data}},
           {{"k", std::string(length, 'v')}});
     const File file = File::open(path);
     EXPECT_EQ(file.data_offset() % 8, 0u) << length;
@@ -124,7 +124,7 @@ TEST_F(SafetensorsFileTest, DataSectionStartsAtAMultipleOfEightAfterSpacePadding
 TEST_F(SafetensorsFileTest, LaysTensorsOutInTheOrderGiven) {
   const auto a = pattern(8, 1), b = pattern(4, 2), c = pattern(2, 3);
   write(dir_ / "order.safetensors",
-        {{"z", DType::F64, {1}, a}, {"a", DType::F32, {1}, b}, {"m", DType::F16, {1}, c}});
+        {{"z", DType::kF64, {1}, a}, {"a", DType::kF32, {1}, b}, {"m", DType::kF16, {1}, c}});
   const File file = File::open(dir_ / "order.safetensors");
   EXPECT_EQ(file.at("z").begin, 0u);
   EXPECT_EQ(file.at("a").begin, 8u);
@@ -136,7 +136,7 @@ TEST_F(SafetensorsFileTest, LaysTensorsOutInTheOrderGiven) {
 
 TEST_F(SafetensorsFileTest, BytesAreViewsIntoTheMappingThatKeepaliveExtends) {
   const auto a = pattern(40, 1), b = pattern(24, 2);
-  write(dir_ / "views.safetensors", {{"a", DType::F64, {5}, a}, {"b", DType::I32, {2, 3}, b}});
+  write(dir_ / "views.safetensors", {{"a", DType::kF64, {5}, a}, {"b", DType::kI32, {2, 3}, b}});
   std::span<const std::byte> view;
   std::shared_ptr<const void> keepalive;
   {
@@ -188,7 +188,7 @@ TEST_F(SafetensorsFileTest, OpenReadsOnlyTheHeader) {
 
 TEST_F(SafetensorsFileTest, FindAndAt) {
   const auto a = pattern(4, 1);
-  write(dir_ / "f.safetensors", {{"a", DType::F32, {1}, a}});
+  write(dir_ / "f.safetensors", {{"a", DType::kF32, {1}, a}});
   const File file = File::open(dir_ / "f.safetensors");
   EXPECT_NE(file.find("a"), nullptr);
   EXPECT_EQ(file.find("b"), nullptr);
@@ -222,28 +222,28 @@ class WriterValidationTest : public TempDirTest {
 };
 
 TEST_F(WriterValidationTest, ByteSizeMustMatchShape) {
-  expect_rejected({{"w", DType::F32, {3}, eight_}}, "tensor 'w': shape [3] of F32 needs 12 bytes");
+  expect_rejected({{"w", DType::kF32, {3}, eight_}}, "tensor 'w': shape [3] of F32 needs 12 bytes");
 }
 
 TEST_F(WriterValidationTest, NamesMustBeUnique) {
-  expect_rejected({{"w", DType::U8, {8}, eight_}, {"w", DType::U8, {8}, eight_}},
+  expect_rejected({{"w", DType::kU8, {8}, eight_}, {"w", DType::kU8, {8}, eight_}},
                   "duplicate tensor name 'w'");
 }
 
 TEST_F(WriterValidationTest, MetadataNameIsReserved) {
-  expect_rejected({{"__metadata__", DType::U8, {8}, eight_}}, "reserved");
+  expect_rejected({{"__metadata__", DType::kU8, {8}, eight_}}, "reserved");
 }
 
 TEST_F(WriterValidationTest, DimensionsMustBeNonNegative) {
-  expect_rejected({{"w", DType::U8, {-8}, eight_}}, "tensor 'w': negative dimension -8");
+  expect_rejected({{"w", DType::kU8, {-8}, eight_}}, "tensor 'w': negative dimension -8");
 }
 
 TEST_F(WriterValidationTest, ShapeMustNotOverflow) {
-  expect_rejected({{"w", DType::F64, {int64_t{1} << 62}, eight_}}, "overflows");
+  expect_rejected({{"w", DType::kF64, {int64_t{1} << 62}, eight_}}, "overflows");
 }
 
 TEST_F(WriterValidationTest, NamesAndMetadataMustBeUtf8) {
-  expect_rejected({{"bad\xff", DType::U8, {8}, eight_}}, "not valid UTF-8");
+  expect_rejected({{"bad\xff", DType::kU8, {8}, eight_}}, "not valid UTF-8");
   expect_rejected({}, "metadata key 'k'", {{"k", "\xc3"}});
 }
 
@@ -251,13 +251,13 @@ TEST(ReferenceFileTest, ReadsObjectiveSmall) {
   const File file = File::open(FIBERTUNE_TEST_DATA_DIR "/objective/small.safetensors");
   EXPECT_EQ(file.metadata().at("eta"), "0.0001");
   const TensorInfo& tokens = file.at("in.tokens");
-  EXPECT_EQ(tokens.dtype, DType::F64);
+  EXPECT_EQ(tokens.dtype, DType::kF64);
   EXPECT_EQ(tokens.shape, (std::vector<int64_t>{2, 5, 12}));
   EXPECT_EQ(tokens.byte_size(), 2u * 5 * 12 * 8);
   double first = 0;
   std::memcpy(&first, file.bytes(tokens).data(), sizeof first);
   EXPECT_DOUBLE_EQ(first, -0.31128955419003207);
-  for (const auto& info : file.tensors()) EXPECT_EQ(info.dtype, DType::F64) << info.name;
+  for (const auto& info : file.tensors()) EXPECT_EQ(info.dtype, DType::kF64) << info.name;
 }
 
 }  // namespace

@@ -87,7 +87,7 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
     const auto file = safetensors::File::open(dir / "model.safetensors");
     std::map<std::string, double> millions;
     for (const auto& t : file.tensors()) {
-      EXPECT_EQ(t.dtype, safetensors::DType::BF16) << t.name;
+      EXPECT_EQ(t.dtype, safetensors::DType::kBF16) << t.name;
       std::string part = "heads";
       if (t.name.find("vision_tower") != std::string::npos) part = "siglip";
       else if (t.name.find("multi_modal_projector") != std::string::npos) part = "projector";
@@ -208,7 +208,7 @@ TEST_F(Pi05Full, CheckpointExportsBitExactly) {
       EXPECT_TRUE(a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin())) << t.name;
       dtypes.insert(t.dtype);
     }
-    EXPECT_EQ(dtypes, (std::set<safetensors::DType>{safetensors::DType::F32, safetensors::DType::BF16}));
+    EXPECT_EQ(dtypes, (std::set<safetensors::DType>{safetensors::DType::kF32, safetensors::DType::kBF16}));
   }  // unmapped: the reload below needs the memory
 
   // The export's bytes are the checkpoint's (above); its reload holds exactly their values.

@@ -41,8 +41,8 @@ torch::Tensor sample(torch::ScalarType type, torch::IntArrayRef shape) {
 
 TEST(DTypeMappingTest, RoundTripsEverySupportedType) {
   for (auto type : kAllTypes) EXPECT_EQ(to_scalar_type(to_dtype(type, "ctx")), type);
-  EXPECT_EQ(to_dtype(torch::kBFloat16, "ctx"), DType::BF16);
-  EXPECT_EQ(to_dtype(torch::kChar, "ctx"), DType::I8);
+  EXPECT_EQ(to_dtype(torch::kBFloat16, "ctx"), DType::kBF16);
+  EXPECT_EQ(to_dtype(torch::kChar, "ctx"), DType::kI8);
 }
 
 TEST(DTypeMappingTest, UnsupportedTypeNamesContext) {
@@ -139,7 +139,7 @@ TEST_F(TensorFileTest, MisalignedDataIsCopiedEvenWhenAViewWasAsked) {
 TEST_F(TensorFileTest, BoolBytesOtherThanZeroAndOneReadAsTrue) {
   const uint8_t raw[] = {0, 1, 2, 255};
   safetensors::write(dir_ / "b.safetensors",
-                     {{"b", DType::BOOL, {4}, std::as_bytes(std::span(raw))}});
+                     {{"b", DType::kBool, {4}, std::as_bytes(std::span(raw))}});
   const auto file = safetensors::File::open(dir_ / "b.safetensors");
   EXPECT_TRUE(torch::equal(load_tensor(file, "b"), torch::tensor({false, true, true, true})));
 }

@@ -603,7 +603,7 @@ TEST_F(ExportCli, KeepPreservesMixedPrecisionBytes) {
     EXPECT_TRUE(x.size() == y.size() && std::equal(x.begin(), x.end(), y.begin())) << t.name;
     dtypes.insert(t.dtype);
   }
-  EXPECT_EQ(dtypes, (std::set<safetensors::DType>{safetensors::DType::F32, safetensors::DType::BF16}));
+  EXPECT_EQ(dtypes, (std::set<safetensors::DType>{safetensors::DType::kF32, safetensors::DType::kBF16}));
 }
 
 TEST_F(ExportCli, ErrorsAreOneLine) {

@@ -34,8 +34,8 @@ int64_t to_index(const numpy::PyValue& v, const std::string& where) {
   if (v.is<int64_t>()) return v.as_int();
   if (v.is<numpy::Array>() && v.as_array().numel() == 1) {
     const numpy::DType t = v.as_array().dtype();
-    check(t != numpy::DType::Float16 && t != numpy::DType::Float32 && t != numpy::DType::Float64 &&
-              t != numpy::DType::Bool,
+    check(t != numpy::DType::kFloat16 && t != numpy::DType::kFloat32 && t != numpy::DType::kFloat64 &&
+              t != numpy::DType::kBool,
           where, ": a frame index is a ", numpy::dtype_descr(t), " scalar, expected an integer");
     return static_cast<int64_t>(v.as_array().to_doubles()[0]);
   }
@@ -100,7 +100,7 @@ std::vector<CalvinSource::Window> read_segments(const fs::path& path, const std:
 // A numeric npz array as a float32 vector [D], checked against `width` (-1: any).
 torch::Tensor read_vector(const numpy::NpzFile& npz, const std::string& key, int64_t width) {
   const numpy::Array a = npz.read(key);
-  check(a.dtype() != numpy::DType::Bool, npz.path().string(), ": array '", key, "' is bool, expected numbers");
+  check(a.dtype() != numpy::DType::kBool, npz.path().string(), ": array '", key, "' is bool, expected numbers");
   check(a.ndim() == 1 && (width < 0 || a.shape()[0] == width), npz.path().string(), ": array '", key, "' has shape ",
         a.shape_string(), width < 0 ? ", expected a vector" : ", expected (" + std::to_string(width) + ",)");
   const auto values = a.to_doubles();
@@ -110,7 +110,7 @@ torch::Tensor read_vector(const numpy::NpzFile& npz, const std::string& key, int
 // A uint8 RGB npz array [H, W, 3], checked against `hw` when given.
 numpy::Array read_rgb(const numpy::NpzFile& npz, const std::string& key, const std::vector<int64_t>& hw) {
   numpy::Array a = npz.read(key);
-  check(a.dtype() == numpy::DType::UInt8, npz.path().string(), ": array '", key, "' is ",
+  check(a.dtype() == numpy::DType::kUInt8, npz.path().string(), ": array '", key, "' is ",
         numpy::dtype_descr(a.dtype()), ", expected uint8 RGB");
   check(a.ndim() == 3 && a.shape()[2] == 3, npz.path().string(), ": array '", key, "' has shape ", a.shape_string(),
         ", expected (H, W, 3)");

@@ -102,24 +102,24 @@ std::vector<double> Array::to_doubles() const {
   std::vector<double> out;
   out.reserve(static_cast<size_t>(numel_));
   switch (dtype_) {
-    case DType::Bool: append_as_doubles<uint8_t>(bytes_, out); break;
-    case DType::Int8: append_as_doubles<int8_t>(bytes_, out); break;
-    case DType::Int16: append_as_doubles<int16_t>(bytes_, out); break;
-    case DType::Int32: append_as_doubles<int32_t>(bytes_, out); break;
-    case DType::Int64: append_as_doubles<int64_t>(bytes_, out); break;
-    case DType::UInt8: append_as_doubles<uint8_t>(bytes_, out); break;
-    case DType::UInt16: append_as_doubles<uint16_t>(bytes_, out); break;
-    case DType::UInt32: append_as_doubles<uint32_t>(bytes_, out); break;
-    case DType::UInt64: append_as_doubles<uint64_t>(bytes_, out); break;
-    case DType::Float16:
+    case DType::kBool: append_as_doubles<uint8_t>(bytes_, out); break;
+    case DType::kInt8: append_as_doubles<int8_t>(bytes_, out); break;
+    case DType::kInt16: append_as_doubles<int16_t>(bytes_, out); break;
+    case DType::kInt32: append_as_doubles<int32_t>(bytes_, out); break;
+    case DType::kInt64: append_as_doubles<int64_t>(bytes_, out); break;
+    case DType::kUInt8: append_as_doubles<uint8_t>(bytes_, out); break;
+    case DType::kUInt16: append_as_doubles<uint16_t>(bytes_, out); break;
+    case DType::kUInt32: append_as_doubles<uint32_t>(bytes_, out); break;
+    case DType::kUInt64: append_as_doubles<uint64_t>(bytes_, out); break;
+    case DType::kFloat16:
       for (size_t offset = 0; offset < bytes_.size(); offset += 2) {
         uint16_t bits;
         std::memcpy(&bits, bytes_.data() + offset, 2);
         out.push_back(half_to_float(bits));
       }
       break;
-    case DType::Float32: append_as_doubles<float>(bytes_, out); break;
-    case DType::Float64: append_as_doubles<double>(bytes_, out); break;
+    case DType::kFloat32: append_as_doubles<float>(bytes_, out); break;
+    case DType::kFloat64: append_as_doubles<double>(bytes_, out); break;
   }
   return out;
 }

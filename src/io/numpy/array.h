@@ -67,7 +67,7 @@ class Array {
  private:
   void check_dtype(DType expected) const;
 
-  DType dtype_ = DType::Float64;
+  DType dtype_ = DType::kFloat64;
   std::vector<int64_t> shape_;
   int64_t numel_ = 1;
   std::vector<std::byte> bytes_;

@@ -15,10 +15,10 @@ struct DTypeInfo {
 };
 
 constexpr std::array<DTypeInfo, 12> kDTypes{{
-    {DType::Bool, "b1", 1},    {DType::Int8, "i1", 1},     {DType::Int16, "i2", 2},
-    {DType::Int32, "i4", 4},   {DType::Int64, "i8", 8},    {DType::UInt8, "u1", 1},
-    {DType::UInt16, "u2", 2},  {DType::UInt32, "u4", 4},   {DType::UInt64, "u8", 8},
-    {DType::Float16, "f2", 2}, {DType::Float32, "f4", 4},  {DType::Float64, "f8", 8},
+    {DType::kBool, "b1", 1},    {DType::kInt8, "i1", 1},     {DType::kInt16, "i2", 2},
+    {DType::kInt32, "i4", 4},   {DType::kInt64, "i8", 8},    {DType::kUInt8, "u1", 1},
+    {DType::kUInt16, "u2", 2},  {DType::kUInt32, "u4", 4},   {DType::kUInt64, "u8", 8},
+    {DType::kFloat16, "f2", 2}, {DType::kFloat32, "f4", 4},  {DType::kFloat64, "f8", 8},
 }};
 
 constexpr std::array<std::string_view, 12> kDescrs{

@@ -60,7 +60,7 @@ class LiteralParser {
 
   static Literal string_literal(std::string text) {
     Literal value;
-    value.kind = Literal::Kind::String;
+    value.kind = Literal::Kind::kString;
     value.text = std::move(text);
     return value;
   }
@@ -103,7 +103,7 @@ class LiteralParser {
       if (source_.substr(pos_, word.size()) == word) {
         pos_ += word.size();
         Literal literal;
-        literal.kind = Literal::Kind::Boolean;
+        literal.kind = Literal::Kind::kBoolean;
         literal.boolean = truth;
         return literal;
       }
@@ -116,7 +116,7 @@ class LiteralParser {
   Literal parse_tuple(int depth) {
     expect('(');
     Literal tuple;
-    tuple.kind = Literal::Kind::Tuple;
+    tuple.kind = Literal::Kind::kTuple;
     bool saw_comma = false;
     while (peek() != ')') {
       tuple.items.push_back(parse_value(depth + 1));
@@ -135,7 +135,7 @@ class LiteralParser {
   Literal parse_dict(int depth) {
     expect('{');
     Literal dict;
-    dict.kind = Literal::Kind::Dict;
+    dict.kind = Literal::Kind::kDict;
     while (peek() != '}') {
       const char quote = peek();
       if (quote != '\'' && quote != '"') error("dict keys must be strings");

@@ -17,9 +17,9 @@ namespace fibertune::numpy {
 struct LiteralEntry;
 
 struct Literal {
-  enum class Kind { String, Integer, Boolean, Tuple, Dict };
+  enum class Kind { kString, kInteger, kBoolean, kTuple, kDict };
 
-  Kind kind = Kind::Integer;
+  Kind kind = Kind::kInteger;
   std::string text;                                    // String
   int64_t integer = 0;                                 // Integer
   bool boolean = false;                                // Boolean

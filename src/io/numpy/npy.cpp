@@ -91,19 +91,19 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
   const std::string_view text(reinterpret_cast<const char*>(bytes.data()) + prefix,
                               static_cast<size_t>(header_length));
   const Literal dict = parse_literal(text, label);
-  check(dict.kind == Literal::Kind::Dict, label, ": header is not a dict");
+  check(dict.kind == Literal::Kind::kDict, label, ": header is not a dict");
   for (const auto& entry : dict.entries) {
     check(entry.key == "descr" || entry.key == "fortran_order" || entry.key == "shape", label,
           ": unexpected header field '", entry.key, "'");
   }
-  header.descr = header_field(dict, "descr", Literal::Kind::String, "a string", label).text;
+  header.descr = header_field(dict, "descr", Literal::Kind::kString, "a string", label).text;
   header.fortran_order =
-      header_field(dict, "fortran_order", Literal::Kind::Boolean, "True or False", label).boolean;
+      header_field(dict, "fortran_order", Literal::Kind::kBoolean, "True or False", label).boolean;
   const Literal& shape =
-      header_field(dict, "shape", Literal::Kind::Tuple, "a tuple of integers", label);
+      header_field(dict, "shape", Literal::Kind::kTuple, "a tuple of integers", label);
   check_ndim(shape.items.size(), label);
   for (const Literal& dim : shape.items) {
-    check(dim.kind == Literal::Kind::Integer, label, ": header field 'shape' must be a tuple of integers");
+    check(dim.kind == Literal::Kind::kInteger, label, ": header field 'shape' must be a tuple of integers");
     header.shape.push_back(dim.integer);
   }
   header.is_object = header.descr == "|O";
@@ -130,7 +130,7 @@ Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bo
                    bytes.begin() + static_cast<ptrdiff_t>(offset + itemsize));
     }
   }
-  if (dtype.dtype == DType::Bool) {
+  if (dtype.dtype == DType::kBool) {
     for (std::byte& b : bytes) b = b == std::byte{0} ? std::byte{0} : std::byte{1};
   }
   return Array(dtype.dtype, std::move(shape), std::move(bytes));

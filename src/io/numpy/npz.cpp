@@ -50,7 +50,7 @@ void write_npz(const std::filesystem::path& path, const std::vector<NpzEntry>& e
     ZipWriter zip(out, path.string());
     for (const NpzEntry& entry : entries) {
       zip.add(entry.name + std::string(kSuffix), encode_npy(entry.array),
-              compression == NpzCompression::Deflated);
+              compression == NpzCompression::kDeflated);
     }
     zip.finish();
   });

@@ -14,64 +14,16 @@
 #include "core/limits.h"
 #include "core/mapped_file.h"
 #include "io/numpy/npy.h"
+#include "io/numpy/pickle_opcodes.h"
 
 namespace fibertune::numpy {
 
 namespace {
 
-// ref: pickletools opcodes (Lib/pickletools.py) — the ones we execute.
-namespace op {
-constexpr uint8_t kMark = '(';
-constexpr uint8_t kStop = '.';
-constexpr uint8_t kPop = '0';
-constexpr uint8_t kPopMark = '1';
-constexpr uint8_t kDup = '2';
-constexpr uint8_t kBinFloat = 'G';
-constexpr uint8_t kBinInt = 'J';
-constexpr uint8_t kBinInt1 = 'K';
-constexpr uint8_t kBinInt2 = 'M';
-constexpr uint8_t kNone = 'N';
-constexpr uint8_t kReduce = 'R';
-constexpr uint8_t kBinUnicode = 'X';
-constexpr uint8_t kAppend = 'a';
-constexpr uint8_t kBuild = 'b';
-constexpr uint8_t kGlobal = 'c';
-constexpr uint8_t kDict = 'd';
-constexpr uint8_t kEmptyDict = '}';
-constexpr uint8_t kAppends = 'e';
-constexpr uint8_t kBinGet = 'h';
-constexpr uint8_t kLongBinGet = 'j';
-constexpr uint8_t kList = 'l';
-constexpr uint8_t kEmptyList = ']';
-constexpr uint8_t kBinPut = 'q';
-constexpr uint8_t kLongBinPut = 'r';
-constexpr uint8_t kSetItem = 's';
-constexpr uint8_t kTuple = 't';
-constexpr uint8_t kEmptyTuple = ')';
-constexpr uint8_t kSetItems = 'u';
-constexpr uint8_t kProto = 0x80;  // protocol 2
-constexpr uint8_t kTuple1 = 0x85;
-constexpr uint8_t kTuple2 = 0x86;
-constexpr uint8_t kTuple3 = 0x87;
-constexpr uint8_t kNewTrue = 0x88;
-constexpr uint8_t kNewFalse = 0x89;
-constexpr uint8_t kLong1 = 0x8a;
-constexpr uint8_t kLong4 = 0x8b;
-constexpr uint8_t kBinBytes = 'B';  // protocol 3
-constexpr uint8_t kShortBinBytes = 'C';
-constexpr uint8_t kShortBinUnicode = 0x8c;  // protocol 4
-constexpr uint8_t kBinUnicode8 = 0x8d;
-constexpr uint8_t kBinBytes8 = 0x8e;
-constexpr uint8_t kStackGlobal = 0x93;
-constexpr uint8_t kMemoize = 0x94;
-constexpr uint8_t kFrame = 0x95;
-constexpr uint8_t kByteArray8 = 0x96;  // protocol 5
-}  // namespace op
-
 constexpr int kMaxProtocol = 5;
 constexpr size_t kMaxQuoted = 100;
 
-enum class Callable { Reconstruct, Ndarray, Dtype, Scalar };
+enum class Callable { kReconstruct, kNdarray, kDtype, kScalar };
 
 struct AllowedGlobal {
   std::string_view module;
@@ -80,12 +32,12 @@ struct AllowedGlobal {
 };
 
 constexpr std::array<AllowedGlobal, 6> kAllowedGlobals{{
-    {"numpy.core.multiarray", "_reconstruct", Callable::Reconstruct},
-    {"numpy._core.multiarray", "_reconstruct", Callable::Reconstruct},
-    {"numpy", "ndarray", Callable::Ndarray},
-    {"numpy", "dtype", Callable::Dtype},
-    {"numpy.core.multiarray", "scalar", Callable::Scalar},
-    {"numpy._core.multiarray", "scalar", Callable::Scalar},
+    {"numpy.core.multiarray", "_reconstruct", Callable::kReconstruct},
+    {"numpy._core.multiarray", "_reconstruct", Callable::kReconstruct},
+    {"numpy", "ndarray", Callable::kNdarray},
+    {"numpy", "dtype", Callable::kDtype},
+    {"numpy.core.multiarray", "scalar", Callable::kScalar},
+    {"numpy._core.multiarray", "scalar", Callable::kScalar},
 }};
 
 using Ref = size_t;  // index of a Node in Unpickler::nodes_
@@ -93,13 +45,13 @@ using Ref = size_t;  // index of a Node in Unpickler::nodes_
 // An object under construction. The memo and the stack refer to nodes by index, so that a
 // list or dict filled after it was memoized (as pickles always do) is seen filled everywhere.
 struct Node {
-  enum class Kind { Leaf, List, Tuple, Dict, Callable, Dtype, PendingArray, ObjectArray };
+  enum class Kind { kLeaf, kList, kTuple, kDict, kCallable, kDtype, kPendingArray, kObjectArray };
 
-  Kind kind = Kind::Leaf;
+  Kind kind = Kind::kLeaf;
   PyValue leaf;               // Leaf: scalars, str, bytes and finished numeric arrays
   std::vector<Ref> items;     // List, Tuple, ObjectArray; Dict: key, value, key, value, ...
   std::vector<int64_t> shape;  // ObjectArray
-  Callable callable = Callable::Ndarray;
+  Callable callable = Callable::kNdarray;
   std::string typestr;        // Dtype: "f4", "O8", ...
   char byte_order = '=';      // Dtype, set by BUILD
 };
@@ -261,7 +213,7 @@ class Unpickler {
     return nodes_[ref];
   }
   const PyValue& leaf(Ref ref, std::string_view what) {
-    if (nodes_[ref].kind != Node::Kind::Leaf) error(std::string("expected ") + std::string(what));
+    if (nodes_[ref].kind != Node::Kind::kLeaf) error(std::string("expected ") + std::string(what));
     return nodes_[ref].leaf;
   }
 
@@ -305,41 +257,41 @@ class Unpickler {
       case op::kBinBytes: push(make_leaf(read_bytes(le(4)))); return;
       case op::kBinBytes8:
       case op::kByteArray8: push(make_leaf(read_bytes(le(8)))); return;
-      case op::kEmptyList: push(make_sequence(Node::Kind::List, {})); return;
-      case op::kEmptyTuple: push(make_sequence(Node::Kind::Tuple, {})); return;
-      case op::kEmptyDict: push(make_sequence(Node::Kind::Dict, {})); return;
-      case op::kList: push(make_sequence(Node::Kind::List, pop_to_mark())); return;
-      case op::kTuple: push(make_sequence(Node::Kind::Tuple, pop_to_mark())); return;
-      case op::kTuple1: push(make_sequence(Node::Kind::Tuple, pop_n(1))); return;
-      case op::kTuple2: push(make_sequence(Node::Kind::Tuple, pop_n(2))); return;
-      case op::kTuple3: push(make_sequence(Node::Kind::Tuple, pop_n(3))); return;
+      case op::kEmptyList: push(make_sequence(Node::Kind::kList, {})); return;
+      case op::kEmptyTuple: push(make_sequence(Node::Kind::kTuple, {})); return;
+      case op::kEmptyDict: push(make_sequence(Node::Kind::kDict, {})); return;
+      case op::kList: push(make_sequence(Node::Kind::kList, pop_to_mark())); return;
+      case op::kTuple: push(make_sequence(Node::Kind::kTuple, pop_to_mark())); return;
+      case op::kTuple1: push(make_sequence(Node::Kind::kTuple, pop_n(1))); return;
+      case op::kTuple2: push(make_sequence(Node::Kind::kTuple, pop_n(2))); return;
+      case op::kTuple3: push(make_sequence(Node::Kind::kTuple, pop_n(3))); return;
       case op::kDict: {
         std::vector<Ref> items = pop_to_mark();
         if (items.size() % 2 != 0) error("DICT with an odd number of items");
-        push(make_sequence(Node::Kind::Dict, std::move(items)));
+        push(make_sequence(Node::Kind::kDict, std::move(items)));
         return;
       }
       case op::kAppend: {
         const Ref value = pop();
-        node_of_kind(top(), Node::Kind::List, "a list to APPEND to").items.push_back(value);
+        node_of_kind(top(), Node::Kind::kList, "a list to APPEND to").items.push_back(value);
         return;
       }
       case op::kAppends: {
         const std::vector<Ref> values = pop_to_mark();
-        auto& items = node_of_kind(top(), Node::Kind::List, "a list to APPENDS to").items;
+        auto& items = node_of_kind(top(), Node::Kind::kList, "a list to APPENDS to").items;
         items.insert(items.end(), values.begin(), values.end());
         return;
       }
       case op::kSetItem: {
         const std::vector<Ref> pair = pop_n(2);
-        auto& items = node_of_kind(top(), Node::Kind::Dict, "a dict to SETITEM in").items;
+        auto& items = node_of_kind(top(), Node::Kind::kDict, "a dict to SETITEM in").items;
         items.insert(items.end(), pair.begin(), pair.end());
         return;
       }
       case op::kSetItems: {
         const std::vector<Ref> pairs = pop_to_mark();
         if (pairs.size() % 2 != 0) error("SETITEMS with an odd number of items");
-        auto& items = node_of_kind(top(), Node::Kind::Dict, "a dict to SETITEMS in").items;
+        auto& items = node_of_kind(top(), Node::Kind::kDict, "a dict to SETITEMS in").items;
         items.insert(items.end(), pairs.begin(), pairs.end());
         return;
       }
@@ -367,8 +319,8 @@ class Unpickler {
       case op::kReduce: {
         const Ref args = pop();
         const Ref callable = pop();
-        push(reduce(node_of_kind(callable, Node::Kind::Callable, "a callable to REDUCE").callable,
-                    node_of_kind(args, Node::Kind::Tuple, "an argument tuple for REDUCE").items));
+        push(reduce(node_of_kind(callable, Node::Kind::kCallable, "a callable to REDUCE").callable,
+                    node_of_kind(args, Node::Kind::kTuple, "an argument tuple for REDUCE").items));
         return;
       }
       case op::kBuild: {
@@ -408,7 +360,7 @@ class Unpickler {
     for (const AllowedGlobal& allowed : kAllowedGlobals) {
       if (allowed.module == module && allowed.name == name) {
         Node node;
-        node.kind = Node::Kind::Callable;
+        node.kind = Node::Kind::kCallable;
         node.callable = allowed.callable;
         return make(std::move(node));
       }
@@ -420,37 +372,37 @@ class Unpickler {
   // `args` by reference: one memoized tuple may be handed to many REDUCEs.
   Ref reduce(Callable callable, const std::vector<Ref>& args) {
     switch (callable) {
-      case Callable::Reconstruct: {
+      case Callable::kReconstruct: {
         // ref: numpy ndarray.__reduce__ — _reconstruct(ndarray, (0,), b'b'), then BUILD.
-        if (args.size() != 3 || nodes_[args[0]].kind != Node::Kind::Callable ||
-            nodes_[args[0]].callable != Callable::Ndarray) {
+        if (args.size() != 3 || nodes_[args[0]].kind != Node::Kind::kCallable ||
+            nodes_[args[0]].callable != Callable::kNdarray) {
           error("_reconstruct needs (numpy.ndarray, shape, typecode)");
         }
         Node node;
-        node.kind = Node::Kind::PendingArray;
+        node.kind = Node::Kind::kPendingArray;
         return make(std::move(node));
       }
-      case Callable::Dtype: {
+      case Callable::kDtype: {
         // ref: numpy dtype.__reduce__ — dtype(typestr, align, copy), then BUILD sets the
         // byte order.
         if (args.empty() || !leaf(args[0], "a dtype name").is<std::string>()) {
           error("numpy.dtype needs a type string");
         }
         Node node;
-        node.kind = Node::Kind::Dtype;
+        node.kind = Node::Kind::kDtype;
         node.typestr = nodes_[args[0]].leaf.as_str();
         return make(std::move(node));
       }
-      case Callable::Scalar: {
+      case Callable::kScalar: {
         // ref: numpy scalar __reduce__ — scalar(dtype, raw bytes of one element).
         if (args.size() != 2) error("numpy scalar needs (dtype, bytes)");
-        const Node& dtype = node_of_kind(args[0], Node::Kind::Dtype, "a dtype for a numpy scalar");
+        const Node& dtype = node_of_kind(args[0], Node::Kind::kDtype, "a dtype for a numpy scalar");
         const PyValue& data = leaf(args[1], "the bytes of a numpy scalar");
         if (!data.is<PyBytes>()) error("numpy scalar of an object dtype is not supported");
         return make_leaf(decode_array_data(numeric_dtype(dtype), {}, false, data.as_bytes().data,
                                            context(), budget_));
       }
-      case Callable::Ndarray:
+      case Callable::kNdarray:
         break;
     }
     error("numpy.ndarray can only be rebuilt through _reconstruct");
@@ -459,8 +411,8 @@ class Unpickler {
   void build(Ref target, Ref state_ref) {
     Node& node = nodes_[target];
     const std::vector<Ref>& state =
-        node_of_kind(state_ref, Node::Kind::Tuple, "a state tuple for BUILD").items;
-    if (node.kind == Node::Kind::Dtype) {
+        node_of_kind(state_ref, Node::Kind::kTuple, "a state tuple for BUILD").items;
+    if (node.kind == Node::Kind::kDtype) {
       // ref: numpy dtype.__setstate__ — (version, byteorder, subarray, names, fields, elsize,
       // alignment, flags[, metadata]).
       if (state.size() < 4 || !leaf(state[1], "a byte order").is<std::string>()) {
@@ -474,26 +426,26 @@ class Unpickler {
       nodes_[target].byte_order = order[0];
       return;
     }
-    if (node.kind != Node::Kind::PendingArray) error("BUILD is allowed only on numpy arrays and dtypes");
+    if (node.kind != Node::Kind::kPendingArray) error("BUILD is allowed only on numpy arrays and dtypes");
     // ref: numpy ndarray.__setstate__ — (version, shape, dtype, is_fortran, data); the
     // version is absent in old pickles.
     if (state.size() != 4 && state.size() != 5) error("malformed ndarray state");
     const size_t base = state.size() - 4;
     const std::vector<Ref>& dims =
-        node_of_kind(state[base], Node::Kind::Tuple, "a shape tuple").items;
+        node_of_kind(state[base], Node::Kind::kTuple, "a shape tuple").items;
     check_ndim(dims.size(), context());
     std::vector<int64_t> shape;
     for (Ref dim : dims) {
       if (!leaf(dim, "an integer dimension").is<int64_t>()) error("shape must hold integers");
       shape.push_back(nodes_[dim].leaf.as_int());
     }
-    const Node& dtype = node_of_kind(state[base + 1], Node::Kind::Dtype, "an ndarray dtype");
+    const Node& dtype = node_of_kind(state[base + 1], Node::Kind::kDtype, "an ndarray dtype");
     const PyValue& fortran = leaf(state[base + 2], "an is_fortran flag");
     if (!fortran.is<bool>()) error("is_fortran must be a bool");
     const Ref data = state[base + 3];
     if (!dtype.typestr.empty() && dtype.typestr[0] == 'O') {
       const std::vector<Ref>& items =
-          node_of_kind(data, Node::Kind::List, "a list of elements for an object array").items;
+          node_of_kind(data, Node::Kind::kList, "a list of elements for an object array").items;
       const int64_t numel = checked_numel(shape, 1, context());
       if (static_cast<uint64_t>(numel) != items.size()) {
         error("object array of shape " + shape_string(shape) + " holds " +
@@ -502,7 +454,7 @@ class Unpickler {
       // A copy, charged: the list may be memoized and rebuilt into many arrays.
       charge(items.size() * sizeof(Ref), "an object array's elements");
       Node array;
-      array.kind = Node::Kind::ObjectArray;
+      array.kind = Node::Kind::kObjectArray;
       array.items = fortran.as_bool() ? fortran_order_refs(items, shape) : items;
       array.shape = std::move(shape);
       nodes_[target] = std::move(array);
@@ -544,10 +496,10 @@ class Unpickler {
   // references, finds cycles, measures the nesting depth and adds up what conversion will
   // allocate; the budget is charged that total up front.
 
-  enum class Visit : uint8_t { New, OnPath, Done };
+  enum class Visit : uint8_t { kNew, kOnPath, kDone };
   // 17 bytes per node, a tenth of what making each node was charged.
   struct Measurement {
-    explicit Measurement(size_t nodes) : visit(nodes, Visit::New), bytes(nodes), height(nodes) {}
+    explicit Measurement(size_t nodes) : visit(nodes, Visit::kNew), bytes(nodes), height(nodes) {}
     std::vector<Visit> visit;
     std::vector<uint64_t> bytes;   // Done: what converting the node allocates
     std::vector<uint64_t> height;  // Done: how many levels lie below it
@@ -577,12 +529,12 @@ class Unpickler {
   // slots (a value's slot is counted by its container, so the root's is not).
   uint64_t measure(Ref ref, uint64_t depth, Measurement& m) {
     if (depth > max_depth_) fail_depth();
-    if (m.visit[ref] == Visit::OnPath) fail(label_, ": pickle holds a reference cycle");
-    if (m.visit[ref] == Visit::Done) {
+    if (m.visit[ref] == Visit::kOnPath) fail(label_, ": pickle holds a reference cycle");
+    if (m.visit[ref] == Visit::kDone) {
       if (m.height[ref] > max_depth_ - depth) fail_depth();
       return m.bytes[ref];
     }
-    m.visit[ref] = Visit::OnPath;
+    m.visit[ref] = Visit::kOnPath;
     const Node& node = nodes_[ref];
     uint64_t bytes = 0;
     uint64_t height = 0;
@@ -591,14 +543,14 @@ class Unpickler {
       height = std::max(height, m.height[child] + 1);
     };
     switch (node.kind) {
-      case Node::Kind::Leaf: bytes = payload_size(node.leaf); break;
-      case Node::Kind::List:
-      case Node::Kind::Tuple:
-      case Node::Kind::ObjectArray:
+      case Node::Kind::kLeaf: bytes = payload_size(node.leaf); break;
+      case Node::Kind::kList:
+      case Node::Kind::kTuple:
+      case Node::Kind::kObjectArray:
         bytes = node.items.size() * sizeof(PyValue);
         for (Ref item : node.items) add_child(item);
         break;
-      case Node::Kind::Dict:
+      case Node::Kind::kDict:
         bytes = node.items.size() / 2 * (sizeof(PyDictEntry) + kDictIndexEntryCost);
         for (size_t i = 0; i + 1 < node.items.size(); i += 2) {
           const KeyView key = dict_key(node.items[i]);
@@ -608,12 +560,12 @@ class Unpickler {
           add_child(node.items[i + 1]);
         }
         break;
-      case Node::Kind::Callable:
-      case Node::Kind::Dtype:
-      case Node::Kind::PendingArray:
+      case Node::Kind::kCallable:
+      case Node::Kind::kDtype:
+      case Node::Kind::kPendingArray:
         fail_unfinished();
     }
-    m.visit[ref] = Visit::Done;
+    m.visit[ref] = Visit::kDone;
     m.bytes[ref] = bytes;
     m.height[ref] = height;
     return bytes;
@@ -633,14 +585,14 @@ class Unpickler {
   PyValue convert(Ref ref) {
     const Node& node = nodes_[ref];
     switch (node.kind) {
-      case Node::Kind::Leaf: return node.leaf;
-      case Node::Kind::List: return PyList{convert_all(node.items)};
-      case Node::Kind::Tuple: return PyTuple{convert_all(node.items)};
-      case Node::Kind::ObjectArray: return PyObjectArray{node.shape, convert_all(node.items)};
-      case Node::Kind::Dict: return convert_dict(node.items);
-      case Node::Kind::Callable:
-      case Node::Kind::Dtype:
-      case Node::Kind::PendingArray:
+      case Node::Kind::kLeaf: return node.leaf;
+      case Node::Kind::kList: return PyList{convert_all(node.items)};
+      case Node::Kind::kTuple: return PyTuple{convert_all(node.items)};
+      case Node::Kind::kObjectArray: return PyObjectArray{node.shape, convert_all(node.items)};
+      case Node::Kind::kDict: return convert_dict(node.items);
+      case Node::Kind::kCallable:
+      case Node::Kind::kDtype:
+      case Node::Kind::kPendingArray:
         break;
     }
     fail_unfinished();
@@ -648,8 +600,8 @@ class Unpickler {
 
   KeyView dict_key(Ref ref) const {
     const Node& node = nodes_[ref];
-    if (node.kind == Node::Kind::Leaf && node.leaf.is<std::string>()) return node.leaf.as_str();
-    if (node.kind == Node::Kind::Leaf && node.leaf.is<int64_t>()) return node.leaf.as_int();
+    if (node.kind == Node::Kind::kLeaf && node.leaf.is<std::string>()) return node.leaf.as_str();
+    if (node.kind == Node::Kind::kLeaf && node.leaf.is<int64_t>()) return node.leaf.as_int();
     fail(label_, ": pickled dict key must be a str or an int");
   }
 

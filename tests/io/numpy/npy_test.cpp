@@ -18,9 +18,9 @@ using testing::fixture;
 using testing::fixture_value;
 using testing::to_bytes;
 
-constexpr DType kAllDTypes[] = {DType::Bool,   DType::Int8,    DType::Int16,   DType::Int32,
-                                DType::Int64,  DType::UInt8,   DType::UInt16,  DType::UInt32,
-                                DType::UInt64, DType::Float16, DType::Float32, DType::Float64};
+constexpr DType kAllDTypes[] = {DType::kBool,   DType::kInt8,    DType::kInt16,   DType::kInt32,
+                                DType::kInt64,  DType::kUInt8,   DType::kUInt16,  DType::kUInt32,
+                                DType::kUInt64, DType::kFloat16, DType::kFloat32, DType::kFloat64};
 
 // The fixture name part of each dtype: "b1", "i2", ...
 std::string short_name(DType dtype) { return std::string(dtype_descr(dtype).substr(1)); }
@@ -30,7 +30,7 @@ Array patterned(DType dtype, std::vector<int64_t> shape) {
   Array array(dtype, std::move(shape));
   auto bytes = array.mutable_bytes();
   for (size_t i = 0; i < bytes.size(); ++i) {
-    bytes[i] = dtype == DType::Bool ? std::byte(i % 2) : std::byte((i + 1) & 0xff);
+    bytes[i] = dtype == DType::kBool ? std::byte(i % 2) : std::byte((i + 1) & 0xff);
   }
   return array;
 }
@@ -65,7 +65,7 @@ TEST_F(NpyTest, RoundTripsEveryDTypeAndShape) {
 }
 
 TEST_F(NpyTest, HeaderIsAlignedLikeNumPy) {
-  const auto bytes = encode_npy(patterned(DType::Float32, {3, 4}));
+  const auto bytes = encode_npy(patterned(DType::kFloat32, {3, 4}));
   const NpyHeader header = parse_npy_header(bytes, "x");
   EXPECT_EQ(header.major_version, 1);
   EXPECT_EQ(header.data_offset % 64, 0u);
@@ -77,7 +77,7 @@ TEST_F(NpyTest, WritesVersion2WhenTheHeaderNeedsIt) {
   // on dimensions (NumPy's 64 by default) raised.
   ScopedLimits dims;
   dims->npy_max_dims = 30000;
-  const Array array = patterned(DType::Int16, std::vector<int64_t>(30000, 1));
+  const Array array = patterned(DType::kInt16, std::vector<int64_t>(30000, 1));
   const auto bytes = encode_npy(array);
   const NpyHeader header = parse_npy_header(bytes, "x");
   EXPECT_EQ(header.major_version, 2);
@@ -269,11 +269,11 @@ TEST_F(NpyTest, RefusesMoreDimensionsThanNpyMaxDims) {
 
 TEST_F(NpyTest, WritesAtomically) {
   const auto path = dir_ / "a.npy";
-  write_npy(path, patterned(DType::UInt8, {4}));
+  write_npy(path, patterned(DType::kUInt8, {4}));
   size_t files = 0;
   for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator(dir_)) ++files;
   EXPECT_EQ(files, 1u);  // no temporary left beside it
-  expect_error([&] { write_npy(dir_ / "no_such_dir" / "a.npy", patterned(DType::UInt8, {4})); },
+  expect_error([&] { write_npy(dir_ / "no_such_dir" / "a.npy", patterned(DType::kUInt8, {4})); },
                {"no_such_dir"});
 }
 

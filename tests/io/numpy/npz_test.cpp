@@ -67,9 +67,9 @@ TEST_F(NpzTest, ReadsCalvinEpisode) {
 
 TEST_F(NpzTest, RoundTripsStoredAndDeflated) {
   const Array a = Array::from_values<double>({2, 2}, std::vector<double>{1, 2, 3, 4});
-  const Array empty(DType::Int8, {0});
+  const Array empty(DType::kInt8, {0});
   const Array scalar = Array::from_values<uint16_t>({}, std::vector<uint16_t>{7});
-  for (auto compression : {NpzCompression::Stored, NpzCompression::Deflated}) {
+  for (auto compression : {NpzCompression::kStored, NpzCompression::kDeflated}) {
     const auto path = dir_ / "out.npz";
     write_npz(path, {{"a", a}, {"empty", empty}, {"scalar", scalar}}, compression);
     const NpzFile npz(path);
@@ -174,9 +174,9 @@ TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
   // which inflate_raw checks per member), in an archive of a few kB whose budget is the floor.
   ScopedLimits floor;
   floor->decode_floor_bytes = 1 << 20;
-  const Array zeros(DType::UInt8, {400'000});
+  const Array zeros(DType::kUInt8, {400'000});
   const auto path = dir_ / "many.npz";
-  write_npz(path, {{"a", zeros}, {"b", zeros}, {"c", zeros}}, NpzCompression::Deflated);
+  write_npz(path, {{"a", zeros}, {"b", zeros}, {"c", zeros}}, NpzCompression::kDeflated);
   const uint64_t file_size = std::filesystem::file_size(path);
   ASSERT_LT(file_size * limits().decode_max_ratio, uint64_t{1} << 20);
   const uint64_t member_size = encode_npy(zeros).size();

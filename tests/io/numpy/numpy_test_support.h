@@ -33,10 +33,10 @@ inline std::string to_string(const std::vector<std::byte>& bytes) {
 // Element i of the fixtures' 2x3 dtype arrays (make_fixtures.py: values()).
 inline double fixture_value(DType dtype, int i) {
   switch (dtype) {
-    case DType::Bool: return i % 2 == 0 ? 1.0 : 0.0;
-    case DType::Int8: case DType::Int16: case DType::Int32: case DType::Int64: return i - 2;
-    case DType::UInt8: case DType::UInt16: case DType::UInt32: case DType::UInt64: return i * 40;
-    case DType::Float16: case DType::Float32: case DType::Float64: return (i - 2) * 0.5;
+    case DType::kBool: return i % 2 == 0 ? 1.0 : 0.0;
+    case DType::kInt8: case DType::kInt16: case DType::kInt32: case DType::kInt64: return i - 2;
+    case DType::kUInt8: case DType::kUInt16: case DType::kUInt32: case DType::kUInt64: return i * 40;
+    case DType::kFloat16: case DType::kFloat32: case DType::kFloat64: return (i - 2) * 0.5;
   }
   return 0;
 }
