@@ -1,7 +1,12 @@
 #include "bench/train_bench.h"
 
 #include <torch/torch.h>
+#include <signal.h>
+#include <sys/wait.h>
 #include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <cmath>
 #include <iomanip>
@@ -9,6 +14,7 @@
 #include <sstream>
 
 #include "bench/timing.h"
+#include "core/error.h"
 #include "core/log.h"
 #include "data/episode.h"
 #include "data/lerobot/dataset.h"
@@ -55,6 +61,93 @@ void write_bench_dataset(const fs::path& dir) {
   writer.finish();
 }
 
+// `n` processes that each spin on a core while the object lives: other work holding cores. The
+// children only loop (nothing that is unsafe after fork in a threaded process) until SIGKILL.
+class BusyCores {
+ public:
+  explicit BusyCores(int n) {
+    for (int i = 0; i < n; ++i) {
+      const pid_t pid = ::fork();
+      if (pid == 0) {
+        for (volatile uint64_t spin = 0;; spin = spin + 1) {
+        }
+      }
+      if (pid < 0) {
+        stop();
+        fail("train bench --busy-cores: fork failed: ", std::strerror(errno));
+      }
+      pids_.push_back(pid);
+    }
+  }
+  ~BusyCores() { stop(); }
+  BusyCores(const BusyCores&) = delete;
+  BusyCores& operator=(const BusyCores&) = delete;
+
+ private:
+  void stop() {
+    for (pid_t pid : pids_) ::kill(pid, SIGKILL);
+    for (pid_t pid : pids_) ::waitpid(pid, nullptr, 0);
+    pids_.clear();
+  }
+  std::vector<pid_t> pids_;
+};
+
+struct VariantTiming {
+  double median_s = 0, mean_s = 0;
+  std::optional<uint64_t> peak_bytes;
+};
+
+// The timed steps of one short training run of `variant` on the bench dataset.
+VariantTiming time_variant(const TrainBenchOptions& options, const fs::path& dataset, const fs::path& run_dir,
+                           Variant variant, const torch::Device& device) {
+  TrainOptions o;
+  o.output_dir = run_dir;
+  o.steps = options.warmup_steps + options.steps;
+  o.grad_accum = options.grad_accum;
+  o.log_every = 1;
+  o.save_every = o.steps + 1;  // only the final checkpoint, after the timed steps
+  o.data.dataset = dataset;
+  o.data.loader.batch_size = options.batch_size;
+  o.data.loader.num_workers = options.num_workers;
+  o.device = options.device;
+  o.policy.name = options.policy;
+  o.policy.dtype = options.dtype;
+  o.teacher.name = options.teacher;
+  o.objective.variant = variant;
+  o.objective.adapter_hidden = options.adapter_hidden;
+  o.objective.schedule.warmup_steps = 0;  // the terms are computed from step 0
+  std::vector<double> step_s;
+  const auto quiet = log_level();
+  set_log_level(LogLevel::kError);
+  reset_peak_memory(device);
+  train(o, [&](const StepMetrics& m) {
+    if (m.step >= options.warmup_steps && m.samples_per_s > 0)
+      step_s.push_back(static_cast<double>(options.batch_size * options.grad_accum) / m.samples_per_s);
+  });
+  set_log_level(quiet);
+  fs::remove_all(o.output_dir);
+  VariantTiming t;
+  for (double s : step_s) t.mean_s += s / static_cast<double>(step_s.size());
+  t.median_s = median(step_s);
+  t.peak_bytes = peak_memory_bytes(device);
+  return t;
+}
+
+// The loader's share of a step: the same batches, decoded inline, without the model.
+double loader_batch_seconds(const TrainBenchOptions& options, const fs::path& dataset) {
+  std::shared_ptr<const LeRobotDataset> source = LeRobotDataset::open(dataset);
+  LoaderOptions lo;
+  lo.batch_size = options.batch_size;
+  lo.num_workers = 0;
+  lo.image_size = 64;
+  lo.cameras = {{kFront, kFront}, {kWrist, kWrist}};
+  lo.stats = source->stats();
+  Loader loader(source, lo);
+  std::vector<double> batch_s;
+  for (int64_t i = 0; i < options.warmup_steps + options.steps; ++i) batch_s.push_back(seconds([&] { loader.next(); }));
+  return median(batch_s);
+}
+
 }  // namespace
 
 nlohmann::json run_train_bench(const TrainBenchOptions& options) {
@@ -67,66 +160,40 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
   write_bench_dataset(dataset);
 
   const torch::Device device = parse_device(options.device, "train bench --device");
-  const auto quiet = log_level();
+  check(options.busy_cores >= 0, "train bench --busy-cores: expected >= 0, got ", options.busy_cores);
   nlohmann::json rows = nlohmann::json::array(), ratios = nlohmann::json::array();
   std::map<int, double> loader_s;
+  const double samples = static_cast<double>(options.batch_size * options.grad_accum);
+  std::vector<int> busy_states = {0};
+  if (options.busy_cores > 0) busy_states.push_back(options.busy_cores);
   for (int threads : options.threads) {
-    configure_threads(threads);
-    std::map<std::string, double> median_of;
+    std::map<std::pair<std::string, int>, double> median_of;  // (variant, busy cores) -> s/step
     for (const Variant variant : {Variant::kBaseline, Variant::kFiberTune}) {
-      TrainOptions o;
       const std::string name(variant_name(variant));
-      o.output_dir = work / ("run_" + name + "_" + std::to_string(threads));
-      o.steps = options.warmup_steps + options.steps;
-      o.grad_accum = options.grad_accum;
-      o.log_every = 1;
-      o.save_every = o.steps + 1;  // only the final checkpoint, after the timed steps
-      o.data.dataset = dataset;
-      o.data.loader.batch_size = options.batch_size;
-      o.data.loader.num_workers = 0;
-      o.device = options.device;
-      o.policy.name = options.policy;
-      o.policy.dtype = options.dtype;
-      o.teacher.name = options.teacher;
-      o.objective.variant = variant;
-      o.objective.adapter_hidden = options.adapter_hidden;
-      o.objective.schedule.warmup_steps = 0;  // the terms are computed from step 0
-      std::vector<double> step_s;
-      set_log_level(LogLevel::kError);
-      reset_peak_memory(device);
-      train(o, [&](const StepMetrics& m) {
-        if (m.step >= options.warmup_steps && m.samples_per_s > 0)
-          step_s.push_back(static_cast<double>(options.batch_size * options.grad_accum) / m.samples_per_s);
-      });
-      set_log_level(quiet);
-      const auto peak = peak_memory_bytes(device);
-      double mean = 0;
-      for (double s : step_s) mean += s / static_cast<double>(step_s.size());
-      const double med = median(step_s);
-      median_of[name] = med;
-      rows.push_back({{"threads", threads},
-                      {"variant", name},
-                      {"median_step_s", med},
-                      {"mean_step_s", mean},
-                      {"samples_per_s", static_cast<double>(options.batch_size * options.grad_accum) / med},
-                      {"peak_bytes", peak ? nlohmann::json(*peak) : nlohmann::json(nullptr)}});
-      fs::remove_all(o.output_dir);
+      for (int busy : busy_states) {
+        const BusyCores others(busy);
+        const int used = configure_threads(threads);  // 0: the idle cores, counted beside the others
+        const auto t = time_variant(options, dataset, work / ("run_" + name + "_" + std::to_string(threads)), variant,
+                                    device);
+        median_of[{name, busy}] = t.median_s;
+        rows.push_back({{"threads", threads},
+                        {"threads_used", used},
+                        {"variant", name},
+                        {"busy_cores", busy},
+                        {"median_step_s", t.median_s},
+                        {"mean_step_s", t.mean_s},
+                        {"samples_per_s", samples / t.median_s},
+                        {"peak_bytes", t.peak_bytes ? nlohmann::json(*t.peak_bytes) : nlohmann::json(nullptr)}});
+      }
     }
-    ratios.push_back({{"threads", threads}, {"fibertune_over_baseline", median_of["fibertune"] / median_of["baseline"]}});
-
-    // The loader's share of a step: the same batches, decoded inline, without the model.
-    std::shared_ptr<const LeRobotDataset> source = LeRobotDataset::open(dataset);
-    LoaderOptions lo;
-    lo.batch_size = options.batch_size;
-    lo.num_workers = 0;
-    lo.image_size = 64;
-    lo.cameras = {{kFront, kFront}, {kWrist, kWrist}};
-    lo.stats = source->stats();
-    Loader loader(source, lo);
-    std::vector<double> batch_s;
-    for (int64_t i = 0; i < options.warmup_steps + options.steps; ++i)
-      batch_s.push_back(seconds([&] { loader.next(); }));
-    loader_s[threads] = median(batch_s);
+    nlohmann::json ratio = {{"threads", threads},
+                            {"fibertune_over_baseline", median_of[{"fibertune", 0}] / median_of[{"baseline", 0}]}};
+    if (options.busy_cores > 0) {
+      for (const char* name : {"baseline", "fibertune"})
+        ratio[std::string(name) + "_busy_over_quiet"] = median_of[{name, options.busy_cores}] / median_of[{name, 0}];
+    }
+    ratios.push_back(ratio);
+    loader_s[threads] = loader_batch_seconds(options, dataset);
   }
   fs::remove_all(work);
   nlohmann::json loader = nlohmann::json::object();
@@ -140,6 +207,8 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
           {"grad_accum", options.grad_accum},
           {"adapter_hidden", options.adapter_hidden},
           {"timed_steps", options.steps},
+          {"busy_cores", options.busy_cores},
+          {"num_workers", options.num_workers},
           {"runtime", runtime_summary()},
           {"rows", rows},
           {"ratios", ratios},
@@ -151,21 +220,31 @@ std::string format_train_bench(const nlohmann::json& r) {
   out << "train bench: " << r["policy"].get<std::string>() << ", batch " << r["batch_size"] << " x accum "
       << r["grad_accum"] << ", adapter h " << r["adapter_hidden"] << ", " << r["dtype"].get<std::string>() << " on "
       << r["device"].get<std::string>() << ", median of " << r["timed_steps"] << " steps (loader inline)\n";
-  out << std::left << std::setw(9) << "threads" << std::setw(11) << "variant" << std::setw(14) << "s/step"
-      << std::setw(12) << "samples/s" << "peak MiB\n";
+  out << std::left << std::setw(9) << "threads" << std::setw(6) << "used" << std::setw(11) << "variant"
+      << std::setw(6) << "busy" << std::setw(14) << "s/step" << std::setw(12) << "samples/s" << "peak MiB\n";
   for (const auto& row : r["rows"]) {
-    out << std::left << std::setw(9) << row["threads"].get<int>() << std::setw(11)
-        << row["variant"].get<std::string>() << std::setw(14) << std::setprecision(4)
+    const int threads = row["threads"].get<int>();
+    out << std::left << std::setw(9) << (threads > 0 ? std::to_string(threads) : "auto") << std::setw(6)
+        << row.value("threads_used", threads) << std::setw(11)
+        << row["variant"].get<std::string>() << std::setw(6) << row.value("busy_cores", 0) << std::setw(14)
+        << std::setprecision(4)
         << row["median_step_s"].get<double>() << std::setw(12) << std::setprecision(4)
         << row["samples_per_s"].get<double>();
     const auto& peak = row["peak_bytes"];
     out << peak_mib(peak.is_null() ? std::nullopt : std::optional<uint64_t>(peak.get<uint64_t>())) << "\n";
   }
   out << "peak memory: " << r["peak_memory_source"].get<std::string>() << "\n";
-  for (const auto& ratio : r["ratios"])
+  for (const auto& ratio : r["ratios"]) {
     out << "threads " << ratio["threads"].get<int>() << ": fibertune / baseline = " << std::setprecision(3)
         << ratio["fibertune_over_baseline"].get<double>() << "; loader alone "
-        << r["loader_batch_s"][std::to_string(ratio["threads"].get<int>())].get<double>() << " s/batch\n";
+        << r["loader_batch_s"][std::to_string(ratio["threads"].get<int>())].get<double>() << " s/batch";
+    for (const char* name : {"baseline", "fibertune"}) {
+      const std::string key = std::string(name) + "_busy_over_quiet";
+      if (ratio.contains(key))
+        out << "; " << name << " beside " << r["busy_cores"] << " busy core(s) = " << ratio[key].get<double>() << "x";
+    }
+    out << "\n";
+  }
   return out.str();
 }
 

@@ -136,8 +136,15 @@ void register_train(CLI::App& app, Action& action) {
       ->capture_default_str();
   b->add_option("--steps", bench_args->options.steps, "timed steps per variant")->capture_default_str();
   b->add_option("--warmup", bench_args->options.warmup_steps, "untimed steps first")->capture_default_str();
-  b->add_option("--threads-list", bench_args->options.threads, "thread counts to measure")
+  b->add_option("--threads-list", bench_args->options.threads, "thread counts to measure (0: the idle cores)")
       ->delimiter(',')
+      ->capture_default_str();
+  b->add_option("--busy-cores", bench_args->options.busy_cores,
+                "also time every row beside this many processes spinning on a core each")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  b->add_option("--workers", bench_args->options.num_workers, "data.num_workers (0: the loader runs inline)")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   b->add_option("--device", bench_args->options.device, "cpu, cuda or cuda:N")->capture_default_str();
   b->add_option("--dtype", bench_args->options.dtype, "policy precision: float32 or bfloat16 (CUDA)")
