@@ -29,6 +29,7 @@ int report(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  fibertune::adopt_idle_wait_policies(argv);  // may re-execute the program once (nn/runtime.h)
   // Stage lines on stdout and progress and log lines on stderr keep their order in a log file:
   // a pipe would otherwise hold stdout back in a full buffer until exit.
   std::setvbuf(stdout, nullptr, _IOLBF, BUFSIZ);
@@ -38,7 +39,7 @@ int main(int argc, char** argv) {
     return "fibertune: error: " + first_line(e.what()) + " (see --help)\n";
   });
   int threads = 0;
-  app.add_option("--threads", threads, "LibTorch/BLAS threads (0: all hardware threads)")
+  app.add_option("--threads", threads, "LibTorch/BLAS threads (0: the cores other work leaves idle)")
       ->capture_default_str();
   int blas_threads = 0;
   app.add_option("--blas-threads", blas_threads, "OpenBLAS threads (0: as --threads)")->capture_default_str();
