@@ -18,11 +18,11 @@ function(fibertune_add_test)
     FIBERTUNE_TEST_DATA_DIR="${FIBERTUNE_TEST_DATA}"
     FIBERTUNE_CLI_PATH="$<TARGET_FILE:fibertune>")
   # The idle-wait policies the CLI adopts (nn/runtime.h adopt_idle_wait_policies), for the tests
-  # that run the library in their own process.
+  # that run the library in their own process. Per-case registration leaves the libraries'
+  # defaults: gtest_discover_tests' PROPERTIES cannot carry a list value.
   set(wait_policies "OMP_WAIT_POLICY=PASSIVE;OPENBLAS_THREAD_TIMEOUT=4")
   if(FIBERTUNE_TEST_PER_CASE)
-    gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL}
-                         ENVIRONMENT "OMP_WAIT_POLICY=PASSIVE\\;OPENBLAS_THREAD_TIMEOUT=4")
+    gtest_discover_tests(${T_NAME} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${T_LABEL})
   else()
     add_test(NAME ${T_NAME} COMMAND ${T_NAME})
     set_tests_properties(${T_NAME} PROPERTIES LABELS ${T_LABEL} ENVIRONMENT "${wait_policies}")
