@@ -39,7 +39,6 @@ if(FIBERTUNE_WERROR)
 endif()
 
 add_subdirectory(src)
-add_subdirectory(bench)
 add_subdirectory(tools/fibertune)
 
 if(FIBERTUNE_BUILD_TESTS)

@@ -9,7 +9,8 @@ namespace fibertune {
 // (before main()), and both spin by default: LibTorch's OpenMP team for ~300k iterations after
 // every parallel region, OpenBLAS's threads in a sched_yield() loop for ~2^28 cycles after every
 // call. On a few cores the two pools then burn the cores the other needs: the pi05 train step of
-// bench/pi05_mid.json takes 4.7 s on 2 cores with the defaults and 1.2 s without the spinning.
+// tools/fibertune/bench/pi05_mid.json takes 4.7 s on 2 cores with the defaults, 1.2 s without the
+// spinning.
 // Sets OMP_WAIT_POLICY=PASSIVE and OPENBLAS_THREAD_TIMEOUT=4 (OpenBLAS's shortest) wherever the
 // environment does not already set them, and re-executes the program once (/proc/self/exe with
 // the same argv) so that the libraries see them. Returns when nothing needed setting, or if the

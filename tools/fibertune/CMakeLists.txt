@@ -1,3 +1,6 @@
+# The bench subcommands' measurements (fibertune_bench) and the stand-alone benchmarks.
+add_subdirectory(bench)
+
 add_executable(fibertune
   main.cpp
   model_cmd.cpp

@@ -18,8 +18,8 @@ settings. All three run in turn, `--rounds` times, at the same thread count; eac
 median of `--repeat` timed steps after one warm-up step. Printed: the median over rounds of each
 and the ratios eager / fibertune (> 1: fibertune is faster).
 
-  /usr/bin/python3 bench/pi05_eager.py --fibertune build/tools/fibertune/fibertune \
-      [--config bench/pi05_mid.json] [--threads 2] [--batch 4] [--cameras 2] [--json OUT]
+  /usr/bin/python3 tools/fibertune/bench/pi05_eager.py --fibertune build/tools/fibertune/fibertune \
+      [--config tools/fibertune/bench/pi05_mid.json] [--threads 2] [--batch 4] [--cameras 2] [--json OUT]
 
 Needs PyTorch for python3 (Debian: python3-torch).
 """
@@ -36,8 +36,8 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests" / "fixtures" / "models"))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[2] / "tests" / "fixtures" / "models"))
 import pi05_reference as ref  # noqa: E402
 
 ref.gelu_tanh = lambda x: F.gelu(x, approximate="tanh")
@@ -109,7 +109,7 @@ def fibertune_step_seconds(a):
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--fibertune", required=True, help="the fibertune executable")
-    p.add_argument("--config", default=str(ROOT / "bench" / "pi05_mid.json"), help="config JSON (every dimension)")
+    p.add_argument("--config", default=str(HERE / "pi05_mid.json"), help="config JSON (every dimension)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--cameras", type=int, default=2)
