@@ -1,7 +1,7 @@
 # Finds what fibertune builds against. Required: LibTorch (Debian's libtorch-dev 1.13, or the
 # LibTorch inside a PyTorch 2.x install via -DCMAKE_PREFIX_PATH=$(python3 -c 'import torch;
-# print(torch.utils.cmake_prefix_path)')), zlib, and the header-only nlohmann-json, CLI11 and
-# toml++. Optional components say so in one line when absent and switch off cleanly; with
+# print(torch.utils.cmake_prefix_path)')), zlib, {fmt}, and the header-only nlohmann-json, CLI11
+# and toml++. Optional components say so in one line when absent and switch off cleanly; with
 # FIBERTUNE_MINIMAL they are all off.
 
 # fibertune_component_off(<what> <library and its Debian packages>): the one-line message of an
@@ -84,6 +84,30 @@ if(NOT TOMLPLUSPLUS_INCLUDE)
 endif()
 add_library(fibertune_headers INTERFACE)
 target_include_directories(fibertune_headers SYSTEM INTERFACE ${NLOHMANN_JSON_INCLUDE} ${CLI11_INCLUDE})
+
+# {fmt}: every number written with a format spec and every console line (fmt::format,
+# fmt::print). The installed library (Debian: libfmt-dev) is linked; a host without the package
+# gives a copy of its headers in FIBERTUNE_HEADERS_DIR (scripts/gpu_carry.sh), used header-only
+# (FMT_HEADER_ONLY costs each including unit seconds of compile time, so only there).
+# FIBERTUNE_FMT_FLAGS and FIBERTUNE_FMT_LINK say the same to the clang-built fuzzers.
+if(FIBERTUNE_HEADERS_DIR AND EXISTS "${FIBERTUNE_HEADERS_DIR}/fmt/format.h")
+  target_include_directories(fibertune_headers SYSTEM INTERFACE ${FIBERTUNE_HEADERS_DIR})
+  target_compile_definitions(fibertune_headers INTERFACE FMT_HEADER_ONLY)
+  set(FIBERTUNE_FMT_FLAGS -DFMT_HEADER_ONLY -idirafter ${FIBERTUNE_HEADERS_DIR})
+  set(FIBERTUNE_FMT_LINK "")
+  message(STATUS "fibertune: {fmt} from ${FIBERTUNE_HEADERS_DIR}/fmt (header-only)")
+else()
+  find_package(fmt QUIET CONFIG)
+  if(NOT TARGET fmt::fmt)
+    message(FATAL_ERROR "fibertune: {fmt} not found (Debian: libfmt-dev; or a copy of its fmt/ headers in "
+                        "-DFIBERTUNE_HEADERS_DIR)")
+  endif()
+  target_link_libraries(fibertune_headers INTERFACE fmt::fmt)
+  get_target_property(_fmt_include fmt::fmt INTERFACE_INCLUDE_DIRECTORIES)
+  set(FIBERTUNE_FMT_FLAGS -DFMT_SHARED -idirafter ${_fmt_include})
+  set(FIBERTUNE_FMT_LINK $<TARGET_LINKER_FILE:fmt::fmt>)
+  message(STATUS "fibertune: {fmt} ${fmt_VERSION} (linked)")
+endif()
 # LibTorch's required flags (a PyTorch wheel's _GLIBCXX_USE_CXX11_ABI) on every target, torch-free
 # ones included: they share std::string and friends with the torch targets they link into.
 separate_arguments(FIBERTUNE_TORCH_CXX_FLAGS UNIX_COMMAND "${TORCH_CXX_FLAGS}")

@@ -7,7 +7,7 @@ if(NOT FIBERTUNE_CLANGXX)
 endif()
 
 set(fuzz_flags -std=c++20 -g -O1 -fno-omit-frame-pointer
-               -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all)
+               -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all ${FIBERTUNE_FMT_FLAGS})
 
 # clang++ without compiler-rt (Debian: libclang-rt-14-dev) cannot link -fsanitize=fuzzer.
 set(probe_source ${CMAKE_CURRENT_BINARY_DIR}/probe.cpp)
@@ -63,7 +63,7 @@ function(fibertune_add_fuzzer)
   add_custom_command(
     OUTPUT ${fuzzer}
     COMMAND ${FIBERTUNE_CLANGXX} ${fuzz_flags} -I${src_dir} -idirafter ${NLOHMANN_JSON_INCLUDE}
-            ${F_DEFINES} ${F_SOURCES} ${core_objects} ${F_LIBS} -o ${fuzzer}
+            ${F_DEFINES} ${F_SOURCES} ${core_objects} ${F_LIBS} ${FIBERTUNE_FMT_LINK} -o ${fuzzer}
     DEPENDS ${F_SOURCES} ${core_objects} ${headers}
     COMMENT "Building the ${F_NAME} fuzzer with clang++"
     VERBATIM)

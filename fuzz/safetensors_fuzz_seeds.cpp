@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <vector>
 
+#include <fmt/format.h>
+
 #include "core/error.h"
 #include "io/safetensors.h"
 
@@ -11,7 +13,7 @@ namespace st = fibertune::safetensors;
 
 int main(int argc, char** argv) {
   if (argc != 2) {
-    std::fprintf(stderr, "usage: %s OUTPUT_DIR\n", argv[0]);
+    fmt::print(stderr,  "usage: {} OUTPUT_DIR\n", argv[0]);
     return 2;
   }
   try {
@@ -40,7 +42,7 @@ int main(int argc, char** argv) {
     }
     st::write(dir / "dtypes.safetensors", every_dtype);
   } catch (const fibertune::Error& e) {
-    std::fprintf(stderr, "%s\n", e.what());
+    fmt::print(stderr,  "{}\n", e.what());
     return 1;
   }
   return 0;

@@ -6,7 +6,7 @@
 #   scripts/gpu_carry.sh [DIR]      (default: .carry, git-ignored; about 6 MB)
 #
 # Needs this machine's full build (scripts/setup.sh) for `fibertune sim record`.
-#   DIR/headers/       nlohmann/, CLI/, toml++/      -> -DFIBERTUNE_HEADERS_DIR
+#   DIR/headers/       nlohmann/, CLI/, toml++/, fmt/ -> -DFIBERTUNE_HEADERS_DIR ({fmt} header-only)
 #   DIR/zlib/          include/zlib.h, lib/libz.a    -> -DZLIB_ROOT (when the host lacks zlib.h)
 #   DIR/codecs/        include/snappy-c.h, zstd.h; lib/libsnappy.a, libzstd.a (LeRobot's parquet
 #                      files are SNAPPY-compressed)  -> -DFIBERTUNE_CODECS_ROOT
@@ -21,7 +21,7 @@ fibertune="${FIBERTUNE:-$repo/build/tools/fibertune/fibertune}"
 lib=/usr/lib/x86_64-linux-gnu
 
 [[ -x "$fibertune" ]] || { echo "gpu_carry: $fibertune not built (run scripts/setup.sh)" >&2; exit 1; }
-for f in /usr/include/nlohmann/json.hpp /usr/include/CLI/CLI.hpp /usr/include/toml++/toml.h /usr/include/zlib.h \
+for f in /usr/include/nlohmann/json.hpp /usr/include/CLI/CLI.hpp /usr/include/toml++/toml.h /usr/include/fmt/format.h /usr/include/zlib.h \
          "$lib/libz.a" /usr/include/snappy-c.h "$lib/libsnappy.a" /usr/include/zstd.h /usr/include/zstd_errors.h \
          "$lib/libzstd.a" /usr/include/sentencepiece_processor.h "$lib/libsentencepiece.so.0"; do
   [[ -e "$f" ]] || { echo "gpu_carry: $f is missing (run scripts/setup.sh)" >&2; exit 1; }
@@ -29,7 +29,7 @@ done
 
 rm -rf "$dir.partial"
 mkdir -p "$dir.partial"/{headers,zlib/include,zlib/lib,codecs/include,codecs/lib,sentencepiece/include,sentencepiece/lib,data}
-cp -r /usr/include/nlohmann /usr/include/CLI /usr/include/toml++ "$dir.partial/headers/"
+cp -r /usr/include/nlohmann /usr/include/CLI /usr/include/toml++ /usr/include/fmt "$dir.partial/headers/"
 cp /usr/include/zlib.h /usr/include/zconf.h "$dir.partial/zlib/include/"
 cp "$lib/libz.a" "$dir.partial/zlib/lib/"
 cp /usr/include/snappy-c.h /usr/include/zstd.h /usr/include/zstd_errors.h "$dir.partial/codecs/include/"

@@ -11,6 +11,7 @@ packages=(
   build-essential cmake ninja-build pkg-config git
   libtorch-dev libopenblas-dev          # LibTorch 1.13 and a fast BLAS/LAPACK under it
   nlohmann-json3-dev libcli11-dev       # header-only: JSON, command line
+  libfmt-dev                            # {fmt}: formatted numbers and console lines
   libtomlplusplus-dev                   # header-only: TOML run configs (src/core/config.cpp)
   libgloo-dev                           # Gloo headers for c10d's CPU backend (src/train/distributed)
   libsnappy-dev libzstd-dev zlib1g-dev  # parquet page codecs, npz
@@ -22,6 +23,7 @@ packages=(
   libboost-dev libmsgpack-cxx-dev       # header-only: `fibertune serve` (Boost.Beast websocket, msgpack)
   python3-websockets python3-msgpack python3-numpy  # an independent openpi-protocol peer in the tests
   libgtest-dev libgmock-dev
+  libzip-dev                            # the tests write .npz archives with an independent ZIP writer
   clang libclang-rt-14-dev              # libFuzzer harness (optional component)
 )
 

@@ -29,6 +29,15 @@ function(fibertune_add_test)
   endif()
 endfunction()
 
+# libzip writes the tests' .npz archives (tests/support/npz_writer.h), independently of the reader.
+# (pkg-config: Debian's libzip CMake config also wants the zipcmp tools of another package.)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBZIP QUIET IMPORTED_TARGET libzip)
+if(NOT TARGET PkgConfig::LIBZIP)
+  message(FATAL_ERROR "fibertune: the tests need libzip (Debian: libzip-dev; scripts/setup.sh installs it), "
+                      "or configure with -DFIBERTUNE_BUILD_TESTS=OFF")
+endif()
+
 add_subdirectory(core)
 add_subdirectory(io)
 add_subdirectory(nn)

@@ -8,6 +8,8 @@
 #include <optional>
 #include <sstream>
 
+#include <fmt/format.h>
+
 #include "core/config_text.h"
 #include "core/error.h"
 #include "core/toml_ascii.h"
@@ -85,10 +87,9 @@ using config_text::valid_key_part;
 
 // What a mistyped value was, for error messages: `string "abc"`, `integer 42`, `table`.
 std::string describe(const toml::node& node) {
-  std::ostringstream text;
   switch (node.type()) {
     case toml::node_type::string: return "string " + quote(**node.as_string());
-    case toml::node_type::integer: text << "integer " << **node.as_integer(); return text.str();
+    case toml::node_type::integer: return fmt::format("integer {}", **node.as_integer());
     case toml::node_type::floating_point: return "float " + format_double(**node.as_floating_point());
     case toml::node_type::boolean: return std::string("boolean ") + (**node.as_boolean() ? "true" : "false");
     case toml::node_type::array: return "an array";
@@ -477,9 +478,7 @@ void Config::set(std::string_view assignment) {
       if (static_cast<unsigned char>(c) < 0x80) {
         shown += escape(std::string_view(&c, 1), 0);
       } else {
-        char hex[8];
-        std::snprintf(hex, sizeof hex, "\\x%02x", static_cast<unsigned>(static_cast<unsigned char>(c)));
-        shown += hex;
+        shown += fmt::format("\\x{:02x}", static_cast<unsigned char>(c));
       }
     }
     fail("override '", shown, "': not valid UTF-8 (a TOML config holds only UTF-8 text)");

@@ -3,8 +3,9 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <cstdio>
 #include <limits>
+
+#include <fmt/format.h>
 
 namespace fibertune::config_text {
 namespace {
@@ -92,9 +93,7 @@ std::string escape(std::string_view text, char quote_char) {
       case '\r': out += "\\r"; break;
       default:
         if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
-          char escaped[8];
-          std::snprintf(escaped, sizeof escaped, "\\u%04x", static_cast<unsigned>(c));
-          out += escaped;
+          out += fmt::format("\\u{:04x}", static_cast<unsigned>(c));
         } else {
           out += c;  // UTF-8 passes through unchanged
         }

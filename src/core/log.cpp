@@ -6,6 +6,8 @@
 #include <mutex>
 #include <string>
 
+#include <fmt/format.h>
+
 namespace fibertune {
 namespace {
 
@@ -41,9 +43,7 @@ std::string printable(std::string_view text) {
       continue;
     }
     const unsigned char shown = c1 ? static_cast<unsigned char>(text[++i]) : c;
-    char escaped[8];
-    std::snprintf(escaped, sizeof escaped, "\\x%02x", shown);
-    out += escaped;
+    out += fmt::format("\\x{:02x}", shown);
   }
   return out;
 }
@@ -56,7 +56,7 @@ void log_message(LogLevel level, std::string_view message) {
   static const char* const kTags[] = {"debug", "info", "warn", "error"};
   std::lock_guard<std::mutex> lock(mutex);
   const std::string shown = printable(message);
-  std::fprintf(stderr, "[%s] %s\n", kTags[static_cast<int>(level)], shown.c_str());
+  fmt::print(stderr,  "[{}] {}\n", kTags[static_cast<int>(level)], shown);
 }
 
 }  // namespace fibertune

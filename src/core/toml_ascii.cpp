@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cstdint>
 
+#include <fmt/format.h>
+
 #include "core/error.h"
 
 namespace fibertune {
@@ -52,12 +54,7 @@ uint32_t next_code_point(std::string_view text, size_t& i) {
 }
 
 std::string unicode_escape(uint32_t code) {
-  char escaped[16];
-  if (code <= 0xffff)
-    std::snprintf(escaped, sizeof escaped, "\\u%04X", static_cast<unsigned>(code));
-  else
-    std::snprintf(escaped, sizeof escaped, "\\U%08X", static_cast<unsigned>(code));
-  return escaped;
+  return code <= 0xffff ? fmt::format("\\u{:04X}", code) : fmt::format("\\U{:08X}", code);
 }
 
 }  // namespace

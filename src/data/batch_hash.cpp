@@ -1,7 +1,8 @@
 #include "data/batch_hash.h"
 
-#include <cstdio>
 #include <cstring>
+
+#include <fmt/format.h>
 
 #include "core/rng.h"
 
@@ -46,10 +47,6 @@ uint64_t batch_hash(const Batch& batch, uint64_t seed) {
   return mix_word(h, static_cast<uint64_t>(batch.action_dim));
 }
 
-std::string hash_hex(uint64_t hash) {
-  char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(hash));
-  return buf;
-}
+std::string hash_hex(uint64_t hash) { return fmt::format("{:016x}", hash); }
 
 }  // namespace fibertune

@@ -2,9 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <map>
 #include <tuple>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/rng.h"
@@ -50,10 +51,8 @@ double binomial_half_cdf(int64_t k, int64_t n) {
 }
 
 std::string difference_line(const PairedDifference& d) {
-  char line[192];
-  std::snprintf(line, sizeof line, "%+.1f pp [%+.1f, %+.1f], McNemar p = %.3g%s", 100 * d.difference,
-                100 * d.interval.lo, 100 * d.interval.hi, d.p_value, d.resolved ? "" : ": no difference resolved");
-  return line;
+  return fmt::format("{:+.1f} pp [{:+.1f}, {:+.1f}], McNemar p = {:.3g}{}", 100 * d.difference, 100 * d.interval.lo,
+                     100 * d.interval.hi, d.p_value, d.resolved ? "" : ": no difference resolved");
 }
 
 }  // namespace
@@ -163,24 +162,16 @@ std::string comparison_table(const std::vector<EvalReport>& reports, const std::
     return std::find(options.held_out.begin(), options.held_out.end(), c) != options.held_out.end();
   };
   std::string out;
-  char line[256];
   for (const auto& stage : kStages) {
-    std::snprintf(line, sizeof line, "%s\n", stage == "success" ? "task success" : stage.c_str());
-    out += line;
-    std::snprintf(line, sizeof line, "  %-12s %-4s", "condition", "");
-    out += line;
-    for (const auto& label : labels) {
-      std::snprintf(line, sizeof line, " %-28s", label.c_str());
-      out += line;
-    }
+    out += (stage == "success" ? "task success" : stage) + "\n";
+    out += fmt::format("  {:<12} {:<4}", "condition", "");
+    for (const auto& label : labels) out += fmt::format(" {:<28}", label);
     out += "\n";
     const auto row = [&](const std::string& name, const std::string& split, auto&& counts_of) {
-      std::snprintf(line, sizeof line, "  %-12s %-4s", name.c_str(), split.c_str());
-      out += line;
+      out += fmt::format("  {:<12} {:<4}", name, split);
       for (const auto& r : reports) {
         const StageCounts& c = counts_of(r);
-        std::snprintf(line, sizeof line, " %-28s", format_rate(count(c, stage), c.trials).c_str());
-        out += line;
+        out += fmt::format(" {:<28}", format_rate(count(c, stage), c.trials));
       }
       out += "\n";
     };
@@ -198,12 +189,8 @@ std::string comparison_table(const std::vector<EvalReport>& reports, const std::
     row("all", "", [](const EvalReport& r) -> const StageCounts& { return r.all; });
     if (reports.size() == 2) {
       const auto p = paired_counts(reports[0], reports[1], stage);
-      std::snprintf(line, sizeof line,
-                    "  paired over %lld trials: both %lld, only %s %lld, only %s %lld, neither %lld\n",
-                    static_cast<long long>(p.pairs), static_cast<long long>(p.both), labels[0].c_str(),
-                    static_cast<long long>(p.only_first), labels[1].c_str(),
-                    static_cast<long long>(p.only_second), static_cast<long long>(p.neither));
-      out += line;
+      out += fmt::format("  paired over {} trials: both {}, only {} {}, only {} {}, neither {}\n", p.pairs, p.both,
+                         labels[0], p.only_first, labels[1], p.only_second, p.neither);
       if (p.pairs > 0) out += "  " + labels[1] + " - " + labels[0] + ": " + difference_line(paired_difference(p)) + "\n";
     }
     out += "\n";

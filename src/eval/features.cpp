@@ -32,25 +32,13 @@ int64_t color_of(const std::string& task, const std::vector<std::string>& colors
 
 // The loader the run trained with, reading every frame of `episodes` once, in order.
 LoaderOptions loader_for(const PolicyProcessor& p, const PolicyModel& policy, const FeatureOptions& o) {
-  LoaderOptions l;
+  LoaderOptions l = loader_options_for(p, policy.horizon(), policy.max_state_dim(), policy.max_action_dim());
   l.batch_size = o.batch_size;
   l.num_workers = 2;
   l.shuffle = false;
   l.drop_last = false;
   l.epochs = 1;
   l.episodes = o.episodes;
-  l.cameras = p.cameras;
-  l.image_size = p.image_size;
-  l.action_horizon = policy.horizon();
-  l.state_key = p.state_key;
-  l.action_key = p.action_key;
-  l.max_state_dim = policy.max_state_dim();
-  l.max_action_dim = policy.max_action_dim();
-  l.state_norm = p.state_norm;
-  l.action_norm = p.action_norm;
-  l.delta_action_dims = p.delta_action_dims;
-  l.stats[p.state_key] = p.state_stats;
-  l.stats[p.action_key] = p.action_stats;
   return l;
 }
 

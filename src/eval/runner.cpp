@@ -2,9 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <memory>
 #include <optional>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/rng.h"
@@ -145,16 +146,11 @@ EvalReport EvalReport::from_json(const nlohmann::json& j, const std::string& lab
 }
 
 std::string EvalReport::table() const {
-  std::string out;
-  char line[512];
-  std::snprintf(line, sizeof line, "%-14s %-8s %-30s %-30s %-30s\n", "condition", "split",
-                "contact", "lift", "task success");
-  out += line;
+  constexpr const char* kRow = "{:<14} {:<8} {:<30} {:<30} {:<30}\n";
+  std::string out = fmt::format(kRow, "condition", "split", "contact", "lift", "task success");
   const auto row = [&](const std::string& name, const std::string& split, const StageCounts& c) {
-    std::snprintf(line, sizeof line, "%-14s %-8s %-30s %-30s %-30s\n", name.c_str(),
-                  split.c_str(), format_rate(c.contact, c.trials).c_str(), format_rate(c.lift, c.trials).c_str(),
-                  format_rate(c.success, c.trials).c_str());
-    out += line;
+    out += fmt::format(kRow, name, split, format_rate(c.contact, c.trials), format_rate(c.lift, c.trials),
+                       format_rate(c.success, c.trials));
   };
   for (const auto& name : options.conditions) {
     const bool ood = std::find(options.held_out.begin(), options.held_out.end(), name) !=

@@ -2,7 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 
@@ -23,11 +24,8 @@ Interval wilson_interval(int64_t successes, int64_t trials, double z) {
 
 std::string format_rate(int64_t k, int64_t n) {
   const Interval ci = wilson_interval(k, n);
-  char buf[96];
-  std::snprintf(buf, sizeof buf, "%lld/%lld (%.1f%%) [%.1f, %.1f]", static_cast<long long>(k),
-                static_cast<long long>(n), n ? 100.0 * static_cast<double>(k) / static_cast<double>(n) : 0.0,
-                100 * ci.lo, 100 * ci.hi);
-  return buf;
+  const double percent = n ? 100.0 * static_cast<double>(k) / static_cast<double>(n) : 0.0;
+  return fmt::format("{}/{} ({:.1f}%) [{:.1f}, {:.1f}]", k, n, percent, 100 * ci.lo, 100 * ci.hi);
 }
 
 }  // namespace fibertune::eval

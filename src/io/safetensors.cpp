@@ -4,13 +4,12 @@
 #include <array>
 #include <bit>
 #include <cerrno>
-#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 #include <set>
-#include <sstream>
 #include <tuple>
 
 #include "core/atomic_file.h"
@@ -73,9 +72,7 @@ std::string quote(std::string_view text) {
     if (static_cast<unsigned char>(c) >= 0x20 && c != 0x7f) {
       out += c;
     } else {
-      char escape[5];
-      std::snprintf(escape, sizeof escape, "\\x%02x", static_cast<unsigned char>(c));
-      out += escape;
+      out += fmt::format("\\x{:02x}", static_cast<unsigned char>(c));
     }
   }
   return out + (text.size() > kMaxQuoted ? "...'" : "'");

@@ -3,8 +3,8 @@
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 #include <set>
-#include <sstream>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -48,10 +48,10 @@ std::string ignore_reason(const std::string& name, bool has_embed) {
 
 std::string list_text(const std::vector<std::string>& items) {
   constexpr size_t kShown = 40;
-  std::ostringstream out;
-  for (size_t i = 0; i < items.size() && i < kShown; ++i) out << (i ? ", " : "") << items[i];
-  if (items.size() > kShown) out << ", ... and " << items.size() - kShown << " more";
-  return out.str();
+  std::string out;
+  for (size_t i = 0; i < items.size() && i < kShown; ++i) out += (i ? ", " : "") + items[i];
+  if (items.size() > kShown) out += fmt::format(", ... and {} more", items.size() - kShown);
+  return out;
 }
 
 WeightsReport load_from_sources(Pi05Impl& model, std::map<std::string, Source> raw, const std::string& label) {
@@ -97,12 +97,11 @@ WeightsReport load_from_sources(Pi05Impl& model, std::map<std::string, Source> r
   std::vector<std::string> unexpected;
   for (const auto& [name, src] : sources) unexpected.push_back(name);
   if (!missing.empty() || !unexpected.empty() || !misshaped.empty()) {
-    std::ostringstream msg;
-    msg << label << ": not a " << model.config.name << " checkpoint:";
-    if (!missing.empty()) msg << " " << missing.size() << " missing [" << list_text(missing) << "];";
-    if (!unexpected.empty()) msg << " " << unexpected.size() << " unexpected [" << list_text(unexpected) << "];";
-    if (!misshaped.empty()) msg << " " << misshaped.size() << " mis-shaped [" << list_text(misshaped) << "];";
-    fail(msg.str());
+    std::string msg = label + ": not a " + model.config.name + " checkpoint:";
+    if (!missing.empty()) msg += fmt::format(" {} missing [{}];", missing.size(), list_text(missing));
+    if (!unexpected.empty()) msg += fmt::format(" {} unexpected [{}];", unexpected.size(), list_text(unexpected));
+    if (!misshaped.empty()) msg += fmt::format(" {} mis-shaped [{}];", misshaped.size(), list_text(misshaped));
+    fail(msg);
   }
   torch::NoGradGuard no_grad;
   for (auto& [param, read] : copies) param.copy_(read());

@@ -1,6 +1,7 @@
 #include "nn/rms_norm.h"
 
 #include "core/error.h"
+#include "core/shape_text.h"
 
 namespace fibertune::nn {
 
@@ -31,7 +32,7 @@ NormOutput GemmaRmsNormImpl::forward(const torch::Tensor& x, const torch::Tensor
   }
   check(cond.defined() && cond.dim() == 2 && cond.size(1) == options.cond_dim(),
         "adaRMSNorm: conditioning must be [B, ", options.cond_dim(), "], got ",
-        cond.defined() ? c10::str(cond.sizes()) : std::string("none"));
+        cond.defined() ? shape_text(cond.sizes()) : std::string("none"));
   // [B, 3 dim] -> scale, shift, gate in this order, each [B, 1, dim]. ref: LeRobot pi_gemma.py
   const auto mod = dense(cond.to(dense->weight.scalar_type())).unsqueeze(1);
   const auto parts = mod.chunk(3, -1);

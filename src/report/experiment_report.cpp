@@ -1,9 +1,10 @@
 #include "report/experiment_report.h"
 
 #include <cmath>
-#include <cstdio>
 #include <utility>
 #include <vector>
+
+#include <fmt/format.h>
 
 #include "report/svg_chart.h"
 
@@ -16,11 +17,8 @@ using Rows = std::vector<std::vector<std::string>>;
 const char* const kStages[] = {"contact", "lift", "success"};
 const char* const kStageNames[] = {"contact", "lift", "task success"};
 
-std::string fmt(const char* format, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, format, v);
-  return buf;
-}
+// `v` by a format spec chosen at run time, e.g. "{:.4g}" (a diagnostic row's).
+std::string formatted(const char* spec, double v) { return fmt::format(fmt::runtime(spec), v); }
 
 double number(const json& j, const char* key, double fallback = std::nan("")) {
   return j.is_object() && j.contains(key) && j[key].is_number() ? j[key].get<double>() : fallback;
@@ -30,10 +28,10 @@ double number(const json& j, const char* key, double fallback = std::nan("")) {
 // "a chunk queried every 5 steps, each step executing ACT's temporal ensemble (coefficient
 // 0.01) of every chunk covering it" (reports written before that existed have no coefficient).
 std::string execution_phrase(const json& e) {
-  const std::string every = fmt("%g", number(e, "replan_steps"));
+  const std::string every = fmt::format("{:g}", number(e, "replan_steps"));
   if (std::isnan(number(e, "temporal_ensemble"))) return "chunks replanned every " + every + " steps";
   return "a chunk queried every " + every + " steps, each step executing ACT's temporal ensemble (coefficient " +
-         fmt("%g", number(e, "temporal_ensemble")) + ") of every chunk covering it";
+         fmt::format("{:g}", number(e, "temporal_ensemble")) + ") of every chunk covering it";
 }
 
 const json& at(const json& j, const std::string& key) {
@@ -65,19 +63,19 @@ std::string rate_cell(const json& counts, const char* stage) {
   if (!counts.is_object() || !counts.contains(stage)) return "-";
   const auto& s = counts[stage];
   const auto n = counts.value("trials", 0);
-  return std::to_string(s.value("count", 0)) + "/" + std::to_string(n) + " (" + fmt("%.1f", 100 * s.value("rate", 0.0)) +
-         "%) [" + fmt("%.1f", 100 * s["wilson95"][0].get<double>()) + ", " +
-         fmt("%.1f", 100 * s["wilson95"][1].get<double>()) + "]";
+  return std::to_string(s.value("count", 0)) + "/" + std::to_string(n) + " (" + fmt::format("{:.1f}", 100 * s.value("rate", 0.0)) +
+         "%) [" + fmt::format("{:.1f}", 100 * s["wilson95"][0].get<double>()) + ", " +
+         fmt::format("{:.1f}", 100 * s["wilson95"][1].get<double>()) + "]";
 }
 
 // A paired difference: the estimate, the seed-clustered bootstrap interval that decides it,
 // Newcombe's interval and McNemar's p on the pooled pairs, and the verdict.
 std::string difference_cell(const json& d) {
   if (!d.is_object() || !d.contains("difference")) return "-";
-  const auto pp = [&](const char* key, int i) { return fmt("%+.1f", 100 * d[key][i].get<double>()); };
-  std::string s = fmt("%+.1f", 100 * d["difference"].get<double>()) + " pp, bootstrap [" + pp("bootstrap95", 0) +
+  const auto pp = [&](const char* key, int i) { return fmt::format("{:+.1f}", 100 * d[key][i].get<double>()); };
+  std::string s = fmt::format("{:+.1f}", 100 * d["difference"].get<double>()) + " pp, bootstrap [" + pp("bootstrap95", 0) +
                   ", " + pp("bootstrap95", 1) + "], Newcombe [" + pp("newcombe95", 0) + ", " + pp("newcombe95", 1) +
-                  "], p = " + fmt("%.2g", d["mcnemar_p"].get<double>());
+                  "], p = " + fmt::format("{:.2g}", d["mcnemar_p"].get<double>());
   if (!d.value("resolved", false))
     s += ": no difference resolved";
   else if (d["mcnemar_p"].get<double>() >= 0.05)
@@ -185,7 +183,7 @@ std::pair<double, double> mean_sd(const json& per_seed, double (*value)(const js
 std::string mean_sd_cell(const json& per_seed, double (*value)(const json&), const char* format) {
   const auto [mean, sd] = mean_sd(per_seed, value);
   if (!std::isfinite(mean)) return "-";
-  return fmt(format, mean) + (std::isfinite(sd) ? " ± " + fmt(format, sd) : "");
+  return formatted(format, mean) + (std::isfinite(sd) ? " ± " + formatted(format, sd) : "");
 }
 
 double decodability(const json& d) {
@@ -199,13 +197,13 @@ struct DiagnosticRow {
 };
 
 const DiagnosticRow kDiagnostics[] = {
-    {"action probe R^2 (cross-fit)", [](const json& d) { return number(d, "probe_r2"); }, "%.4g"},
-    {"residual CKA with the teacher", [](const json& d) { return number(d, "residual_cka"); }, "%.4g"},
-    {"residual effective rank", [](const json& d) { return number(d, "residual_effective_rank"); }, "%.4g"},
-    {"full-token CKA with the teacher", [](const json& d) { return number(d, "full_token_cka"); }, "%.4g"},
-    {"full-token effective rank", [](const json& d) { return number(d, "full_token_effective_rank"); }, "%.4g"},
-    {"H_shape", [](const json& d) { return number(d, "h_shape"); }, "%.4g"},
-    {"colour decodability (linear probe, all hues)", decodability, "%.3f"},  // the label gains the chance level
+    {"action probe R^2 (cross-fit)", [](const json& d) { return number(d, "probe_r2"); }, "{:.4g}"},
+    {"residual CKA with the teacher", [](const json& d) { return number(d, "residual_cka"); }, "{:.4g}"},
+    {"residual effective rank", [](const json& d) { return number(d, "residual_effective_rank"); }, "{:.4g}"},
+    {"full-token CKA with the teacher", [](const json& d) { return number(d, "full_token_cka"); }, "{:.4g}"},
+    {"full-token effective rank", [](const json& d) { return number(d, "full_token_effective_rank"); }, "{:.4g}"},
+    {"H_shape", [](const json& d) { return number(d, "h_shape"); }, "{:.4g}"},
+    {"colour decodability (linear probe, all hues)", decodability, "{:.3f}"},  // the label gains the chance level
 };
 
 // t_{0.975} with n - 1 degrees of freedom, n = 2 .. 31 (then the normal's 1.96).
@@ -232,8 +230,8 @@ std::string paired_diagnostic_cell(const json& arm, const json& baseline, double
   for (double x : d) mean += x / n;
   for (double x : d) var += (x - mean) * (x - mean) / (n - 1);
   const double half = t975(n) * std::sqrt(var / n);
-  std::string out = (mean >= 0 ? "+" : "") + fmt(format, mean) + " [" + fmt(format, mean - half) + ", " +
-                    fmt(format, mean + half) + "]";
+  std::string out = (mean >= 0 ? "+" : "") + formatted(format, mean) + " [" + formatted(format, mean - half) + ", " +
+                    formatted(format, mean + half) + "]";
   if (mean - half <= 0 && mean + half >= 0) out += ": no difference resolved";
   return out;
 }
@@ -252,7 +250,7 @@ Rows diagnostic_rows(const json& doc) {
                             : std::nan("");
   for (const auto& d : kDiagnostics) {
     std::string label = d.label;
-    if (d.value == decodability && std::isfinite(chance)) label += ", chance " + fmt("%.3f", chance);
+    if (d.value == decodability && std::isfinite(chance)) label += ", chance " + fmt::format("{:.3f}", chance);
     std::vector<std::string> row = {label};
     for (const auto& a : arms(doc)) row.push_back(mean_sd_cell(at(diagnostics, a.key), d.value, d.format));
     if (paired)
@@ -284,20 +282,20 @@ std::string premise(const json& doc) {
   const auto compare = [&](const std::string& what, double (*value)(const json&), const char* format) {
     const double b = mean_sd(base, value).first, t = mean_sd(tuned, value).first;
     if (!std::isfinite(b) || !std::isfinite(t)) return "- " + what + ": not measured.\n";
-    if (fmt(format, b) == fmt(format, t))
-      return "- Task-only fine-tuning left " + what + " unchanged at " + fmt(format, b) + ".\n";
+    if (formatted(format, b) == formatted(format, t))
+      return "- Task-only fine-tuning left " + what + " unchanged at " + formatted(format, b) + ".\n";
     return "- Task-only fine-tuning " + std::string(t < b ? "lowered" : "raised") + " " + what + " from " +
-           fmt(format, b) + " (base) to " + fmt(format, t) + " (Baseline" + (seeds(doc) > 1 ? ", mean over seeds" : "") +
+           formatted(format, b) + " (base) to " + formatted(format, t) + " (Baseline" + (seeds(doc) > 1 ? ", mean over seeds" : "") +
            ").\n";
   };
   const double chance = base.is_array() && !base.empty() && base[0].contains("color_decodability")
                             ? number(base[0]["color_decodability"], "chance")
                             : std::nan("");
   std::string out = compare("the colour decodability of the hooked tokens" +
-                                (std::isfinite(chance) ? " (chance " + fmt("%.3f", chance) + ")" : std::string()),
-                            decodability, "%.3f");
-  out += compare("the residual CKA with the teacher", kDiagnostics[1].value, "%.4f");
-  out += compare("the residual effective rank", kDiagnostics[2].value, "%.3f");
+                                (std::isfinite(chance) ? " (chance " + fmt::format("{:.3f}", chance) + ")" : std::string()),
+                            decodability, "{:.3f}");
+  out += compare("the residual CKA with the teacher", kDiagnostics[1].value, "{:.4f}");
+  out += compare("the residual effective rank", kDiagnostics[2].value, "{:.3f}");
   out += "- Held-out green success: base " + rate_cell(counts_of(doc, "base", "held_out"), "success") + ", Baseline " +
          rate_cell(counts_of(doc, "baseline", "held_out"), "success") + "; Baseline - base " +
          difference_cell(at(at(at(at(doc, "paired_vs_base"), "baseline"), "held_out"), "success")) + ".\n";
@@ -310,8 +308,8 @@ std::string arms_sentence(const json& doc) {
   std::string s;
   for (const auto& a : at(at(doc, "protocol"), "arms")) {
     s += (s.empty() ? "" : "; ") + a.value("label", "") + " (" + a.value("variant", "");
-    if (number(a, "lambda_align", 0) > 0) s += ", lambda_align " + fmt("%.4g", number(a, "lambda_align"));
-    if (number(a, "lambda_rank", 0) > 0) s += ", lambda_rank " + fmt("%.4g", number(a, "lambda_rank"));
+    if (number(a, "lambda_align", 0) > 0) s += ", lambda_align " + fmt::format("{:.4g}", number(a, "lambda_align"));
+    if (number(a, "lambda_rank", 0) > 0) s += ", lambda_rank " + fmt::format("{:.4g}", number(a, "lambda_rank"));
     s += ")";
   }
   return s;
@@ -329,11 +327,11 @@ std::string protocol(const json& doc) {
   out += "- Teacher: `" + p.value("teacher", "") + "` (radio-tiny pretrained on labelled renders of the scene, frozen).\n";
   out += "- Target task: " + count(t, "episodes") + " scripted demonstrations, " + t.value("layout", "") +
          " layout (never in the base's data), colours " + t["colors"].dump() + ", 0 or 1 distractor, DART noise " +
-         fmt("%.1f", number(t, "action_noise_deg", 0)) + " deg, seed " + count(t, "seed") + ".\n";
+         fmt::format("{:.1f}", number(t, "action_noise_deg", 0)) + " deg, seed " + count(t, "seed") + ".\n";
   out += "- Arms: " + arms_sentence(doc) + ". The aux coefficients follow Table B.4's SO-101 row scaled so that rho_aux's tail lands in the paper's 3-6% band (configs/pi05_mini_pickplace.toml says how they were calibrated); a scaled arm is a sensitivity point.\n";
   out += "- Fine-tuning: every arm starts from the base; within a seed all arms see the same batches in the same order and the same flow noise (checked below): " +
          count(tr, "steps") + " steps of " + count(tr, "batch_size") + " samples, learning rate " +
-         fmt("%.3g", number(tr, "peak_lr")) + " -> " + fmt("%.3g", number(tr, "decay_lr")) + " (cosine, " +
+         fmt::format("{:.3g}", number(tr, "peak_lr")) + " -> " + fmt::format("{:.3g}", number(tr, "decay_lr")) + " (cosine, " +
          count(tr, "warmup_steps") + " warm-up steps), aux warm-up " + count(tr, "aux_warmup_steps") + " steps.\n";
   out += "- Seeds: " + std::to_string(seeds(doc)) + " (" + p.value("seeding", "") + ").\n";
   out += "- Evaluation: " + count(e, "trials_per_color") +
@@ -356,13 +354,13 @@ Rows training_rows(const json& doc) {
       if (!r.is_array()) return std::string("-");
       for (auto it = r.rbegin(); it != r.rend(); ++it) {
         const double x = number(*it, key);
-        if (std::isfinite(x)) return fmt("%.4g", x);
+        if (std::isfinite(x)) return fmt::format("{:.4g}", x);
       }
       return std::string("-");
     };
     const auto tail = [&](const char* key) {
       const double x = tail_mean(r, key);
-      return std::isfinite(x) ? fmt("%.4g", x) : std::string("-");
+      return std::isfinite(x) ? fmt::format("{:.4g}", x) : std::string("-");
     };
     rows.push_back({a.label, last("task_loss"), last("val_task_loss"), tail("rho_aux"), tail("align_cosine"),
                     tail("removed_energy"), tail("probe_mse"), last("diag_residual_cka")});
@@ -401,10 +399,10 @@ Chart curve(const json& doc, const char* key, const std::string& title, bool aux
 
 std::string timing(const json& doc) {
   const auto& t = at(doc, "timing");
-  return "Wall time: recording " + fmt("%.0f", number(t, "record_s", 0)) + " s, fine-tuning " +
-         fmt("%.0f", number(t, "train_s", 0)) + " s, evaluation " + fmt("%.0f", number(t, "eval_s", 0)) +
-         " s, diagnostics " + fmt("%.0f", number(t, "diagnose_s", 0)) + " s, total " +
-         fmt("%.0f", number(t, "total_s", 0)) + " s (the sum of the stages, each timed when it last ran).\n";
+  return "Wall time: recording " + fmt::format("{:.0f}", number(t, "record_s", 0)) + " s, fine-tuning " +
+         fmt::format("{:.0f}", number(t, "train_s", 0)) + " s, evaluation " + fmt::format("{:.0f}", number(t, "eval_s", 0)) +
+         " s, diagnostics " + fmt::format("{:.0f}", number(t, "diagnose_s", 0)) + " s, total " +
+         fmt::format("{:.0f}", number(t, "total_s", 0)) + " s (the sum of the stages, each timed when it last ran).\n";
 }
 
 std::string title(const json& doc) {

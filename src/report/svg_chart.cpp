@@ -2,8 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <limits>
+
+#include <fmt/format.h>
 
 namespace fibertune::report {
 namespace {
@@ -11,17 +12,9 @@ namespace {
 constexpr const char* kColors[] = {"#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"};
 constexpr double kLeft = 62, kRight = 16, kTop = 30, kBottom = 44;
 
-std::string num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.4g", v);
-  return buf;
-}
+std::string num(double v) { return fmt::format("{:.4g}", v); }
 
-std::string px(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.1f", v);
-  return buf;
-}
+std::string px(double v) { return fmt::format("{:.1f}", v); }
 
 // About five round tick values covering [lo, hi].
 std::vector<double> ticks(double lo, double hi) {

@@ -8,6 +8,8 @@
 #include <mutex>
 #include <vector>
 
+#include <fmt/format.h>
+
 #include "core/error.h"
 
 namespace fibertune::sim {
@@ -119,7 +121,7 @@ GlContext::GlContext(GlBackend backend, int width, int height)
     s.display = get_display(EGL_DEFAULT_DISPLAY);
     EGLint major = 0, minor = 0;
     check(s.display != EGL_NO_DISPLAY && initialize(s.display, &major, &minor),
-          "renderer egl: eglInitialize failed (EGL error 0x", std::hex, get_error(),
+          "renderer egl: eglInitialize failed (EGL error 0x", fmt::format("{:x}", get_error()),
           "; EGL_PLATFORM=", std::getenv("EGL_PLATFORM") ? std::getenv("EGL_PLATFORM") : "",
           "); ", other_backend_hint(backend));
     const EGLint attributes[] = {EGL_RED_SIZE, 8, EGL_GREEN_SIZE, 8, EGL_BLUE_SIZE, 8,
@@ -134,7 +136,7 @@ GlContext::GlContext(GlBackend backend, int width, int height)
           other_backend_hint(backend));
     s.egl = create(s.display, config, EGL_NO_CONTEXT, nullptr);
     check(s.egl != EGL_NO_CONTEXT, "renderer egl: eglCreateContext failed (EGL error 0x",
-          std::hex, get_error(), "); ", other_backend_hint(backend));
+          fmt::format("{:x}", get_error()), "); ", other_backend_hint(backend));
   }
   make_current();
 }

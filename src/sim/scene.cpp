@@ -1,8 +1,9 @@
 #include "sim/scene.h"
 
 #include <cmath>
-#include <cstdio>
 #include <sstream>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 
@@ -16,18 +17,14 @@ constexpr double kHingeX = 0.045, kHingeY = 0.012;  // moving-jaw hinge in the r
 constexpr double kPadHalf[3] = {0.0125, 0.003, 0.01};
 constexpr double kFixedPadInner = -0.014;  // fixed jaw inner face (1.5 mm clearance)
 
-std::string fmt(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.6g", v);
-  return buf;
-}
+std::string num(double v) { return fmt::format("{:.6g}", v); }
 
 template <typename... T>
 std::string vec(T... v) {
   std::string out;
   const auto add = [&out](double value) {
     if (!out.empty()) out.push_back(' ');
-    out.append(fmt(value));
+    out.append(num(value));
   };
   (add(static_cast<double>(v)), ...);
   return out;
@@ -100,7 +97,7 @@ void write_settings(std::ostream& x, const SceneOptions& o) {
   <compiler angle="radian" autolimits="true"/>
   <!-- ref: so101_libero_calvin.md section 4: Euler at 2 ms, elliptic cone, impratio 10,
        a few noslip iterations against slip in the grasp. -->
-  <option timestep=")" << fmt(o.timestep) << R"(" integrator="Euler" cone="elliptic" impratio="10"
+  <option timestep=")" << num(o.timestep) << R"(" integrator="Euler" cone="elliptic" impratio="10"
           noslip_iterations="2" iterations="50" tolerance="1e-10"/>
   <size njmax="400" nconmax="120"/>
   <visual>
@@ -191,7 +188,7 @@ void write_arm(std::ostream& x) {
 
 // The block, the distractors (parked off the table until randomize() places them) and the box.
 void write_objects(std::ostream& x, const SceneOptions& o) {
-  x << R"(    <body name="cube" pos="0.2 -0.08 )" << fmt(kCubeHalf) << R"(">
+  x << R"(    <body name="cube" pos="0.2 -0.08 )" << num(kCubeHalf) << R"(">
       <freejoint name="cube"/>
       <geom name="cube" class="world" type="box" size=")" << vec(kCubeHalf, kCubeHalf, kCubeHalf) << R"(" mass="0.03" rgba="0.95 0.8 0.1 1"/>
     </body>

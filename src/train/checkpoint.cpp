@@ -10,6 +10,8 @@
 #include <fstream>
 #include <system_error>
 
+#include <fmt/format.h>
+
 #include "core/atomic_file.h"
 #include "core/error.h"
 #include "core/json_file.h"
@@ -68,11 +70,7 @@ void sync_tree(const fs::path& dir) {
 
 // LeRobot's step directory name: zero-padded to 6 digits (ref: lerobot utils/train_utils.py
 // get_step_identifier), wider only when the step needs it.
-std::string step_name(int64_t step) {
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "%06lld", static_cast<long long>(step));
-  return buffer;
-}
+std::string step_name(int64_t step) { return fmt::format("{:06}", step); }
 
 // A step directory's name (all digits) -> its step; nothing for anything else.
 std::optional<int64_t> parse_step_name(const std::string& name) {
@@ -132,6 +130,45 @@ nlohmann::json to_json(const PolicyProcessor& p) {
   json["state_stats"] = stats_to_json(p.state_stats, "state_stats");
   json["action_stats"] = stats_to_json(p.action_stats, "action_stats");
   return json;
+}
+
+PolicyProcessor processor_for(const PolicyOptions& policy, const LoaderOptions& loader, int64_t state_dim,
+                              int64_t action_dim, double fps, std::string robot_type) {
+  PolicyProcessor p;
+  p.policy = policy;
+  p.policy.pretrained.clear();  // the weights travel beside the processor, not by name
+  p.cameras = loader.cameras;
+  p.image_size = loader.image_size;
+  p.state_key = loader.state_key;
+  p.action_key = loader.action_key;
+  p.state_dim = state_dim;
+  p.action_dim = action_dim;
+  p.state_norm = loader.state_norm;
+  p.action_norm = loader.action_norm;
+  p.delta_action_dims = loader.delta_action_dims;
+  if (auto it = loader.stats.find(p.state_key); it != loader.stats.end()) p.state_stats = it->second;
+  if (auto it = loader.stats.find(p.action_key); it != loader.stats.end()) p.action_stats = it->second;
+  p.fps = fps;
+  p.robot_type = std::move(robot_type);
+  return p;
+}
+
+LoaderOptions loader_options_for(const PolicyProcessor& p, int64_t action_horizon, int64_t max_state_dim,
+                                 int64_t max_action_dim) {
+  LoaderOptions l;
+  l.cameras = p.cameras;
+  l.image_size = p.image_size;
+  l.action_horizon = action_horizon;
+  l.state_key = p.state_key;
+  l.action_key = p.action_key;
+  l.max_state_dim = max_state_dim;
+  l.max_action_dim = max_action_dim;
+  l.state_norm = p.state_norm;
+  l.action_norm = p.action_norm;
+  l.delta_action_dims = p.delta_action_dims;
+  l.stats[p.state_key] = p.state_stats;
+  l.stats[p.action_key] = p.action_stats;
+  return l;
 }
 
 PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std::string& origin) {

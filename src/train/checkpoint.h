@@ -53,6 +53,18 @@ struct PolicyProcessor : ProcessorSettings {
   FeatureStats action_stats;  // of the offsets in delta_action_dims (data/delta_actions.h)
 };
 
+// The processor a run saves from its loader's options: cameras, image size, keys,
+// normalisation, delta dimensions and the statistics of the state and action keys, with the
+// dataset's widths, control rate and robot type. loader_options_for() is the way back; the two
+// live side by side so that a field added to one direction is seen in the other.
+PolicyProcessor processor_for(const PolicyOptions& policy, const LoaderOptions& loader, int64_t state_dim,
+                              int64_t action_dim, double fps, std::string robot_type);
+// Loader options that preprocess as the run that saved `processor` did (its cameras, size,
+// keys, normalisation, statistics), padded to the policy's widths and chunked to its horizon.
+// Batching, order and episodes are left at their defaults for the caller to choose.
+LoaderOptions loader_options_for(const PolicyProcessor& processor, int64_t action_horizon, int64_t max_state_dim,
+                                 int64_t max_action_dim);
+
 // fibertune_processor.json: the settings (train/processor_settings.h) with "state_stats" and
 // "action_stats" as nested lists of float64 (float32 statistics widen exactly) like
 // meta/stats.json, undefined ones left out; JSON has no NaN or infinity, so a non-finite

@@ -1,10 +1,11 @@
 // Every setting of a training run bound to its TOML key (train/trainer.h, train/train_config.h).
 #include "train/train_config.h"
 
-#include <sstream>
 #include <string>
 #include <utility>
 #include <vector>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "data/normalize.h"
@@ -176,13 +177,11 @@ std::string effective_batch_warning(const TrainOptions& options, int64_t world_s
   const int64_t paper = row.batch_size * row.accumulation * row.gpus;
   const int64_t run = options.data.loader.batch_size * options.grad_accum * world_size;
   if (paper == run) return {};
-  std::ostringstream out;
-  out << "train.preset " << row.name << ": the paper trains on " << row.batch_size << " x " << row.accumulation
-      << " x " << row.gpus << " GPU" << (row.gpus == 1 ? "" : "s") << " = " << paper
-      << " samples per step; this run takes " << options.data.loader.batch_size << " x " << options.grad_accum
-      << " x " << world_size << " rank" << (world_size == 1 ? "" : "s") << " = " << run
-      << " (set train.grad_accum or data.batch_size, or run " << row.gpus << " ranks, to match)";
-  return out.str();
+  return fmt::format(
+      "train.preset {}: the paper trains on {} x {} x {} GPU{} = {} samples per step; this run takes {} x {} x {} "
+      "rank{} = {} (set train.grad_accum or data.batch_size, or run {} ranks, to match)",
+      row.name, row.batch_size, row.accumulation, row.gpus, row.gpus == 1 ? "" : "s", paper,
+      options.data.loader.batch_size, options.grad_accum, world_size, world_size == 1 ? "" : "s", run, row.gpus);
 }
 
 void apply_protocol_preset(const ProtocolPreset& preset, TrainOptions& options) {

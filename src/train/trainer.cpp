@@ -3,16 +3,15 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <torch/torch.h>
+#include <fmt/format.h>
 
 #include <algorithm>
 #include <chrono>
 #include <ctime>
 #include <fstream>
-#include <iomanip>
 #include <map>
 #include <memory>
 #include <optional>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -93,9 +92,9 @@ std::string utc_now() {
   const auto t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
   std::tm tm{};
   gmtime_r(&t, &tm);
-  std::ostringstream out;
-  out << std::put_time(&tm, "%Y-%m-%dT%H:%M:%SZ");
-  return out.str();
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return text;
 }
 
 // The camera slots: data.camera_keys in order, or every dataset camera. A slot is named by its
@@ -194,28 +193,6 @@ LoaderOptions loader_options_for(const TrainOptions& options, const LeRobotDatas
   return l;
 }
 
-// What inference needs besides the weights.
-PolicyProcessor processor_for(const TrainOptions& options, const LoaderOptions& l, const Loader& loader,
-                              const LeRobotDataset& dataset) {
-  PolicyProcessor processor;
-  processor.policy = options.policy;
-  processor.policy.pretrained.clear();
-  processor.cameras = l.cameras;
-  processor.image_size = l.image_size;
-  processor.state_key = l.state_key;
-  processor.action_key = l.action_key;
-  processor.state_dim = loader.state_dim();
-  processor.action_dim = loader.action_dim();
-  processor.state_norm = l.state_norm;
-  processor.action_norm = l.action_norm;
-  processor.delta_action_dims = l.delta_action_dims;
-  if (auto it = l.stats.find(processor.state_key); it != l.stats.end()) processor.state_stats = it->second;
-  if (auto it = l.stats.find(processor.action_key); it != l.stats.end()) processor.action_stats = it->second;
-  processor.fps = dataset.info().fps;
-  processor.robot_type = dataset.info().robot_type;
-  return processor;
-}
-
 // config.toml (the resolved options), run.json (this invocation appended to the earlier ones)
 // and metrics.jsonl (emptied, or cut back to the resumed step). Rank 0 only.
 void write_run_files(const TrainOptions& options, const EpisodeSplit& split, int64_t world_size,
@@ -252,13 +229,11 @@ void write_run_files(const TrainOptions& options, const EpisodeSplit& split, int
 
 // The console line of a logged step.
 std::string progress_line(const StepMetrics& m, int64_t steps, const VariantSpec& spec, bool val, bool diag) {
-  std::ostringstream line;
-  line << std::setprecision(4) << "step " << m.step << "/" << steps << "  lr " << m.lr << "  loss " << m.task_loss;
-  if (spec.any()) line << "  aux " << m.aux_weighted << "  rho_aux " << m.rho_aux;
-  if (val) line << "  val " << m.val_task_loss;
-  if (diag) line << "  residual CKA " << m.diag_residual_cka << "  erank " << m.diag_residual_effective_rank;
-  line << "  grad " << m.grad_norm << "  " << std::setprecision(3) << m.samples_per_s << " samples/s";
-  return line.str();
+  std::string line = fmt::format("step {}/{}  lr {:.4g}  loss {:.4g}", m.step, steps, m.lr, m.task_loss);
+  if (spec.any()) line += fmt::format("  aux {:.4g}  rho_aux {:.4g}", m.aux_weighted, m.rho_aux);
+  if (val) line += fmt::format("  val {:.4g}", m.val_task_loss);
+  if (diag) line += fmt::format("  residual CKA {:.4g}  erank {:.4g}", m.diag_residual_cka, m.diag_residual_effective_rank);
+  return line + fmt::format("  grad {:.4g}  {:.3g} samples/s", m.grad_norm, m.samples_per_s);
 }
 
 // One training run, set up in the order train() documents (resume, data, policy, objective,
@@ -345,7 +320,8 @@ TrainingRun::TrainingRun(const TrainOptions& options)
   }
   set_up_objective();
   set_up_optimizer();
-  processor_ = processor_for(options, loader_options_, *loader_, *dataset_);
+  processor_ = processor_for(options.policy, loader_options_, loader_->state_dim(), loader_->action_dim(),
+                             dataset_->info().fps, dataset_->info().robot_type);
   open_run_files();
 
   result_.resumed_from = start_step_;

@@ -6,16 +6,12 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
 
-std::string read_all(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using testing::read_bytes;
 
 class AtomicFileTest : public ::testing::Test {
  protected:
@@ -31,7 +27,7 @@ class AtomicFileTest : public ::testing::Test {
 
 TEST_F(AtomicFileTest, WritesContent) {
   write_file_atomically(dir_ / "a.txt", "hello");
-  EXPECT_EQ(read_all(dir_ / "a.txt"), "hello");
+  EXPECT_EQ(read_bytes(dir_ / "a.txt"), "hello");
 }
 
 TEST_F(AtomicFileTest, FailedWriteKeepsPreviousContentAndLeavesNoTemporary) {
@@ -42,7 +38,7 @@ TEST_F(AtomicFileTest, FailedWriteKeepsPreviousContentAndLeavesNoTemporary) {
                                        fail("simulated failure");
                                      }),
                Error);
-  EXPECT_EQ(read_all(dir_ / "a.txt"), "old");
+  EXPECT_EQ(read_bytes(dir_ / "a.txt"), "old");
   int entries = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir_)) {
     (void)e;
@@ -69,12 +65,12 @@ void make_folder(const std::filesystem::path& dir, const std::string& name, cons
 TEST_F(AtomicFileTest, PublishDirectoryFillsAMissingOrEmptyTarget) {
   make_folder(dir_ / "a", "x", "new");
   publish_directory(dir_ / "a", dir_ / "out", /*replace=*/false);
-  EXPECT_EQ(read_all(dir_ / "out" / "x"), "new");
+  EXPECT_EQ(read_bytes(dir_ / "out" / "x"), "new");
   EXPECT_FALSE(std::filesystem::exists(dir_ / "a"));
   make_folder(dir_ / "b", "y", "newer");
   std::filesystem::create_directories(dir_ / "empty");
   publish_directory(dir_ / "b", dir_ / "empty", /*replace=*/false);
-  EXPECT_EQ(read_all(dir_ / "empty" / "y"), "newer");
+  EXPECT_EQ(read_bytes(dir_ / "empty" / "y"), "newer");
 }
 
 TEST_F(AtomicFileTest, PublishDirectoryNeverDeletesWhatItDidNotMake) {
@@ -87,12 +83,12 @@ TEST_F(AtomicFileTest, PublishDirectoryNeverDeletesWhatItDidNotMake) {
     message = e.what();
   }
   EXPECT_NE(message.find((dir_ / "out").string() + ": cannot move"), std::string::npos) << message;
-  EXPECT_EQ(read_all(dir_ / "out" / "notes.txt"), "the user's");
-  EXPECT_EQ(read_all(dir_ / "export" / "model"), "ours");
+  EXPECT_EQ(read_bytes(dir_ / "out" / "notes.txt"), "the user's");
+  EXPECT_EQ(read_bytes(dir_ / "export" / "model"), "ours");
 
   // Asked to replace it, the swap leaves only the new folder.
   publish_directory(dir_ / "export", dir_ / "out", /*replace=*/true);
-  EXPECT_EQ(read_all(dir_ / "out" / "model"), "ours");
+  EXPECT_EQ(read_bytes(dir_ / "out" / "model"), "ours");
   EXPECT_FALSE(std::filesystem::exists(dir_ / "out" / "notes.txt"));
   EXPECT_FALSE(std::filesystem::exists(dir_ / "export"));
   size_t entries = 0;

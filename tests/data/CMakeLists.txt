@@ -23,7 +23,7 @@ endif()
 # through libhdf5's C API, so they are compiled only when fibertune_hdf5 has it.
 fibertune_add_test(NAME sources_test LABEL unit
   SOURCES sources_test.cpp
-  LIBS fibertune_data)
+  LIBS fibertune_data PkgConfig::LIBZIP)
 target_precompile_headers(sources_test REUSE_FROM fibertune_ml)
 get_target_property(FIBERTUNE_SOURCES_HDF5 fibertune_hdf5 FIBERTUNE_HAVE_HDF5)
 get_target_property(FIBERTUNE_SOURCES_HDF5_LIB fibertune_hdf5 FIBERTUNE_HDF5_TARGET)

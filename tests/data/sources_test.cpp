@@ -18,6 +18,7 @@
 #include "data/sources/libero.h"
 #include "io/hdf5/hdf5.h"
 #include "io/numpy/npz.h"
+#include "support/npz_writer.h"
 #include "support/test_support.h"
 #if FIBERTUNE_TEST_HAVE_HDF5
 #include "../io/hdf5/hdf5_writer.h"
@@ -340,10 +341,10 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
     rel.mutable_values<double>()[j] = 0.001 * i;
   }
   for (int j = 0; j < 15; ++j) robot.mutable_values<double>()[j] = i;
-  std::vector<numpy::NpzEntry> entries = {{"actions", actions}, {"rel_actions", rel},
+  std::vector<testing::NpzMember> entries = {{"actions", actions}, {"rel_actions", rel},
                                           {"rgb_static", rgb_static}, {"rgb_gripper", rgb_gripper}};
   if (robot_obs) entries.push_back({"robot_obs", robot});
-  numpy::write_npz(path, entries, numpy::NpzCompression::kDeflated);
+  testing::write_npz(path, entries, testing::ZipMethod::kDeflated);
 }
 
 TEST_F(CalvinTest, BuiltFramesWithAnnotationsRead) {

@@ -4,11 +4,11 @@
 // text frame and close 1011 while other connections go on), 8 clients x 200 requests, pings
 // during a slow inference, batching across clients and a stop that finishes what is in flight.
 #include <gtest/gtest.h>
+#include <fmt/format.h>
 
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <cstdio>
 #include <cstring>
 #include <future>
 #include <memory>
@@ -299,7 +299,7 @@ TEST_F(ServerTest, EightClientsTwoHundredRequestsEach) {
   for (const auto& l : latencies_ms) all.insert(all.end(), l.begin(), l.end());
   ASSERT_EQ(all.size(), 1600u);
   std::sort(all.begin(), all.end());
-  std::printf("8 clients x 200 requests: p50 %.3f ms, p99 %.3f ms\n", all[800], all[1584]);
+  fmt::print("8 clients x 200 requests: p50 {:.3f} ms, p99 {:.3f} ms\n", all[800], all[1584]);
 }
 
 TEST_F(ServerTest, PingsAndHealthAreAnsweredDuringASlowInference) {
@@ -318,7 +318,7 @@ TEST_F(ServerTest, PingsAndHealthAreAnsweredDuringASlowInference) {
   ASSERT_TRUE(client.last_pong().has_value());
   const double pong_ms = std::chrono::duration<double, std::milli>(*client.last_pong() - ping_sent).count();
   const double reply_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ping_sent).count();
-  std::printf("during a 1.5 s inference: pong after %.2f ms, /healthz in %.2f ms, reply after %.0f ms\n", pong_ms,
+  fmt::print("during a 1.5 s inference: pong after {:.2f} ms, /healthz in {:.2f} ms, reply after {:.0f} ms\n", pong_ms,
               health_ms, reply_ms);
   // A network loop blocked by the inference would answer both after >= 1.3 s.
   EXPECT_GT(reply_ms, 1000.0);

@@ -19,6 +19,7 @@
 #include "sim/pickplace_env.h"
 #include "sim/scene.h"
 #include "sim/stages.h"
+#include "support/test_support.h"
 
 namespace fibertune::sim {
 namespace {
@@ -439,9 +440,8 @@ TEST(SimScene, ShippedMjcfMatchesTheCode) {
   const std::filesystem::path shipped =
       std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets" / "sim" /
       "so101_pickplace.xml";
-  std::ifstream in(shipped);
-  ASSERT_TRUE(in.good()) << shipped;
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string text = testing::read_bytes(shipped);
+  ASSERT_FALSE(text.empty()) << shipped;
   EXPECT_EQ(text, build_mjcf({})) << "regenerate with: fibertune sim mjcf --out " << shipped;
 }
 

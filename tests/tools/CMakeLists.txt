@@ -6,7 +6,8 @@ add_dependencies(cli_test fibertune)
 # `fibertune demo` end to end (needs the simulator).
 if(TARGET fibertune_sim)
   fibertune_add_test(NAME demo_test LABEL unit
-    SOURCES demo_test.cpp)
+    SOURCES demo_test.cpp
+    LIBS fibertune_base)
   add_dependencies(demo_test fibertune)
 endif()
 # The hostile-input corpus through the CLI under memory and time limits (torch-free harness).

@@ -9,21 +9,17 @@
 #include <nlohmann/json.hpp>
 
 #include "nn/tensor_file.h"
+#include "support/test_support.h"
 
 namespace fibertune {
 namespace {
+
+using testing::read_bytes;
 
 struct CliResult {
   int exit_code;
   std::string out, err;
 };
-
-std::string slurp(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 class CliTest : public ::testing::Test {
  protected:
@@ -39,7 +35,7 @@ class CliTest : public ::testing::Test {
     const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" +
                             out.string() + " 2>" + err.string();
     const int status = std::system(cmd.c_str());
-    return {WEXITSTATUS(status), slurp(out), slurp(err)};
+    return {WEXITSTATUS(status), read_bytes(out), read_bytes(err)};
   }
 
   // A dump like tests/fixtures/objective/small.safetensors with one tensor replaced or removed.
@@ -181,8 +177,7 @@ TEST_F(CliTest, DatasetBenchRunsEndToEnd) {
   const auto r = run("dataset bench --cameras 1 --frames 8 --size 64 --json " + json.string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("frames/s"), std::string::npos) << r.out;
-  std::ifstream in(json);
-  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string text = read_bytes(json);
   EXPECT_NE(text.find("\"fibertune_fps\""), std::string::npos) << text;
 }
 

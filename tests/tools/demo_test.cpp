@@ -14,26 +14,15 @@
 
 #include <nlohmann/json.hpp>
 
+#include "support/test_support.h"
+
 namespace fibertune {
 namespace {
 
+using testing::read_bytes;
+using testing::read_jsonl;
+
 namespace fs = std::filesystem;
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-std::vector<nlohmann::json> jsonl(const fs::path& p) {
-  std::vector<nlohmann::json> rows;
-  std::ifstream in(p);
-  std::string line;
-  while (std::getline(in, line))
-    if (!line.empty()) rows.push_back(nlohmann::json::parse(line));
-  return rows;
-}
 
 struct Run {
   int exit_code;
@@ -45,7 +34,7 @@ Run run_cli(const fs::path& dir, const std::string& args) {
   const auto out = dir / "stdout";
   const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " " + args + " >" + out.string() + " 2>&1";
   const int status = std::system(cmd.c_str());
-  return {WEXITSTATUS(status), slurp(out)};
+  return {WEXITSTATUS(status), read_bytes(out)};
 }
 
 fs::path fresh_dir(const std::string& name) {
@@ -63,16 +52,16 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
   const auto first = run_cli(dir, args);
   ASSERT_EQ(first.exit_code, 0) << first.out;
   // The built-in config is the documented one.
-  EXPECT_EQ(slurp(out / "config.toml"),
-            slurp(fs::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "configs" / "pi05_mini_pickplace.toml"));
+  EXPECT_EQ(read_bytes(out / "config.toml"),
+            read_bytes(fs::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "configs" / "pi05_mini_pickplace.toml"));
   for (const char* variant : {"baseline", "fibertune"}) {
     const auto run = out / "runs" / variant / "seed_1";
     EXPECT_TRUE(fs::exists(run / "checkpoints" / "last")) << variant;
-    const auto config = slurp(run / "config.toml");
+    const auto config = read_bytes(run / "config.toml");
     EXPECT_NE(config.find(std::string("variant = \"") + variant + "\""), std::string::npos) << config;
     EXPECT_NE(config.find("pi05_mini_sim_base"), std::string::npos) << config;  // fine-tuned from the shipped base
   }
-  const auto report = nlohmann::json::parse(slurp(out / "report.json"));
+  const auto report = nlohmann::json::parse(read_bytes(out / "report.json"));
   for (const char* arm : {"base", "baseline", "fibertune"}) {
     EXPECT_EQ(report.at("eval").at(arm).at("trials").size(), 4u) << arm;  // 4 colours x 1 trial
     ASSERT_EQ(report.at("diagnostics").at(arm).size(), 1u) << arm;
@@ -82,11 +71,11 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
   EXPECT_EQ(report.at("paired").at("fibertune").at("all").at("success").at("pairs"), 4);
   EXPECT_TRUE(report.at("batch_check").at("equal").get<bool>()) << report.at("batch_check");
   EXPECT_FALSE(report.at("training").at("fibertune").empty());
-  const auto md = slurp(out / "report.md");
+  const auto md = read_bytes(out / "report.md");
   for (const char* part : {"## Protocol", "## Does the setting have the problem", "task success", "FiberTune - Baseline",
                            "colour decodability", "residual CKA", "fibertune compare --seeds 8"})
     EXPECT_NE(md.find(part), std::string::npos) << part;
-  const auto html = slurp(out / "report.html");
+  const auto html = read_bytes(out / "report.html");
   EXPECT_NE(html.find("<svg"), std::string::npos);
   EXPECT_EQ(html.find("<script"), std::string::npos);
 
@@ -99,7 +88,7 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
   ASSERT_NE(reusing, std::string::npos) << second.out;
   EXPECT_LT(reusing, done) << second.out;
   EXPECT_EQ(second.out.find("demo: fine-tuning"), std::string::npos) << second.out;  // nothing left to train
-  const auto again = nlohmann::json::parse(slurp(out / "report.json"));
+  const auto again = nlohmann::json::parse(read_bytes(out / "report.json"));
   EXPECT_EQ(again.at("paired"), report.at("paired"));
   EXPECT_EQ(again.at("eval"), report.at("eval"));
   EXPECT_EQ(again.at("timing"), report.at("timing"));  // each stage's time from when it ran
@@ -112,14 +101,14 @@ TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   const auto run = run_cli(dir, "compare --quick --seeds 2 --episodes 3 --steps 6 --variants baseline,fibertune:2x "
                                 "--set train.log_every=1 --out " + out.string());
   ASSERT_EQ(run.exit_code, 0) << run.out;
-  const auto report = nlohmann::json::parse(slurp(out / "report.json"));
+  const auto report = nlohmann::json::parse(read_bytes(out / "report.json"));
   // The batch-hash check: within a seed every step's chain is equal across arms, across seeds
   // it differs (the data order is part of what a seed varies).
   EXPECT_TRUE(report.at("batch_check").at("equal").get<bool>()) << report.at("batch_check");
   std::vector<std::vector<std::string>> chains;  // [seed][step]
   for (const char* seed : {"seed_1", "seed_2"}) {
-    const auto a = jsonl(out / "runs" / "baseline" / seed / "metrics.jsonl");
-    const auto b = jsonl(out / "runs" / "fibertune_2x" / seed / "metrics.jsonl");
+    const auto a = read_jsonl(out / "runs" / "baseline" / seed / "metrics.jsonl");
+    const auto b = read_jsonl(out / "runs" / "fibertune_2x" / seed / "metrics.jsonl");
     ASSERT_EQ(a.size(), 6u) << seed;  // every step logged
     ASSERT_EQ(a.size(), b.size()) << seed;
     chains.emplace_back();
@@ -131,7 +120,7 @@ TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   EXPECT_NE(chains[0].back(), chains[1].back());
   // The scaled arm ran at twice the config's coefficients.
   const auto lambda_align = [](const fs::path& config) {
-    const std::string text = slurp(config), key = "\nlambda_align = ";
+    const std::string text = read_bytes(config), key = "\nlambda_align = ";
     const auto at = text.find(key);
     return at == std::string::npos ? -1.0 : std::stod(text.substr(at + key.size()));
   };
@@ -145,7 +134,7 @@ TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   EXPECT_EQ(report.at("paired").at("fibertune_2x").at("all").at("success").at("pairs"), 8);
   EXPECT_TRUE(report.at("paired").at("fibertune_2x").at("all").at("success").contains("bootstrap95"));
   EXPECT_EQ(report.at("diagnostics").at("fibertune_2x").size(), 2u);
-  const auto md = slurp(out / "report.md");
+  const auto md = read_bytes(out / "report.md");
   for (const char* part : {"fibertune compare: 2 arms x 2 seeds", "FiberTune 2x - Baseline", "task success per seed"})
     EXPECT_NE(md.find(part), std::string::npos) << part;
   // A bad arm list is one clear line.

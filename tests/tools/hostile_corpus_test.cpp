@@ -21,6 +21,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "support/test_support.h"
 
@@ -221,8 +222,8 @@ TEST_F(HostileCorpus, EveryCaseExitsWithOneLineAndWritesNothingOutside) {
           << "\n";
     if (o.peak_rss_kb > worst_rss) worst_rss = o.peak_rss_kb, worst = name;
   }
-  std::printf("case\tended\tpeak RSS\twall\terror\n%sworst peak RSS: %ld MB (%s)\n", table.str().c_str(),
-              worst_rss / 1024, worst.c_str());
+  fmt::print("case\tended\tpeak RSS\twall\terror\n{}worst peak RSS: {} MB ({})\n", table.str(),
+              worst_rss / 1024, worst);
 }
 
 }  // namespace

@@ -201,6 +201,22 @@ TEST(CheckpointJson, ProcessorRoundTripsExactly) {
   EXPECT_TRUE(torch::equal(wide.state_stats.mean, f.state_stats.mean.to(torch::kDouble)));
 }
 
+// Training saves processor_for(loader options); evaluation rebuilds its loader with
+// loader_options_for(processor): every preprocessing field must come back as it went in.
+TEST(CheckpointJson, ProcessorAndLoaderOptionsMirrorEachOther) {
+  auto p = some_processor();
+  p.policy.pretrained.clear();  // what a saved processor holds
+  const LoaderOptions l = loader_options_for(p, /*action_horizon=*/7, /*max_state_dim=*/32, /*max_action_dim=*/16);
+  EXPECT_EQ(l.action_horizon, 7);
+  EXPECT_EQ(l.max_state_dim, 32);
+  EXPECT_EQ(l.max_action_dim, 16);
+  PolicyOptions policy = p.policy;
+  policy.pretrained = "some/folder";  // not recorded: the weights travel beside the processor
+  const auto back = processor_for(policy, l, p.state_dim, p.action_dim, p.fps, p.robot_type);
+  EXPECT_TRUE(back.policy.pretrained.empty());
+  expect_same_processor(p, back);
+}
+
 TEST(CheckpointJson, ProcessorErrorsNameFileAndField) {
   const Json good = to_json(some_processor());
   auto j = good;

@@ -582,15 +582,11 @@ class LaunchTest : public ::testing::Test {
     ::dup2(saved_err, STDERR_FILENO);
     for (int fd : {saved_out, saved_err, out, err}) ::close(fd);
     EXPECT_EQ(failure, "");
-    out_ = read(out_path);
-    err_ = read(err_path);
+    out_ = testing::read_bytes(out_path);
+    err_ = testing::read_bytes(err_path);
     return code;
   }
 
-  static std::string read(const std::filesystem::path& path) {
-    std::ifstream in(path);
-    return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-  }
 
   std::filesystem::path dir_;
   std::string out_, err_;
@@ -600,7 +596,7 @@ TEST_F(LaunchTest, WorkersSeeTheirPlaceAndOutputIsPrefixed) {
   ScopedEnv env({{"RANK", std::nullopt}, {"MASTER_PORT", "1"}});  // the launcher's own values win
   EXPECT_FALSE(is_launched_worker());
   ASSERT_EQ(launch("env"), 0) << err_;
-  const auto rank0 = read(dir_ / "rank_0.txt"), rank1 = read(dir_ / "rank_1.txt");
+  const auto rank0 = testing::read_bytes(dir_ / "rank_0.txt"), rank1 = testing::read_bytes(dir_ / "rank_1.txt");
   std::istringstream s0(rank0), s1(rank1);
   std::string r0, w0, l0, lw0, a0, p0, r1, w1, l1, lw1, a1, p1;
   s0 >> r0 >> w0 >> l0 >> lw0 >> a0 >> p0;

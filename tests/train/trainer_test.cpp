@@ -35,27 +35,13 @@ namespace fibertune {
 namespace {
 
 using testing::error_of;
+using testing::read_bytes;
+using testing::read_jsonl;
 
 namespace fs = std::filesystem;
 
 const std::string kFront = "observation.images.front";
 const std::string kWrist = "observation.images.wrist";
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
-std::vector<nlohmann::json> jsonl(const fs::path& p) {
-  std::vector<nlohmann::json> out;
-  std::ifstream in(p);
-  std::string line;
-  while (std::getline(in, line))
-    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
-  return out;
-}
 
 // [T, 64, 64, 3] uint8: a gradient with a square that moves with the frame and the episode.
 torch::Tensor pictures(int64_t episode, int64_t length, int64_t shift) {
@@ -167,7 +153,7 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
   EXPECT_EQ(a.steps_done, 4);
   EXPECT_EQ(a.resumed_from, 0);
   ASSERT_EQ(a.logged.size(), 4u);
-  const auto lines = jsonl(dir / "metrics.jsonl");
+  const auto lines = read_jsonl(dir / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 4u);
   for (int64_t s = 0; s < 4; ++s) {
     const auto& m = lines[s];
@@ -218,7 +204,7 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
   EXPECT_DOUBLE_EQ(back.objective.schedule.lambda_rank, 0.05);
   EXPECT_EQ(back.data.dataset, root_ / "dataset");
 
-  const auto run = nlohmann::json::parse(slurp(dir / "run.json"));
+  const auto run = nlohmann::json::parse(read_bytes(dir / "run.json"));
   EXPECT_EQ(run["seed"].get<uint64_t>(), 7u);
   EXPECT_TRUE(run["git_revision"].is_string());
   EXPECT_NE(run["runtime"].get<std::string>().find("LibTorch"), std::string::npos);
@@ -245,20 +231,20 @@ TEST_F(TrainerTest, ResumeReproducesTheUninterruptedRunBitForBit) {
   const fs::path ca = root_ / "a" / "checkpoints" / "000004", cb = root_ / "b" / "checkpoints" / "000004";
   for (const char* file : {"pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors",
                            "training_state/objective_state.safetensors"}) {
-    const auto x = slurp(ca / file), y = slurp(cb / file);
+    const auto x = read_bytes(ca / file), y = read_bytes(cb / file);
     EXPECT_FALSE(x.empty()) << file;
     EXPECT_TRUE(x == y) << file << " differs between the straight and the resumed run";
   }
   // The resumed run's metrics continue the first invocation's lines, one per step.
-  const auto lines = jsonl(root_ / "b" / "metrics.jsonl");
+  const auto lines = read_jsonl(root_ / "b" / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 4u);
-  const auto straight = jsonl(root_ / "a" / "metrics.jsonl");
+  const auto straight = read_jsonl(root_ / "a" / "metrics.jsonl");
   for (int64_t s = 0; s < 4; ++s) {
     EXPECT_EQ(lines[s]["step"].get<int64_t>(), s);
     EXPECT_EQ(lines[s]["batch_hash"], straight[s]["batch_hash"]) << "step " << s;
     EXPECT_EQ(lines[s]["batch_chain"], straight[s]["batch_chain"]) << "step " << s;
   }
-  const auto run = nlohmann::json::parse(slurp(root_ / "b" / "run.json"));
+  const auto run = nlohmann::json::parse(read_bytes(root_ / "b" / "run.json"));
   ASSERT_EQ(run["invocations"].size(), 2u);
   EXPECT_EQ(run["invocations"][1]["resumed_from"].get<int64_t>(), 2);
 }
@@ -268,7 +254,7 @@ TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
   o.objective.variant = Variant::kBaseline;
   o.steps = 1;
   const auto base = train(o);
-  const auto run = nlohmann::json::parse(slurp(root_ / "baseline" / "run.json"));
+  const auto run = nlohmann::json::parse(read_bytes(root_ / "baseline" / "run.json"));
   EXPECT_EQ(run["variant"].get<std::string>(), "baseline");
   EXPECT_TRUE(run["validation_episodes"].empty());
   ASSERT_EQ(base.logged.size(), 1u);
@@ -277,13 +263,13 @@ TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
   EXPECT_EQ(base.logged[0].aux_weighted, 0);
   EXPECT_EQ(base.logged[0].lambda_align, 0);
   EXPECT_TRUE(std::isnan(base.logged[0].rho_aux));
-  const auto lines = jsonl(root_ / "baseline" / "metrics.jsonl");
+  const auto lines = read_jsonl(root_ / "baseline" / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 1u);
   for (const char* key : {"align", "rank", "rho_aux", "h_shape", "removed_energy", "probe_mse", "align_cosine"})
     EXPECT_TRUE(lines[0][key].is_null()) << key;
   // The arms of one seed see the same batches: the controlled protocol, checked by hash.
-  EXPECT_EQ(lines[0]["batch_hash"], jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_hash"]);
-  EXPECT_EQ(lines[0]["batch_chain"], jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_chain"]);
+  EXPECT_EQ(lines[0]["batch_hash"], read_jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_hash"]);
+  EXPECT_EQ(lines[0]["batch_chain"], read_jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_chain"]);
   EXPECT_FALSE(fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" /
                           "objective_state.safetensors"));
   // The fibertune run's weights moved differently from the baseline's after the same step 0.
@@ -300,15 +286,15 @@ TEST_F(TrainerTest, RefusesToOverwriteAndNamesBadSettings) {
 
   // A dangling `last` (its step folder deleted) is refused; the run's files stay as they were.
   const fs::path run = root_ / "a";
-  const std::string config_before = slurp(run / "config.toml");
-  const std::string metrics_before = slurp(run / "metrics.jsonl");
+  const std::string config_before = read_bytes(run / "config.toml");
+  const std::string metrics_before = read_bytes(run / "metrics.jsonl");
   fs::rename(run / "checkpoints" / "000004", root_ / "moved");
   o.resume = true;
   const auto dangling = error_of([&] { train(o); });
   EXPECT_NE(dangling.find("checkpoints/last: points to"), std::string::npos) << dangling;
   EXPECT_NE(dangling.find("which does not exist"), std::string::npos) << dangling;
-  EXPECT_EQ(slurp(run / "config.toml"), config_before);
-  EXPECT_EQ(slurp(run / "metrics.jsonl"), metrics_before);
+  EXPECT_EQ(read_bytes(run / "config.toml"), config_before);
+  EXPECT_EQ(read_bytes(run / "metrics.jsonl"), metrics_before);
   fs::rename(root_ / "moved", run / "checkpoints" / "000004");  // later tests compare against run a
 
   TrainOptions options;
@@ -337,7 +323,7 @@ TEST_F(TrainerTest, HoldsOutValidationEpisodesAndStopsAtTheEpochLimit) {
   o.log_every = 100;
   const auto result = train(o);
   EXPECT_EQ(result.steps_done, 8);
-  const auto run = nlohmann::json::parse(slurp(root_ / "split" / "run.json"));
+  const auto run = nlohmann::json::parse(read_bytes(root_ / "split" / "run.json"));
   ASSERT_EQ(run["validation_episodes"].size(), 1u);
   ASSERT_EQ(run["train_episodes"].size(), 2u);
   EXPECT_NE(run["validation_episodes"][0], run["train_episodes"][0]);
@@ -401,7 +387,7 @@ TEST_F(TrainerTest, DiagnosticsOnTheValidationFramesForEveryVariant) {
     EXPECT_GT(m.diag_h_shape, 0);
     EXPECT_TRUE(std::isnan(m.val_task_loss));  // val_every stays off
   }
-  const auto lines = jsonl(root_ / "diag" / "metrics.jsonl");
+  const auto lines = read_jsonl(root_ / "diag" / "metrics.jsonl");
   EXPECT_TRUE(lines[0]["diag_residual_cka"].is_number());
   EXPECT_TRUE(lines[1]["diag_residual_cka"].is_null());
   // The weights moved between the measurements, and so did the tokens they describe.
@@ -445,10 +431,10 @@ TEST_F(TrainerTest, TwoRanksTrainAsOneAndResumeExactly) {
                             (root_ / name).string() + " --data.batch_size=1 --train.steps=" + std::to_string(steps) +
                             " >" + out.string() + " 2>&1";
     const int status = std::system(cmd.c_str());
-    EXPECT_EQ(WEXITSTATUS(status), 0) << slurp(out);
+    EXPECT_EQ(WEXITSTATUS(status), 0) << read_bytes(out);
   };
   two_ranks("dp_two", 4);
-  const auto lines = jsonl(root_ / "dp_two" / "metrics.jsonl");
+  const auto lines = read_jsonl(root_ / "dp_two" / "metrics.jsonl");
   ASSERT_EQ(lines.size(), 4u);
   for (size_t s = 0; s < 4; ++s) {
     EXPECT_NEAR(lines[s]["task_loss"].get<double>(), single.logged[s].task_loss, 1e-5 * single.logged[s].task_loss)
@@ -476,7 +462,7 @@ TEST_F(TrainerTest, TwoRanksTrainAsOneAndResumeExactly) {
   const fs::path resumed = root_ / "dp_resumed" / "checkpoints" / "000004";
   for (const char* file : {"pretrained_model/model.safetensors", "training_state/optimizer_state.safetensors",
                            "training_state/objective_state.safetensors"}) {
-    EXPECT_TRUE(slurp(straight / file) == slurp(resumed / file)) << file << " differs after a 2-rank resume";
+    EXPECT_TRUE(read_bytes(straight / file) == read_bytes(resumed / file)) << file << " differs after a 2-rank resume";
   }
 }
 
@@ -524,21 +510,21 @@ TEST_F(TrainerTest, CommandLineWritesARunDirectory) {
   const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 train --config " + config.string() +
                           " --train.steps=2 --policy.init_seed=4 >" + out.string() + " 2>&1";
   const int status = std::system(cmd.c_str());
-  ASSERT_EQ(WEXITSTATUS(status), 0) << slurp(out);
-  EXPECT_NE(slurp(out).find("trained 2 steps"), std::string::npos) << slurp(out);
-  EXPECT_EQ(jsonl(run / "metrics.jsonl").size(), 2u);
+  ASSERT_EQ(WEXITSTATUS(status), 0) << read_bytes(out);
+  EXPECT_NE(read_bytes(out).find("trained 2 steps"), std::string::npos) << read_bytes(out);
+  EXPECT_EQ(read_jsonl(run / "metrics.jsonl").size(), 2u);
   EXPECT_TRUE(fs::exists(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"));
-  const auto toml = slurp(run / "config.toml");
+  const auto toml = read_bytes(run / "config.toml");
   EXPECT_NE(toml.find("steps = 2"), std::string::npos) << toml;
   EXPECT_NE(toml.find("init_seed = 4"), std::string::npos) << toml;
-  const auto info = nlohmann::json::parse(slurp(run / "run.json"));
+  const auto info = nlohmann::json::parse(read_bytes(run / "run.json"));
   const auto argv = info["invocations"][0]["command_line"].dump();
   EXPECT_NE(argv.find("--train.steps=2"), std::string::npos) << argv;
 
   const std::string typo = std::string(FIBERTUNE_CLI_PATH) + " train --config " + config.string() +
                            " --train.stepz=2 >" + out.string() + " 2>&1";
   EXPECT_NE(WEXITSTATUS(std::system(typo.c_str())), 0);
-  EXPECT_NE(slurp(out).find("train.steps"), std::string::npos) << slurp(out);
+  EXPECT_NE(read_bytes(out).find("train.steps"), std::string::npos) << read_bytes(out);
 }
 
 // Presets and the example configs need no dataset or tokenizer: resolution only.

@@ -1,11 +1,12 @@
 // `fibertune dataset convert`: LIBERO HDF5, CALVIN npz folders and LeRobot v2.1 datasets to
 // LeRobot v3.0 (data/sources/convert.h does the work).
 #include <chrono>
-#include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <optional>
 #include <string>
+
+#include <fmt/format.h>
 
 #include "commands.h"
 #include "core/log.h"
@@ -59,9 +60,9 @@ void run_convert(const ConvertSettings& s) {
   };
   const ConvertReport report = convert_to_lerobot(*source, s.out, options, progress);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::printf("%s: LeRobot v3.0, %lld episodes, %lld frames, video %s, %.1f s\n", s.out.string().c_str(),
+  fmt::print("{}: LeRobot v3.0, {} episodes, {} frames, video {}, {:.1f} s\n", s.out.string(),
               static_cast<long long>(report.episodes), static_cast<long long>(report.frames),
-              report.encoder.c_str(), seconds);
+              report.encoder, seconds);
 }
 
 }  // namespace

@@ -11,13 +11,13 @@
 //   ASSETS/ (default DIR/assets)                           the shippable files, after all stages
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <filesystem>
 #include <iostream>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -108,7 +108,7 @@ nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::p
     const auto start = std::chrono::steady_clock::now();
     const auto train_set = render_scenes(a, r.teacher_scenes, r.teacher_scene_seed, "teacher");
     to.log = [](int64_t step, double loss) {
-      std::printf("demo pretrain: teacher step %lld loss %.4f\n", static_cast<long long>(step), loss);
+      fmt::print("demo pretrain: teacher step {} loss {:.4f}\n", static_cast<long long>(step), loss);
     };
     auto trained = pretrain::pretrain_teacher(train_set, held_out, to);
     const nlohmann::json training = {
@@ -135,8 +135,8 @@ nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::p
   j["probe_pretrained"] = probe_json(after);
   j["probe_random_init"] = probe_json(before);
   write_file_atomically(dir / "teacher.json", j.dump(2) + "\n");
-  std::printf("demo pretrain: teacher colour probe %.3f (chance %.3f; random init %.3f), block position RMSE %.2f cm "
-              "(spread %.2f; random init %.2f)\n",
+  fmt::print("demo pretrain: teacher colour probe {:.3f} (chance {:.3f}; random init {:.3f}), block position RMSE {:.2f} cm "
+              "(spread {:.2f}; random init {:.2f})\n",
               after.color_accuracy, after.color_chance, before.color_accuracy, after.position_rmse_cm,
               after.position_spread_cm, before.position_rmse_cm);
   return j;

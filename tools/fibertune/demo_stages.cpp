@@ -11,7 +11,8 @@
 #include <fstream>
 #include <iostream>
 #include <map>
-#include <sstream>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/json_file.h"
@@ -26,7 +27,7 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 std::function<void(int64_t, int64_t)> progress_line(const std::string& what) {
   return [what, tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
     if (!tty && done != total) return;
-    std::fprintf(stderr, "%sdemo: %s %lld/%lld%s", tty ? "\r" : "", what.c_str(), static_cast<long long>(done),
+    fmt::print(stderr,  "{}demo: {} {}/{}{}", tty ? "\r" : "", what, static_cast<long long>(done),
                  static_cast<long long>(total), done == total ? "\n" : "");
   };
 }
@@ -41,9 +42,7 @@ const std::vector<std::string>& palette_names() {
 }
 
 std::vector<std::string> execution_args() {
-  std::ostringstream coeff;
-  coeff << kTemporalEnsemble;
-  return {"--replan-steps", std::to_string(kReplanSteps), "--temporal-ensemble", coeff.str()};
+  return {"--replan-steps", std::to_string(kReplanSteps), "--temporal-ensemble", fmt::format("{:g}", kTemporalEnsemble)};
 }
 
 std::string comma_joined(const std::vector<std::string>& items) {
@@ -65,7 +64,7 @@ void record_stage(sim::RecordOptions o) {
   o.progress = progress_line("recording episode");
   const auto start = std::chrono::steady_clock::now();
   const auto s = sim::record_demonstrations(o);
-  std::printf("demo: recorded %lld episodes (%lld frames, %lld failed expert attempts re-drawn) in %.0f s\n",
+  fmt::print("demo: recorded {} episodes ({} frames, {} failed expert attempts re-drawn) in {:.0f} s\n",
               static_cast<long long>(s.episodes), static_cast<long long>(s.frames),
               static_cast<long long>(s.failed_attempts), seconds_since(start));
 }
@@ -80,7 +79,7 @@ TrainResult train_stage(const std::filesystem::path& config, const std::vector<s
             << " x " << options.grad_accum << " samples)\n";
   const auto start = std::chrono::steady_clock::now();
   auto result = train(options);
-  std::printf("demo: %s at step %lld (%lld trained in this call, %.0f s)\n", label.c_str(),
+  fmt::print("demo: {} at step {} ({} trained in this call, {:.0f} s)\n", label,
               static_cast<long long>(result.steps_done), static_cast<long long>(result.steps_done - result.resumed_from),
               seconds_since(start));
   return result;
@@ -136,8 +135,8 @@ void run_parallel(const std::vector<Child>& children, int max_running, const std
     running.erase(it);
     ++finished;
     const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
-    std::printf("%s: %s %s after %.0f s (%zu/%zu; log: %s)\n", command.c_str(), c.label.c_str(), ok ? "finished" : "FAILED",
-                seconds_since(start), finished, children.size(), c.log.c_str());
+    fmt::print("{}: {} {} after {:.0f} s ({}/{}; log: {})\n", command, c.label, ok ? "finished" : "FAILED",
+                seconds_since(start), finished, children.size(), c.log.string());
     if (!ok && failed.empty()) failed = c.label + " failed; see " + c.log.string();
   }
   check(failed.empty(), command, ": ", failed);

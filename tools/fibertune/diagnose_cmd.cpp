@@ -6,6 +6,7 @@
 #include <string>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -103,17 +104,17 @@ void run_diagnose(DiagnoseSettings s) {
                        {"probe_ridge", s.options.ridge},
                        {"probe_ridge_scale", s.ridge_scale}};
     if (!s.json_out.empty()) write_file_atomically(s.json_out, out.dump(2) + "\n");
-    if (s.json) std::printf("%s\n", out.dump().c_str());
+    if (s.json) fmt::print("{}\n", out.dump());
     return;
   }
-  std::printf("samples N = %lld, tokens T = %lld, probe folds = %lld, probe ridge = %g (%s)\n",
+  fmt::print("samples N = {}, tokens T = {}, probe folds = {}, probe ridge = {:g} ({})\n",
               static_cast<long long>(n), static_cast<long long>(t), static_cast<long long>(s.options.folds),
-              s.options.ridge, s.ridge_scale.c_str());
-  for (const auto& [key, value] : j.items()) std::printf("  %-26s %.6g\n", key.c_str(), value.get<double>());
+              s.options.ridge, s.ridge_scale);
+  for (const auto& [key, value] : j.items()) fmt::print("  {:<26} {:.6g}\n", key, value.get<double>());
   if (colors) {
-    std::printf("  colour decodability (linear probe on the tokens' max over positions, %lld frames, chance %.3f):\n",
+    fmt::print("  colour decodability (linear probe on the tokens' max over positions, {} frames, chance {:.3f}):\n",
                 static_cast<long long>((*colors)["samples"].get<int64_t>()), (*colors)["chance"].get<double>());
-    std::printf("    %-24s %.3f\n    %-24s %.3f\n", "policy tokens", (*colors)["tokens"].get<double>(),
+    fmt::print("    {:<24} {:.3f}\n    {:<24} {:.3f}\n", "policy tokens", (*colors)["tokens"].get<double>(),
                 "teacher tokens", (*colors)["teacher"].get<double>());
   }
 }

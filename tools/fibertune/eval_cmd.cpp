@@ -16,6 +16,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -186,7 +187,7 @@ void run_eval(const EvalArgs& a) {
   // A progress line rewritten in place on a terminal; in a log, one line at the end.
   ro.progress = [tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
     if (!tty && done != total) return;
-    std::fprintf(stderr, "%seval: %lld/%lld trials%s", tty ? "\r" : "", static_cast<long long>(done),
+    fmt::print(stderr,  "{}eval: {}/{} trials{}", tty ? "\r" : "", static_cast<long long>(done),
                  static_cast<long long>(total), done == total ? "\n" : "");
   };
   const auto start = std::chrono::steady_clock::now();
@@ -226,7 +227,7 @@ void run_eval(const EvalArgs& a) {
               << a.trials_per_color << " trials per colour, seed " << a.seed << "\n"
               << report.table();
     const auto& t = j["timing"];
-    std::printf("%.1f s, %.3f episodes/s; policy %lld queries, median %.2f ms (thread CPU %.2f ms)\n", seconds,
+    fmt::print("{:.1f} s, {:.3f} episodes/s; policy {} queries, median {:.2f} ms (thread CPU {:.2f} ms)\n", seconds,
                 t["episodes_per_second"].get<double>(), static_cast<long long>(t["policy"]["queries"].get<int64_t>()),
                 t["policy"]["median_ms"].get<double>(), t["policy"]["median_thread_cpu_ms"].get<double>());
   }

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -13,6 +12,7 @@
 #include <thread>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "core/assets.h"
 #include "core/atomic_file.h"
@@ -48,19 +48,13 @@ constexpr const char* kNeutralPrompt = "pick up the block and place it in the bo
 int64_t diagnostic_episodes_per_color(bool quick) { return quick ? 1 : 8; }
 int64_t diagnostic_frames(bool quick) { return quick ? 32 : 256; }
 
-std::string format_number(const char* format, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, format, v);
-  return buf;
-}
-
 // The shortest decimal that reads back as `v` (so that configs show 0.0125, not 0.012500000000000001).
 std::string round_trip(double v) {
   for (int digits = 15; digits < 17; ++digits) {
-    const auto s = format_number(("%." + std::to_string(digits) + "g").c_str(), v);
+    const auto s = fmt::format("{:.{}g}", v, digits);
     if (std::strtod(s.c_str(), nullptr) == v) return s;
   }
-  return format_number("%.17g", v);
+  return fmt::format("{:.17g}", v);
 }
 
 struct Paths {
@@ -430,8 +424,8 @@ void run(Options o) {
   for (const char* stage : {"record_s", "train_s", "eval_s", "diagnose_s"}) total += timing.value(stage, 0.0);
   timing["total_s"] = total;
   write_report(o, p, config, timing);
-  std::printf("%s: done in %.0f s; report in %s (and report.html)\n", o.command.c_str(), demo::seconds_since(start),
-              (p.dir / "report.md").c_str());
+  fmt::print("{}: done in {:.0f} s; report in {} (and report.html)\n", o.command, demo::seconds_since(start),
+              (p.dir / "report.md").string());
 }
 
 }  // namespace fibertune::cli::experiment

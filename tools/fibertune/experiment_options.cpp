@@ -3,9 +3,10 @@
 #include "experiment.h"
 
 #include <algorithm>
-#include <cstdio>
 #include <map>
 #include <set>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "objective/variant.h"
@@ -53,9 +54,7 @@ std::vector<Arm> parse_arms(const std::string& list) {
       check(used == factor.size() && arm.aux_scale > 0, "arms: '", item, "': the factor must be a positive number");
       check(arm.variant != "baseline", "arms: '", item, "': Baseline has no aux terms to scale");
     }
-    char factor_text[32];
-    std::snprintf(factor_text, sizeof factor_text, "%g", arm.aux_scale);
-    const std::string factor = factor_text;
+    const std::string factor = fmt::format("{:g}", arm.aux_scale);
     arm.key = arm.aux_scale == 1 ? arm.variant : arm.variant + "_" + factor + "x";
     arm.label = variant_label(arm.variant) + (arm.aux_scale == 1 ? "" : " " + factor + "x");
     check(keys.insert(arm.key).second, "arms: '", arm.key, "' is listed twice");

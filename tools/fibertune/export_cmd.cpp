@@ -21,6 +21,8 @@
 #include <string>
 #include <system_error>
 
+#include <fmt/format.h>
+
 #include "commands.h"
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -65,11 +67,10 @@ bool inside(const fs::path& path, const fs::path& dir) {
 }
 
 std::string human_bytes(uintmax_t bytes) {
-  char buffer[32];
-  if (bytes >= (uintmax_t{1} << 30)) std::snprintf(buffer, sizeof buffer, "%.2f GiB", bytes / double(1 << 30));
-  else if (bytes >= (uintmax_t{1} << 20)) std::snprintf(buffer, sizeof buffer, "%.1f MiB", bytes / double(1 << 20));
-  else std::snprintf(buffer, sizeof buffer, "%.1f KiB", bytes / 1024.0);
-  return buffer;
+  const auto b = static_cast<double>(bytes);
+  if (bytes >= (uintmax_t{1} << 30)) return fmt::format("{:.2f} GiB", b / (1 << 30));
+  if (bytes >= (uintmax_t{1} << 20)) return fmt::format("{:.1f} MiB", b / (1 << 20));
+  return fmt::format("{:.1f} KiB", b / 1024);
 }
 
 // Publishes the finished folder `tmp` as `out`: a plain rename when `out` is absent or an empty

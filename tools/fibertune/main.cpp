@@ -1,5 +1,6 @@
 // fibertune: fine-tune vision-language-action policies with the FiberTune objective.
 #include <c10/util/Exception.h>
+#include <fmt/format.h>
 
 #include <cstdio>
 #include <string>
@@ -22,7 +23,7 @@ std::string first_line(std::string message) {
 
 // A message may quote names from a file: control characters are shown escaped (core/log.h).
 int report(const std::string& message) {
-  std::fprintf(stderr, "fibertune: error: %s\n", fibertune::printable(first_line(message)).c_str());
+  fmt::print(stderr,  "fibertune: error: {}\n", fibertune::printable(first_line(message)));
   return 1;
 }
 

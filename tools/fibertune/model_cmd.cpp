@@ -2,7 +2,6 @@
 // file or shards behind model.safetensors.index.json) and names its architecture from
 // characteristic tensor names; `bench-teacher` times the RADIO teacher's encode.
 #include <algorithm>
-#include <cstdio>
 #include <map>
 #include <cctype>
 #include <cmath>
@@ -10,6 +9,7 @@
 #include <string>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "bench/radio_bench.h"
 #include "commands.h"
@@ -185,30 +185,29 @@ void run_inspect(const InspectSettings& s) {
               {"bytes", bytes},
               {"dtypes", by_dtype}};
     if (!s.summary) j["tensors"] = tensors;
-    std::printf("%s\n", j.dump(2).c_str());
+    fmt::print("{}\n", j.dump(2));
     return;
   }
-  std::printf("%s: %zu tensors in %zu file%s, %s parameters, %s bytes\n", c.path().string().c_str(), names.size(),
-              c.files().size(), c.files().size() == 1 ? "" : "s", count_text(params).c_str(), count_text(bytes).c_str());
+  fmt::print("{}: {} tensors in {} file{}, {} parameters, {} bytes\n", c.path().string(), names.size(),
+              c.files().size(), c.files().size() == 1 ? "" : "s", count_text(params), count_text(bytes));
   std::string dtypes;
   for (const auto& [dtype, n] : by_dtype) dtypes += (dtypes.empty() ? "" : ", ") + dtype + " " + count_text(n);
-  std::printf("dtypes: %s\n", dtypes.c_str());
+  fmt::print("dtypes: {}\n", dtypes);
   std::string details;
   for (const auto& [key, value] : arch.details.items())
     details += (details.empty() ? " (" : ", ") + key + " " + (value.is_string() ? value.get<std::string>() : value.dump());
   if (!details.empty()) details += ")";
-  std::printf("architecture: %s%s\n", arch.name.c_str(), details.c_str());
+  fmt::print("architecture: {}{}\n", arch.name, details);
   if (s.summary) return;
   size_t width = 4;
   for (const auto& t : tensors) width = std::max(width, t["name"].get<std::string>().size());
-  std::printf("\n%-*s  %-5s  %-22s %14s%s\n", static_cast<int>(width), "name", "dtype", "shape", "numel",
-              c.files().size() > 1 ? "  file" : "");
+  fmt::print("\n{:<{}}  {:<5}  {:<22} {:>14}{}\n", "name", width, "dtype", "shape", "numel",
+             c.files().size() > 1 ? "  file" : "");
   for (const auto& t : tensors)
-    std::printf("%-*s  %-5s  %-22s %14s%s%s\n", static_cast<int>(width), t["name"].get<std::string>().c_str(),
-                t["dtype"].get<std::string>().c_str(), shape_text(t["shape"].get<std::vector<int64_t>>()).c_str(),
-                count_text(t["numel"].get<int64_t>()).c_str(), t.contains("file") ? "  " : "",
-                t.contains("file") ? t["file"].get<std::string>().c_str() : "");
-  if (!s.filter.empty()) std::printf("(%lld of %zu tensors match '%s')\n", static_cast<long long>(shown), names.size(), s.filter.c_str());
+    fmt::print("{:<{}}  {:<5}  {:<22} {:>14}{}{}\n", t["name"].get<std::string>(), width, t["dtype"].get<std::string>(),
+               shape_text(t["shape"].get<std::vector<int64_t>>()), count_text(t["numel"].get<int64_t>()),
+               t.contains("file") ? "  " : "", t.contains("file") ? t["file"].get<std::string>() : "");
+  if (!s.filter.empty()) fmt::print("({} of {} tensors match '{}')\n", static_cast<long long>(shown), names.size(), s.filter);
 }
 
 }  // namespace

@@ -2,8 +2,8 @@
 // safetensors file, every output written to another: what a user porting a checkpoint compares,
 // tensor by tensor, against the same case run through LeRobot (docs/parity_dump.md).
 #include <torch/torch.h>
+#include <fmt/format.h>
 
-#include <cstdio>
 #include <string>
 
 #include "commands.h"
@@ -115,7 +115,7 @@ void register_model_config(CLI::App& app, Action& action) {
   c->footer(kConfigSchema);
   c->add_option("config", config, "Named config (pi05, pi05-tiny, pi05-mini) or a config JSON")->capture_default_str();
   c->callback([&action] {
-    action = [] { std::printf("%s\n", pi05_config_to_json(pi05_config_named_or_file(config)).dump(2).c_str()); };
+    action = [] { fmt::print("{}\n", pi05_config_to_json(pi05_config_named_or_file(config)).dump(2)); };
   });
 }
 

@@ -1,10 +1,10 @@
 // `fibertune objective eval|bench`: the objective's terms for tensors dumped from any training
 // stack, and the production-vs-literal benchmark.
 #include <torch/torch.h>
+#include <fmt/format.h>
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -122,7 +122,7 @@ void run_eval(const EvalSettings& s) {
       times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
     }
     std::nth_element(times.begin(), times.begin() + times.size() / 2, times.end());
-    std::printf("{\"median_s\": %.9g}\n", times[times.size() / 2]);
+    fmt::print("{{\"median_s\": {:.9g}}}\n", times[times.size() / 2]);
   }
 }
 

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include <fmt/format.h>
+
 #include "commands.h"
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -62,9 +64,9 @@ void run_record(const RecordArgs& a) {
   o.video.preset = a.preset;
   o.camera_type = a.cameras == "image" ? FeatureType::kImage : FeatureType::kVideo;
   o.progress = [](int64_t done, int64_t total) {
-    std::fprintf(stderr, "\rsim record: %lld/%lld episodes", static_cast<long long>(done),
+    fmt::print(stderr,  "\rsim record: {}/{} episodes", static_cast<long long>(done),
                  static_cast<long long>(total));
-    if (done == total) std::fprintf(stderr, "\n");
+    if (done == total) fmt::print(stderr,  "\n");
   };
   const auto s = sim::record_demonstrations(o);
   std::cout << "wrote " << a.out << ": " << s.episodes << " episodes, " << s.frames

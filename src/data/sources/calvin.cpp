@@ -2,8 +2,9 @@
 
 #include <cctype>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "io/numpy/npy.h"
@@ -185,9 +186,7 @@ CalvinSource::CalvinSource(const fs::path& dir, CalvinOptions options) : options
 }
 
 fs::path CalvinSource::frame_path(int64_t index) const {
-  char name[32];
-  std::snprintf(name, sizeof name, "episode_%07lld.npz", static_cast<long long>(index));
-  return dir_ / name;
+  return dir_ / fmt::format("episode_{:07}.npz", index);
 }
 
 std::string CalvinSource::describe(int64_t i) const {

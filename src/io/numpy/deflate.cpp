@@ -3,7 +3,6 @@
 #include <zlib.h>
 
 #include <algorithm>
-#include <array>
 #include <limits>
 
 #include "core/error.h"
@@ -19,7 +18,6 @@ constexpr size_t kMaxSlice = size_t{1} << 30;
 constexpr uint64_t kMaxDeflateRatio = 1032;
 // A raw DEFLATE stream: negative window bits turn off the zlib header and checksum.
 constexpr int kRawWindowBits = -15;
-constexpr int kDefaultMemLevel = 8;
 
 }  // namespace
 
@@ -77,34 +75,6 @@ std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64
   check(status == Z_STREAM_END, context, ": corrupt DEFLATE data (", message ? message : "zlib error",
         ")");
   check(out_pos == out.size(), context, ": inflates to ", out_pos, " bytes, declared ", size);
-  return out;
-}
-
-std::vector<std::byte> deflate_raw(std::span<const std::byte> data, const std::string& context) {
-  z_stream stream{};
-  check(deflateInit2(&stream, Z_DEFAULT_COMPRESSION, Z_DEFLATED, kRawWindowBits, kDefaultMemLevel,
-                     Z_DEFAULT_STRATEGY) == Z_OK,
-        context, ": cannot initialise zlib");
-  std::vector<std::byte> out;
-  std::array<std::byte, 1 << 16> chunk;
-  size_t in_pos = 0;
-  int status = Z_OK;
-  while (status != Z_STREAM_END) {
-    const size_t in_slice = std::min(data.size() - in_pos, kMaxSlice);
-    stream.next_in = reinterpret_cast<Bytef*>(const_cast<std::byte*>(data.data() + in_pos));
-    stream.avail_in = static_cast<uInt>(in_slice);
-    stream.next_out = reinterpret_cast<Bytef*>(chunk.data());
-    stream.avail_out = static_cast<uInt>(chunk.size());
-    const bool last = in_pos + in_slice == data.size();
-    status = deflate(&stream, last ? Z_FINISH : Z_NO_FLUSH);
-    if (status == Z_STREAM_ERROR) {
-      deflateEnd(&stream);
-      fail(context, ": zlib deflate failed");
-    }
-    in_pos += in_slice - stream.avail_in;
-    out.insert(out.end(), chunk.begin(), chunk.end() - stream.avail_out);
-  }
-  deflateEnd(&stream);
   return out;
 }
 

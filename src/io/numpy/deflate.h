@@ -16,9 +16,6 @@ namespace fibertune::numpy {
 std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64_t size,
                                    const std::string& context);
 
-// Compresses `data` at zlib's default level (what Python's zipfile uses for ZIP_DEFLATED).
-std::vector<std::byte> deflate_raw(std::span<const std::byte> data, const std::string& context);
-
 // ref: PKWARE APPNOTE 4.4.7 — CRC-32 with the reflected polynomial 0xEDB88320 (zlib's
 // crc32()). Pass a previous result as `crc` to continue a running checksum.
 uint32_t crc32(std::span<const std::byte> data, uint32_t crc = 0);

@@ -1,6 +1,5 @@
 #include "io/numpy/npz.h"
 
-#include "core/atomic_file.h"
 #include "core/error.h"
 #include "io/numpy/npy.h"
 
@@ -42,18 +41,6 @@ Array NpzFile::read(std::string_view name) const {
   }
   const std::vector<std::byte> bytes = zip_.read(*entry);
   return decode_npy(bytes, path_.string() + ": member '" + entry->name + "'");
-}
-
-void write_npz(const std::filesystem::path& path, const std::vector<NpzEntry>& entries,
-               NpzCompression compression) {
-  write_file_atomically(path, [&](std::ostream& out) {
-    ZipWriter zip(out, path.string());
-    for (const NpzEntry& entry : entries) {
-      zip.add(entry.name + std::string(kSuffix), encode_npy(entry.array),
-              compression == NpzCompression::kDeflated);
-    }
-    zip.finish();
-  });
 }
 
 }  // namespace fibertune::numpy

@@ -43,16 +43,4 @@ class NpzFile {
   std::vector<std::string> names_;
 };
 
-enum class NpzCompression { kStored, kDeflated };
-
-struct NpzEntry {
-  std::string name;  // written as member NAME.npy
-  const Array& array;
-};
-
-// Writes `entries` in the given order to `path` atomically, like np.savez (Stored) or
-// np.savez_compressed (Deflated). Throws on a duplicate name, or Deflated without zlib.
-void write_npz(const std::filesystem::path& path, const std::vector<NpzEntry>& entries,
-               NpzCompression compression = NpzCompression::kStored);
-
 }  // namespace fibertune::numpy

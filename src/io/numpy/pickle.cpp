@@ -4,11 +4,12 @@
 #include <array>
 #include <bit>
 #include <map>
-#include <sstream>
 #include <string_view>
 #include <unordered_map>
 #include <utility>
 #include <variant>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/limits.h"
@@ -329,11 +330,9 @@ class Unpickler {
         return;
       }
       default: {
-        std::ostringstream what;
-        what << "unsupported pickle opcode 0x" << std::hex << static_cast<int>(code);
-        if (code >= 0x20 && code < 0x7f) what << " ('" << static_cast<char>(code) << "')";
-        what << ": only the opcodes of plain data and NumPy arrays are allowed";
-        error(what.str());
+        std::string what = fmt::format("unsupported pickle opcode 0x{:x}", code);
+        if (code >= 0x20 && code < 0x7f) what += fmt::format(" ('{}')", static_cast<char>(code));
+        error(what + ": only the opcodes of plain data and NumPy arrays are allowed");
       }
     }
   }

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include <fmt/format.h>
+
 #include "core/error.h"
 #include "io/numpy/deflate.h"
 
@@ -29,11 +31,6 @@ constexpr uint16_t kMax16 = 0xffff;
 constexpr uint16_t kStored = 0;
 constexpr uint16_t kDeflated = 8;
 constexpr uint16_t kFlagEncrypted = 1 << 0;
-// ref: APPNOTE 4.4.3 — version needed to extract: 2.0 for deflate, 4.5 for ZIP64.
-constexpr uint16_t kVersionDefault = 20;
-constexpr uint16_t kVersionZip64 = 45;
-// ref: APPNOTE 4.4.6 — MS-DOS date 1980-01-01 (day 1, month 1, year 0), time 00:00:00.
-constexpr uint16_t kDosDate = (1 << 5) | 1;
 
 // Little-endian field access with bounds checked against the whole archive.
 class Cursor {
@@ -162,10 +159,6 @@ void apply_zip64_extra(std::string_view extra, ZipEntry& entry, bool usize_in_ex
         ": sizes marked as ZIP64 but no ZIP64 extra field");
 }
 
-void put(std::ostream& out, uint64_t value, size_t width) {
-  for (size_t i = 0; i < width; ++i) out.put(static_cast<char>((value >> (8 * i)) & 0xff));
-}
-
 }  // namespace
 
 ZipReader::ZipReader(std::span<const std::byte> bytes, std::string label)
@@ -241,113 +234,8 @@ std::vector<std::byte> ZipReader::read(const ZipEntry& entry) const {
                                    ? std::vector<std::byte>(data.begin(), data.end())
                                    : inflate_raw(data, entry.uncompressed_size, context);
   const uint32_t actual = crc32(out);
-  check(actual == entry.crc32, context, ": CRC-32 mismatch (stored ", std::hex, entry.crc32,
-        ", computed ", actual, ")");
+  check(actual == entry.crc32, context, fmt::format(": CRC-32 mismatch (stored {:x}, computed {:x})", entry.crc32, actual));
   return out;
-}
-
-ZipWriter::ZipWriter(std::ostream& out, std::string label) : out_(out), label_(std::move(label)) {}
-
-void ZipWriter::add(std::string name, std::span<const std::byte> data, bool deflate) {
-  check(name.size() < kMax16, label_, ": member name of ", name.size(), " bytes is too long");
-  for (const ZipEntry& entry : entries_) {
-    check(entry.name != name, label_, ": member '", name, "' added twice");
-  }
-  ZipEntry entry;
-  entry.name = std::move(name);
-  entry.method = deflate ? kDeflated : kStored;
-  entry.crc32 = crc32(data);
-  entry.uncompressed_size = data.size();
-  entry.local_header_offset = offset_;
-  std::vector<std::byte> compressed;
-  if (deflate) compressed = deflate_raw(data, label_ + ": member '" + entry.name + "'");
-  const std::span<const std::byte> payload = deflate ? std::span<const std::byte>(compressed) : data;
-  entry.compressed_size = payload.size();
-
-  // ref: APPNOTE 4.4.8/4.5.3 — in a local header a ZIP64 extra must hold both sizes.
-  const bool zip64 = entry.uncompressed_size >= kMax32 || entry.compressed_size >= kMax32;
-  put(out_, kLocalHeaderSignature, 4);
-  put(out_, zip64 ? kVersionZip64 : kVersionDefault, 2);
-  put(out_, 0, 2);  // flags
-  put(out_, entry.method, 2);
-  put(out_, 0, 2);  // time
-  put(out_, kDosDate, 2);
-  put(out_, entry.crc32, 4);
-  put(out_, zip64 ? kMax32 : entry.compressed_size, 4);
-  put(out_, zip64 ? kMax32 : entry.uncompressed_size, 4);
-  put(out_, entry.name.size(), 2);
-  put(out_, zip64 ? 20 : 0, 2);
-  out_.write(entry.name.data(), static_cast<std::streamsize>(entry.name.size()));
-  if (zip64) {
-    put(out_, kZip64ExtraId, 2);
-    put(out_, 16, 2);
-    put(out_, entry.uncompressed_size, 8);
-    put(out_, entry.compressed_size, 8);
-  }
-  out_.write(reinterpret_cast<const char*>(payload.data()), static_cast<std::streamsize>(payload.size()));
-  offset_ += kLocalHeaderSize + entry.name.size() + (zip64 ? 20 : 0) + payload.size();
-  entries_.push_back(std::move(entry));
-}
-
-void ZipWriter::finish() {
-  const uint64_t directory_offset = offset_;
-  for (const ZipEntry& entry : entries_) {
-    const bool big_usize = entry.uncompressed_size >= kMax32;
-    const bool big_csize = entry.compressed_size >= kMax32;
-    const bool big_offset = entry.local_header_offset >= kMax32;
-    const size_t extra_size = 8 * (big_usize + big_csize + big_offset);
-    const bool zip64 = extra_size > 0;
-    put(out_, kCentralHeaderSignature, 4);
-    put(out_, zip64 ? kVersionZip64 : kVersionDefault, 2);  // made by
-    put(out_, zip64 ? kVersionZip64 : kVersionDefault, 2);  // needed
-    put(out_, 0, 2);
-    put(out_, entry.method, 2);
-    put(out_, 0, 2);
-    put(out_, kDosDate, 2);
-    put(out_, entry.crc32, 4);
-    put(out_, big_csize ? kMax32 : entry.compressed_size, 4);
-    put(out_, big_usize ? kMax32 : entry.uncompressed_size, 4);
-    put(out_, entry.name.size(), 2);
-    put(out_, zip64 ? 4 + extra_size : 0, 2);
-    put(out_, 0, 2 + 2 + 2);  // comment size, disk start, internal attributes
-    put(out_, 0, 4);          // external attributes
-    put(out_, big_offset ? kMax32 : entry.local_header_offset, 4);
-    out_.write(entry.name.data(), static_cast<std::streamsize>(entry.name.size()));
-    if (zip64) {
-      put(out_, kZip64ExtraId, 2);
-      put(out_, extra_size, 2);
-      if (big_usize) put(out_, entry.uncompressed_size, 8);
-      if (big_csize) put(out_, entry.compressed_size, 8);
-      if (big_offset) put(out_, entry.local_header_offset, 8);
-    }
-    offset_ += kCentralHeaderSize + entry.name.size() + (zip64 ? 4 + extra_size : 0);
-  }
-  const uint64_t directory_size = offset_ - directory_offset;
-  const uint64_t count = entries_.size();
-  const bool zip64 = count >= kMax16 || directory_size >= kMax32 || directory_offset >= kMax32;
-  if (zip64) {
-    const uint64_t record = offset_;
-    put(out_, kZip64EndSignature, 4);
-    put(out_, kZip64EndSize - 12, 8);  // ref: APPNOTE 4.3.14.1 — size excludes the first 12 bytes
-    put(out_, kVersionZip64, 2);
-    put(out_, kVersionZip64, 2);
-    put(out_, 0, 4 + 4);  // disk numbers
-    put(out_, count, 8);
-    put(out_, count, 8);
-    put(out_, directory_size, 8);
-    put(out_, directory_offset, 8);
-    put(out_, kZip64LocatorSignature, 4);
-    put(out_, 0, 4);
-    put(out_, record, 8);
-    put(out_, 1, 4);  // total number of disks
-  }
-  put(out_, kEndSignature, 4);
-  put(out_, 0, 2 + 2);
-  put(out_, zip64 ? kMax16 : count, 2);
-  put(out_, zip64 ? kMax16 : count, 2);
-  put(out_, zip64 ? kMax32 : directory_size, 4);
-  put(out_, zip64 ? kMax32 : directory_offset, 4);
-  put(out_, 0, 2);  // comment size
 }
 
 }  // namespace fibertune::numpy

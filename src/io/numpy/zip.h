@@ -1,4 +1,8 @@
-// ZIP archives as .npz files use them: members STORED or DEFLATED, with ZIP64 extensions.
+// Reading ZIP archives as .npz files use them: members STORED or DEFLATED, with ZIP64 extensions.
+// fibertune writes none; the tests write theirs with libzip (tests/support/npz_writer.h). The
+// reader is our own rather than libzip's because it reads a mapped file in place, charges one
+// decode budget across all members (core/limits.h), is fuzzed (fuzz/npy_fuzz.cpp) and builds in
+// the minimal configuration, which has zlib but not libzip and its other codecs.
 //
 // ref: PKWARE APPNOTE.TXT 6.3 — local file headers (4.3.7), central directory (4.3.12), end of
 // central directory record (4.3.16), ZIP64 end record and locator (4.3.14, 4.3.15) and the
@@ -9,7 +13,6 @@
 #include <cstddef>
 #include <cstdint>
 #include <map>
-#include <ostream>
 #include <span>
 #include <string>
 #include <string_view>
@@ -61,26 +64,6 @@ class ZipReader {
   std::map<std::string, size_t, std::less<>> index_;  // name -> position in entries_
   mutable DecodeBudget budget_;
   mutable std::vector<bool> charged_;  // per entry of entries_
-};
-
-// Writes an archive to `out` member by member. Sizes and offsets at or above 4 GiB, and more
-// than 65534 members, switch on the ZIP64 records. Timestamps are fixed (1980-01-01) so that
-// equal content gives equal files.
-class ZipWriter {
- public:
-  ZipWriter(std::ostream& out, std::string label);
-
-  // Appends one member. Throws "LABEL: ..." on a duplicate or over-long name, or when
-  // `deflate` is requested from a build without zlib.
-  void add(std::string name, std::span<const std::byte> data, bool deflate);
-  // Writes the central directory and end records; call once, after the last add().
-  void finish();
-
- private:
-  std::ostream& out_;
-  std::string label_;
-  std::vector<ZipEntry> entries_;
-  uint64_t offset_ = 0;
 };
 
 }  // namespace fibertune::numpy

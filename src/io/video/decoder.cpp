@@ -4,12 +4,13 @@
 
 #include <cerrno>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
 #include <limits>
 #include <new>
 #include <utility>
 #include <vector>
+
+#include <fmt/format.h>
 
 #include "core/error.h"
 #include "core/limits.h"
@@ -32,11 +33,7 @@ constexpr double kForwardDecodeWindowS = 1.0;
 constexpr char kContainers[] = "mov,mp4,matroska,webm";
 
 // Seconds with enough digits to tell apart the frames of an hours-long file.
-std::string seconds_text(double time_s) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.10g", time_s);
-  return text;
-}
+std::string seconds_text(double time_s) { return fmt::format("{:.10g}", time_s); }
 
 bool is_supported(AVCodecID id) {
   switch (id) {

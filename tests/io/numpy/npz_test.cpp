@@ -1,6 +1,5 @@
 #include <gtest/gtest.h>
 
-#include <sstream>
 
 #include "core/limits.h"
 #include "io/numpy/deflate.h"
@@ -8,6 +7,7 @@
 #include "io/numpy/npz.h"
 #include "io/numpy/zip.h"
 #include "numpy_test_support.h"
+#include "support/npz_writer.h"
 #include "support/test_support.h"
 
 namespace fibertune::numpy {
@@ -16,6 +16,8 @@ namespace {
 using testing::expect_error;
 using testing::fixture;
 using testing::to_bytes;
+using fibertune::testing::write_npz;
+using fibertune::testing::ZipMethod;
 
 class NpzTest : public fibertune::testing::TempDirTest {};
 
@@ -65,25 +67,23 @@ TEST_F(NpzTest, ReadsCalvinEpisode) {
                {"episode_0000000.npz: no array 'depth_static' (has: rgb_static, rgb_gripper"});
 }
 
-TEST_F(NpzTest, RoundTripsStoredAndDeflated) {
+TEST_F(NpzTest, ReadsStoredAndDeflatedArchivesOfLibzip) {
   const Array a = Array::from_values<double>({2, 2}, std::vector<double>{1, 2, 3, 4});
   const Array empty(DType::kInt8, {0});
   const Array scalar = Array::from_values<uint16_t>({}, std::vector<uint16_t>{7});
-  for (auto compression : {NpzCompression::kStored, NpzCompression::kDeflated}) {
+  for (auto method : {ZipMethod::kStored, ZipMethod::kDeflated}) {
     const auto path = dir_ / "out.npz";
-    write_npz(path, {{"a", a}, {"empty", empty}, {"scalar", scalar}}, compression);
+    write_npz(path, {{"a", a}, {"empty", empty}, {"scalar", scalar}}, method);
     const NpzFile npz(path);
     EXPECT_EQ(npz.names(), (std::vector<std::string>{"a", "empty", "scalar"}));
     EXPECT_EQ(npz.read("a"), a);
     EXPECT_EQ(npz.read("empty"), empty);
     EXPECT_EQ(npz.read("scalar"), scalar);
   }
-  expect_error([&] { write_npz(dir_ / "dup.npz", {{"a", a}, {"a", a}}); }, {"member 'a.npy' added twice"});
-  EXPECT_FALSE(std::filesystem::exists(dir_ / "dup.npz"));
 }
 
-TEST_F(NpzTest, WritesTheSameMembersAsNumPy) {
-  // Member contents are byte-identical to np.savez's (only zip timestamps differ).
+TEST_F(NpzTest, EncodesTheSameMembersAsNumPy) {
+  // encode_npy gives np.savez's member bytes exactly (only the zip container differs).
   const NpzFile numpy_file(fixture("savez.npz"));
   const auto path = dir_ / "same.npz";
   const Array a = numpy_file.read("a");
@@ -103,13 +103,15 @@ TEST_F(NpzTest, ComputesCrc32) {
   EXPECT_EQ(crc32(to_bytes("")), 0u);
 }
 
-// A stored archive with one member "x.npy" holding `content`, from our writer.
+// An archive with one member "x.npy" holding `content`, stored or deflated, from libzip.
 std::string archive(std::string_view content, bool deflate = false) {
-  std::ostringstream out;
-  ZipWriter zip(out, "mem");
-  zip.add("x.npy", to_bytes(content), deflate);
-  zip.finish();
-  return out.str();
+  return fibertune::testing::zip_bytes({{"x.npy", to_bytes(content)}}, deflate ? ZipMethod::kDeflated : ZipMethod::kStored);
+}
+
+// Where the first member's data begins: after its local header, name and extra field.
+size_t first_data_offset(const std::string& archive) {
+  const auto u16 = [&](size_t at) { return static_cast<size_t>(static_cast<uint8_t>(archive[at])) | static_cast<size_t>(static_cast<uint8_t>(archive[at + 1])) << 8; };
+  return 30 + u16(26) + u16(28);
 }
 
 std::vector<std::byte> read_member(const std::string& bytes) {
@@ -121,7 +123,7 @@ std::vector<std::byte> read_member(const std::string& bytes) {
 TEST_F(NpzTest, RejectsBadArchives) {
   const std::string good = archive("hello");
   EXPECT_EQ(testing::to_string(read_member(good)), "hello");
-  const size_t data_offset = 30 + 5;  // local header + "x.npy"
+  const size_t data_offset = first_data_offset(good);
 
   expect_error([] { read_member("PK"); }, {"a.npz: not a zip archive"});
   expect_error([&] { read_member(good.substr(0, good.size() - 1)); }, {"no end of central directory"});
@@ -159,7 +161,7 @@ TEST_F(NpzTest, RejectsBadArchives) {
   lying[deflated_central + 24] = static_cast<char>(0xe9);  // declares 1001 bytes
   expect_error([&] { read_member(lying); }, {"member 'x.npy'", "declared 1001"});
   std::string garbage = deflated;
-  garbage[data_offset] = static_cast<char>(0xff);
+  garbage[first_data_offset(deflated)] = static_cast<char>(0xff);
   expect_error([&] { read_member(garbage); }, {"member 'x.npy'"});
 }
 
@@ -176,7 +178,7 @@ TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
   floor->decode_floor_bytes = 1 << 20;
   const Array zeros(DType::kUInt8, {400'000});
   const auto path = dir_ / "many.npz";
-  write_npz(path, {{"a", zeros}, {"b", zeros}, {"c", zeros}}, NpzCompression::kDeflated);
+  write_npz(path, {{"a", zeros}, {"b", zeros}, {"c", zeros}}, ZipMethod::kDeflated);
   const uint64_t file_size = std::filesystem::file_size(path);
   ASSERT_LT(file_size * limits().decode_max_ratio, uint64_t{1} << 20);
   const uint64_t member_size = encode_npy(zeros).size();
@@ -207,7 +209,7 @@ TEST_F(NpzTest, RefusesADeflateBombBeforeInflatingIt) {
 }
 
 TEST_F(NpzTest, ReadsZip64Records) {
-  // Our writer uses ZIP64 only past 4 GiB, so build the records by hand: one stored member whose
+  // Writers use ZIP64 only past 4 GiB or 65535 members, so build the records by hand: one stored member whose
   // central entry keeps its sizes and offset in a ZIP64 extra, found through a ZIP64 end record.
   const std::string content = "zip64!";
   const uint32_t crc = crc32(to_bytes(content));
@@ -215,6 +217,7 @@ TEST_F(NpzTest, ReadsZip64Records) {
   const auto put = [&bytes](uint64_t value, int width) {
     for (int i = 0; i < width; ++i) bytes += static_cast<char>((value >> (8 * i)) & 0xff);
   };
+  // clang-format off (one record per line, its fields in APPNOTE order), its fields in APPNOTE order.
   put(0x04034b50, 4); put(45, 2); put(0, 2); put(0, 2); put(0, 4); put(crc, 4);
   put(0xffffffff, 4); put(0xffffffff, 4); put(5, 2); put(20, 2);
   bytes += "x.npy";
@@ -233,6 +236,7 @@ TEST_F(NpzTest, ReadsZip64Records) {
   put(0x07064b50, 4); put(0, 4); put(record, 8); put(1, 4);
   put(0x06054b50, 4); put(0, 2); put(0, 2); put(0xffff, 2); put(0xffff, 2); put(0xffffffff, 4);
   put(0xffffffff, 4); put(0, 2);
+  // clang-format on
   EXPECT_EQ(testing::to_string(read_member(bytes)), content);
 }
 

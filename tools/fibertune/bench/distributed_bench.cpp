@@ -22,6 +22,8 @@
 #include <string>
 #include <vector>
 
+#include <fmt/format.h>
+
 namespace fibertune {
 namespace {
 
@@ -82,9 +84,9 @@ int run_worker(int iters) {
   sets.push_back(transformer_set("1M (4 x d128)", 4, 128));     // 1.05M in 52 tensors
   sets.push_back(transformer_set("50M (12 x d512)", 12, 512));  // 50.4M in 156 tensors
   if (group.is_main()) {
-    std::printf("average_gradients on %lld local Gloo ranks, %d timed calls each, float32 gradients\n",
+    fmt::print("average_gradients on {} local Gloo ranks, {} timed calls each, float32 gradients\n",
                 static_cast<long long>(group.world_size()), iters);
-    std::printf("%-18s %10s %8s | %12s %10s | %12s %10s | %7s\n", "set", "params", "tensors", "bucketed ms",
+    fmt::print("{:<18} {:>10} {:>8} | {:>12} {:>10} | {:>12} {:>10} | {:>7}\n", "set", "params", "tensors", "bucketed ms",
                 "GB/s", "per-tensor ms", "GB/s", "ratio");
   }
   // The fixed cost of one call: the layout check alone (no gradients defined).
@@ -107,13 +109,13 @@ int run_worker(int iters) {
     if (group.is_main()) {
       const double bytes = static_cast<double>(count(set)) * 4.0;
       const double b = bench::median(bucketed), t = bench::median(per_tensor);
-      std::printf("%-18s %10lld %8zu | %12.3f %10.3f | %12.3f %10.3f | %6.2fx\n", set.name.c_str(),
+      fmt::print("{:<18} {:10} {:8} | {:12.3f} {:10.3f} | {:12.3f} {:10.3f} | {:6.2f}x\n", set.name,
                   static_cast<long long>(count(set)), set.parameters.size(), b * 1e3, bytes / b / 1e9, t * 1e3,
                   bytes / t / 1e9, t / b);
     }
   }
   if (group.is_main()) {
-    std::printf("layout check alone (one 2-element all-reduce per call): %.3f ms\n", bench::median(check_times) * 1e3);
+    fmt::print("layout check alone (one 2-element all-reduce per call): {:.3f} ms\n", bench::median(check_times) * 1e3);
   }
   return 0;
 }
@@ -129,13 +131,13 @@ int main(int argc, char** argv) {
     if (flag == "--nproc") nproc = std::atoi(argv[i + 1]);
     else if (flag == "--iters") iters = std::atoi(argv[i + 1]);
     else {
-      std::fprintf(stderr, "usage: distributed_bench [--nproc N] [--iters N]\n");
+      fmt::print(stderr,  "usage: distributed_bench [--nproc N] [--iters N]\n");
       return 2;
     }
   }
   try {
     if (!fibertune::distributed_backend_available("gloo")) {
-      std::fprintf(stderr, "distributed_bench: this build has no c10d Gloo backend (Debian: libgloo-dev)\n");
+      fmt::print(stderr,  "distributed_bench: this build has no c10d Gloo backend (Debian: libgloo-dev)\n");
       return 1;
     }
     if (!fibertune::is_launched_worker()) {
@@ -145,7 +147,7 @@ int main(int argc, char** argv) {
     }
     return fibertune::run_worker(std::max(1, iters));
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "error: %s\n", e.what());
+    fmt::print(stderr,  "error: {}\n", e.what());
     return 1;
   }
 }

@@ -5,9 +5,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "bench/timing.h"
 #include "core/atomic_file.h"
@@ -62,15 +62,15 @@ torch::Tensor sample_uncached(Pi05& model, const Pi05Observation& obs, const tor
 
 void print_table(const ModelBenchOptions& o, const torch::Device& device, int64_t len,
                  const std::vector<ModelBenchRow>& rows, double diff) {
-  std::printf("pi0.5 %s, %s on %s, batch %d, %d camera%s, %lld prompt slots, %d threads, median of %d\n",
-              o.config.c_str(), o.dtype.c_str(), device.str().c_str(), o.batch, o.cameras, o.cameras == 1 ? "" : "s",
+  fmt::print("pi0.5 {}, {} on {}, batch {}, {} camera{}, {} prompt slots, {} threads, median of {}\n",
+              o.config, o.dtype, device.str(), o.batch, o.cameras, o.cameras == 1 ? "" : "s",
               static_cast<long long>(len), torch::get_num_threads(), o.repeat);
-  std::printf("%-20s %12s %12s %8s %10s %10s\n", "row", "median ms", "min ms", "ratio", "samples/s", "peak MiB");
+  fmt::print("{:<20} {:>12} {:>12} {:>8} {:>10} {:>10}\n", "row", "median ms", "min ms", "ratio", "samples/s", "peak MiB");
   for (const auto& r : rows)
-    std::printf("%-20s %12.2f %12.2f %8.2f %10.1f %10s\n", r.name.c_str(), r.median_s * 1e3, r.min_s * 1e3, r.ratio,
-                r.samples_per_s, bench::peak_mib(r.peak_bytes).c_str());
-  std::printf("peak memory: %s\n", memory_source(device).c_str());
-  if (!std::isnan(diff)) std::printf("cached vs uncached sampling: max |difference| %.3g\n", diff);
+    fmt::print("{:<20} {:12.2f} {:12.2f} {:8.2f} {:10.1f} {:>10}\n", r.name, r.median_s * 1e3, r.min_s * 1e3, r.ratio,
+                r.samples_per_s, bench::peak_mib(r.peak_bytes));
+  fmt::print("peak memory: {}\n", memory_source(device));
+  if (!std::isnan(diff)) fmt::print("cached vs uncached sampling: max |difference| {:.3g}\n", diff);
 }
 
 void write_json(const ModelBenchOptions& o, const torch::Device& device, const std::vector<ModelBenchRow>& rows,

@@ -8,6 +8,7 @@
 #include <functional>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "core/atomic_file.h"
 #include "bench/timing.h"
@@ -142,18 +143,18 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat, const torch::Device&
 
 void run_objective_bench(const ObjectiveBenchOptions& options) {
   const torch::Device device = parse_device(options.device, "objective bench --device");
-  std::printf("%s\n", runtime_summary().c_str());
-  std::printf("forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
-              "float32 on %s, median of %d; peak memory: %s\n\n", device.str().c_str(), options.repeat,
-              memory_source(device).c_str());
-  std::printf("%-12s %6s %5s %5s %5s %5s | %12s %10s %7s %12s | %8s %7s %10s %8s %10s\n", "shape",
+  fmt::print("{}\n", runtime_summary());
+  fmt::print("forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
+              "float32 on {}, median of {}; peak memory: {}\n\n", device.str(), options.repeat,
+              memory_source(device));
+  fmt::print("{:<12} {:>6} {:>5} {:>5} {:>5} {:>5} | {:>12} {:>10} {:>7} {:>12} | {:>8} {:>7} {:>10} {:>8} {:>10}\n", "shape",
               "N", "d", "d_t", "h", "k", "production_s", "literal_s", "ratio", "max_rel_diff",
               "GEMM_GF/s", "GFLOP", "gram_eig_s", "floor_s", "prod/floor");
   nlohmann::json json = nlohmann::json::array();
   for (const auto& name : options.shapes) {
     const auto r = measure_shape(find_shape(name), options.repeat, device);
-    std::printf("%-12s %6lld %5lld %5lld %5lld %5lld | %12.3f %10.3f %6.2fx %12.2e | %8.1f %7.1f %10.3f %8.3f %9.2fx\n",
-                r.shape.c_str(), r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s,
+    fmt::print("{:<12} {:6} {:5} {:5} {:5} {:5} | {:12.3f} {:10.3f} {:6.2f}x {:12.2e} | {:8.1f} {:7.1f} {:10.3f} {:8.3f} {:9.2f}x\n",
+                r.shape, r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s,
                 r.ratio, r.max_rel_diff, r.gemm_gflops, r.production_gflop, r.eig_s, r.floor_s,
                 r.over_floor);
     std::fflush(stdout);

@@ -3,10 +3,10 @@
 #include <torch/torch.h>
 
 #include <cmath>
-#include <cstdio>
 #include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 #include <utility>
 
 #include "bench/timing.h"
@@ -97,9 +97,8 @@ std::vector<OptimBenchRow> run_optim_bench(const OptimBenchOptions& o) {
     auto set = synthetic_set(o.synthetic_millions, dtype);
     int64_t count = 0;
     for (const auto& [name, p] : set) count += p.numel();
-    char name[48];  // named by its actual size: whole blocks of 12.58M
-    std::snprintf(name, sizeof(name), "synthetic-%.0fM", static_cast<double>(count) / 1e6);
-    sets.emplace_back(name, std::move(set));
+    // Named by its actual size: whole blocks of 12.58M.
+    sets.emplace_back(fmt::format("synthetic-{:.0f}M", static_cast<double>(count) / 1e6), std::move(set));
   }
   check(!sets.empty(), "model bench-optim: nothing to measure (no --config and --synthetic-millions 0)");
 
@@ -158,12 +157,12 @@ std::vector<OptimBenchRow> run_optim_bench(const OptimBenchOptions& o) {
     }
   }
 
-  std::printf("AdamW step%s, %s parameters, %d threads, median of %d\n", o.clip ? " + clip_grad_norm" : "",
-              o.dtype.c_str(), torch::get_num_threads(), o.repeat);
-  std::printf("%-18s %-18s %12s %11s %11s %7s %13s\n", "set", "impl", "params", "median ms", "min ms", "ratio",
+  fmt::print("AdamW step{}, {} parameters, {} threads, median of {}\n", o.clip ? " + clip_grad_norm" : "",
+              o.dtype, torch::get_num_threads(), o.repeat);
+  fmt::print("{:<18} {:<18} {:>12} {:>11} {:>11} {:>7} {:>13}\n", "set", "impl", "params", "median ms", "min ms", "ratio",
               "max rel diff");
   for (const auto& r : rows)
-    std::printf("%-18s %-18s %12lld %11.3f %11.3f %7.3f %13.3g\n", r.set.c_str(), r.impl.c_str(),
+    fmt::print("{:<18} {:<18} {:12} {:11.3f} {:11.3f} {:7.3f} {:13.3g}\n", r.set, r.impl,
                 static_cast<long long>(r.params), r.median_s * 1e3, r.min_s * 1e3, r.ratio, r.max_rel_diff);
   if (!o.json_path.empty()) {
     nlohmann::json j = {{"dtype", o.dtype}, {"clip", o.clip}, {"threads", torch::get_num_threads()},

@@ -4,10 +4,10 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <functional>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "core/atomic_file.h"
 #include "bench/timing.h"
@@ -90,17 +90,17 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
     rows.push_back(row);
   }
 
-  std::printf("RADIO teacher encode on %s, %d x %d, batch %d, median of %d (%s); peak memory: %s\n",
-              device.str().c_str(), options.size, options.size, options.batch, options.repeat,
-              runtime_summary().c_str(), memory_source(device).c_str());
-  std::printf("%-11s %7s %10s %9s %9s %10s %10s %8s %9s\n", "variant", "tokens", "encode_ms", "GFLOP",
+  fmt::print("RADIO teacher encode on {}, {} x {}, batch {}, median of {} ({}); peak memory: {}\n",
+              device.str(), options.size, options.size, options.batch, options.repeat,
+              runtime_summary(), memory_source(device));
+  fmt::print("{:<11} {:>7} {:>10} {:>9} {:>9} {:>10} {:>10} {:>8} {:>9}\n", "variant", "tokens", "encode_ms", "GFLOP",
               "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor", "peak_MiB");
   for (const auto& r : rows)
-    std::printf("%-11s %7lld %10.2f %9.3f %9.1f %10.1f %10.2f %8.2f %9s\n", r.variant.c_str(), r.tokens,
+    fmt::print("{:<11} {:7} {:10.2f} {:9.3f} {:9.1f} {:10.1f} {:10.2f} {:8.2f} {:>9}\n", r.variant, r.tokens,
                 r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor,
-                bench::peak_mib(r.peak_bytes).c_str());
+                bench::peak_mib(r.peak_bytes));
   for (size_t i = 1; i < rows.size(); ++i)
-    std::printf("%s / %s encode time: %.1fx\n", rows[i].variant.c_str(), rows[0].variant.c_str(),
+    fmt::print("{} / {} encode time: {:.1f}x\n", rows[i].variant, rows[0].variant,
                 rows[i].encode_s / rows[0].encode_s);
 
   if (!options.json_path.empty()) {

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "bench/timing.h"
 #include "core/temp_dir.h"
@@ -60,12 +61,12 @@ void time_both(const fibertune::TempDir& dir, int64_t tensors, bool with_former)
   write_file(path, header, tensors);
   size_t opened = 0;
   const double ours = fibertune::bench::seconds([&] { opened = fibertune::safetensors::File::open(path).tensors().size(); });
-  std::printf("%9zu tensors, %5.1f MB: File::open %7.3f s", opened, header.size() / 1e6, ours);
+  fmt::print("{:9} tensors, {:5.1f} MB: File::open {:7.3f} s", opened, header.size() / 1e6, ours);
   if (with_former) {
     const double former = fibertune::bench::seconds([&] { callback_parse(header); });
-    std::printf("   former callback parse %7.3f s   ratio %5.1fx\n", former, former / ours);
+    fmt::print("   former callback parse {:7.3f} s   ratio {:5.1f}x\n", former, former / ours);
   } else {
-    std::printf("   former callback parse not run (quadratic: minutes)\n");
+    fmt::print("   former callback parse not run (quadratic: minutes)\n");
   }
 }
 
@@ -77,7 +78,7 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, BUFSIZ);
   const int64_t tensors = argc > 1 ? std::stoll(argv[1]) : 100'000;
   fibertune::TempDir dir("fibertune-header-bench");
-  std::printf("safetensors header parse (SAX check + plain parse + validation) vs nlohmann's callback parser\n");
+  fmt::print("safetensors header parse (SAX check + plain parse + validation) vs nlohmann's callback parser\n");
   for (const int64_t n : {tensors / 20, tensors / 10, tensors / 5}) time_both(dir, n, true);
   time_both(dir, tensors, false);
   return 0;

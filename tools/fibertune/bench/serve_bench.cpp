@@ -2,12 +2,12 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <memory>
 #include <thread>
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "bench/timing.h"
 #include "core/assets.h"
@@ -100,8 +100,8 @@ void with_server(std::vector<std::unique_ptr<BatchPolicy>> policies, const serve
 }
 
 nlohmann::json row(const std::string& what, int clients, int64_t max_batch, const Round& r) {
-  std::printf("  %-34s clients %d  max_batch %-2lld  p50 %8.3f ms  p99 %8.3f ms  %8.1f req/s  errors %lld\n",
-              what.c_str(), clients, static_cast<long long>(max_batch), r.p50_ms, r.p99_ms, r.requests_per_second,
+  fmt::print("  {:<34} clients {}  max_batch {:<2}  p50 {:8.3f} ms  p99 {:8.3f} ms  {:8.1f} req/s  errors {}\n",
+              what, clients, static_cast<long long>(max_batch), r.p50_ms, r.p99_ms, r.requests_per_second,
               static_cast<long long>(r.errors));
   return {{"what", what},           {"clients", clients},     {"max_batch", max_batch},
           {"p50_ms", r.p50_ms},     {"p99_ms", r.p99_ms},     {"requests_per_second", r.requests_per_second},
@@ -112,7 +112,7 @@ nlohmann::json row(const std::string& what, int clients, int64_t max_batch, cons
 
 void run_serve_bench(const ServeBenchOptions& o) {
   nlohmann::json rows = nlohmann::json::array();
-  std::printf("serve bench: loopback; %d requests per client (null policy), %d (checkpoint)\n", o.requests,
+  fmt::print("serve bench: loopback; {} requests per client (null policy), {} (checkpoint)\n", o.requests,
               o.model_requests);
 
   const std::vector<std::string> cameras = {"front", "wrist"};

@@ -1,11 +1,11 @@
 #include "bench/sim_bench.h"
 
 #include <chrono>
-#include <cstdio>
 #include <cstdlib>
 #include <iostream>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -78,17 +78,17 @@ void run_sim_bench(const SimBenchOptions& o) {
       frames;
 
   const double sps = rendered.steps_per_second();
-  std::printf("sim bench: %d expert episodes per configuration, %dx%d cameras, renderer %s, "
-              "LP_NUM_THREADS=%s\n",
-              o.episodes, o.image_size, o.image_size, o.renderer.c_str(),
+  fmt::print("sim bench: {} expert episodes per configuration, {}x{} cameras, renderer {}, "
+              "LP_NUM_THREADS={}\n",
+              o.episodes, o.image_size, o.image_size, o.renderer,
               std::getenv("LP_NUM_THREADS"));
-  std::printf("  physics only            %9.1f control steps/s  (%lld steps)\n",
+  fmt::print("  physics only            {:9.1f} control steps/s  ({} steps)\n",
               physics.steps_per_second(), static_cast<long long>(physics.steps));
-  std::printf("  physics + 2 cameras     %9.1f control steps/s  (%.2fx real time at %.0f Hz; "
+  fmt::print("  physics + 2 cameras     {:9.1f} control steps/s  ({:.2f}x real time at {:.0f} Hz; "
               "target >= 60)\n",
               sps, sps / env.control_hz(), env.control_hz());
-  std::printf("  one camera frame        %9.2f ms (render + read back)\n", per_frame_ms);
-  std::printf("  rendering share of a step: %.0f%%\n",
+  fmt::print("  one camera frame        {:9.2f} ms (render + read back)\n", per_frame_ms);
+  fmt::print("  rendering share of a step: {:.0f}%\n",
               100.0 * (1 - sps / physics.steps_per_second()));
 
   nlohmann::json j = {{"episodes", o.episodes},
@@ -107,7 +107,7 @@ void run_sim_bench(const SimBenchOptions& o) {
     ro.held_out = {"green"};
     ro.trials_per_condition = o.trials_per_color;
     const auto report = eval::run_evaluation(eval_env, expert, ro);
-    std::printf("\nexpert, %d trials per colour:\n%s", o.trials_per_color, report.table().c_str());
+    fmt::print("\nexpert, {} trials per colour:\n{}", o.trials_per_color, report.table());
     j["expert"] = report.to_json();
   }
   if (!o.json_path.empty()) write_file_atomically(o.json_path, j.dump(2) + "\n");

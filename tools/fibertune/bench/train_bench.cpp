@@ -1,6 +1,7 @@
 #include "bench/train_bench.h"
 
 #include <torch/torch.h>
+#include <fmt/format.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -9,9 +10,7 @@
 #include <cstring>
 
 #include <cmath>
-#include <iomanip>
 #include <map>
-#include <sstream>
 
 #include "bench/timing.h"
 #include "core/error.h"
@@ -216,36 +215,36 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
 }
 
 std::string format_train_bench(const nlohmann::json& r) {
-  std::ostringstream out;
-  out << "train bench: " << r["policy"].get<std::string>() << ", batch " << r["batch_size"] << " x accum "
-      << r["grad_accum"] << ", adapter h " << r["adapter_hidden"] << ", " << r["dtype"].get<std::string>() << " on "
-      << r["device"].get<std::string>() << ", median of " << r["timed_steps"] << " steps (loader inline)\n";
-  out << std::left << std::setw(9) << "threads" << std::setw(6) << "used" << std::setw(11) << "variant"
-      << std::setw(6) << "busy" << std::setw(14) << "s/step" << std::setw(12) << "samples/s" << "peak MiB\n";
+  std::string out = fmt::format("train bench: {}, batch {} x accum {}, adapter h {}, {} on {}, median of {} steps "
+                                "(loader inline)\n",
+                                r["policy"].get<std::string>(), r["batch_size"].dump(), r["grad_accum"].dump(),
+                                r["adapter_hidden"].dump(), r["dtype"].get<std::string>(), r["device"].get<std::string>(),
+                                r["timed_steps"].dump());
+  constexpr const char* kRow = "{:<9}{:<6}{:<11}{:<6}{:<14}{:<12}{}\n";
+  out += fmt::format(kRow, "threads", "used", "variant", "busy", "s/step", "samples/s", "peak MiB");
   for (const auto& row : r["rows"]) {
     const int threads = row["threads"].get<int>();
-    out << std::left << std::setw(9) << (threads > 0 ? std::to_string(threads) : "auto") << std::setw(6)
-        << row.value("threads_used", threads) << std::setw(11)
-        << row["variant"].get<std::string>() << std::setw(6) << row.value("busy_cores", 0) << std::setw(14)
-        << std::setprecision(4)
-        << row["median_step_s"].get<double>() << std::setw(12) << std::setprecision(4)
-        << row["samples_per_s"].get<double>();
     const auto& peak = row["peak_bytes"];
-    out << peak_mib(peak.is_null() ? std::nullopt : std::optional<uint64_t>(peak.get<uint64_t>())) << "\n";
+    out += fmt::format(kRow, threads > 0 ? std::to_string(threads) : "auto", row.value("threads_used", threads),
+                       row["variant"].get<std::string>(), row.value("busy_cores", 0),
+                       fmt::format("{:.4g}", row["median_step_s"].get<double>()),
+                       fmt::format("{:.4g}", row["samples_per_s"].get<double>()),
+                       peak_mib(peak.is_null() ? std::nullopt : std::optional<uint64_t>(peak.get<uint64_t>())));
   }
-  out << "peak memory: " << r["peak_memory_source"].get<std::string>() << "\n";
+  out += "peak memory: " + r["peak_memory_source"].get<std::string>() + "\n";
   for (const auto& ratio : r["ratios"]) {
-    out << "threads " << ratio["threads"].get<int>() << ": fibertune / baseline = " << std::setprecision(3)
-        << ratio["fibertune_over_baseline"].get<double>() << "; loader alone "
-        << r["loader_batch_s"][std::to_string(ratio["threads"].get<int>())].get<double>() << " s/batch";
+    const int threads = ratio["threads"].get<int>();
+    out += fmt::format("threads {}: fibertune / baseline = {:.3g}; loader alone {:.3g} s/batch", threads,
+                       ratio["fibertune_over_baseline"].get<double>(),
+                       r["loader_batch_s"][std::to_string(threads)].get<double>());
     for (const char* name : {"baseline", "fibertune"}) {
       const std::string key = std::string(name) + "_busy_over_quiet";
       if (ratio.contains(key))
-        out << "; " << name << " beside " << r["busy_cores"] << " busy core(s) = " << ratio[key].get<double>() << "x";
+        out += fmt::format("; {} beside {} busy core(s) = {:.3g}x", name, r["busy_cores"].dump(), ratio[key].get<double>());
     }
-    out << "\n";
+    out += "\n";
   }
-  return out.str();
+  return out;
 }
 
 }  // namespace fibertune::bench

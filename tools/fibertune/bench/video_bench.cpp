@@ -7,11 +7,11 @@
 #include <cstdio>
 #include <fstream>
 #include <memory>
-#include <sstream>
 #include <thread>
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <fmt/format.h>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -273,7 +273,7 @@ PyAvResult pyav(const std::vector<fs::path>& files, const VideoBenchOptions& o, 
 void run_video_bench(const VideoBenchOptions& o) {
   check(o.cameras > 0 && o.frames > 0 && o.size > 0 && o.target > 0 && o.batch > 0,
         "video bench: cameras, frames, size, target and batch must be positive");
-  std::printf("%s\n", runtime_summary().c_str());
+  fmt::print("{}\n", runtime_summary());
   const TempDir scratch("fibertune_video_bench");
   const fs::path& dir = scratch.path();
 
@@ -282,7 +282,7 @@ void run_video_bench(const VideoBenchOptions& o) {
     files.push_back(dir / ("camera_" + std::to_string(c) + ".mp4"));
     synthesize(files.back(), c, o);
   }
-  std::printf("%d cameras x %d frames, %dx%d AV1 (SVT-AV1, CRF 30, GOP 2)\n\n", o.cameras, o.frames,
+  fmt::print("{} cameras x {} frames, {}x{} AV1 (SVT-AV1, CRF 30, GOP 2)\n\n", o.cameras, o.frames,
               o.size, o.size);
   const int workers = o.workers > 0 ? o.workers : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
   std::string why;
@@ -293,31 +293,31 @@ void run_video_bench(const VideoBenchOptions& o) {
   const double workers_decode = ours_workers(files, o, workers, /*transform=*/false);
   const double workers_mine = ours_workers(files, o, workers, /*transform=*/true);
   const TransformTimes alone = transforms_alone(files[0], o);
-  const auto row = [](const std::string& name, double fps) { std::printf("  %-58s %9.1f frames/s\n", name.c_str(), fps); };
-  std::printf("fibertune, one file at a time (FFmpeg threads), batch transforms on all cores:\n");
+  const auto row = [](const std::string& name, double fps) { fmt::print("  {:<58} {:9.1f} frames/s\n", name, fps); };
+  fmt::print("fibertune, one file at a time (FFmpeg threads), batch transforms on all cores:\n");
   row("decode to RGB", decode_only);
   row("decode + resize-with-pad + [-1, 1], fused", mine);
   row("decode + resize-with-pad + [-1, 1], LibTorch (reference)", libtorch);
-  std::printf("fibertune, %d loader workers (a single-threaded decoder each):\n", workers);
+  fmt::print("fibertune, {} loader workers (a single-threaded decoder each):\n", workers);
   row("decode to RGB", workers_decode);
   row("decode + resize-with-pad + [-1, 1], fused", workers_mine);
-  std::printf("transforms alone, %d frames of %dx%d -> 3x%dx%d, all cores:\n", std::min(o.batch, o.frames),
+  fmt::print("transforms alone, {} frames of {}x{} -> 3x{}x{}, all cores:\n", std::min(o.batch, o.frames),
               o.size, o.size, o.target, o.target);
-  std::printf("  %-58s %9.2f us/frame\n", image_kernel_has_simd() ? "fused (AVX2)" : "fused", alone.fused_us);
-  std::printf("  %-58s %9.2f us/frame\n", "fused, portable C++ kernel", alone.portable_us);
-  std::printf("  %-58s %9.2f us/frame (%.1fx; max |difference| %.1e)\n", "LibTorch", alone.libtorch_us,
+  fmt::print("  {:<58} {:9.2f} us/frame\n", image_kernel_has_simd() ? "fused (AVX2)" : "fused", alone.fused_us);
+  fmt::print("  {:<58} {:9.2f} us/frame\n", "fused, portable C++ kernel", alone.portable_us);
+  fmt::print("  {:<58} {:9.2f} us/frame ({:.1f}x; max |difference| {:.1e})\n", "LibTorch", alone.libtorch_us,
               alone.libtorch_us / alone.fused_us, alone.max_difference);
   const double best_ours = std::max(mine, workers_mine);
   const double best_theirs = std::max(theirs.sequential_fps, theirs.threaded_fps);
   if (best_theirs > 0) {
-    std::printf("PyAV, decode to RGB ndarray:\n");
+    fmt::print("PyAV, decode to RGB ndarray:\n");
     row("one file at a time, thread_type AUTO", theirs.sequential_fps);
     row(std::to_string(std::min<int>(workers, static_cast<int>(files.size()))) +
             " Python threads, single-threaded decoders", theirs.threaded_fps);
-    std::printf("%-60s %9.2fx (decode alone %.2fx)\n", "ratio, fibertune with transforms / PyAV decode (best of each)",
+    fmt::print("{:<60} {:9.2f}x (decode alone {:.2f}x)\n", "ratio, fibertune with transforms / PyAV decode (best of each)",
                 best_ours / best_theirs, std::max(decode_only, workers_decode) / best_theirs);
   } else {
-    std::printf("PyAV: not measured: %s\n", why.c_str());
+    fmt::print("PyAV: not measured: {}\n", why);
   }
   if (!o.json_path.empty()) {
     nlohmann::json json = {{"cameras", o.cameras},
