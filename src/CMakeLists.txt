@@ -36,6 +36,7 @@ add_library(fibertune_ml STATIC
   nn/cpu_allocator.cpp
   nn/device.cpp
   nn/linalg.cpp
+  nn/lora.cpp
   nn/mlp.cpp
   nn/recompute.cpp
   nn/rms_norm.cpp
