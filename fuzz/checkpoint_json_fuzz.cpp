@@ -62,8 +62,7 @@ void policy_config(const Json& json) {
     const auto c = fibertune::pi05_config_from_json(json, "config.json");
     require(c.chunk_size >= 1 && c.chunk_size <= 1024 && c.max_action_dim >= 1 && c.max_action_dim <= 1024 &&
             c.max_state_dim >= 1 && c.max_state_dim <= 1024 && c.tokenizer_max_length <= 8192);
-  } catch (const Error&) {
-  }
+  } catch (const Error&) {}
 }
 
 }  // namespace

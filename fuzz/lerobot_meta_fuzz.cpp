@@ -34,8 +34,7 @@ void expand(const std::string& pattern) {
         pattern, {{"episode_chunk", 0}, {"episode_index", 7}, {"chunk_index", 3}, {"file_index", 12}},
         {{"video_key", "observation.images.top"}});
     if (path.size() > pattern.size() + 20 * 8 + 64) std::abort();  // amplification past the width limit
-  } catch (const fibertune::Error&) {
-  }
+  } catch (const fibertune::Error&) {}
 }
 
 }  // namespace
@@ -49,11 +48,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const auto info = fibertune::read_lerobot_info(scratch());
     expand(info.data_path);
     expand(info.video_path);
-  } catch (const fibertune::Error&) {
-  }
+  } catch (const fibertune::Error&) {}
   try {
     (void)fibertune::read_jsonl_file(scratch());
-  } catch (const fibertune::Error&) {
-  }
+  } catch (const fibertune::Error&) {}
   return 0;
 }

@@ -21,15 +21,14 @@ extern "C" int LLVMFuzzerInitialize(int* /*argc*/, char*** /*argv*/) {
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   try {
-    const auto reader = fibertune::parquet::Reader::from_buffer(
-        std::string(reinterpret_cast<const char*>(data), size), "fuzz.parquet");
+    const auto reader =
+        fibertune::parquet::Reader::from_buffer(std::string(reinterpret_cast<const char*>(data), size), "fuzz.parquet");
     for (const auto& column : reader.schema()) {
       const bool integer = column.type == fibertune::parquet::PhysicalType::kInt32 ||
                            column.type == fibertune::parquet::PhysicalType::kInt64;
       if (integer) reader.row_groups_overlapping(column.path, 0, 10);
       reader.read_column(column.path);
     }
-  } catch (const fibertune::Error&) {
-  }
+  } catch (const fibertune::Error&) {}
   return 0;
 }

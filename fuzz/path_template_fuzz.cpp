@@ -21,7 +21,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     size_t fields = 0;
     for (char c : pattern) fields += c == '{';
     if (path.size() > pattern.size() + fields * (20 + key.size())) std::abort();
-  } catch (const fibertune::Error&) {
-  }
+  } catch (const fibertune::Error&) {}
   return 0;
 }

@@ -13,7 +13,7 @@ namespace st = fibertune::safetensors;
 
 int main(int argc, char** argv) {
   if (argc != 2) {
-    fmt::print(stderr,  "usage: {} OUTPUT_DIR\n", argv[0]);
+    fmt::print(stderr, "usage: {} OUTPUT_DIR\n", argv[0]);
     return 2;
   }
   try {
@@ -34,15 +34,13 @@ int main(int argc, char** argv) {
                {"ids", st::DType::kI32, {1, 2}, first(8)}},
               {{"k", "3"}});
     std::vector<st::TensorView> every_dtype;
-    for (auto dtype :
-         {st::DType::kF64, st::DType::kF32, st::DType::kF16, st::DType::kBF16, st::DType::kI64,
-          st::DType::kI32, st::DType::kI16, st::DType::kI8, st::DType::kU8, st::DType::kBool}) {
-      every_dtype.push_back(
-          {std::string(st::dtype_name(dtype)), dtype, {1}, first(st::dtype_size(dtype))});
+    for (auto dtype : {st::DType::kF64, st::DType::kF32, st::DType::kF16, st::DType::kBF16, st::DType::kI64,
+                       st::DType::kI32, st::DType::kI16, st::DType::kI8, st::DType::kU8, st::DType::kBool}) {
+      every_dtype.push_back({std::string(st::dtype_name(dtype)), dtype, {1}, first(st::dtype_size(dtype))});
     }
     st::write(dir / "dtypes.safetensors", every_dtype);
   } catch (const fibertune::Error& e) {
-    fmt::print(stderr,  "{}\n", e.what());
+    fmt::print(stderr, "{}\n", e.what());
     return 1;
   }
   return 0;

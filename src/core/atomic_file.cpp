@@ -30,8 +30,7 @@ std::filesystem::path temporary_sibling(const std::filesystem::path& path) {
 
 }  // namespace
 
-AtomicFile::AtomicFile(std::filesystem::path target)
-    : target_(std::move(target)), path_(temporary_sibling(target_)) {}
+AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)), path_(temporary_sibling(target_)) {}
 
 AtomicFile::~AtomicFile() {
   if (committed_) return;
@@ -51,8 +50,7 @@ void AtomicFile::commit() {
   committed_ = true;
 }
 
-void write_file_atomically(const std::filesystem::path& path,
-                           const std::function<void(std::ostream&)>& write) {
+void write_file_atomically(const std::filesystem::path& path, const std::function<void(std::ostream&)>& write) {
   AtomicFile file(path);
   {
     std::ofstream out(file.path(), std::ios::binary | std::ios::trunc);
@@ -65,9 +63,8 @@ void write_file_atomically(const std::filesystem::path& path,
 }
 
 void write_file_atomically(const std::filesystem::path& path, std::string_view content) {
-  write_file_atomically(path, [&](std::ostream& out) {
-    out.write(content.data(), static_cast<std::streamsize>(content.size()));
-  });
+  write_file_atomically(
+      path, [&](std::ostream& out) { out.write(content.data(), static_cast<std::streamsize>(content.size())); });
 }
 
 void publish_directory(const std::filesystem::path& from, const std::filesystem::path& to, bool replace) {

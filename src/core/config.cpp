@@ -62,7 +62,7 @@ enum class BareWords {
 
 struct Config::Entry {
   std::string key;
-  std::string type;          // as help() and type errors name it
+  std::string type;  // as help() and type errors name it
   std::string help;
   std::string default_text;  // TOML text of the value at bind time
   BareWords bare = BareWords::kNone;
@@ -182,12 +182,11 @@ namespace {
 
 // Checks a new key against the bound ones (format, duplicates, table/value clashes).
 void check_new_key(const std::vector<Config::Entry>& entries, const std::string& key) {
-  check(valid_key(key), "Config: key '", key,
-        "' is malformed (expected dotted parts of letters, digits, '_' or '-')");
+  check(valid_key(key), "Config: key '", key, "' is malformed (expected dotted parts of letters, digits, '_' or '-')");
   for (const auto& entry : entries) {
     check(entry.key != key, "Config: key '", key, "' is bound twice");
-    const auto& [shorter, longer] = entry.key.size() < key.size() ? std::pair(entry.key, key)
-                                                                    : std::pair(key, entry.key);
+    const auto& [shorter, longer] =
+        entry.key.size() < key.size() ? std::pair(entry.key, key) : std::pair(key, entry.key);
     check(!(longer.size() > shorter.size() && longer.compare(0, shorter.size(), shorter) == 0 &&
             longer[shorter.size()] == '.'),
           "Config: keys '", shorter, "' and '", longer,
@@ -219,24 +218,25 @@ void add_entry(std::vector<Config::Entry>& entries, const std::string& key, cons
 }  // namespace
 
 void Config::bind(const std::string& key, bool& field, const std::string& help) {
-  add_entry(*entries_, key, "bool", help, BareWords::kNone, field,
-            [](bool v) { return std::string(v ? "true" : "false"); },
-            [](const toml::node& node, bool& out) -> std::optional<std::string> {
-              const auto* value = node.as_boolean();
-              if (!value) return got(node);
-              out = **value;
-              return std::nullopt;
-            });
+  add_entry(
+      *entries_, key, "bool", help, BareWords::kNone, field, [](bool v) { return std::string(v ? "true" : "false"); },
+      [](const toml::node& node, bool& out) -> std::optional<std::string> {
+        const auto* value = node.as_boolean();
+        if (!value) return got(node);
+        out = **value;
+        return std::nullopt;
+      });
 }
 
 void Config::bind(const std::string& key, int& field, const std::string& help) {
-  add_entry(*entries_, key, "int", help, BareWords::kNone, field,
-            [](int v) { return std::to_string(v); }, read_integer<int>);
+  add_entry(
+      *entries_, key, "int", help, BareWords::kNone, field, [](int v) { return std::to_string(v); }, read_integer<int>);
 }
 
 void Config::bind(const std::string& key, int64_t& field, const std::string& help) {
-  add_entry(*entries_, key, "int64", help, BareWords::kNone, field,
-            [](int64_t v) { return std::to_string(v); }, read_integer<int64_t>);
+  add_entry(
+      *entries_, key, "int64", help, BareWords::kNone, field, [](int64_t v) { return std::to_string(v); },
+      read_integer<int64_t>);
 }
 
 void Config::bind(const std::string& key, uint64_t& field, const std::string& help) {
@@ -248,43 +248,38 @@ void Config::bind(const std::string& key, double& field, const std::string& help
 }
 
 void Config::bind(const std::string& key, std::string& field, const std::string& help) {
-  add_entry(*entries_, key, "string", help, BareWords::kString, field,
-            [](const std::string& v) { return quote(v); }, read_string);
+  add_entry(
+      *entries_, key, "string", help, BareWords::kString, field, [](const std::string& v) { return quote(v); },
+      read_string);
 }
 
 void Config::bind(const std::string& key, std::filesystem::path& field, const std::string& help) {
-  add_entry(*entries_, key, "path", help, BareWords::kString, field,
-            [](const std::filesystem::path& v) { return quote(v.string()); },
-            [](const toml::node& node, std::filesystem::path& out) -> std::optional<std::string> {
-              std::string text;
-              if (auto error = read_string(node, text)) return error;
-              out = text;
-              return std::nullopt;
-            });
+  add_entry(
+      *entries_, key, "path", help, BareWords::kString, field,
+      [](const std::filesystem::path& v) { return quote(v.string()); },
+      [](const toml::node& node, std::filesystem::path& out) -> std::optional<std::string> {
+        std::string text;
+        if (auto error = read_string(node, text)) return error;
+        out = text;
+        return std::nullopt;
+      });
 }
 
 void Config::bind(const std::string& key, std::vector<std::string>& field, const std::string& help) {
-  add_entry(*entries_, key, "list of strings", help, BareWords::kStringList, field,
-            [](const std::vector<std::string>& v) {
-              return format_list(v, [](const std::string& s) { return quote(s); });
-            },
-            [](const toml::node& node, std::vector<std::string>& out) {
-              return read_list(node, out, read_string);
-            });
+  add_entry(
+      *entries_, key, "list of strings", help, BareWords::kStringList, field,
+      [](const std::vector<std::string>& v) { return format_list(v, [](const std::string& s) { return quote(s); }); },
+      [](const toml::node& node, std::vector<std::string>& out) { return read_list(node, out, read_string); });
 }
 
 void Config::bind(const std::string& key, std::vector<int64_t>& field, const std::string& help) {
-  add_entry(*entries_, key, "list of int64", help, BareWords::kIntList, field,
-            [](const std::vector<int64_t>& v) {
-              return format_list(v, [](int64_t i) { return std::to_string(i); });
-            },
-            [](const toml::node& node, std::vector<int64_t>& out) {
-              return read_list(node, out, read_integer<int64_t>);
-            });
+  add_entry(
+      *entries_, key, "list of int64", help, BareWords::kIntList, field,
+      [](const std::vector<int64_t>& v) { return format_list(v, [](int64_t i) { return std::to_string(i); }); },
+      [](const toml::node& node, std::vector<int64_t>& out) { return read_list(node, out, read_integer<int64_t>); });
 }
 
-void Config::bind_choice(const std::string& key, std::vector<std::string> choices,
-                         std::function<std::string()> get,
+void Config::bind_choice(const std::string& key, std::vector<std::string> choices, std::function<std::string()> get,
                          std::function<void(const std::string&)> set, const std::string& help) {
   check_new_key(*entries_, key);
   check(!choices.empty(), "Config: key '", key, "' is bound to an enum with no names");
@@ -327,8 +322,7 @@ std::string expected(const Config::Entry& entry) {
 }
 
 void assign_or_fail(Config::Entry& entry, const toml::node& node, const std::string& where) {
-  if (auto error = entry.assign(node))
-    fail(where, ": key '", entry.key, "' expects ", expected(entry), ", ", *error);
+  if (auto error = entry.assign(node)) fail(where, ": key '", entry.key, "' expects ", expected(entry), ", ", *error);
   entry.was_set = true;
 }
 
@@ -355,8 +349,7 @@ std::vector<std::string> all_keys(const std::vector<Config::Entry>& entries) {
 // The first bound key inside table `path` ("optim" -> "optim.lr"); empty when none is.
 std::string first_key_under(std::string_view path, const std::vector<Config::Entry>& entries) {
   for (const auto& entry : entries)
-    if (entry.key.size() > path.size() && entry.key.compare(0, path.size(), path) == 0 &&
-        entry.key[path.size()] == '.')
+    if (entry.key.size() > path.size() && entry.key.compare(0, path.size(), path) == 0 && entry.key[path.size()] == '.')
       return entry.key;
   return {};
 }
@@ -417,8 +410,7 @@ void Config::load_string(std::string_view toml, const std::string& origin) {
     Entry* entry = find_entry(*entries_, leaf.key);
     if (!entry) {
       if (const std::string inside = first_key_under(leaf.key, *entries_); !inside.empty())
-        fail(at, ": key '", leaf.key, "' is a table of settings (e.g. '", inside, "'), got ",
-             describe(*leaf.node));
+        fail(at, ": key '", leaf.key, "' is a table of settings (e.g. '", inside, "'), got ", describe(*leaf.node));
       fail_unknown(at, leaf.key, *entries_);
     }
     assign_or_fail(*entry, *leaf.node, at);
@@ -452,8 +444,7 @@ std::optional<toml::table> parse_value(std::string_view text) {
     toml::table table = toml::parse(document);
     if (table.size() == 1 && table.contains("v")) return table;
   } catch (const toml::parse_error&) {
-  } catch (const TomlCheckFailed&) {
-  }
+  } catch (const TomlCheckFailed&) {}
   return std::nullopt;
 }
 
@@ -580,8 +571,7 @@ std::string Config::to_toml() const {
     }
     for (const Entry* entry : by_table[table]) {
       out += comment(entry->help);
-      out += (table.empty() ? entry->key : entry->key.substr(table.size() + 1)) + " = " +
-             entry->format() + "\n";
+      out += (table.empty() ? entry->key : entry->key.substr(table.size() + 1)) + " = " + entry->format() + "\n";
     }
   }
   return out;

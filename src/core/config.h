@@ -44,7 +44,7 @@ class Config {
   // A TOML integer >= 0, or a string of decimal digits: TOML integers are signed 64-bit, so
   // to_toml() writes values above 2^63-1 as such a string.
   void bind(const std::string& key, uint64_t& field, const std::string& help);
-  void bind(const std::string& key, double& field, const std::string& help);    // integer accepted
+  void bind(const std::string& key, double& field, const std::string& help);  // integer accepted
   void bind(const std::string& key, std::string& field, const std::string& help);
   // A TOML string, used as written (a relative path stays relative to the working directory,
   // not to the file that set it).
@@ -104,9 +104,8 @@ class Config {
   struct Entry;  // one bound key (defined in config.cpp)
 
  private:
-  void bind_choice(const std::string& key, std::vector<std::string> choices,
-                   std::function<std::string()> get, std::function<void(const std::string&)> set,
-                   const std::string& help);
+  void bind_choice(const std::string& key, std::vector<std::string> choices, std::function<std::string()> get,
+                   std::function<void(const std::string&)> set, const std::string& help);
   std::unique_ptr<std::vector<Entry>> entries_;
 };
 

@@ -36,8 +36,7 @@ std::string_view last_part(std::string_view key) {
 bool valid_key_part(std::string_view part) {
   if (part.empty()) return false;
   return std::all_of(part.begin(), part.end(), [](char c) {
-    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' ||
-           c == '-';
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
   });
 }
 
@@ -45,8 +44,7 @@ bool valid_key(std::string_view key) {
   size_t start = 0;
   while (true) {
     const size_t dot = key.find('.', start);
-    if (!valid_key_part(key.substr(start, dot == std::string_view::npos ? dot : dot - start)))
-      return false;
+    if (!valid_key_part(key.substr(start, dot == std::string_view::npos ? dot : dot - start))) return false;
     if (dot == std::string_view::npos) return true;
     start = dot + 1;
   }
@@ -121,8 +119,7 @@ std::string format_double(double value) {
 }
 
 std::string format_uint64(uint64_t value) {
-  if (value > static_cast<uint64_t>(std::numeric_limits<int64_t>::max()))
-    return quote(std::to_string(value));
+  if (value > static_cast<uint64_t>(std::numeric_limits<int64_t>::max())) return quote(std::to_string(value));
   return std::to_string(value);
 }
 

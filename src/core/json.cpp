@@ -50,8 +50,10 @@ int64_t size_field_or(const Json& object, const char* key, int64_t fallback, int
   if (it == object.end() || it->is_null()) return fallback;
   check(it->is_number_integer(), where_in(where, key), ": expected an integer, got ", it->dump());
   int64_t value = -1;  // out of range unless it fits
-  if (!it->is_number_unsigned()) value = it->get<int64_t>();
-  else if (it->get<uint64_t>() <= static_cast<uint64_t>(max)) value = static_cast<int64_t>(it->get<uint64_t>());
+  if (!it->is_number_unsigned())
+    value = it->get<int64_t>();
+  else if (it->get<uint64_t>() <= static_cast<uint64_t>(max))
+    value = static_cast<int64_t>(it->get<uint64_t>());
   check(value >= 1 && value <= max, where_in(where, key), ": is ", it->dump(), ", expected 1..", max);
   return value;
 }

@@ -51,8 +51,8 @@ void apply(Limits& limits, std::string_view assignment, std::string_view source)
     char* end = nullptr;
     errno = 0;
     const unsigned long long parsed = std::strtoull(value.c_str(), &end, 10);
-    check(!value.empty() && value[0] != '-' && *end == '\0' && errno == 0 && parsed > 0, source, ": limit '",
-          name, "' needs a positive integer, got '", value, "'");
+    check(!value.empty() && value[0] != '-' && *end == '\0' && errno == 0 && parsed > 0, source, ": limit '", name,
+          "' needs a positive integer, got '", value, "'");
     limits.*f.member = parsed;
     return;
   }
@@ -103,8 +103,7 @@ std::vector<std::pair<std::string, uint64_t>> limit_values() {
   return values;
 }
 
-DecodeBudget::DecodeBudget(std::string label, uint64_t file_bytes)
-    : label_(std::move(label)), file_bytes_(file_bytes) {
+DecodeBudget::DecodeBudget(std::string label, uint64_t file_bytes) : label_(std::move(label)), file_bytes_(file_bytes) {
   const auto& l = limits();
   const uint64_t scaled = file_bytes > UINT64_MAX / l.decode_max_ratio ? UINT64_MAX : file_bytes * l.decode_max_ratio;
   allowance_ = std::max(l.decode_floor_bytes, scaled);
@@ -118,7 +117,8 @@ void DecodeBudget::take(uint64_t bytes, std::string_view what) {
   // Name the limit that set the allowance: the floor for small files, the ratio for large ones.
   const bool floor_binds = allowance_ == limits().decode_floor_bytes;
   fail(label_, ": ", what, " needs ", bytes, " more bytes, over the decode budget of ", allowance_,
-       " bytes for a file of ", file_bytes_, " bytes", limit_hint(floor_binds ? "decode_floor_bytes" : "decode_max_ratio"));
+       " bytes for a file of ", file_bytes_, " bytes",
+       limit_hint(floor_binds ? "decode_floor_bytes" : "decode_max_ratio"));
 }
 
 }  // namespace fibertune

@@ -20,9 +20,9 @@ namespace fibertune {
 
 struct Limits {
   // JSON text (core/json_file.h).
-  uint64_t json_max_depth = 64;                   // nested arrays/objects, the root is 1
-  uint64_t json_max_bytes = uint64_t{64} << 20;   // one document
-  uint64_t jsonl_max_bytes = uint64_t{1} << 30;   // one .jsonl table
+  uint64_t json_max_depth = 64;                         // nested arrays/objects, the root is 1
+  uint64_t json_max_bytes = uint64_t{64} << 20;         // one document
+  uint64_t jsonl_max_bytes = uint64_t{1} << 30;         // one .jsonl table
   uint64_t safetensors_header_max_bytes = 100'000'000;  // the reference implementation's cap
 
   // Decoded bytes per input file (Parquet, .npz, pickles): every file may decode to
@@ -36,7 +36,7 @@ struct Limits {
   uint64_t parquet_max_schema_elements = 65536;
   uint64_t parquet_max_schema_depth = 64;
   uint64_t pickle_max_depth = 200;
-  uint64_t npy_max_dims = 64;  // NumPy 2's NPY_MAXDIMS
+  uint64_t npy_max_dims = 64;                         // NumPy 2's NPY_MAXDIMS
   uint64_t video_max_pixels = uint64_t{8192} * 8192;  // a video frame's or image's width x height
   uint64_t path_template_max_width = 20;
 };

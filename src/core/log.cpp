@@ -1,8 +1,8 @@
 #include "core/log.h"
 
 #include <atomic>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <mutex>
 #include <string>
 
@@ -56,7 +56,7 @@ void log_message(LogLevel level, std::string_view message) {
   static const char* const kTags[] = {"debug", "info", "warn", "error"};
   std::lock_guard<std::mutex> lock(mutex);
   const std::string shown = printable(message);
-  fmt::print(stderr,  "[{}] {}\n", kTags[static_cast<int>(level)], shown);
+  fmt::print(stderr, "[{}] {}\n", kTags[static_cast<int>(level)], shown);
 }
 
 }  // namespace fibertune

@@ -25,18 +25,15 @@ void log_message(LogLevel level, std::string_view message);
 
 template <typename... Args>
 void log_info(Args&&... args) {
-  if (log_level() <= LogLevel::kInfo)
-    log_message(LogLevel::kInfo, detail::concat(std::forward<Args>(args)...));
+  if (log_level() <= LogLevel::kInfo) log_message(LogLevel::kInfo, detail::concat(std::forward<Args>(args)...));
 }
 template <typename... Args>
 void log_warn(Args&&... args) {
-  if (log_level() <= LogLevel::kWarn)
-    log_message(LogLevel::kWarn, detail::concat(std::forward<Args>(args)...));
+  if (log_level() <= LogLevel::kWarn) log_message(LogLevel::kWarn, detail::concat(std::forward<Args>(args)...));
 }
 template <typename... Args>
 void log_debug(Args&&... args) {
-  if (log_level() <= LogLevel::kDebug)
-    log_message(LogLevel::kDebug, detail::concat(std::forward<Args>(args)...));
+  if (log_level() <= LogLevel::kDebug) log_message(LogLevel::kDebug, detail::concat(std::forward<Args>(args)...));
 }
 
 }  // namespace fibertune

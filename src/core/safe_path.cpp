@@ -20,7 +20,8 @@ std::string quoted(std::string_view text) {
 }
 
 bool has_control_character(std::string_view text) {
-  return std::any_of(text.begin(), text.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20 || c == 0x7f; });
+  return std::any_of(text.begin(), text.end(),
+                     [](char c) { return static_cast<unsigned char>(c) < 0x20 || c == 0x7f; });
 }
 
 // Absolute, with the symbolic links that exist resolved.
@@ -36,10 +37,8 @@ void check_relative_path(std::string_view relative, const std::string& what) {
   check(!relative.empty(), what, ": the path is empty");
   check(!has_control_character(relative), what, ": path ", quoted(relative), " has a control character");
   const fs::path path(relative);
-  check(path.is_relative(), what, ": path ", quoted(relative),
-        " is absolute; expected a path inside the folder");
-  for (const auto& part : path)
-    check(part != "..", what, ": path ", quoted(relative), " climbs out with '..'");
+  check(path.is_relative(), what, ": path ", quoted(relative), " is absolute; expected a path inside the folder");
+  for (const auto& part : path) check(part != "..", what, ": path ", quoted(relative), " climbs out with '..'");
 }
 
 void check_path_component(std::string_view name, const std::string& what) {

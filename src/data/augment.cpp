@@ -24,9 +24,7 @@ class Draws {
   double unit() { return rng_.uniform(); }
   double uniform(double lo, double hi) { return rng_.uniform(lo, hi); }
   // Uniform integer in [0, n].
-  int64_t integer(int64_t n) {
-    return std::min(n, static_cast<int64_t>(unit() * static_cast<double>(n + 1)));
-  }
+  int64_t integer(int64_t n) { return std::min(n, static_cast<int64_t>(unit() * static_cast<double>(n + 1))); }
 
  private:
   SplitMix64 rng_;
@@ -34,8 +32,8 @@ class Draws {
 
 void check_options(const AugmentOptions& o) {
   check(o.crop_scale > 0 && o.crop_scale <= 1, "augment: crop_scale must be in (0, 1], got ", o.crop_scale);
-  check(o.max_rotation_deg >= 0 && o.max_rotation_deg <= 180,
-        "augment: max_rotation_deg must be in [0, 180], got ", o.max_rotation_deg);
+  check(o.max_rotation_deg >= 0 && o.max_rotation_deg <= 180, "augment: max_rotation_deg must be in [0, 180], got ",
+        o.max_rotation_deg);
   check(o.brightness >= 0 && o.brightness <= 1, "augment: brightness must be in [0, 1], got ", o.brightness);
   check(o.contrast >= 0 && o.contrast <= 1, "augment: contrast must be in [0, 1], got ", o.contrast);
   check(o.saturation >= 0 && o.saturation <= 1, "augment: saturation must be in [0, 1], got ", o.saturation);
@@ -103,8 +101,7 @@ uint64_t augment_seed(uint64_t run_seed, uint64_t epoch, uint64_t sample_index, 
   return h;
 }
 
-AugmentParams draw_augment_params(uint64_t seed, int64_t height, int64_t width, bool wrist,
-                                  const AugmentOptions& o) {
+AugmentParams draw_augment_params(uint64_t seed, int64_t height, int64_t width, bool wrist, const AugmentOptions& o) {
   check_options(o);
   check(height > 0 && width > 0, "augment: image size must be positive, got ", height, " x ", width);
   Draws draws(seed);
@@ -165,8 +162,9 @@ torch::Tensor apply_augment(const torch::Tensor& image, const AugmentParams& p) 
     const auto gx = torch::linspace(-1, 1, width, options).unsqueeze(0).expand({height, width});
     const auto gy = torch::linspace(-1, 1, height, options).unsqueeze(1).expand({height, width});
     const auto grid = torch::stack({gx * c - gy * s, gx * s + gy * c}, -1).unsqueeze(0);  // [1, H, W, 2]
-    x = F::grid_sample(x.unsqueeze(0), grid,
-                       F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false))
+    x = F::grid_sample(
+            x.unsqueeze(0), grid,
+            F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false))
             .squeeze(0);
   }
   return colour_jitter(x, p, /*signed_input=*/false);
@@ -182,8 +180,8 @@ torch::Tensor augment_images(const torch::Tensor& images, std::span<const uint64
                              const AugmentOptions& options) {
   check(images.defined() && images.dim() == 4, "augment: expected float images [B, C, H, W], got ",
         images.defined() ? images.sizes() : torch::IntArrayRef{});
-  check(static_cast<int64_t>(seeds.size()) == images.size(0), "augment: ", seeds.size(), " seeds for ",
-        images.size(0), " images");
+  check(static_cast<int64_t>(seeds.size()) == images.size(0), "augment: ", seeds.size(), " seeds for ", images.size(0),
+        " images");
   if (!options.enabled) return images;
   std::vector<torch::Tensor> out;
   out.reserve(seeds.size());

@@ -74,8 +74,7 @@ torch::Tensor apply_augment(const torch::Tensor& image, const AugmentParams& par
 
 // One image, [C, H, W] float in [-1, 1] -> the same shape. Returns `image` itself when
 // options.enabled is false. Errors as draw_augment_params and apply_augment.
-torch::Tensor augment_image(const torch::Tensor& image, uint64_t seed, bool wrist,
-                            const AugmentOptions& options);
+torch::Tensor augment_image(const torch::Tensor& image, uint64_t seed, bool wrist, const AugmentOptions& options);
 
 // A batch [B, C, H, W] with one seed per image; errors as above, and when seeds.size() != B.
 torch::Tensor augment_images(const torch::Tensor& images, std::span<const uint64_t> seeds, bool wrist,

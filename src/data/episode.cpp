@@ -13,8 +13,7 @@ int64_t Episode::length() const {
       frames = t.size(0);
       first = key;
     }
-    check(t.size(0) == frames, "episode feature '", key, "' has ", t.size(0),
-          " frames but '", first, "' has ", frames);
+    check(t.size(0) == frames, "episode feature '", key, "' has ", t.size(0), " frames but '", first, "' has ", frames);
   };
   for (const auto& [key, t] : features) visit(key, t);
   for (const auto& [key, t] : cameras) visit(key, t);

@@ -17,10 +17,10 @@ using DeltaIndices = std::map<std::string, std::vector<int64_t>>;
 
 // One sample: a frame and, for the features with delta indices, its neighbours.
 struct FrameSample {
-  int64_t index = 0;          // global frame index
+  int64_t index = 0;  // global frame index
   int64_t episode_index = 0;
-  int64_t frame_index = 0;    // within the episode
-  double timestamp = 0;       // seconds from the episode start
+  int64_t frame_index = 0;  // within the episode
+  double timestamp = 0;     // seconds from the episode start
   std::string task;
   // Non-visual features: [...] for a plain feature, [K, ...] for one with K delta indices.
   // Offsets past either end of the episode repeat the nearest frame of the episode
@@ -46,8 +46,7 @@ class FrameSource {
   virtual std::vector<std::string> camera_keys() const = 0;
   // The sample at global `index`. Must be safe to call from several threads at once.
   // Throws fibertune::Error naming the file and frame on a read or decode failure.
-  virtual FrameSample get(int64_t index, const DeltaIndices& deltas,
-                          const std::vector<std::string>& cameras) const = 0;
+  virtual FrameSample get(int64_t index, const DeltaIndices& deltas, const std::vector<std::string>& cameras) const = 0;
 };
 
 }  // namespace fibertune

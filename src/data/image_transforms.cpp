@@ -22,8 +22,7 @@ namespace fibertune {
 
 torch::Tensor uint8_hwc_to_unit_chw(const torch::Tensor& image) {
   check(image.scalar_type() == torch::kByte && (image.dim() == 3 || image.dim() == 4),
-        "image: expected uint8 [H, W, C] or [B, H, W, C], got ", image.scalar_type(), " ",
-        image.sizes());
+        "image: expected uint8 [H, W, C] or [B, H, W, C], got ", image.scalar_type(), " ", image.sizes());
   const auto chw = image.dim() == 3 ? image.permute({2, 0, 1}) : image.permute({0, 3, 1, 2});
   return chw.to(torch::kFloat).div_(255.0).contiguous();
 }
@@ -31,8 +30,7 @@ torch::Tensor uint8_hwc_to_unit_chw(const torch::Tensor& image) {
 torch::Tensor resize_with_pad(const torch::Tensor& images, int64_t size) {
   check(images.dim() == 3 || images.dim() == 4, "resize_with_pad: expected [C, H, W] or [B, C, H, W], got ",
         images.sizes());
-  check(images.is_floating_point(), "resize_with_pad: expected a float image in [0, 1], got ",
-        images.scalar_type());
+  check(images.is_floating_point(), "resize_with_pad: expected a float image in [0, 1], got ", images.scalar_type());
   check(size > 0, "resize_with_pad: target size must be positive, got ", size);
   const bool batched = images.dim() == 4;
   const auto x = batched ? images : images.unsqueeze(0);
@@ -41,11 +39,10 @@ torch::Tensor resize_with_pad(const torch::Tensor& images, int64_t size) {
   const double ratio = std::max(static_cast<double>(w) / size, static_cast<double>(h) / size);
   const auto new_h = static_cast<int64_t>(h / ratio), new_w = static_cast<int64_t>(w / ratio);
   check(new_h > 0 && new_w > 0, "resize_with_pad: ", h, " x ", w, " collapses to an empty image at ", size);
-  auto resized = torch::nn::functional::interpolate(
-                     x, torch::nn::functional::InterpolateFuncOptions()
-                            .size(std::vector<int64_t>{new_h, new_w})
-                            .mode(torch::kBilinear)
-                            .align_corners(false))
+  auto resized = torch::nn::functional::interpolate(x, torch::nn::functional::InterpolateFuncOptions()
+                                                           .size(std::vector<int64_t>{new_h, new_w})
+                                                           .mode(torch::kBilinear)
+                                                           .align_corners(false))
                      .clamp_(0.0, 1.0);
   const int64_t pad_h = size - new_h, pad_w = size - new_w;
   if (pad_h == 0 && pad_w == 0) return batched ? resized : resized.squeeze(0);
@@ -164,8 +161,8 @@ struct Plan {
   Plan(int64_t height, int64_t width, int64_t channels, int64_t target)
       : h(height), w(width), c(channels), size(target), g(geometry(height, width, target)) {
     check(channels > 0, kWho, ": expected at least one channel, got ", channels);
-    check(height < (int64_t{1} << 30) && width < (int64_t{1} << 30), kWho, ": image ", height, " x ",
-          width, " is too large");
+    check(height < (int64_t{1} << 30) && width < (int64_t{1} << 30), kWho, ": image ", height, " x ", width,
+          " is too large");
     rows = linear_axis(h, g.new_h);
     cols = linear_axis(w, g.new_w);
     avx2 = have_avx2() && g_kernel.load(std::memory_order_relaxed) == ImageKernel::kBest;
@@ -223,15 +220,14 @@ void horizontal_scalar(const Plan& p, const uint8_t* __restrict src, float* __re
   for (int64_t ch = 0; ch < c; ++ch) {
     float* __restrict out = dst + ch * p.hstride;
     for (int64_t x = 0; x < p.g.new_w; ++x)
-      out[x] = l0[x] * static_cast<float>(src[i0[x] * c + ch]) +
-               l1[x] * static_cast<float>(src[i1[x] * c + ch]);
+      out[x] = l0[x] * static_cast<float>(src[i0[x] * c + ch]) + l1[x] * static_cast<float>(src[i1[x] * c + ch]);
   }
 }
 
 // One output row of one channel: a * wa + b * wb - 1, clamped to [-1, 1] (the reference's
 // clamp to [0, 1] before * 2 - 1). The weights carry the 2 / 255.
-inline void vertical_generic(const float* __restrict a, const float* __restrict b, float wa, float wb,
-                             int64_t n, float* __restrict out) {
+inline void vertical_generic(const float* __restrict a, const float* __restrict b, float wa, float wb, int64_t n,
+                             float* __restrict out) {
   for (int64_t x = 0; x < n; ++x) {
     const float v = a[x] * wa + b[x] * wb - 1.0f;
     out[x] = std::min(std::max(v, -1.0f), 1.0f);
@@ -240,14 +236,14 @@ inline void vertical_generic(const float* __restrict a, const float* __restrict 
 
 #ifdef FIBERTUNE_IMAGE_AVX2
 template <int C>
-FIBERTUNE_TARGET_AVX2 void deinterleave_fixed(const uint8_t* __restrict src, int64_t w,
-                                              uint8_t* __restrict planes, int64_t stride) {
+FIBERTUNE_TARGET_AVX2 void deinterleave_fixed(const uint8_t* __restrict src, int64_t w, uint8_t* __restrict planes,
+                                              int64_t stride) {
   for (int64_t x = 0; x < w; ++x)
     for (int k = 0; k < C; ++k) planes[k * stride + x] = src[x * C + k];
 }
 
-FIBERTUNE_TARGET_AVX2 void horizontal_avx2(const Plan& p, const uint8_t* __restrict src,
-                                           uint8_t* __restrict planes, float* __restrict dst) {
+FIBERTUNE_TARGET_AVX2 void horizontal_avx2(const Plan& p, const uint8_t* __restrict src, uint8_t* __restrict planes,
+                                           float* __restrict dst) {
   switch (p.c) {
     case 1: std::memcpy(planes, src, static_cast<size_t>(p.w)); break;
     case 3: deinterleave_fixed<3>(src, p.w, planes, p.plane_stride); break;
@@ -279,8 +275,8 @@ FIBERTUNE_TARGET_AVX2 void horizontal_avx2(const Plan& p, const uint8_t* __restr
 
 // vertical_generic, 8 wide; with `stream`, aligned output goes around the cache (a batch of
 // 224 x 224 float images is far larger than it, and is read next by someone else).
-FIBERTUNE_TARGET_AVX2 void vertical_avx2(const float* __restrict a, const float* __restrict b, float wa,
-                                         float wb, int64_t n, float* __restrict out, bool stream) {
+FIBERTUNE_TARGET_AVX2 void vertical_avx2(const float* __restrict a, const float* __restrict b, float wa, float wb,
+                                         int64_t n, float* __restrict out, bool stream) {
   const __m256 va = _mm256_set1_ps(wa), vb = _mm256_set1_ps(wb);
   const __m256 lo = _mm256_set1_ps(-1.0f), hi = _mm256_set1_ps(1.0f);
   int64_t x = 0;
@@ -364,7 +360,8 @@ struct Cached {
   ImageKernel kernel;
   Plan plan;
   Scratch scratch;
-  Cached(int64_t h, int64_t w, int64_t c, int64_t size, ImageKernel k) : kernel(k), plan(h, w, c, size), scratch(plan) {}
+  Cached(int64_t h, int64_t w, int64_t c, int64_t size, ImageKernel k)
+      : kernel(k), plan(h, w, c, size), scratch(plan) {}
 };
 
 Cached& cached(int64_t h, int64_t w, int64_t c, int64_t size) {
@@ -382,8 +379,8 @@ void set_image_kernel(ImageKernel kernel) { g_kernel.store(kernel); }
 ImageKernel image_kernel() { return g_kernel.load(); }
 bool image_kernel_has_simd() { return have_avx2(); }
 
-void preprocess_uint8_hwc(const uint8_t* image, int64_t height, int64_t width, int64_t channels,
-                          int64_t size, float* out) {
+void preprocess_uint8_hwc(const uint8_t* image, int64_t height, int64_t width, int64_t channels, int64_t size,
+                          float* out) {
   Cached& c = cached(height, width, channels, size);
   run_plan(c.plan, image, out, c.scratch, streams(channels * size * size));
 }
@@ -401,8 +398,8 @@ void pi05_image_preprocess(const torch::Tensor& images, int64_t size, torch::Ten
       batched ? std::vector<int64_t>{n, c, size, size} : std::vector<int64_t>{c, size, size};
   check(out.defined() && out.scalar_type() == torch::kFloat && out.device().is_cpu() && out.is_contiguous() &&
             out.sizes() == torch::IntArrayRef(shape),
-        kWho, ": the output must be a contiguous float32 CPU tensor of shape ", torch::IntArrayRef(shape),
-        ", got ", out.defined() ? out.toString() : std::string("an undefined tensor"), " ",
+        kWho, ": the output must be a contiguous float32 CPU tensor of shape ", torch::IntArrayRef(shape), ", got ",
+        out.defined() ? out.toString() : std::string("an undefined tensor"), " ",
         out.defined() ? out.sizes() : torch::IntArrayRef{});
   const uint8_t* src = x.data_ptr<uint8_t>();
   float* dst = out.data_ptr<float>();

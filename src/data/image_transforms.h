@@ -41,8 +41,8 @@ void pi05_image_preprocess(const torch::Tensor& images, int64_t size, torch::Ten
 
 // The same for one image in memory: `image` is height x width x channels uint8, rows packed
 // (row stride width * channels); writes channels x size x size floats to `out`. Same errors.
-void preprocess_uint8_hwc(const uint8_t* image, int64_t height, int64_t width, int64_t channels,
-                          int64_t size, float* out);
+void preprocess_uint8_hwc(const uint8_t* image, int64_t height, int64_t width, int64_t channels, int64_t size,
+                          float* out);
 
 // Which implementation the two functions above use: the fastest this CPU has (AVX2 on x86-64
 // that has it), or the portable C++ one everywhere. Process-wide; for tests and benchmarks.

@@ -113,14 +113,14 @@ class Loader::Impl {
   std::shared_ptr<const FrameSource> source_;
   LoaderOptions options_;
   std::vector<std::string> camera_names_;
-  std::vector<std::string> camera_keys_;   // per slot; empty for an empty slot
-  std::vector<std::string> decode_keys_;   // distinct dataset cameras to decode
+  std::vector<std::string> camera_keys_;  // per slot; empty for an empty slot
+  std::vector<std::string> decode_keys_;  // distinct dataset cameras to decode
   DeltaIndices deltas_;
   std::string action_pad_key_;
   Normalizer normalizer_;
   int64_t state_dim_ = 0, action_dim_ = 0;
   int64_t batches_per_epoch_ = 0, frames_per_epoch_ = 0;
-  int64_t end_ = 0;  // absolute batch number at which the stream ends
+  int64_t end_ = 0;           // absolute batch number at which the stream ends
   int64_t global_batch_ = 0;  // batch_size x world_size: what the sampler cuts an epoch into
 
   // The order and the queue, under mu_.
@@ -136,8 +136,7 @@ class Loader::Impl {
   std::vector<std::thread> workers_;
 };
 
-Loader::Impl::Impl(std::shared_ptr<const FrameSource> source, LoaderOptions options,
-                   std::optional<LoaderState> resume)
+Loader::Impl::Impl(std::shared_ptr<const FrameSource> source, LoaderOptions options, std::optional<LoaderState> resume)
     : source_(std::move(source)), options_(std::move(options)) {
   check(source_ != nullptr, "loader: no frame source");
   const auto& o = options_;
@@ -154,8 +153,8 @@ Loader::Impl::Impl(std::shared_ptr<const FrameSource> source, LoaderOptions opti
   check(o.action_horizon >= 1, "loader: action_horizon must be positive, got ", o.action_horizon);
   check(!o.pin_memory || torch::cuda::is_available(),
         "loader: pin_memory needs CUDA, and this LibTorch has no CUDA device (set pin_memory = false)");
-  check(o.max_state_dim >= 1 && o.max_action_dim >= 1, "loader: max_state_dim and max_action_dim must be positive, got ",
-        o.max_state_dim, " and ", o.max_action_dim);
+  check(o.max_state_dim >= 1 && o.max_action_dim >= 1,
+        "loader: max_state_dim and max_action_dim must be positive, got ", o.max_state_dim, " and ", o.max_action_dim);
 
   std::vector<int64_t> episodes = o.episodes;
   if (episodes.empty())
@@ -164,8 +163,8 @@ Loader::Impl::Impl(std::shared_ptr<const FrameSource> source, LoaderOptions opti
         "loader: the episode list names an episode twice");
   auto frames = episode_frames(source_->episodes(), episodes);
   const int64_t first_frame = frames.empty() ? -1 : frames.front();
-  sampler_ = std::make_unique<BatchSampler>(
-      std::move(frames), BatchSamplerOptions{global_batch_, o.seed, o.shuffle, o.drop_last});
+  sampler_ = std::make_unique<BatchSampler>(std::move(frames),
+                                            BatchSamplerOptions{global_batch_, o.seed, o.shuffle, o.drop_last});
   batches_per_epoch_ = sampler_->batches_per_epoch();
   frames_per_epoch_ = sampler_->num_frames();
   end_ = o.epochs > 0 ? o.epochs * batches_per_epoch_ : std::numeric_limits<int64_t>::max();
@@ -174,14 +173,13 @@ Loader::Impl::Impl(std::shared_ptr<const FrameSource> source, LoaderOptions opti
     const auto& r = *resume;
     check(r.seed == o.seed, "loader: the resume state was saved with seed ", r.seed,
           ", this loader is configured with seed ", o.seed);
-    check(r.batch_size == global_batch_, "loader: the resume state was saved with a global batch of ",
-          r.batch_size, ", this loader's is ", global_batch_, " (batch_size ", o.batch_size, " x world_size ",
-          o.world_size, ")");
+    check(r.batch_size == global_batch_, "loader: the resume state was saved with a global batch of ", r.batch_size,
+          ", this loader's is ", global_batch_, " (batch_size ", o.batch_size, " x world_size ", o.world_size, ")");
     check(r.epoch_frames == frames_per_epoch_, "loader: the resume state was saved for ", r.epoch_frames,
           " frames per epoch, this loader selects ", frames_per_epoch_, " (another dataset or split?)");
     check(r.epoch >= 0 && r.batch_in_epoch >= 0 && r.batch_in_epoch < batches_per_epoch_,
-          "loader: the resume state's batch ", r.batch_in_epoch, " of epoch ", r.epoch,
-          " is outside the epoch's ", batches_per_epoch_, " batches");
+          "loader: the resume state's batch ", r.batch_in_epoch, " of epoch ", r.epoch, " is outside the epoch's ",
+          batches_per_epoch_, " batches");
     consumed_ = r.epoch * batches_per_epoch_ + r.batch_in_epoch;
     work_number_ = consumed_;
   }
@@ -216,8 +214,9 @@ void Loader::Impl::resolve_cameras() {
     if (!key.empty() && std::find(available.begin(), available.end(), key) == available.end()) {
       std::string have;
       for (const auto& k : available) have += (have.empty() ? "" : ", ") + k;
-      log_warn("loader: camera '", key, "' for slot '", slot.name, "' is not in the dataset (it has: ",
-               have.empty() ? "none" : have, "); the slot is an empty image with mask false");
+      log_warn("loader: camera '", key, "' for slot '", slot.name,
+               "' is not in the dataset (it has: ", have.empty() ? "none" : have,
+               "); the slot is an empty image with mask false");
       key.clear();
     }
     if (!key.empty()) decode.insert(key);
@@ -239,9 +238,8 @@ void Loader::Impl::probe_features(int64_t first_frame) {
   check(state.dim() == 1, "loader: state '", o.state_key, "' must be a vector [D] per frame, got ", state.sizes());
   state_dim_ = state.size(0);
   const auto& action = sample_feature(sample, o.action_key);
-  check(action.dim() == 2 && action.size(0) == o.action_horizon, "loader: action '", o.action_key,
-        "' must come as [", o.action_horizon, ", D] for ", o.action_horizon, " delta indices, got ",
-        action.sizes());
+  check(action.dim() == 2 && action.size(0) == o.action_horizon, "loader: action '", o.action_key, "' must come as [",
+        o.action_horizon, ", D] for ", o.action_horizon, " delta indices, got ", action.sizes());
   action_dim_ = action.size(1);
   check(state_dim_ <= o.max_state_dim, "loader: state '", o.state_key, "' has ", state_dim_,
         " values, more than max_state_dim ", o.max_state_dim);
@@ -253,8 +251,8 @@ void Loader::Impl::probe_features(int64_t first_frame) {
   for (const auto& [key, mode, probe] :
        {std::tuple{o.state_key, o.state_norm, state}, std::tuple{o.action_key, o.action_norm, delta}}) {
     const auto it = o.stats.find(key);
-    check(mode == NormMode::kIdentity || it != o.stats.end(), "loader: ", norm_mode_name(mode),
-          " normalisation of '", key, "' needs its statistics (meta/stats.json), and none were given");
+    check(mode == NormMode::kIdentity || it != o.stats.end(), "loader: ", norm_mode_name(mode), " normalisation of '",
+          key, "' needs its statistics (meta/stats.json), and none were given");
     normalizer_.add(key, mode, it == o.stats.end() ? FeatureStats{} : it->second);
     // A stats entry lacking what the mode needs, or of another width, fails here, not in a worker.
     normalizer_.normalize(key, probe.to(torch::kFloat));
@@ -311,8 +309,8 @@ void Loader::Impl::fill(Batch& batch, int64_t slot, int64_t index, int64_t epoch
   // are -1 with mask false. The fused transform writes straight into the batch.
   const auto images = batch.images[slot];
   bool* masks = batch.image_masks[slot].data_ptr<bool>();
-  const uint64_t sample_seed = derive_key({o.seed, static_cast<uint64_t>(RngStream::kAugment),
-                                           static_cast<uint64_t>(epoch), static_cast<uint64_t>(index)});
+  const uint64_t sample_seed = derive_key(
+      {o.seed, static_cast<uint64_t>(RngStream::kAugment), static_cast<uint64_t>(epoch), static_cast<uint64_t>(index)});
   for (size_t c = 0; c < camera_keys_.size(); ++c) {
     auto dst = images[static_cast<int64_t>(c)];  // [3, S, S], contiguous
     const auto& key = camera_keys_[c];
@@ -327,8 +325,8 @@ void Loader::Impl::fill(Batch& batch, int64_t slot, int64_t index, int64_t epoch
           "' must be [H, W, 3] RGB, got ", it->second.sizes());
     pi05_image_preprocess(it->second, o.image_size, dst);  // resize_with_pad, then x * 2 - 1
     if (!o.image_transform) continue;
-    const ImageTransformContext context{camera_names_[c], key, static_cast<int64_t>(c), index, epoch, o.seed,
-                                        sample_seed};
+    const ImageTransformContext context{camera_names_[c], key,        static_cast<int64_t>(c), index, epoch,
+                                        o.seed,           sample_seed};
     const auto out = o.image_transform(dst, context);
     check(out.defined() && out.dim() == 3 && out.size(0) == 3 && out.size(1) == o.image_size &&
               out.size(2) == o.image_size,
@@ -381,9 +379,7 @@ void Loader::Impl::worker() {
   const auto ring_size = static_cast<int64_t>(ring_.size());
   std::unique_lock lock(mu_);
   while (true) {
-    work_cv_.wait(lock, [&] {
-      return stop_ || (work_number_ < end_ && work_number_ < consumed_ + ring_size);
-    });
+    work_cv_.wait(lock, [&] { return stop_ || (work_number_ < end_ && work_number_ < consumed_ + ring_size); });
     if (stop_) return;
     Pending& p = ring_[static_cast<size_t>(work_number_ % ring_size)];
     if (work_slot_ == 0) {

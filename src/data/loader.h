@@ -46,7 +46,7 @@ struct ImageTransformContext {
   int64_t slot = 0;         // the slot position
   int64_t index = 0;        // the global frame index
   int64_t epoch = 0;
-  uint64_t run_seed = 0;    // LoaderOptions::seed
+  uint64_t run_seed = 0;  // LoaderOptions::seed
   // derive_key({run_seed, kAugment, epoch, index}): one value per sample and epoch, whatever
   // the worker count. Seed a private generator from the context (this, or augment_seed(run_seed,
   // epoch, index, slot) of data/augment.h); never use LibTorch's global generator, whose state
@@ -58,8 +58,7 @@ struct ImageTransformContext {
 // x * 2 - 1, as openpi's augmentation expects), and returns the transformed image, the same
 // shape, in [-1, 1]; it may modify `image` in place and return it. Called concurrently from the
 // worker threads: must be thread-safe. Never called for empty camera slots.
-using ImageTransform =
-    std::function<torch::Tensor(const torch::Tensor& image, const ImageTransformContext& context)>;
+using ImageTransform = std::function<torch::Tensor(const torch::Tensor& image, const ImageTransformContext& context)>;
 
 // openpi's training augmentation (data/augment.h) as a loader transform: each image draws from
 // augment_seed(run_seed, epoch, index, slot), with the wrist treatment for slots whose name or

@@ -22,7 +22,7 @@ NormMode parse_norm_mode(std::string_view name) {
 
 const std::vector<std::string>& stat_names() {
   static const std::vector<std::string> kNames = {"min", "max", "mean", "std", "count",
-                                                  "q01", "q10", "q50", "q90", "q99"};
+                                                  "q01", "q10", "q50",  "q90", "q99"};
   return kNames;
 }
 

@@ -10,7 +10,7 @@ namespace fibertune {
 
 enum class NormMode { kIdentity, kMeanStd, kMinMax, kQuantiles };
 
-std::string_view norm_mode_name(NormMode mode);  // "IDENTITY", "MEAN_STD", "MIN_MAX", "QUANTILES"
+std::string_view norm_mode_name(NormMode mode);   // "IDENTITY", "MEAN_STD", "MIN_MAX", "QUANTILES"
 NormMode parse_norm_mode(std::string_view name);  // throws on an unknown name
 
 // The statistic names in file order: min, max, mean, std, count, q01, q10, q50, q90, q99.

@@ -12,8 +12,8 @@ struct Affine {
 const torch::Tensor& require(const torch::Tensor& stat, const char* name, const torch::Tensor& x,
                              std::string_view feature) {
   check(stat.defined(), "normalisation of '", feature, "': stats lack '", name, "'");
-  check(stat.numel() == x.size(-1), "normalisation of '", feature, "': stats '", name, "' has ",
-        stat.numel(), " values, the feature has ", x.size(-1));
+  check(stat.numel() == x.size(-1), "normalisation of '", feature, "': stats '", name, "' has ", stat.numel(),
+        " values, the feature has ", x.size(-1));
   return stat;
 }
 
@@ -26,8 +26,7 @@ Affine range_affine(const torch::Tensor& lo, const torch::Tensor& hi, const torc
   return {lo_x + width / 2, width / 2};
 }
 
-Affine affine_for(const torch::Tensor& x, const FeatureStats& s, NormMode mode,
-                  std::string_view feature) {
+Affine affine_for(const torch::Tensor& x, const FeatureStats& s, NormMode mode, std::string_view feature) {
   check(x.dim() >= 1, "normalisation of '", feature, "': expected [..., D], got a scalar");
   switch (mode) {
     case NormMode::kMeanStd:
@@ -37,16 +36,14 @@ Affine affine_for(const torch::Tensor& x, const FeatureStats& s, NormMode mode,
       return range_affine(require(s.min, "min", x, feature), require(s.max, "max", x, feature), x);
     case NormMode::kQuantiles:
       return range_affine(require(s.q01, "q01", x, feature), require(s.q99, "q99", x, feature), x);
-    case NormMode::kIdentity:
-      break;
+    case NormMode::kIdentity: break;
   }
   return {};
 }
 
 }  // namespace
 
-torch::Tensor normalize(const torch::Tensor& x, const FeatureStats& stats, NormMode mode,
-                        std::string_view feature) {
+torch::Tensor normalize(const torch::Tensor& x, const FeatureStats& stats, NormMode mode, std::string_view feature) {
   if (mode == NormMode::kIdentity) return x;
   const auto a = affine_for(x, stats, mode, feature);
   return (x - a.shift) / a.scale;

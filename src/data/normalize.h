@@ -29,8 +29,7 @@ inline constexpr double kNormEps = 1e-8;
 
 // x_hat for x [..., D]. Throws a one-line error naming `feature` when a statistic that `mode`
 // needs is missing or its size differs from x's last dimension.
-torch::Tensor normalize(const torch::Tensor& x, const FeatureStats& stats, NormMode mode,
-                        std::string_view feature);
+torch::Tensor normalize(const torch::Tensor& x, const FeatureStats& stats, NormMode mode, std::string_view feature);
 torch::Tensor unnormalize(const torch::Tensor& x_hat, const FeatureStats& stats, NormMode mode,
                           std::string_view feature);
 

@@ -26,10 +26,10 @@ BatchSampler::BatchSampler(std::vector<int64_t> frames, BatchSamplerOptions opti
   check(!frames_.empty(), "loader: the selected episodes hold no frames");
   check(options_.batch_size >= 1, "loader: batch_size must be at least 1, got ", options_.batch_size);
   const auto n = static_cast<int64_t>(frames_.size());
-  batches_per_epoch_ = options_.drop_last ? n / options_.batch_size
-                                          : (n + options_.batch_size - 1) / options_.batch_size;
-  check(batches_per_epoch_ > 0, "loader: the selected episodes hold ", n,
-        " frames, fewer than one batch of ", options_.batch_size, " with drop_last");
+  batches_per_epoch_ =
+      options_.drop_last ? n / options_.batch_size : (n + options_.batch_size - 1) / options_.batch_size;
+  check(batches_per_epoch_ > 0, "loader: the selected episodes hold ", n, " frames, fewer than one batch of ",
+        options_.batch_size, " with drop_last");
 }
 
 const std::vector<int64_t>& BatchSampler::permutation(int64_t epoch) {
@@ -43,8 +43,8 @@ const std::vector<int64_t>& BatchSampler::permutation(int64_t epoch) {
 
 std::vector<int64_t> BatchSampler::batch(int64_t epoch, int64_t batch) {
   check(epoch >= 0, "loader: negative epoch ", epoch);
-  check(batch >= 0 && batch < batches_per_epoch_, "loader: batch ", batch, " outside the epoch's ",
-        batches_per_epoch_, " batches");
+  check(batch >= 0 && batch < batches_per_epoch_, "loader: batch ", batch, " outside the epoch's ", batches_per_epoch_,
+        " batches");
   const auto& order = permutation(epoch);
   const int64_t begin = batch * options_.batch_size;
   const int64_t end = std::min(begin + options_.batch_size, num_frames());

@@ -17,8 +17,8 @@ namespace {
 std::map<int64_t, size_t> index_table(const std::vector<EpisodeRange>& episodes) {
   std::map<int64_t, size_t> table;
   for (size_t i = 0; i < episodes.size(); ++i) {
-    check(table.emplace(episodes[i].episode_index, i).second, "episode table: episode ",
-          episodes[i].episode_index, " appears twice");
+    check(table.emplace(episodes[i].episode_index, i).second, "episode table: episode ", episodes[i].episode_index,
+          " appears twice");
   }
   return table;
 }
@@ -28,9 +28,11 @@ std::vector<int64_t> checked_list(const std::vector<int64_t>& list, const std::m
                                   const char* what) {
   std::set<int64_t> seen;
   for (const int64_t e : list) {
-    check(table.count(e) > 0, "split: ", what, " names episode ", e, ", which the dataset lacks (",
-          table.size(), " episodes", table.empty() ? "" : ", indices " + std::to_string(table.begin()->first) +
-                                                              " to " + std::to_string(table.rbegin()->first),
+    check(table.count(e) > 0, "split: ", what, " names episode ", e, ", which the dataset lacks (", table.size(),
+          " episodes",
+          table.empty()
+              ? ""
+              : ", indices " + std::to_string(table.begin()->first) + " to " + std::to_string(table.rbegin()->first),
           ")");
     check(seen.insert(e).second, "split: ", what, " names episode ", e, " twice");
   }
@@ -95,8 +97,7 @@ std::vector<int64_t> episode_frames(const std::vector<EpisodeRange>& episodes,
     const auto it = table.find(e);
     check(it != table.end(), "loader: episode ", e, " is not in the dataset");
     const auto& range = episodes[it->second];
-    check(range.to >= range.from, "episode table: episode ", e, " has range [", range.from, ", ",
-          range.to, ")");
+    check(range.to >= range.from, "episode table: episode ", e, " has range [", range.from, ", ", range.to, ")");
     for (int64_t i = range.from; i < range.to; ++i) frames.push_back(i);
   }
   return frames;

@@ -18,8 +18,8 @@ const char* const kQuantileNames[] = {"q01", "q10", "q50", "q90", "q99"};
 
 // [N, D] -> [N, D]; [N, C, H, W] -> [N * H * W, C] (per-channel statistics).
 torch::Tensor as_rows(const torch::Tensor& samples) {
-  check(samples.dim() == 2 || samples.dim() == 4,
-        "stats: expected samples [N, D] or [N, C, H, W], got ", samples.sizes());
+  check(samples.dim() == 2 || samples.dim() == 4, "stats: expected samples [N, D] or [N, C, H, W], got ",
+        samples.sizes());
   check(samples.size(0) > 0, "stats: no samples");
   const auto x = samples.to(torch::kDouble);
   if (x.dim() == 2) return x;
@@ -76,8 +76,7 @@ FeatureStats compute_stats(const torch::Tensor& samples) {
   s.mean = shaped(x.mean(0), dims);
   s.std = shaped(x.std(0, /*unbiased=*/false), dims);
   s.count = torch::tensor({samples.size(0)}, torch::kDouble);
-  const auto levels = torch::tensor(std::vector<double>(std::begin(kQuantiles), std::end(kQuantiles)),
-                                    torch::kDouble);
+  const auto levels = torch::tensor(std::vector<double>(std::begin(kQuantiles), std::end(kQuantiles)), torch::kDouble);
   const auto q = torch::quantile(x, levels, /*dim=*/0);  // [5, D], linear interpolation
   for (size_t i = 0; i < std::size(kQuantileNames); ++i)
     stat_by_name(s, kQuantileNames[i]) = shaped(q[static_cast<int64_t>(i)], dims);
@@ -87,8 +86,8 @@ FeatureStats compute_stats(const torch::Tensor& samples) {
 FeatureStats aggregate_stats(const std::vector<FeatureStats>& parts) {
   check(!parts.empty(), "aggregate stats: no parts");
   for (const auto& p : parts)
-    check(p.count.defined() && p.mean.defined() && p.std.defined() && p.min.defined() &&
-              p.max.defined(), "aggregate stats: every part needs min, max, mean, std and count");
+    check(p.count.defined() && p.mean.defined() && p.std.defined() && p.min.defined() && p.max.defined(),
+          "aggregate stats: every part needs min, max, mean, std and count");
   torch::Tensor total = torch::zeros({1}, torch::kDouble);
   for (const auto& p : parts) total = total + p.count;
   FeatureStats out = parts.front();

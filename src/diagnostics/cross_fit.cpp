@@ -21,17 +21,17 @@ torch::Tensor fit_ridge_probe(const torch::Tensor& pooled, const torch::Tensor& 
   return torch::cholesky_solve(torch::mm(r.t(), a), torch::linalg_cholesky(s_rr)).t().contiguous();
 }
 
-Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor& teacher,
-                                const torch::Tensor& actions, const DiagnosticOptions& options) {
+Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor& teacher, const torch::Tensor& actions,
+                                const DiagnosticOptions& options) {
   torch::NoGradGuard no_grad;
   check(tokens.dim() == 3, "diagnostics: tokens must be [N, T, d], got ", tokens.sizes());
   check(teacher.dim() == 3 && teacher.size(0) == tokens.size(0) && teacher.size(1) == tokens.size(1),
         "diagnostics: teacher must be [", tokens.size(0), ", ", tokens.size(1), ", d_t], got ", teacher.sizes());
-  check(actions.dim() == 2 && actions.size(0) == tokens.size(0),
-        "diagnostics: actions must be [", tokens.size(0), ", k], got ", actions.sizes());
+  check(actions.dim() == 2 && actions.size(0) == tokens.size(0), "diagnostics: actions must be [", tokens.size(0),
+        ", k], got ", actions.sizes());
   const int64_t n = tokens.size(0), t = tokens.size(1), d = tokens.size(2);
-  check(options.folds >= 1 && options.folds <= n, "diagnostics: folds must be in [1, N = ", n,
-        "], got ", options.folds);
+  check(options.folds >= 1 && options.folds <= n, "diagnostics: folds must be in [1, N = ", n, "], got ",
+        options.folds);
 
   const auto pooled = tokens.mean(1);
   auto residual = torch::empty_like(tokens);

@@ -23,8 +23,8 @@ enum class RidgeScale {
 
 struct DiagnosticOptions {
   int64_t folds = 4;
-  double eta = 1e-4;     // ridge of the filter built from each fold's probe (Eq. 5)
-  double ridge = 1e-3;   // probe regularisation (see ridge_scale)
+  double eta = 1e-4;    // ridge of the filter built from each fold's probe (Eq. 5)
+  double ridge = 1e-3;  // probe regularisation (see ridge_scale)
   RidgeScale ridge_scale = RidgeScale::kRelative;
 };
 
@@ -38,8 +38,8 @@ struct Diagnostics {
 };
 
 // tokens [N, T, d], teacher [N, T, d_t] (paired), actions [N, k].
-Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor& teacher,
-                                const torch::Tensor& actions, const DiagnosticOptions& options = {});
+Diagnostics compute_diagnostics(const torch::Tensor& tokens, const torch::Tensor& teacher, const torch::Tensor& actions,
+                                const DiagnosticOptions& options = {});
 
 // No-bias ridge probe W [k, d] fitted to pooled [n, d] -> targets [n, k] in float64, with
 // S_rr + delta I for S_rr = pooled^T pooled and delta from `ridge` under `scale`.

@@ -29,16 +29,15 @@ int64_t count(const StageCounts& c, const std::string& stage) {
 
 void check_comparable(const std::vector<EvalReport>& reports, const std::vector<std::string>& labels) {
   check(!reports.empty(), "eval compare: no reports");
-  check(labels.size() == reports.size(), "eval compare: ", labels.size(), " labels for ", reports.size(),
-        " reports");
+  check(labels.size() == reports.size(), "eval compare: ", labels.size(), " labels for ", reports.size(), " reports");
   const auto& first = reports.front();
   for (size_t i = 1; i < reports.size(); ++i) {
     const auto& r = reports[i];
     check(r.options.conditions == first.options.conditions && r.options.seed == first.options.seed &&
               r.options.trials_per_condition == first.options.trials_per_condition &&
               r.options.held_out == first.options.held_out,
-          "eval compare: '", labels[i], "' was evaluated on other conditions, trials or seeds than '",
-          labels[0], "'; only paired evaluations are compared");
+          "eval compare: '", labels[i], "' was evaluated on other conditions, trials or seeds than '", labels[0],
+          "'; only paired evaluations are compared");
   }
 }
 
@@ -61,29 +60,30 @@ PairedDifference paired_difference(const PairedCounts& c, double z) {
   check(c.pairs >= 1 && c.both + c.only_first + c.only_second + c.neither == c.pairs,
         "eval compare: paired counts must be non-negative and sum to the pairs");
   const double n = static_cast<double>(c.pairs);
-  const double p1 = static_cast<double>(c.both + c.only_first) / n, p2 = static_cast<double>(c.both + c.only_second) / n;
+  const double p1 = static_cast<double>(c.both + c.only_first) / n,
+               p2 = static_cast<double>(c.both + c.only_second) / n;
   const Interval w1 = wilson_interval(c.both + c.only_first, c.pairs, z);
   const Interval w2 = wilson_interval(c.both + c.only_second, c.pairs, z);
   // phi of the 2 x 2 table (0 when a margin is empty). ref: Newcombe 1998, Stat Med 17:2635, method 10.
   const double margins = static_cast<double>(c.both + c.only_first) * static_cast<double>(c.only_second + c.neither) *
                          static_cast<double>(c.both + c.only_second) * static_cast<double>(c.only_first + c.neither);
-  const double phi =
-      margins > 0 ? (static_cast<double>(c.both) * static_cast<double>(c.neither) -
-                     static_cast<double>(c.only_first) * static_cast<double>(c.only_second)) / std::sqrt(margins)
-                  : 0.0;
+  const double phi = margins > 0 ? (static_cast<double>(c.both) * static_cast<double>(c.neither) -
+                                    static_cast<double>(c.only_first) * static_cast<double>(c.only_second)) /
+                                       std::sqrt(margins)
+                                 : 0.0;
   const auto spread = [phi](double a, double b) { return std::sqrt(std::max(0.0, a * a - 2 * phi * a * b + b * b)); };
   PairedDifference d;
   d.difference = p2 - p1;
   d.interval = {d.difference - spread(p2 - w2.lo, w1.hi - p1), d.difference + spread(p1 - w1.lo, w2.hi - p2)};
   const int64_t discordant = c.only_first + c.only_second;
-  d.p_value = discordant == 0 ? 1.0
-                              : std::min(1.0, 2 * binomial_half_cdf(std::min(c.only_first, c.only_second), discordant));
+  d.p_value =
+      discordant == 0 ? 1.0 : std::min(1.0, 2 * binomial_half_cdf(std::min(c.only_first, c.only_second), discordant));
   d.resolved = d.interval.lo > 0 || d.interval.hi < 0;
   return d;
 }
 
-std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second,
-                                           const std::string& stage, const std::vector<std::string>& conditions) {
+std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second, const std::string& stage,
+                                           const std::vector<std::string>& conditions) {
   std::map<std::tuple<std::string, int64_t, uint64_t>, const TrialResult*> by_key;
   for (const auto& t : second.trials) by_key[{t.condition, t.trial, t.seed}] = &t;
   std::vector<PairedOutcome> out;
@@ -101,10 +101,14 @@ PairedCounts paired_counts(const EvalReport& first, const EvalReport& second, co
   PairedCounts out;
   for (const auto& p : paired_outcomes(first, second, stage, conditions)) {
     ++out.pairs;
-    if (p.first && p.second) ++out.both;
-    else if (p.first) ++out.only_first;
-    else if (p.second) ++out.only_second;
-    else ++out.neither;
+    if (p.first && p.second)
+      ++out.both;
+    else if (p.first)
+      ++out.only_first;
+    else if (p.second)
+      ++out.only_second;
+    else
+      ++out.neither;
   }
   return out;
 }
@@ -191,7 +195,8 @@ std::string comparison_table(const std::vector<EvalReport>& reports, const std::
       const auto p = paired_counts(reports[0], reports[1], stage);
       out += fmt::format("  paired over {} trials: both {}, only {} {}, only {} {}, neither {}\n", p.pairs, p.both,
                          labels[0], p.only_first, labels[1], p.only_second, p.neither);
-      if (p.pairs > 0) out += "  " + labels[1] + " - " + labels[0] + ": " + difference_line(paired_difference(p)) + "\n";
+      if (p.pairs > 0)
+        out += "  " + labels[1] + " - " + labels[0] + ": " + difference_line(paired_difference(p)) + "\n";
     }
     out += "\n";
   }
@@ -207,8 +212,11 @@ nlohmann::json comparison_json(const std::vector<EvalReport>& reports, const std
   if (reports.size() == 2) {
     for (const auto& stage : kStages) {
       const auto p = paired_counts(reports[0], reports[1], stage);
-      j["paired"][stage] = {{"pairs", p.pairs}, {"both", p.both}, {"only_first", p.only_first},
-                            {"only_second", p.only_second}, {"neither", p.neither}};
+      j["paired"][stage] = {{"pairs", p.pairs},
+                            {"both", p.both},
+                            {"only_first", p.only_first},
+                            {"only_second", p.only_second},
+                            {"neither", p.neither}};
       if (p.pairs == 0) continue;
       const auto d = paired_difference(p);
       j["paired"][stage]["difference"] = d.difference;

@@ -44,8 +44,7 @@ struct PairedOutcome {
 };
 
 // The paired outcomes behind paired_counts, in the first report's trial order.
-std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second,
-                                           const std::string& stage,
+std::vector<PairedOutcome> paired_outcomes(const EvalReport& first, const EvalReport& second, const std::string& stage,
                                            const std::vector<std::string>& conditions = {});
 
 // A percentile interval for the paired difference mean(second) - mean(first) over every pair,

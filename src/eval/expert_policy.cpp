@@ -4,12 +4,11 @@
 
 namespace fibertune::eval {
 
-ExpertPolicy::ExpertPolicy(int horizon, sim::ExpertOptions options)
-    : horizon_(horizon), expert_(options) {
+ExpertPolicy::ExpertPolicy(int horizon, sim::ExpertOptions options) : horizon_(horizon), expert_(options) {
   check(horizon >= 1, "expert policy: horizon must be >= 1, got ", horizon);
 }
 
-torch::Tensor ExpertPolicy::sample_actions(const sim::Observation& obs) {
+torch::Tensor ExpertPolicy::sample_actions(const eval::Observation& obs) {
   const auto plan = expert_.plan(obs, horizon_);
   torch::Tensor out = torch::empty({horizon_, 6}, torch::kFloat32);
   float* p = out.data_ptr<float>();

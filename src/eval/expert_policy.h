@@ -13,7 +13,7 @@ class ExpertPolicy : public Policy {
   std::string name() const override { return "expert"; }
   void reset(uint64_t episode_seed) override { expert_.reset(episode_seed); }
   // [horizon, 6] joint targets from the expert's plan (reads obs.privileged).
-  torch::Tensor sample_actions(const sim::Observation& obs) override;
+  torch::Tensor sample_actions(const eval::Observation& obs) override;
   bool needs_images() const override { return false; }
 
  private:

@@ -79,7 +79,8 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
 
   std::shared_ptr<const LeRobotDataset> source = LeRobotDataset::open(dataset);
   Loader loader(source, loader_for(read.processor, *policy, options));
-  const int64_t stride = std::max<int64_t>(1, (loader.frames_per_epoch() + options.max_frames - 1) / options.max_frames);
+  const int64_t stride =
+      std::max<int64_t>(1, (loader.frames_per_epoch() + options.max_frames - 1) / options.max_frames);
 
   std::vector<torch::Tensor> tokens, teacher_tokens, actions, frames;
   std::vector<int64_t> colors;
@@ -94,8 +95,8 @@ FeatureSet extract_features(const std::filesystem::path& checkpoint, const std::
     for (const auto& task : b.tasks) colors.push_back(color_of(task, options.colors));
     if (!options.prompt.empty()) std::fill(b.tasks.begin(), b.tasks.end(), options.prompt);
     // The flow noise only enters the task loss, not the hooked tokens; fixed for repeatability.
-    auto generator = at::make_generator<at::CPUGeneratorImpl>(
-        derive_key({0x6469616775ull, static_cast<uint64_t>(batch_index++)}));
+    auto generator =
+        at::make_generator<at::CPUGeneratorImpl>(derive_key({0x6469616775ull, static_cast<uint64_t>(batch_index++)}));
     const auto out = policy->forward_train(b, hook, generator);
     tokens.push_back(out.hooked.to(torch::kCPU, torch::kFloat));
     const auto z = teacher->encode(b.images.select(1, hook.camera));

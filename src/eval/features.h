@@ -24,10 +24,10 @@
 namespace fibertune::eval {
 
 struct FeatureOptions {
-  std::vector<int64_t> episodes;  // dataset episodes to draw from; empty: all
-  int64_t max_frames = 512;       // frames kept, spread evenly over the episodes' frames
-  PolicyHook hook;                // layer (-1: the policy's default) and camera slot
-  TeacherOptions teacher;         // empty weights: a random teacher (a warning says so)
+  std::vector<int64_t> episodes;    // dataset episodes to draw from; empty: all
+  int64_t max_frames = 512;         // frames kept, spread evenly over the episodes' frames
+  PolicyHook hook;                  // layer (-1: the policy's default) and camera slot
+  TeacherOptions teacher;           // empty weights: a random teacher (a warning says so)
   std::vector<std::string> colors;  // labels: the first of these words in a frame's task
   // When set, the policy reads this instruction instead of each frame's task (the labels still
   // come from the task). pi0.5's prefix attends both ways, so the image tokens at the hook also

@@ -21,7 +21,7 @@ namespace {
 // split and augmentation streams (core/rng.h RngStream 1..3) under the same seed.
 constexpr uint64_t kSampleStream = 0x65766121;  // "eva!"
 
-std::string image_names(const sim::Observation& obs) {
+std::string image_names(const eval::Observation& obs) {
   std::string names;
   for (const auto& [name, image] : obs.images) names += (names.empty() ? "" : ", ") + name;
   return names.empty() ? "none (was rendering off?)" : names;
@@ -54,7 +54,7 @@ uint64_t sample_seed(uint64_t episode_seed, int64_t call) {
   return derive_key({episode_seed, kSampleStream, static_cast<uint64_t>(call)});
 }
 
-Batch observation_batch(const sim::Observation& obs, const PolicyProcessor& processor, const BatchShape& shape) {
+Batch observation_batch(const eval::Observation& obs, const PolicyProcessor& processor, const BatchShape& shape) {
   torch::NoGradGuard no_grad;
   const auto& p = processor;
   check(p.image_size >= 1, "eval: the checkpoint's processor has image_size ", p.image_size,
@@ -80,21 +80,21 @@ Batch observation_batch(const sim::Observation& obs, const PolicyProcessor& proc
       dst.fill_(-1.0);
       continue;
     }
-    const sim::Image& image = it->second;
+    const eval::Image& image = it->second;
     check(image.width >= 1 && image.height >= 1 &&
               image.rgb.size() == static_cast<size_t>(image.width) * static_cast<size_t>(image.height) * 3,
           "eval: observation image '", camera, "' has ", image.rgb.size(), " bytes for ", image.width, " x ",
           image.height, " RGB (expected width * height * 3)");
-    const auto pixels = torch::from_blob(const_cast<uint8_t*>(image.rgb.data()), {image.height, image.width, 3},
-                                         torch::kByte);
+    const auto pixels =
+        torch::from_blob(const_cast<uint8_t*>(image.rgb.data()), {image.height, image.width, 3}, torch::kByte);
     pi05_image_preprocess(pixels, p.image_size, dst);  // resize_with_pad, then x * 2 - 1, as the loader
     ++filled;
   }
   if (filled == 0) {
     std::string keys;
     for (const auto& slot : p.cameras) keys += (keys.empty() ? "" : ", ") + (slot.key.empty() ? "(empty)" : slot.key);
-    fail("eval: no observation image matches any camera of the checkpoint (it expects ", keys,
-         "; the observation has ", image_names(obs), ")");
+    fail("eval: no observation image matches any camera of the checkpoint (it expects ", keys, "; the observation has ",
+         image_names(obs), ")");
   }
 
   // State: normalise, then pad. ref: data/loader.cpp (NormalizerProcessorStep before padding).
@@ -134,11 +134,10 @@ ModelPolicy::ModelPolicy(const std::filesystem::path& path, const ModelPolicyOpt
   check(policy_ != nullptr, "eval: no policy was built for ", dir_.string());
 
   const auto& p = processor_;
-  check(p.image_size == policy_->image_size(), "eval: ", dir_.string(), ": the processor's image_size ",
-        p.image_size, " differs from the policy's ", policy_->image_size());
+  check(p.image_size == policy_->image_size(), "eval: ", dir_.string(), ": the processor's image_size ", p.image_size,
+        " differs from the policy's ", policy_->image_size());
   check(static_cast<int64_t>(p.cameras.size()) <= policy_->max_cameras(), "eval: ", dir_.string(),
-        ": the processor has ", p.cameras.size(), " camera slots, the policy takes at most ",
-        policy_->max_cameras());
+        ": the processor has ", p.cameras.size(), " camera slots, the policy takes at most ", policy_->max_cameras());
   check(p.action_dim >= 1 && p.action_dim <= policy_->max_action_dim(), "eval: ", dir_.string(),
         ": the processor's action_dim ", p.action_dim, " is not in 1 .. ", policy_->max_action_dim());
   check(p.state_dim >= 1 && p.state_dim <= policy_->max_state_dim(), "eval: ", dir_.string(),
@@ -157,9 +156,9 @@ void ModelPolicy::reset(uint64_t episode_seed) {
   calls_ = 0;
 }
 
-Batch ModelPolicy::make_batch(const sim::Observation& obs) const { return observation_batch(obs, processor_, shape_); }
+Batch ModelPolicy::make_batch(const eval::Observation& obs) const { return observation_batch(obs, processor_, shape_); }
 
-torch::Tensor ModelPolicy::sample_actions(const sim::Observation& obs) {
+torch::Tensor ModelPolicy::sample_actions(const eval::Observation& obs) {
   if (!warned_missing_) {
     // A camera the policy was trained with but the observation lacks changes its input
     // distribution; say so once rather than on every query.
@@ -167,13 +166,13 @@ torch::Tensor ModelPolicy::sample_actions(const sim::Observation& obs) {
     for (const auto& slot : processor_.cameras)
       if (!slot.key.empty() && !obs.images.contains(observation_camera_name(slot.key)))
         log_warn("eval: camera slot '", slot.name, "' (", slot.key, ") has no observation image '",
-                 observation_camera_name(slot.key), "'; it is an empty slot (the observation has ",
-                 image_names(obs), ")");
+                 observation_camera_name(slot.key), "'; it is an empty slot (the observation has ", image_names(obs),
+                 ")");
   }
   return sample_batch({&obs}, sample_seed(episode_seed_, calls_++))[0];
 }
 
-torch::Tensor ModelPolicy::sample_batch(const std::vector<const sim::Observation*>& observations, uint64_t seed) {
+torch::Tensor ModelPolicy::sample_batch(const std::vector<const eval::Observation*>& observations, uint64_t seed) {
   torch::NoGradGuard no_grad;
   check(!observations.empty(), "eval: sample_batch needs at least one observation");
   Batch batch = make_batch(*observations[0]);
@@ -187,15 +186,14 @@ torch::Tensor ModelPolicy::sample_batch(const std::vector<const sim::Observation
   auto generator = at::make_generator<at::CPUGeneratorImpl>(seed);
   const torch::Tensor chunk = policy_->sample_actions(batch, generator);
   check(chunk.dim() == 3 && chunk.size(0) == b && chunk.size(2) >= processor_.action_dim, "eval: policy ",
-        policy_->config_name(), " returned actions of shape ", chunk.sizes(), ", expected [", b, ", H, >= ",
-        processor_.action_dim, "]");
+        policy_->config_name(), " returned actions of shape ", chunk.sizes(), ", expected [", b,
+        ", H, >= ", processor_.action_dim, "]");
   const auto actions = chunk.slice(2, 0, processor_.action_dim).to(torch::kCPU, torch::kFloat);
   const auto raw = unnormalize(actions, processor_.action_stats, processor_.action_norm, processor_.action_key);
   // Offsets back to targets, from the state each chunk was asked for. ref: openpi AbsoluteActions.
   std::vector<torch::Tensor> states;
   for (const auto* obs : observations)
-    states.push_back(
-        torch::from_blob(const_cast<float*>(obs->state.data()), {processor_.state_dim}, torch::kFloat));
+    states.push_back(torch::from_blob(const_cast<float*>(obs->state.data()), {processor_.state_dim}, torch::kFloat));
   return to_absolute_actions(raw, torch::stack(states), processor_.delta_action_dims).contiguous();
 }
 

@@ -3,7 +3,7 @@
 // (data/loader.h) and the normalisation statistics saved with the checkpoint
 // (train/checkpoint.h PolicyProcessor).
 //
-//   sim::Observation -> one-sample Batch -> fibertune::PolicyModel::sample_actions -> [H, action_dim]
+//   eval::Observation -> one-sample Batch -> fibertune::PolicyModel::sample_actions -> [H, action_dim]
 //
 // Cameras. Each processor camera slot names the dataset key that filled it in training; the
 // recorder (sim/recorder.h) stores the simulator camera "front" as observation.images.front, so
@@ -30,9 +30,9 @@
 #include <string_view>
 #include <vector>
 
+#include "eval/env.h"
 #include "eval/policy.h"
 #include "nn/batch.h"
-#include "sim/env.h"
 #include "train/checkpoint.h"
 
 namespace fibertune::eval {
@@ -61,7 +61,7 @@ struct BatchShape {
 // {obs.step}. Throws fibertune::Error when obs.state has another width than
 // processor.state_dim, an image's pixel buffer does not match its size, every camera slot ends
 // up empty (no image matches any processor key), or the statistics do not fit.
-Batch observation_batch(const sim::Observation& obs, const PolicyProcessor& processor, const BatchShape& shape);
+Batch observation_batch(const eval::Observation& obs, const PolicyProcessor& processor, const BatchShape& shape);
 
 struct ModelPolicyOptions {
   // "cpu", "cuda", "cuda:1", ... (LibTorch's device syntax).
@@ -91,16 +91,16 @@ class ModelPolicy : public Policy {
   void reset(uint64_t episode_seed) override;
   // [horizon, action_dim] float32 (CPU) in the environment's units. Throws fibertune::Error as
   // observation_batch does.
-  torch::Tensor sample_actions(const sim::Observation& obs) override;
+  torch::Tensor sample_actions(const eval::Observation& obs) override;
   bool needs_images() const override { return true; }
   // One chunk for each observation, sampled together with one generator seeded `seed`:
   // [B, horizon, action_dim] float32 (CPU) in the environment's units. For one observation it
   // is sample_actions' chunk under the same seed, bit for bit; in a batch each sample's noise
   // depends on its position. Throws fibertune::Error as observation_batch does.
-  torch::Tensor sample_batch(const std::vector<const sim::Observation*>& observations, uint64_t seed);
+  torch::Tensor sample_batch(const std::vector<const eval::Observation*>& observations, uint64_t seed);
 
   // What sample_actions feeds the policy for `obs` (on the CPU).
-  Batch make_batch(const sim::Observation& obs) const;
+  Batch make_batch(const eval::Observation& obs) const;
   const PolicyProcessor& processor() const { return processor_; }
   fibertune::PolicyModel& policy() { return *policy_; }
   int64_t horizon() const { return shape_.horizon; }

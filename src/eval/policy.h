@@ -9,7 +9,7 @@
 #include <cstdint>
 #include <string>
 
-#include "sim/env.h"
+#include "eval/env.h"
 
 namespace fibertune::eval {
 
@@ -22,7 +22,7 @@ class Policy {
   virtual void reset(uint64_t episode_seed) = 0;
   // Actions for the steps starting at obs.step: [horizon, action_dim] float32, in the
   // environment's action units. Throws fibertune::Error on an observation it cannot use.
-  virtual torch::Tensor sample_actions(const sim::Observation& obs) = 0;
+  virtual torch::Tensor sample_actions(const eval::Observation& obs) = 0;
   // Whether the policy looks at camera images (the runner skips rendering otherwise).
   virtual bool needs_images() const { return true; }
 };

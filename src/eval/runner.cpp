@@ -25,22 +25,19 @@ uint64_t fnv1a(const std::string& s) {
 nlohmann::json counts_json(const StageCounts& c) {
   nlohmann::json j;
   j["trials"] = c.trials;
-  const std::pair<const char*, int64_t> stages[] = {
-      {"contact", c.contact}, {"lift", c.lift}, {"success", c.success}};
+  const std::pair<const char*, int64_t> stages[] = {{"contact", c.contact}, {"lift", c.lift}, {"success", c.success}};
   for (const auto& [name, k] : stages) {
     const Interval ci = wilson_interval(k, c.trials);
-    j[name] = {{"count", k},
-               {"rate", c.trials ? static_cast<double>(k) / c.trials : 0.0},
-               {"wilson95", {ci.lo, ci.hi}}};
+    j[name] = {
+        {"count", k}, {"rate", c.trials ? static_cast<double>(k) / c.trials : 0.0}, {"wilson95", {ci.lo, ci.hi}}};
   }
   return j;
 }
 
 // Front and wrist images side by side, [H, 2W, 3].
-std::vector<uint8_t> side_by_side(const sim::Observation& obs, int& width, int& height) {
+std::vector<uint8_t> side_by_side(const eval::Observation& obs, int& width, int& height) {
   const auto front = obs.images.find("front"), wrist = obs.images.find("wrist");
-  check(front != obs.images.end() && wrist != obs.images.end() &&
-            front->second.height == wrist->second.height,
+  check(front != obs.images.end() && wrist != obs.images.end() && front->second.height == wrist->second.height,
         "eval: rollout video needs front and wrist images of equal height");
   const auto& a = front->second;
   const auto& b = wrist->second;
@@ -77,8 +74,8 @@ nlohmann::json EvalReport::to_json() const {
   j["seed"] = options.seed;
   j["trials_per_condition"] = options.trials_per_condition;
   j["replan_steps"] = options.replan_steps;
-  j["temporal_ensemble"] = options.temporal_ensemble ? nlohmann::json(*options.temporal_ensemble)
-                                                     : nlohmann::json(nullptr);
+  j["temporal_ensemble"] =
+      options.temporal_ensemble ? nlohmann::json(*options.temporal_ensemble) : nlohmann::json(nullptr);
   j["conditions"] = options.conditions;
   j["held_out"] = options.held_out;
   for (const auto& [name, c] : per_condition) j["per_condition"][name] = counts_json(c);
@@ -153,8 +150,7 @@ std::string EvalReport::table() const {
                        format_rate(c.success, c.trials));
   };
   for (const auto& name : options.conditions) {
-    const bool ood = std::find(options.held_out.begin(), options.held_out.end(), name) !=
-                     options.held_out.end();
+    const bool ood = std::find(options.held_out.begin(), options.held_out.end(), name) != options.held_out.end();
     const auto it = per_condition.find(name);
     if (it != per_condition.end()) row(name, ood ? "OOD" : "ID", it->second);
   }
@@ -166,7 +162,7 @@ std::string EvalReport::table() const {
 
 namespace {
 
-void check_options(const sim::Env& env, const RunnerOptions& options, const std::string& env_name) {
+void check_options(const eval::Env& env, const RunnerOptions& options, const std::string& env_name) {
   check(!options.conditions.empty(), "eval: no conditions to evaluate");
   check(options.trials_per_condition >= 1, "eval: trials per condition must be >= 1, got ",
         options.trials_per_condition);
@@ -174,22 +170,20 @@ void check_options(const sim::Env& env, const RunnerOptions& options, const std:
   check(options.videos_per_condition >= 0, "eval: videos per condition must be >= 0");
   const auto known = env.conditions();
   for (const auto& c : options.conditions)
-    check(std::find(known.begin(), known.end(), c) != known.end(), "eval: unknown condition '",
-          c, "' for env ", env_name);
+    check(std::find(known.begin(), known.end(), c) != known.end(), "eval: unknown condition '", c, "' for env ",
+          env_name);
   for (const auto& c : options.held_out)
-    check(std::find(options.conditions.begin(), options.conditions.end(), c) !=
-              options.conditions.end(),
+    check(std::find(options.conditions.begin(), options.conditions.end(), c) != options.conditions.end(),
           "eval: held-out condition '", c, "' is not among the evaluated conditions");
 }
 
 // Saves an episode's frames as one video under options.video_dir, opened at the first frame.
 class RolloutVideo {
  public:
-  RolloutVideo(const RunnerOptions& options, const std::string& condition, int64_t trial,
-               double fps)
+  RolloutVideo(const RunnerOptions& options, const std::string& condition, int64_t trial, double fps)
       : path_(options.video_dir / (condition + "_" + std::to_string(trial) + ".mp4")),
         fps_(static_cast<int>(std::lround(fps))) {}
-  void write(const sim::Observation& obs) {
+  void write(const eval::Observation& obs) {
     int w = 0, h = 0;
     frame_ = side_by_side(obs, w, h);
     if (!writer_) {
@@ -215,8 +209,8 @@ class RolloutVideo {
 
 // One episode: query a chunk, execute replan_steps of its actions (or of the temporal
 // ensemble), repeat until the environment ends the episode.
-TrialResult run_trial(sim::Env& env, Policy& policy, const RunnerOptions& options,
-                      const std::string& condition, int64_t trial) {
+TrialResult run_trial(eval::Env& env, Policy& policy, const RunnerOptions& options, const std::string& condition,
+                      int64_t trial) {
   TrialResult result;
   result.condition = condition;
   result.trial = trial;
@@ -224,7 +218,7 @@ TrialResult run_trial(sim::Env& env, Policy& policy, const RunnerOptions& option
   const bool record = trial < options.videos_per_condition && !options.video_dir.empty();
   env.set_render(policy.needs_images() || record);
   policy.reset(result.seed);
-  sim::Observation obs = env.reset(result.seed);
+  eval::Observation obs = env.reset(result.seed);
   std::optional<RolloutVideo> video;
   if (record) video.emplace(options, condition, trial, env.control_hz());
   if (video) video->write(obs);
@@ -232,16 +226,14 @@ TrialResult run_trial(sim::Env& env, Policy& policy, const RunnerOptions& option
   const int action_dim = env.action_dim();
   std::optional<TemporalEnsemble> ensemble;
   if (options.temporal_ensemble) ensemble.emplace(action_dim, *options.temporal_ensemble);
-  sim::StepResult step;
+  eval::StepResult step;
   while (!step.done) {
     torch::Tensor chunk = policy.sample_actions(obs).to(torch::kFloat32).contiguous();
-    check(chunk.dim() == 2 && chunk.size(0) >= 1 && chunk.size(1) == action_dim,
-          "eval: policy ", policy.name(), " returned actions of shape ", chunk.sizes(),
-          ", expected [horizon, ", action_dim, "]");
+    check(chunk.dim() == 2 && chunk.size(0) >= 1 && chunk.size(1) == action_dim, "eval: policy ", policy.name(),
+          " returned actions of shape ", chunk.sizes(), ", expected [horizon, ", action_dim, "]");
     const int64_t n = std::min<int64_t>(options.replan_steps, chunk.size(0));
     const float* a = chunk.data_ptr<float>();
-    if (ensemble)
-      ensemble->add(obs.step, {a, static_cast<size_t>(chunk.numel())}, chunk.size(0));
+    if (ensemble) ensemble->add(obs.step, {a, static_cast<size_t>(chunk.numel())}, chunk.size(0));
     std::vector<float> mixed;
     for (int64_t i = 0; i < n && !step.done; ++i) {
       std::span<const float> action(a + i * action_dim, action_dim);
@@ -260,16 +252,14 @@ TrialResult run_trial(sim::Env& env, Policy& policy, const RunnerOptions& option
 
 }  // namespace
 
-EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& options,
-                          const std::string& env_name) {
+EvalReport run_evaluation(eval::Env& env, Policy& policy, const RunnerOptions& options, const std::string& env_name) {
   check_options(env, options, env_name);
   EvalReport report;
   report.policy = policy.name();
   report.env = env_name;
   report.options = options;
   report.options.progress = nullptr;
-  const int64_t total =
-      static_cast<int64_t>(options.conditions.size()) * options.trials_per_condition;
+  const int64_t total = static_cast<int64_t>(options.conditions.size()) * options.trials_per_condition;
   int64_t finished = 0;
   for (const auto& condition : options.conditions) {
     env.set_condition(condition);

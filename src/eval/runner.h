@@ -15,8 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "eval/env.h"
 #include "eval/policy.h"
-#include "sim/env.h"
 
 namespace fibertune::eval {
 
@@ -24,8 +24,8 @@ struct RunnerOptions {
   std::vector<std::string> conditions;  // e.g. yellow, orange, purple, green
   std::vector<std::string> held_out;    // the subset that is out of distribution (green)
   int trials_per_condition = 32;
-  uint64_t seed = 0;                    // base of the paired episode seeds
-  int replan_steps = 5;                 // actions executed from each chunk before re-querying
+  uint64_t seed = 0;     // base of the paired episode seeds
+  int replan_steps = 5;  // actions executed from each chunk before re-querying
   // When set, the runner queries every replan_steps steps and executes the temporal ensemble
   // of every chunk covering the step with this coefficient (eval/temporal_ensemble.h) instead
   // of the newest chunk's actions.
@@ -46,10 +46,10 @@ struct TrialResult {
   std::string condition;
   int64_t trial = 0;
   uint64_t seed = 0;
-  sim::StageSteps first_step;  // first control step of each stage, -1 if not reached
+  eval::StageSteps first_step;  // first control step of each stage, -1 if not reached
   int64_t steps = 0;
-  std::string failure;         // empty on success
-  std::string video;           // path of the saved rollout, if any
+  std::string failure;  // empty on success
+  std::string video;    // path of the saved rollout, if any
 };
 
 struct StageCounts {
@@ -82,7 +82,7 @@ struct EvalReport {
 
 // Runs trials_per_condition episodes of every condition. Throws fibertune::Error on an
 // unknown condition, a chunk of the wrong shape, or options out of range.
-EvalReport run_evaluation(sim::Env& env, Policy& policy, const RunnerOptions& options,
+EvalReport run_evaluation(eval::Env& env, Policy& policy, const RunnerOptions& options,
                           const std::string& env_name = "pickplace");
 
 }  // namespace fibertune::eval

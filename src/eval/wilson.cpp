@@ -10,8 +10,8 @@
 namespace fibertune::eval {
 
 Interval wilson_interval(int64_t successes, int64_t trials, double z) {
-  check(trials >= 0 && successes >= 0 && successes <= trials, "wilson interval: ", successes,
-        " successes out of ", trials, " trials");
+  check(trials >= 0 && successes >= 0 && successes <= trials, "wilson interval: ", successes, " successes out of ",
+        trials, " trials");
   if (trials == 0) return {0, 1};
   const double n = static_cast<double>(trials);
   const double p = static_cast<double>(successes) / n;

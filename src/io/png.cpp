@@ -106,8 +106,11 @@ std::vector<uint8_t> unfilter(const std::vector<uint8_t>& raw, const Header& h, 
       const int a = i >= bpp ? row[i - bpp] : 0;
       const int b = up[i];
       const int c = i >= bpp ? up[i - bpp] : 0;
-      const int prediction = filter == 0 ? 0 : filter == 1 ? a : filter == 2 ? b : filter == 3 ? (a + b) / 2
-                                                                                             : paeth(a, b, c);
+      const int prediction = filter == 0   ? 0
+                             : filter == 1 ? a
+                             : filter == 2 ? b
+                             : filter == 3 ? (a + b) / 2
+                                           : paeth(a, b, c);
       row[i] = static_cast<uint8_t>(in[i] + prediction);
     }
   }
@@ -123,8 +126,8 @@ std::vector<uint8_t> to_rgb(const std::vector<uint8_t>& pixels, const Header& h,
     uint8_t* out = &rgb[p * 3];
     const uint8_t* in = &pixels[p * c];
     if (h.colour_type == 3) {
-      check(size_t{in[0]} * 3 + 2 < palette.size(), name, ": pixel ", p, " uses palette entry ", int{in[0]},
-            " of ", palette.size() / 3);
+      check(size_t{in[0]} * 3 + 2 < palette.size(), name, ": pixel ", p, " uses palette entry ", int{in[0]}, " of ",
+            palette.size() / 3);
       std::copy_n(&palette[size_t{in[0]} * 3], 3, out);
     } else if (c <= 2) {
       std::fill_n(out, 3, in[0]);  // grey, grey + alpha
@@ -205,9 +208,9 @@ std::string encode(std::span<const uint8_t> rgb, int64_t width, int64_t height) 
   }
   uLongf packed_size = compressBound(static_cast<uLong>(raw.size()));
   std::vector<uint8_t> packed(packed_size);
-  check(compress2(packed.data(), &packed_size, raw.data(), static_cast<uLong>(raw.size()), Z_DEFAULT_COMPRESSION) ==
-            Z_OK,
-        "png: zlib compression failed");
+  check(
+      compress2(packed.data(), &packed_size, raw.data(), static_cast<uLong>(raw.size()), Z_DEFAULT_COMPRESSION) == Z_OK,
+      "png: zlib compression failed");
   packed.resize(packed_size);
 
   std::string out(kSignature.begin(), kSignature.end());

@@ -1,5 +1,6 @@
 #include "io/safetensors.h"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <array>
 #include <bit>
@@ -8,7 +9,6 @@
 #include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
-#include <fmt/format.h>
 #include <set>
 #include <tuple>
 
@@ -108,12 +108,11 @@ std::vector<int64_t> parse_shape(const Json& value, const std::string& where) {
   std::vector<int64_t> shape;
   shape.reserve(value.size());
   for (const auto& dim : value) {
-    check(dim.is_number_integer(), where, ": \"shape\" must be an array of integers, not ",
-          dim.type_name());
+    check(dim.is_number_integer(), where, ": \"shape\" must be an array of integers, not ", dim.type_name());
     if (dim.is_number_unsigned()) {
       const auto size = dim.get<uint64_t>();
-      check(size <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max()), where,
-            ": dimension ", size, " overflows int64");
+      check(size <= static_cast<uint64_t>(std::numeric_limits<int64_t>::max()), where, ": dimension ", size,
+            " overflows int64");
       shape.push_back(static_cast<int64_t>(size));
     } else {
       const auto size = dim.get<int64_t>();
@@ -124,8 +123,7 @@ std::vector<int64_t> parse_shape(const Json& value, const std::string& where) {
   return shape;
 }
 
-TensorInfo parse_tensor(const std::string& name, const Json& entry, uint64_t data_size,
-                        const std::string& label) {
+TensorInfo parse_tensor(const std::string& name, const Json& entry, uint64_t data_size, const std::string& label) {
   const std::string where = label + ": tensor " + quote(name);
   check(entry.is_object(), where, ": entry must be an object, not ", entry.type_name());
   TensorInfo info;
@@ -142,18 +140,16 @@ TensorInfo parse_tensor(const std::string& name, const Json& entry, uint64_t dat
   }
 
   const Json& offsets = json::field(entry, "data_offsets", where);
-  check(offsets.is_array() && offsets.size() == 2 && offsets[0].is_number_unsigned() &&
-            offsets[1].is_number_unsigned(),
+  check(offsets.is_array() && offsets.size() == 2 && offsets[0].is_number_unsigned() && offsets[1].is_number_unsigned(),
         where, ": \"data_offsets\" must be [begin, end] with non-negative integers");
   info.begin = offsets[0].get<uint64_t>();
   info.end = offsets[1].get<uint64_t>();
-  check(info.begin <= info.end, where, ": data_offsets [", info.begin, ", ", info.end,
-        "] have begin after end");
-  check(info.end <= data_size, where, ": data_offsets end ", info.end,
-        " is beyond the data section (", data_size, " bytes)");
+  check(info.begin <= info.end, where, ": data_offsets [", info.begin, ", ", info.end, "] have begin after end");
+  check(info.end <= data_size, where, ": data_offsets end ", info.end, " is beyond the data section (", data_size,
+        " bytes)");
   if (info.byte_size() != expected) {
-    fail(where, ": data_offsets span ", info.byte_size(), " bytes but shape ",
-         shape_text(info.shape), " of ", dtype_name(info.dtype), " needs ", expected);
+    fail(where, ": data_offsets span ", info.byte_size(), " bytes but shape ", shape_text(info.shape), " of ",
+         dtype_name(info.dtype), " needs ", expected);
   }
   return info;
 }
@@ -163,8 +159,7 @@ std::map<std::string, std::string> parse_metadata(const Json& value, const std::
   std::map<std::string, std::string> metadata;
   for (const auto& [key, item] : value.items()) {
     if (!item.is_string()) {
-      fail(label, ": ", kMetadataKey, " value of ", quote(key), " must be a string, not ",
-           item.type_name());
+      fail(label, ": ", kMetadataKey, " value of ", quote(key), " must be a string, not ", item.type_name());
     }
     metadata.emplace(key, item.get<std::string>());
   }
@@ -180,16 +175,14 @@ void sort_and_check_overlaps(std::vector<TensorInfo>& tensors, const std::string
   for (const auto& tensor : tensors) {
     if (tensor.byte_size() == 0) continue;
     if (previous != nullptr && tensor.begin < previous->end) {
-      fail(label, ": tensors ", quote(previous->name), " and ", quote(tensor.name),
-           " overlap in the data section");
+      fail(label, ": tensors ", quote(previous->name), " and ", quote(tensor.name), " overlap in the data section");
     }
     previous = &tensor;
   }
 }
 
 // Index "metadata" values are usually numbers ({"total_size": 123}); keep them as JSON text.
-std::map<std::string, std::string> parse_index_metadata(const Json& index,
-                                                        const std::string& label) {
+std::map<std::string, std::string> parse_index_metadata(const Json& index, const std::string& label) {
   std::map<std::string, std::string> metadata;
   const auto it = index.find("metadata");
   if (it == index.end() || it->is_null()) return metadata;
@@ -202,12 +195,11 @@ std::map<std::string, std::string> parse_index_metadata(const Json& index,
 
 File open_shard(const fs::path& index_path, const std::string& shard, const std::string& tensor) {
   const std::string label = index_path.string();
-  const fs::path full = resolve_under(index_path.parent_path(), shard,
-                                      label + ": shard " + quote(shard) + " of tensor " + quote(tensor));
+  const fs::path full =
+      resolve_under(index_path.parent_path(), shard, label + ": shard " + quote(shard) + " of tensor " + quote(tensor));
   std::error_code ec;
   if (!fs::is_regular_file(full, ec)) {
-    fail(label, ": shard ", quote(shard), " of tensor ", quote(tensor), " not found at ",
-         full.string());
+    fail(label, ": shard ", quote(shard), " of tensor ", quote(tensor), " not found at ", full.string());
   }
   return File::open(full);
 }
@@ -223,8 +215,7 @@ bool is_valid_utf8(const std::string& text) {
 
 // Validates every view and builds the header JSON, padded with spaces to a multiple of 8 so
 // that the data section (which follows the 8-byte length) is 8-byte aligned.
-std::string encode_header(const std::vector<TensorView>& tensors,
-                          const std::map<std::string, std::string>& metadata,
+std::string encode_header(const std::vector<TensorView>& tensors, const std::map<std::string, std::string>& metadata,
                           const std::string& label) {
   nlohmann::ordered_json header = nlohmann::ordered_json::object();
   for (const auto& [key, value] : metadata) {
@@ -249,8 +240,8 @@ std::string encode_header(const std::vector<TensorView>& tensors,
       fail(where, ": shape ", shape_text(tensor.shape), " overflows a 64-bit byte count");
     }
     if (expected != tensor.bytes.size()) {
-      fail(where, ": shape ", shape_text(tensor.shape), " of ", dtype_name(tensor.dtype),
-           " needs ", expected, " bytes but ", tensor.bytes.size(), " were given");
+      fail(where, ": shape ", shape_text(tensor.shape), " of ", dtype_name(tensor.dtype), " needs ", expected,
+           " bytes but ", tensor.bytes.size(), " were given");
     }
     header[tensor.name] = {{"dtype", std::string(dtype_name(tensor.dtype))},
                            {"shape", tensor.shape},
@@ -287,15 +278,14 @@ int64_t TensorInfo::numel() const {
 
 Header parse_header(std::span<const std::byte> file_bytes, const std::string& file_label) {
   const uint64_t file_size = file_bytes.size();
-  check(file_size >= 8, file_label, ": file is ", file_size,
-        " bytes, too short for the 8-byte header length");
+  check(file_size >= 8, file_label, ": file is ", file_size, " bytes, too short for the 8-byte header length");
   uint64_t header_size = 0;
   std::memcpy(&header_size, file_bytes.data(), sizeof header_size);
   check(header_size > 0, file_label, ": header length is 0");
-  check(header_size <= max_header_bytes(), file_label, ": header length ", header_size,
-        " exceeds the limit of ", max_header_bytes(), " bytes", limit_hint("safetensors_header_max_bytes"));
-  check(header_size <= file_size - 8, file_label, ": header length ", header_size,
-        " runs past the end of the file (", file_size, " bytes)");
+  check(header_size <= max_header_bytes(), file_label, ": header length ", header_size, " exceeds the limit of ",
+        max_header_bytes(), " bytes", limit_hint("safetensors_header_max_bytes"));
+  check(header_size <= file_size - 8, file_label, ": header length ", header_size, " runs past the end of the file (",
+        file_size, " bytes)");
 
   Header header;
   header.data_offset = 8 + header_size;
@@ -347,13 +337,9 @@ std::span<const std::byte> File::bytes(const TensorInfo& info) const {
 
 std::shared_ptr<const void> File::keepalive() const { return mapping_; }
 
-Checkpoint::Checkpoint(fs::path path, std::vector<File> files,
-                       std::map<std::string, Location, std::less<>> index,
+Checkpoint::Checkpoint(fs::path path, std::vector<File> files, std::map<std::string, Location, std::less<>> index,
                        std::map<std::string, std::string> metadata)
-    : path_(std::move(path)),
-      files_(std::move(files)),
-      index_(std::move(index)),
-      metadata_(std::move(metadata)) {}
+    : path_(std::move(path)), files_(std::move(files)), index_(std::move(index)), metadata_(std::move(metadata)) {}
 
 Checkpoint Checkpoint::open(const fs::path& path) {
   std::error_code ec;
@@ -401,8 +387,7 @@ Checkpoint Checkpoint::open_index(const fs::path& path) {
     const File& file = files[it->second];
     const TensorInfo* info = file.find(name);
     if (info == nullptr) {
-      fail(label, ": tensor ", quote(name), " is mapped to shard ", quote(shard_name),
-           ", which has no such tensor");
+      fail(label, ": tensor ", quote(name), " is mapped to shard ", quote(shard_name), ", which has no such tensor");
     }
     index.emplace(name, Location{it->second, static_cast<size_t>(info - file.tensors().data())});
   }
@@ -437,8 +422,7 @@ void write(const fs::path& path, const std::vector<TensorView>& tensors,
     out.write(reinterpret_cast<const char*>(&header_size), sizeof header_size);
     out.write(header.data(), static_cast<std::streamsize>(header.size()));
     for (const auto& tensor : tensors) {
-      out.write(reinterpret_cast<const char*>(tensor.bytes.data()),
-                static_cast<std::streamsize>(tensor.bytes.size()));
+      out.write(reinterpret_cast<const char*>(tensor.bytes.data()), static_cast<std::streamsize>(tensor.bytes.size()));
     }
   });
 }

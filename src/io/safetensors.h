@@ -122,8 +122,7 @@ class Checkpoint {
     size_t tensor;
   };
 
-  Checkpoint(std::filesystem::path path, std::vector<File> files,
-             std::map<std::string, Location, std::less<>> index,
+  Checkpoint(std::filesystem::path path, std::vector<File> files, std::map<std::string, Location, std::less<>> index,
              std::map<std::string, std::string> metadata);
   static Checkpoint open_single(const std::filesystem::path& path);
   static Checkpoint open_index(const std::filesystem::path& path);

@@ -11,10 +11,16 @@ namespace {
 Pi05Config full() {
   Pi05Config c;
   c.name = "pi05";
-  c.vision = SiglipOptions{};  // So400m/14 at 224: width 1152, depth 27, 16 heads, MLP 4304
+  c.vision = SiglipOptions{};   // So400m/14 at 224: width 1152, depth 27, 16 heads, MLP 4304
   c.language = GemmaOptions{};  // gemma_2b
-  c.expert = GemmaOptions{.width = 1024, .depth = 18, .heads = 8, .kv_heads = 1, .head_dim = 256,
-                          .mlp = 4096, .vocab = 0, .adarms_cond_dim = 1024};  // gemma_300m
+  c.expert = GemmaOptions{.width = 1024,
+                          .depth = 18,
+                          .heads = 8,
+                          .kv_heads = 1,
+                          .head_dim = 256,
+                          .mlp = 4096,
+                          .vocab = 0,
+                          .adarms_cond_dim = 1024};  // gemma_300m
   return c;
 }
 
@@ -25,10 +31,15 @@ Pi05Config tiny() {
   Pi05Config c;
   c.name = "pi05-tiny";
   c.vision = SiglipOptions{.image_size = 64, .patch_size = 16, .width = 32, .depth = 2, .heads = 4, .mlp = 64};
-  c.language = GemmaOptions{.width = 64, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 128,
+  c.language = GemmaOptions{.width = 64,
+                            .depth = 3,
+                            .heads = 8,
+                            .kv_heads = 1,
+                            .head_dim = 8,
+                            .mlp = 128,
                             .vocab = 768};  // assets/tokenizer/tiny.model
-  c.expert = GemmaOptions{.width = 32, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 64,
-                          .vocab = 0, .adarms_cond_dim = 32};
+  c.expert = GemmaOptions{
+      .width = 32, .depth = 3, .heads = 8, .kv_heads = 1, .head_dim = 8, .mlp = 64, .vocab = 0, .adarms_cond_dim = 32};
   c.tokenizer_max_length = 24;
   c.hook_layer = 2;
   c.num_cameras = 2;
@@ -99,10 +110,10 @@ void check_dimensions(const Pi05Config& c, const std::string& label) {
   check(e.vocab == 0, label, ".expert.vocab: the action expert has no token embedding, got ", e.vocab);
   check(e.depth == l.depth && e.heads == l.heads && e.kv_heads == l.kv_heads && e.head_dim == l.head_dim, label,
         ": the expert shares every attention layer with the VLM, so depth, heads, kv_heads and head_dim must "
-        "match (language ", l.depth, "/", l.heads, "/", l.kv_heads, "/", l.head_dim, ", expert ", e.depth, "/",
-        e.heads, "/", e.kv_heads, "/", e.head_dim, ")");
-  check(l.heads % l.kv_heads == 0, label, ".language: heads ", l.heads, " is not a multiple of kv_heads ",
-        l.kv_heads);
+        "match (language ",
+        l.depth, "/", l.heads, "/", l.kv_heads, "/", l.head_dim, ", expert ", e.depth, "/", e.heads, "/", e.kv_heads,
+        "/", e.head_dim, ")");
+  check(l.heads % l.kv_heads == 0, label, ".language: heads ", l.heads, " is not a multiple of kv_heads ", l.kv_heads);
   check(l.adarms_cond_dim == 0 && e.adarms_cond_dim == e.width, label,
         ": adarms_cond_dim must be 0 for the VLM and the expert's width for the expert (got ", l.adarms_cond_dim,
         " and ", e.adarms_cond_dim, ")");
@@ -163,16 +174,21 @@ Pi05Config pi05_config_from_json(const nlohmann::json& j, const std::string& lab
 
 nlohmann::json pi05_config_to_json(const Pi05Config& c) {
   const auto gemma = [](const GemmaOptions& g) {
-    return nlohmann::json{{"width", g.width}, {"depth", g.depth}, {"heads", g.heads}, {"kv_heads", g.kv_heads},
-                          {"head_dim", g.head_dim}, {"mlp", g.mlp}, {"vocab", g.vocab},
-                          {"adarms_cond_dim", g.adarms_cond_dim}};
+    return nlohmann::json{
+        {"width", g.width},       {"depth", g.depth}, {"heads", g.heads}, {"kv_heads", g.kv_heads},
+        {"head_dim", g.head_dim}, {"mlp", g.mlp},     {"vocab", g.vocab}, {"adarms_cond_dim", g.adarms_cond_dim}};
   };
   const SiglipOptions& v = c.vision;
   // No "fibertune_config": the base is then pi05, and every value below replaces one of its.
   return {{"type", "pi05"},
           {"name", c.name},
-          {"vision", {{"image_size", v.image_size}, {"patch_size", v.patch_size}, {"width", v.width},
-                      {"depth", v.depth}, {"heads", v.heads}, {"mlp", v.mlp}}},
+          {"vision",
+           {{"image_size", v.image_size},
+            {"patch_size", v.patch_size},
+            {"width", v.width},
+            {"depth", v.depth},
+            {"heads", v.heads},
+            {"mlp", v.mlp}}},
           {"language", gemma(c.language)},
           {"expert", gemma(c.expert)},
           {"tokenizer_max_length", c.tokenizer_max_length},

@@ -19,14 +19,14 @@ struct Pi05Config {
   GemmaOptions language;  // PaliGemma's Gemma (prefix)
   GemmaOptions expert;    // the action expert (suffix), adaRMS conditioned on the flow time
   int64_t tokenizer_max_length = 200;
-  int64_t chunk_size = 50;       // action horizon H
-  int64_t max_action_dim = 32;   // actions are zero-padded to this width
+  int64_t chunk_size = 50;      // action horizon H
+  int64_t max_action_dim = 32;  // actions are zero-padded to this width
   int64_t max_state_dim = 32;
   int64_t num_inference_steps = 10;
-  double min_period = 4e-3;      // sin-cos time embedding periods. ref: pi05_lerobot.md 1.7
+  double min_period = 4e-3;  // sin-cos time embedding periods. ref: pi05_lerobot.md 1.7
   double max_period = 4.0;
-  int64_t hook_layer = 8;        // FiberTune hook: HF hidden_states[hook_layer] of the prefix
-  int64_t num_cameras = 3;       // camera slots the checkpoint was trained with (informational)
+  int64_t hook_layer = 8;   // FiberTune hook: HF hidden_states[hook_layer] of the prefix
+  int64_t num_cameras = 3;  // camera slots the checkpoint was trained with (informational)
 };
 
 // "pi05": lerobot/pi05_base (SigLIP So400m/14 at 224, Gemma 2B, Gemma 300M expert).

@@ -33,11 +33,13 @@ GemmaDecoderLayerImpl::GemmaDecoderLayerImpl(const GemmaOptions& options_) : opt
 }
 
 GemmaModelImpl::GemmaModelImpl(const GemmaOptions& options_) : options(options_) {
-  if (options.vocab > 0) embed_tokens = register_module("embed_tokens", torch::nn::Embedding(options.vocab, options.width));
+  if (options.vocab > 0)
+    embed_tokens = register_module("embed_tokens", torch::nn::Embedding(options.vocab, options.width));
   layers = register_module("layers", torch::nn::ModuleList());
   for (int64_t i = 0; i < options.depth; ++i) layers->push_back(GemmaDecoderLayer(options));
   norm = register_module(
-      "norm", nn::GemmaRmsNorm(nn::GemmaRmsNormOptions(options.width).eps(options.rms_eps).cond_dim(options.adarms_cond_dim)));
+      "norm",
+      nn::GemmaRmsNorm(nn::GemmaRmsNormOptions(options.width).eps(options.rms_eps).cond_dim(options.adarms_cond_dim)));
 }
 
 torch::Tensor GemmaModelImpl::embed(const torch::Tensor& tokens) {

@@ -69,8 +69,8 @@ TORCH_MODULE(GemmaModel);
 // One stream entering a joint layer.
 struct LayerStream {
   GemmaDecoderLayerImpl* layer = nullptr;
-  torch::Tensor hidden;  // [B, T_s, width_s]
-  torch::Tensor cond;    // [B, cond_dim] for adaRMS layers, else undefined
+  torch::Tensor hidden;     // [B, T_s, width_s]
+  torch::Tensor cond;       // [B, cond_dim] for adaRMS layers, else undefined
   bool need_output = true;  // false: only this stream's keys/values matter (skips its query, o_proj, MLP)
 };
 

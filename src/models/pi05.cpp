@@ -46,9 +46,7 @@ PaliGemmaModelImpl::PaliGemmaModelImpl(const Pi05Config& config) {
 
 PaliGemmaImpl::PaliGemmaImpl(const Pi05Config& config) { model = register_module("model", PaliGemmaModel(config)); }
 
-GemmaExpertImpl::GemmaExpertImpl(const GemmaOptions& options) {
-  model = register_module("model", GemmaModel(options));
-}
+GemmaExpertImpl::GemmaExpertImpl(const GemmaOptions& options) { model = register_module("model", GemmaModel(options)); }
 
 PaliGemmaWithExpertImpl::PaliGemmaWithExpertImpl(const Pi05Config& config) {
   paligemma = register_module("paligemma", PaliGemma(config));
@@ -128,7 +126,8 @@ Pi05TrainOutput Pi05Impl::forward_train(const Pi05Observation& obs, const torch:
                                         const FiberTuneHook& hook, at::Generator& generator) {
   check(actions.defined() && actions.dim() == 3, config.name, ": actions must be [B, H, A], got ", shape_of(actions));
   const auto sample = draw_flow_sample(actions.size(0), actions.size(1), actions.size(2), generator);
-  return forward_train(obs, actions, action_dim, hook, {sample.noise.to(actions.device()), sample.time.to(actions.device())});
+  return forward_train(obs, actions, action_dim, hook,
+                       {sample.noise.to(actions.device()), sample.time.to(actions.device())});
 }
 
 Pi05TrainOutput Pi05Impl::forward_train(const Pi05Observation& obs, const torch::Tensor& actions, int64_t action_dim,
@@ -140,8 +139,8 @@ Pi05TrainOutput Pi05Impl::forward_train(const Pi05Observation& obs, const torch:
   check(action_dim >= 0 && action_dim <= a, config.name, ": action_dim ", action_dim, " outside [0, ", a, "]");
   check(sample.noise.defined() && sample.noise.sizes() == actions.sizes(), config.name, ": noise must be ",
         actions.sizes(), ", got ", shape_of(sample.noise));
-  check(sample.time.defined() && sample.time.dim() == 1 && sample.time.size(0) == b, config.name,
-        ": time must be [", b, "], got ", shape_of(sample.time));
+  check(sample.time.defined() && sample.time.dim() == 1 && sample.time.size(0) == b, config.name, ": time must be [", b,
+        "], got ", shape_of(sample.time));
   const int64_t depth = config.language.depth;
   const int64_t hook_layer = hook.layer < 0 ? config.hook_layer : hook.layer;
   const int64_t cameras = obs.images.size(1), t_img = config.vision.num_patches();
@@ -231,7 +230,8 @@ Pi05PrefixCache Pi05Impl::encode_prefix(const Pi05Observation& obs) {
   return cache;
 }
 
-torch::Tensor Pi05Impl::denoise_step(const Pi05PrefixCache& cache, const torch::Tensor& x_t, const torch::Tensor& time) {
+torch::Tensor Pi05Impl::denoise_step(const Pi05PrefixCache& cache, const torch::Tensor& x_t,
+                                     const torch::Tensor& time) {
   const int64_t b = x_t.size(0), h = x_t.size(1), tp = cache.valid.size(1);
   check(x_t.dim() == 3 && h == config.chunk_size && x_t.size(2) == config.max_action_dim, config.name,
         ": x_t must be [B, ", config.chunk_size, ", ", config.max_action_dim, "], got ", x_t.sizes());
@@ -241,8 +241,8 @@ torch::Tensor Pi05Impl::denoise_step(const Pi05PrefixCache& cache, const torch::
   // ref: LeRobot PI05Pytorch.denoise_step
   const auto offsets = cache.valid.to(torch::kLong).sum(1, /*keepdim=*/true);
   const auto positions = offsets + torch::arange(h, offsets.options()).unsqueeze(0);
-  const auto allowed = torch::cat(
-      {cache.valid.unsqueeze(1).expand({b, h, tp}), torch::ones({b, h, h}, cache.valid.options())}, 2);
+  const auto allowed =
+      torch::cat({cache.valid.unsqueeze(1).expand({b, h, tp}), torch::ones({b, h, h}, cache.valid.options())}, 2);
   const auto mask = additive_mask(allowed);
   const auto rope = nn::rope_tables(positions, config.expert.head_dim, config.expert.rope_theta, rope_dtype());
   for (int64_t l = 0; l < config.expert.depth; ++l) {

@@ -50,8 +50,8 @@ void Pi05Policy::check_batch(const Batch& batch, bool with_actions) const {
   const auto& images = batch.images;
   check(images.defined() && images.dim() == 5 && images.size(1) >= 1 && images.size(1) <= c.num_cameras &&
             images.size(2) == 3 && images.size(3) == s && images.size(4) == s && images.is_floating_point(),
-        c.name, ": batch.images must be float [B, C, 3, ", s, ", ", s, "] with 1 <= C <= ", c.num_cameras,
-        ", got ", images.defined() ? std::string(c10::toString(images.scalar_type())) + " " : "", shape_of(images));
+        c.name, ": batch.images must be float [B, C, 3, ", s, ", ", s, "] with 1 <= C <= ", c.num_cameras, ", got ",
+        images.defined() ? std::string(c10::toString(images.scalar_type())) + " " : "", shape_of(images));
   check(images.device() == dev, c.name, ": batch.images is on ", images.device(), ", the policy on ", dev);
   const int64_t b = images.size(0), cams = images.size(1);
   const auto& masks = batch.image_masks;
@@ -72,8 +72,8 @@ void Pi05Policy::check_batch(const Batch& batch, bool with_actions) const {
   if (with_actions) {
     const auto& actions = batch.actions;
     const int64_t h = c.chunk_size, a = c.max_action_dim;
-    check(actions.defined() && actions.sizes() == torch::IntArrayRef({b, h, a}) && actions.is_floating_point(),
-          c.name, ": batch.actions must be float [", b, ", ", h, ", ", a, "] (normalised, zero-padded), got ",
+    check(actions.defined() && actions.sizes() == torch::IntArrayRef({b, h, a}) && actions.is_floating_point(), c.name,
+          ": batch.actions must be float [", b, ", ", h, ", ", a, "] (normalised, zero-padded), got ",
           shape_of(actions));
     check(actions.device() == dev, c.name, ": batch.actions is on ", actions.device(), ", the policy on ", dev);
     check(batch.action_dim >= 1 && batch.action_dim <= a, c.name, ": batch.action_dim ", batch.action_dim,
@@ -115,8 +115,8 @@ torch::Tensor Pi05Policy::sample_actions(const Batch& batch, at::Generator& gene
 
 std::pair<int64_t, int64_t> Pi05Policy::hook_shape(const PolicyHook& hook) const {
   const auto& c = model_->config;
-  check(hook.layer >= -1 && hook.layer < c.language.depth, c.name, ": hook layer ", hook.layer,
-        " outside [-1, ", c.language.depth, ") (-1: the default, hidden_states[", c.hook_layer, "])");
+  check(hook.layer >= -1 && hook.layer < c.language.depth, c.name, ": hook layer ", hook.layer, " outside [-1, ",
+        c.language.depth, ") (-1: the default, hidden_states[", c.hook_layer, "])");
   check(hook.camera >= 0 && hook.camera < c.num_cameras, c.name, ": hook camera ", hook.camera, " outside [0, ",
         c.num_cameras, ")");
   return {c.vision.num_patches(), c.language.width};

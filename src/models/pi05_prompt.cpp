@@ -16,8 +16,7 @@ constexpr int kBins = 256;
 // Python's str.strip() without arguments strips Unicode whitespace; task strings are ASCII in
 // practice, and these are the ASCII whitespace characters str.isspace() accepts.
 bool is_space(char c) {
-  return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\v' || c == '\f' ||
-         (c >= '\x1c' && c <= '\x1f');
+  return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\v' || c == '\f' || (c >= '\x1c' && c <= '\x1f');
 }
 
 // The left edges of the 256 bins, -1 + k / 128 (exact in float64).
@@ -61,8 +60,7 @@ int state_bin(double value) {
 
 std::vector<int> discretize_state(const torch::Tensor& state) {
   check(state.defined() && state.dim() == 1 && state.is_floating_point(),
-        "pi0.5 prompt: state must be a float [D] tensor, got ",
-        state.defined() ? state.sizes() : torch::IntArrayRef{});
+        "pi0.5 prompt: state must be a float [D] tensor, got ", state.defined() ? state.sizes() : torch::IntArrayRef{});
   const auto values = state.to(torch::kCPU, torch::kDouble).contiguous();
   const double* p = values.data_ptr<double>();
   std::vector<int> bins(values.numel());
@@ -90,8 +88,7 @@ PromptTokens tokenize_pi05_prompts(const Tokenizer& tokenizer, const std::vector
           state.defined() ? state.sizes() : torch::IntArrayRef{});
   }
   // ref: openpi tokenizer.py pads with a literal 0 (PaliGemma's pad id), whatever the model says.
-  PromptTokens out{torch::zeros({batch, length}, torch::kLong),
-                   torch::zeros({batch, length}, torch::kBool)};
+  PromptTokens out{torch::zeros({batch, length}, torch::kLong), torch::zeros({batch, length}, torch::kBool)};
   auto tokens = out.tokens.accessor<int64_t, 2>();
   auto mask = out.mask.accessor<bool, 2>();
   for (int64_t b = 0; b < batch; ++b) {

@@ -1,9 +1,9 @@
 #include "models/pi05_weights.h"
 
+#include <fmt/format.h>
 #include <fstream>
 #include <functional>
 #include <nlohmann/json.hpp>
-#include <fmt/format.h>
 #include <set>
 
 #include "core/atomic_file.h"
@@ -117,8 +117,8 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::filesystem::path& ch
     const auto ref = ckpt->find(name);
     const auto& info = *ref.info;
     const auto dtype = info.dtype;
-    check(dtype == safetensors::DType::kF32 || dtype == safetensors::DType::kBF16 || dtype == safetensors::DType::kF16 ||
-              dtype == safetensors::DType::kF64,
+    check(dtype == safetensors::DType::kF32 || dtype == safetensors::DType::kBF16 ||
+              dtype == safetensors::DType::kF16 || dtype == safetensors::DType::kF64,
           ckpt->path().string(), ": tensor '", name, "' has dtype ", safetensors::dtype_name(dtype),
           ", expected a float type");
     // The view keeps the mapping alive; copy_ converts to the parameter's dtype and device.
@@ -137,7 +137,7 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, tor
 }
 
 std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
-                                                                          const torch::Tensor& expert_lm_head) {
+                                                                           const torch::Tensor& expert_lm_head) {
   std::vector<std::pair<std::string, torch::Tensor>> out;
   for (auto& item : model.named_parameters(/*recurse=*/true)) {
     out.emplace_back(item.key() == kEmbed ? kLmHead : item.key(), item.value().detach());

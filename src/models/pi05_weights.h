@@ -44,7 +44,7 @@ WeightsReport load_pi05_weights(Pi05Impl& model, const std::map<std::string, tor
 // paligemma.lm_head.weight), in module order. `expert_lm_head`, when defined, is written as the
 // expert's unused lm_head (pi05_base has one; see pi05_weights.cpp).
 std::vector<std::pair<std::string, torch::Tensor>> pi05_checkpoint_tensors(Pi05Impl& model,
-                                                                          const torch::Tensor& expert_lm_head = {});
+                                                                           const torch::Tensor& expert_lm_head = {});
 
 // Writes `dir`/model.safetensors (pi05_checkpoint_tensors) and `dir`/config.json (type pi05,
 // the variant names and the fields above), each file atomically. `dtype` kFloat or kBFloat16

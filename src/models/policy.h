@@ -52,17 +52,16 @@ class PolicyModel {
   // The training pass on `batch` (already on the policy's device); the flow noise and time are
   // drawn from `generator` (CPU), so a seed fixes them. Throws fibertune::Error on a batch the
   // policy cannot take (wrong image size, too many cameras, widths above the policy's).
-  virtual PolicyTrainOutput forward_train(const Batch& batch, const PolicyHook& hook,
-                                          at::Generator& generator) = 0;
+  virtual PolicyTrainOutput forward_train(const Batch& batch, const PolicyHook& hook, at::Generator& generator) = 0;
   // Actions for the observation parts of `batch` (images, masks, tasks, state; actions are
   // ignored): [B, horizon, max_action_dim] float32 in normalised units, deterministic for a
   // fixed generator state. Runs without grad and in eval mode.
   virtual torch::Tensor sample_actions(const Batch& batch, at::Generator& generator) = 0;
 
   // What the data pipeline must produce for this policy.
-  virtual int64_t image_size() const = 0;      // S of [B, C, 3, S, S]
-  virtual int64_t max_cameras() const = 0;     // camera slots it was built for
-  virtual int64_t horizon() const = 0;         // action chunk length H
+  virtual int64_t image_size() const = 0;   // S of [B, C, 3, S, S]
+  virtual int64_t max_cameras() const = 0;  // camera slots it was built for
+  virtual int64_t horizon() const = 0;      // action chunk length H
   virtual int64_t max_action_dim() const = 0;
   virtual int64_t max_state_dim() const = 0;
   // The hooked tokens' shape for `hook`: T (a square grid's token count) and d.

@@ -17,12 +17,11 @@ namespace {
 namespace F = torch::nn::functional;
 
 void check_options(const RadioOptions& o) {
-  check(o.patch_size > 0 && o.width > 0 && o.depth > 0 && o.heads > 0 && o.mlp_dim > 0 &&
-            o.pos_grid > 0 && o.num_cls_tokens >= 0 && o.num_registers >= 0,
-        "radio options: sizes must be positive (patch ", o.patch_size, ", width ", o.width,
-        ", depth ", o.depth, ", heads ", o.heads, ", mlp ", o.mlp_dim, ", grid ", o.pos_grid, ")");
-  check(o.width % o.heads == 0, "radio options: width ", o.width, " is not a multiple of heads ",
-        o.heads);
+  check(o.patch_size > 0 && o.width > 0 && o.depth > 0 && o.heads > 0 && o.mlp_dim > 0 && o.pos_grid > 0 &&
+            o.num_cls_tokens >= 0 && o.num_registers >= 0,
+        "radio options: sizes must be positive (patch ", o.patch_size, ", width ", o.width, ", depth ", o.depth,
+        ", heads ", o.heads, ", mlp ", o.mlp_dim, ", grid ", o.pos_grid, ")");
+  check(o.width % o.heads == 0, "radio options: width ", o.width, " is not a multiple of heads ", o.heads);
 }
 
 }  // namespace
@@ -58,10 +57,9 @@ torch::Tensor RadioClsTokenImpl::forward(const torch::Tensor& x) {
 
 RadioPatchGeneratorImpl::RadioPatchGeneratorImpl(const RadioOptions& o) : options(o) {
   const int64_t p = o.patch_size;
-  embedder = register_module(
-      "embedder", torch::nn::Linear(torch::nn::LinearOptions(3 * p * p, o.width).bias(false)));
-  pos_embed = register_parameter(
-      "pos_embed", torch::randn({1, o.pos_grid * o.pos_grid, o.width}) / std::sqrt(double(o.width)));
+  embedder = register_module("embedder", torch::nn::Linear(torch::nn::LinearOptions(3 * p * p, o.width).bias(false)));
+  pos_embed =
+      register_parameter("pos_embed", torch::randn({1, o.pos_grid * o.pos_grid, o.width}) / std::sqrt(double(o.width)));
   cls_token = register_module("cls_token", RadioClsToken(o.num_prefix_tokens(), o.width));
 }
 
@@ -80,16 +78,14 @@ torch::Tensor RadioPatchGeneratorImpl::position_embedding(int64_t rows, int64_t 
                                                     .align_corners(false))
              .to(pos_embed.scalar_type());
   grid = grid.slice(2, 0, rows).slice(3, 0, cols);  // [1, D, rows, cols]
-  return grid.flatten(2).permute({0, 2, 1});         // [1, rows * cols, D]
+  return grid.flatten(2).permute({0, 2, 1});        // [1, rows * cols, D]
 }
 
 torch::Tensor RadioPatchGeneratorImpl::forward(const torch::Tensor& x, RadioTrace* trace) {
   const int64_t p = options.patch_size;
   const int64_t b = x.size(0), rows = x.size(2) / p, cols = x.size(3) / p;
   // ref: radio/vit_patch_generator.py Im2Patches, 'b c (py yy) (px xx) -> b (py px) (c yy xx)'
-  auto patches = x.reshape({b, 3, rows, p, cols, p})
-                     .permute({0, 2, 4, 1, 3, 5})
-                     .reshape({b, rows * cols, 3 * p * p});
+  auto patches = x.reshape({b, 3, rows, p, cols, p}).permute({0, 2, 4, 1, 3, 5}).reshape({b, rows * cols, 3 * p * p});
   auto tokens = embedder(patches);  // [B, N, D]
   const auto pos = position_embedding(rows, cols);
   if (trace) {
@@ -152,8 +148,7 @@ RadioVitImpl::RadioVitImpl(const RadioOptions& o) : options(o) {
   blocks = register_module("blocks", torch::nn::ModuleList());
   for (int64_t i = 0; i < o.depth; ++i) blocks->push_back(RadioBlock(o));
   if (o.final_norm)
-    norm = register_module("norm", torch::nn::LayerNorm(
-                                       torch::nn::LayerNormOptions({o.width}).eps(o.norm_eps)));
+    norm = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({o.width}).eps(o.norm_eps)));
 }
 
 torch::Tensor RadioVitImpl::forward(const torch::Tensor& x, RadioTrace* trace) {
@@ -198,21 +193,19 @@ torch::Tensor RadioImpl::encode(const torch::Tensor& images, RadioTrace* trace) 
 
 torch::Tensor RadioImpl::features(const torch::Tensor& images, RadioTrace* trace) {
   const int64_t p = options_.patch_size;
-  check(images.defined() && images.dim() == 4 && images.size(1) == 3,
-        "radio encode: images must be [B, 3, H, W], got ",
+  check(images.defined() && images.dim() == 4 && images.size(1) == 3, "radio encode: images must be [B, 3, H, W], got ",
         images.defined() ? images.sizes() : torch::IntArrayRef{});
-  check(images.is_floating_point(), "radio encode: images must be float in [0, 1], got ",
-        images.scalar_type());
+  check(images.is_floating_point(), "radio encode: images must be float in [0, 1], got ", images.scalar_type());
   // ref: radio/radio_model.py RADIOModel.forward: the resolution must be a multiple of the patch.
   check(images.size(2) % p == 0 && images.size(3) % p == 0 && images.size(2) > 0 && images.size(3) > 0,
-        "radio encode: H and W must be positive multiples of the patch size ", p, ", got ",
-        images.size(2), " x ", images.size(3));
+        "radio encode: H and W must be positive multiples of the patch size ", p, ", got ", images.size(2), " x ",
+        images.size(3));
   const auto dtype = model->patch_generator->pos_embed.scalar_type();
   const auto device = model->patch_generator->pos_embed.device();
   // ref: radio/input_conditioner.py InputConditioner.forward, then cast to the model dtype.
-  const auto x = ((images.to(device, torch::kFloat) - norm_mean_.to(device, torch::kFloat)) /
-                  norm_std_.to(device, torch::kFloat))
-                     .to(dtype);
+  const auto x =
+      ((images.to(device, torch::kFloat) - norm_mean_.to(device, torch::kFloat)) / norm_std_.to(device, torch::kFloat))
+          .to(dtype);
   if (trace) (*trace)["conditioned"] = x;
   const auto y = model(x, trace);
   // ref: radio/radio_model.py _extract_final: features = y[:, num_skip:]
@@ -232,7 +225,7 @@ namespace {
 struct LayoutNames {
   std::string root;  // prefix every name of this layout has ("" for the hub layout)
   std::vector<std::pair<std::string, std::string>> renames;  // checkpoint prefix -> module prefix
-  std::vector<std::string> ignored;  // prefixes (or exact names) RADIO has and encode() ignores
+  std::vector<std::string> ignored;                          // prefixes (or exact names) RADIO has and encode() ignores
 };
 
 LayoutNames layout_names(RadioLayout layout) {
@@ -320,8 +313,7 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
     const auto& info = *ref.info;
     auto& param = it->second;
     if (info.shape != param.sizes().vec()) {
-      misshaped.push_back(name + " " + shape_text(info.shape) + " (expected " +
-                          shape_text(param.sizes().vec()) + ")");
+      misshaped.push_back(name + " " + shape_text(info.shape) + " (expected " + shape_text(param.sizes().vec()) + ")");
       continue;
     }
     using safetensors::DType;
@@ -340,9 +332,8 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
     if (!loaded.count(target) && !target.starts_with("input_conditioner.")) missing.push_back(target);
   }
   if (missing.empty() && unexpected.empty() && misshaped.empty() && bad_dtype.empty()) return report;
-  std::string message = label + ": does not match the RADIO model (width " +
-                        std::to_string(radio->options().width) + ", depth " +
-                        std::to_string(radio->options().depth) + ")";
+  std::string message = label + ": does not match the RADIO model (width " + std::to_string(radio->options().width) +
+                        ", depth " + std::to_string(radio->options().depth) + ")";
   if (!missing.empty()) message += "; missing: " + join(missing);
   if (!unexpected.empty()) message += "; unexpected: " + join(unexpected);
   if (!misshaped.empty()) message += "; wrong shape: " + join(misshaped);
@@ -354,8 +345,7 @@ Radio load_radio(const std::filesystem::path& path, RadioOptions options, RadioL
   const auto checkpoint = safetensors::Checkpoint::open(path);
   const auto layout = detect_radio_layout(checkpoint);
   const bool hf = layout == RadioLayout::kHuggingFace;
-  if (checkpoint.find(hf ? "radio_model.model.norm.weight" : "base_model.norm.weight"))
-    options.final_norm = true;
+  if (checkpoint.find(hf ? "radio_model.model.norm.weight" : "base_model.norm.weight")) options.final_norm = true;
   if (checkpoint.find(hf ? "radio_model.feature_normalizer.mean" : "_feature_normalizer.mean"))
     options.feature_normalizer = true;
   Radio radio(options);

@@ -44,7 +44,7 @@ namespace fibertune {
 
 struct RadioOptions {
   int64_t patch_size = 16;
-  int64_t width = 1024;   // D
+  int64_t width = 1024;  // D
   int64_t depth = 24;
   int64_t heads = 16;
   int64_t mlp_dim = 4096;
@@ -213,7 +213,6 @@ RadioLoadReport load_radio_weights(Radio& radio, const safetensors::Checkpoint& 
 // Opens a checkpoint (a .safetensors file, an index .json or a directory), switches on the
 // optional parts the checkpoint carries (final norm, feature normalizer) on top of `options`,
 // builds the frozen model and loads it. Errors as load_radio_weights.
-Radio load_radio(const std::filesystem::path& path, RadioOptions options,
-                 RadioLoadReport* report = nullptr);
+Radio load_radio(const std::filesystem::path& path, RadioOptions options, RadioLoadReport* report = nullptr);
 
 }  // namespace fibertune

@@ -66,12 +66,12 @@ std::unique_ptr<Teacher> make_teacher(const TeacherOptions& options, int64_t pol
   const int64_t p = radio_opts.patch_size;
   int64_t resolution = options.image_size;
   if (resolution == 0) {
-    check(policy_image_size >= p, "teacher.image_size 0 takes the policy's image size rounded down to ",
-          options.name, "'s patch size ", p, ", but the policy's image size is ", policy_image_size);
+    check(policy_image_size >= p, "teacher.image_size 0 takes the policy's image size rounded down to ", options.name,
+          "'s patch size ", p, ", but the policy's image size is ", policy_image_size);
     resolution = policy_image_size / p * p;
   }
-  check(resolution > 0 && resolution % p == 0, "teacher.image_size ", resolution,
-        " must be a positive multiple of ", options.name, "'s patch size ", p);
+  check(resolution > 0 && resolution % p == 0, "teacher.image_size ", resolution, " must be a positive multiple of ",
+        options.name, "'s patch size ", p);
   torch::ScalarType dtype = torch::kFloat;
   if (options.dtype == "bfloat16") {
     dtype = torch::kBFloat16;
@@ -89,8 +89,8 @@ std::unique_ptr<Teacher> make_teacher(const TeacherOptions& options, int64_t pol
   } else {
     RadioLoadReport report;
     radio = load_radio(options.weights, radio_opts, &report);
-    log_info("teacher: loaded ", options.name, " from ", options.weights.string(), " (", report.loaded,
-             " tensors, ", report.ignored.size(), " ignored)");
+    log_info("teacher: loaded ", options.name, " from ", options.weights.string(), " (", report.loaded, " tensors, ",
+             report.ignored.size(), " ignored)");
   }
   radio->to(dtype);
   // Frozen whatever the loader did.

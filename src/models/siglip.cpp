@@ -10,9 +10,9 @@ SiglipVisionEmbeddingsImpl::SiglipVisionEmbeddingsImpl(const SiglipOptions& opti
   check(options.patch_size > 0 && options.image_size % options.patch_size == 0, "SigLIP: image size ",
         options.image_size, " is not a multiple of the patch size ", options.patch_size);
   patch_embedding = register_module(
-      "patch_embedding", torch::nn::Conv2d(torch::nn::Conv2dOptions(3, options.width, options.patch_size)
-                                               .stride(options.patch_size)
-                                               .bias(true)));
+      "patch_embedding",
+      torch::nn::Conv2d(
+          torch::nn::Conv2dOptions(3, options.width, options.patch_size).stride(options.patch_size).bias(true)));
   position_embedding =
       register_module("position_embedding", torch::nn::Embedding(options.num_patches(), options.width));
 }
@@ -24,15 +24,16 @@ torch::Tensor SiglipVisionEmbeddingsImpl::forward(const torch::Tensor& pixels) {
   // [N, 3, g p, g p] -> [N, g, g, 3, p, p] -> [N, g * g, 3 p p], patches row-major over the grid.
   const int64_t n = pixels.size(0), p = options.patch_size, g = options.grid();
   const auto& w = patch_embedding->weight;  // [W, 3, p, p]
-  const auto x = pixels.to(w.scalar_type()).reshape({n, 3, g, p, g, p}).permute({0, 2, 4, 1, 3, 5})
-                     .reshape({n, g * g, 3 * p * p});
-  const auto tokens = torch::addmm(patch_embedding->bias, x.reshape({n * g * g, 3 * p * p}), w.reshape({w.size(0), -1}).t());
+  const auto x =
+      pixels.to(w.scalar_type()).reshape({n, 3, g, p, g, p}).permute({0, 2, 4, 1, 3, 5}).reshape({n, g * g, 3 * p * p});
+  const auto tokens =
+      torch::addmm(patch_embedding->bias, x.reshape({n * g * g, 3 * p * p}), w.reshape({w.size(0), -1}).t());
   return tokens.view({n, g * g, w.size(0)}) + position_embedding->weight.unsqueeze(0);
 }
 
 SiglipAttentionImpl::SiglipAttentionImpl(const SiglipOptions& options_) : options(options_) {
-  check(options.width % options.heads == 0, "SigLIP: width ", options.width, " is not divisible by ",
-        options.heads, " heads");
+  check(options.width % options.heads == 0, "SigLIP: width ", options.width, " is not divisible by ", options.heads,
+        " heads");
   q_proj = register_module("q_proj", torch::nn::Linear(options.width, options.width));
   k_proj = register_module("k_proj", torch::nn::Linear(options.width, options.width));
   v_proj = register_module("v_proj", torch::nn::Linear(options.width, options.width));

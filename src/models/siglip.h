@@ -82,9 +82,7 @@ TORCH_MODULE(SiglipVisionTransformer);
 class SiglipVisionModelImpl : public torch::nn::Module {
  public:
   explicit SiglipVisionModelImpl(const SiglipOptions& options);
-  torch::Tensor forward(const torch::Tensor& pixels, bool recompute = false) {
-    return vision_model(pixels, recompute);
-  }
+  torch::Tensor forward(const torch::Tensor& pixels, bool recompute = false) { return vision_model(pixels, recompute); }
 
   SiglipVisionTransformer vision_model{nullptr};
 };

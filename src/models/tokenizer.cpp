@@ -27,8 +27,8 @@ using Processor = sentencepiece::SentencePieceProcessor;
 using Status = sentencepiece::util::Status;
 
 struct Library {
-  void (*construct)(Processor*) = nullptr;       // SentencePieceProcessor::SentencePieceProcessor()
-  void (*destroy_status)(Status*) = nullptr;     // util::Status::~Status()
+  void (*construct)(Processor*) = nullptr;          // SentencePieceProcessor::SentencePieceProcessor()
+  void (*destroy_status)(Status*) = nullptr;        // util::Status::~Status()
   const char* (*message)(const Status*) = nullptr;  // util::Status::error_message()
   std::string error;
 };
@@ -47,7 +47,8 @@ const Library& library() {
       l.error = "cannot load libsentencepiece (" + tried + ")";
       return l;
     }
-    l.construct = reinterpret_cast<void (*)(Processor*)>(dlsym(handle, "_ZN13sentencepiece22SentencePieceProcessorC1Ev"));
+    l.construct =
+        reinterpret_cast<void (*)(Processor*)>(dlsym(handle, "_ZN13sentencepiece22SentencePieceProcessorC1Ev"));
     l.destroy_status = reinterpret_cast<void (*)(Status*)>(dlsym(handle, "_ZN13sentencepiece4util6StatusD1Ev"));
     l.message = reinterpret_cast<const char* (*)(const Status*)>(
         dlsym(handle, "_ZNK13sentencepiece4util6Status13error_messageEv"));

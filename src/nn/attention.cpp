@@ -9,13 +9,13 @@ namespace fibertune::nn {
 namespace {
 
 void check_shapes(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v) {
-  check(q.dim() == 4 && k.dim() == 4 && v.dim() == 4, "attention: q, k, v must be [B, H, T, Dh], got ",
-        q.sizes(), ", ", k.sizes(), ", ", v.sizes());
+  check(q.dim() == 4 && k.dim() == 4 && v.dim() == 4, "attention: q, k, v must be [B, H, T, Dh], got ", q.sizes(), ", ",
+        k.sizes(), ", ", v.sizes());
   check(k.sizes() == v.sizes(), "attention: k ", k.sizes(), " and v ", v.sizes(), " differ");
-  check(q.size(0) == k.size(0) && q.size(3) == k.size(3),
-        "attention: q ", q.sizes(), " and k ", k.sizes(), " disagree in batch or head size");
-  check(q.size(1) % k.size(1) == 0, "attention: ", q.size(1), " query heads is not a multiple of ",
-        k.size(1), " key/value heads");
+  check(q.size(0) == k.size(0) && q.size(3) == k.size(3), "attention: q ", q.sizes(), " and k ", k.sizes(),
+        " disagree in batch or head size");
+  check(q.size(1) % k.size(1) == 0, "attention: ", q.size(1), " query heads is not a multiple of ", k.size(1),
+        " key/value heads");
 }
 
 // [B, Hkv, T, Dh] -> [B, H, T, Dh] by repeating each key/value head for its query group.
@@ -29,9 +29,8 @@ torch::Tensor expand_heads(const torch::Tensor& kv, int64_t heads) {
 
 }  // namespace
 
-torch::Tensor attention_reference(const torch::Tensor& q, const torch::Tensor& k,
-                                  const torch::Tensor& v, const torch::Tensor& mask,
-                                  std::optional<double> scale) {
+torch::Tensor attention_reference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                  const torch::Tensor& mask, std::optional<double> scale) {
   check_shapes(q, k, v);
   const double s = scale.value_or(1.0 / std::sqrt(static_cast<double>(q.size(3))));
   const auto key = expand_heads(k, q.size(1));

@@ -21,8 +21,7 @@ torch::Tensor attention(const torch::Tensor& q, const torch::Tensor& k, const to
                         const torch::Tensor& mask = {}, std::optional<double> scale = std::nullopt);
 
 // The exact fallback, always available (tests compare the two where both exist).
-torch::Tensor attention_reference(const torch::Tensor& q, const torch::Tensor& k,
-                                  const torch::Tensor& v, const torch::Tensor& mask = {},
-                                  std::optional<double> scale = std::nullopt);
+torch::Tensor attention_reference(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                                  const torch::Tensor& mask = {}, std::optional<double> scale = std::nullopt);
 
 }  // namespace fibertune::nn

@@ -57,8 +57,8 @@ struct Batch {
   // host memory to overlap the copy with compute.
   Batch to(const torch::Device& device, bool non_blocking = false) const {
     Batch out = *this;
-    for (auto* t : {&out.images, &out.image_masks, &out.state, &out.actions, &out.action_is_pad,
-                    &out.indices, &out.episode_indices, &out.frame_indices})
+    for (auto* t : {&out.images, &out.image_masks, &out.state, &out.actions, &out.action_is_pad, &out.indices,
+                    &out.episode_indices, &out.frame_indices})
       *t = t->to(device, non_blocking);
     return out;
   }

@@ -60,9 +60,7 @@ class CachingCpuAllocator final : public c10::Allocator {
   c10::DeleterFnPtr raw_deleter() const override { return &give_back; }
 
 #if FIBERTUNE_ALLOCATOR_API_2_3
-  void copy_data(void* dest, const void* src, size_t count) const override {
-    std::memcpy(dest, src, count);
-  }
+  void copy_data(void* dest, const void* src, size_t count) const override { std::memcpy(dest, src, count); }
 #endif
 
   void set_limit(size_t limit) {

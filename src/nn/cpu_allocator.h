@@ -21,10 +21,10 @@ namespace fibertune {
 inline constexpr size_t kMinCachedBytes = size_t{1} << 20;
 
 struct CpuCacheStats {
-  uint64_t hits = 0;          // large requests served from the cache
-  uint64_t misses = 0;        // large requests that needed fresh memory
-  size_t cached_bytes = 0;    // freed, kept for reuse
-  size_t limit_bytes = 0;     // cached_bytes never exceeds this
+  uint64_t hits = 0;        // large requests served from the cache
+  uint64_t misses = 0;      // large requests that needed fresh memory
+  size_t cached_bytes = 0;  // freed, kept for reuse
+  size_t limit_bytes = 0;   // cached_bytes never exceeds this
 };
 
 // Makes the caching allocator LibTorch's CPU allocator (first call) and sets how many freed

@@ -9,10 +9,10 @@
 #include <cblas.h>
 extern "C" {
 // LAPACK's symmetric divide-and-conquer eigensolver (column-major, Fortran ABI).
-void ssyevd_(const char* jobz, const char* uplo, const int* n, float* a, const int* lda, float* w,
-             float* work, const int* lwork, int* iwork, const int* liwork, int* info);
-void dsyevd_(const char* jobz, const char* uplo, const int* n, double* a, const int* lda,
-             double* w, double* work, const int* lwork, int* iwork, const int* liwork, int* info);
+void ssyevd_(const char* jobz, const char* uplo, const int* n, float* a, const int* lda, float* w, float* work,
+             const int* lwork, int* iwork, const int* liwork, int* info);
+void dsyevd_(const char* jobz, const char* uplo, const int* n, double* a, const int* lda, double* w, double* work,
+             const int* lwork, int* iwork, const int* liwork, int* info);
 }
 #endif
 
@@ -21,8 +21,7 @@ namespace {
 
 bool use_direct(const torch::Tensor& x) {
 #if FIBERTUNE_HAVE_OPENBLAS
-  return x.device().is_cpu() &&
-         (x.scalar_type() == torch::kFloat || x.scalar_type() == torch::kDouble);
+  return x.device().is_cpu() && (x.scalar_type() == torch::kFloat || x.scalar_type() == torch::kDouble);
 #else
   (void)x;
   return false;
@@ -42,11 +41,11 @@ torch::Tensor syrk_upper(const torch::Tensor& x, bool rows, double scale) {
   auto out = torch::empty({n, n}, xc.options());  // syrk fills the upper triangle
   const auto trans = rows ? CblasNoTrans : CblasTrans;
   if constexpr (std::is_same_v<T, float>) {
-    cblas_ssyrk(CblasRowMajor, CblasUpper, trans, n, k, static_cast<float>(scale),
-                xc.data_ptr<float>(), features, 0.0f, out.data_ptr<float>(), n);
+    cblas_ssyrk(CblasRowMajor, CblasUpper, trans, n, k, static_cast<float>(scale), xc.data_ptr<float>(), features, 0.0f,
+                out.data_ptr<float>(), n);
   } else {
-    cblas_dsyrk(CblasRowMajor, CblasUpper, trans, n, k, scale, xc.data_ptr<double>(), features,
-                0.0, out.data_ptr<double>(), n);
+    cblas_dsyrk(CblasRowMajor, CblasUpper, trans, n, k, scale, xc.data_ptr<double>(), features, 0.0,
+                out.data_ptr<double>(), n);
   }
   return out;
 }
@@ -68,11 +67,11 @@ SymmetricEigen syevd_upper(torch::Tensor a, bool want_vectors) {
   auto w = torch::empty({n64}, a.options());
   int info = 0;
   if constexpr (std::is_same_v<T, float>) {
-    ssyevd_(&jobz, &uplo, &n, a.data_ptr<float>(), &n, w.data_ptr<float>(), work.data(), &lwork,
-            iwork.data(), &liwork, &info);
+    ssyevd_(&jobz, &uplo, &n, a.data_ptr<float>(), &n, w.data_ptr<float>(), work.data(), &lwork, iwork.data(), &liwork,
+            &info);
   } else {
-    dsyevd_(&jobz, &uplo, &n, a.data_ptr<double>(), &n, w.data_ptr<double>(), work.data(),
-            &lwork, iwork.data(), &liwork, &info);
+    dsyevd_(&jobz, &uplo, &n, a.data_ptr<double>(), &n, w.data_ptr<double>(), work.data(), &lwork, iwork.data(),
+            &liwork, &info);
   }
   check(info == 0, "symmetric eigen-decomposition (LAPACK syevd, n = ", n, ") failed: info = ", info);
   // Column-major eigenvectors read row-major are the transpose: row i holds vector i.
@@ -102,8 +101,8 @@ bool have_direct_blas() {
 
 SymmetricEigen symmetric_eigh(const torch::Tensor& a) {
   // ref: LibTorch 1.13 float32 CPU syevd workspace bug (see header); float64 is unaffected.
-  const bool affected = TORCH_VERSION_MAJOR < 2 && a.device().is_cpu() &&
-                        a.scalar_type() == torch::kFloat && a.size(0) >= 4096;
+  const bool affected =
+      TORCH_VERSION_MAJOR < 2 && a.device().is_cpu() && a.scalar_type() == torch::kFloat && a.size(0) >= 4096;
   if (affected) {
     auto [values, vectors] = torch::linalg_eigh(a.to(torch::kDouble));
     return {values.to(a.scalar_type()), vectors.to(a.scalar_type())};
@@ -128,8 +127,7 @@ torch::Tensor gram_eigvalsh(const torch::Tensor& x, bool rows, double scale) {
   if (use_direct(x)) return direct_gram_eigh(x, rows, scale, /*vectors=*/false).values;
 #endif
   auto g = torch_gram(x, rows, scale);
-  if (TORCH_VERSION_MAJOR < 2 && g.device().is_cpu() && g.scalar_type() == torch::kFloat &&
-      g.size(0) >= 4096)
+  if (TORCH_VERSION_MAJOR < 2 && g.device().is_cpu() && g.scalar_type() == torch::kFloat && g.size(0) >= 4096)
     return torch::linalg_eigvalsh(g.to(torch::kDouble)).to(torch::kFloat);
   return torch::linalg_eigvalsh(g);
 }

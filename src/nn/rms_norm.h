@@ -20,7 +20,7 @@ torch::Tensor rms_normalize(const torch::Tensor& x, double eps);
 
 struct GemmaRmsNormOptions {
   explicit GemmaRmsNormOptions(int64_t dim) : dim_(dim) {}
-  TORCH_ARG(int64_t, dim);           // normalised width
+  TORCH_ARG(int64_t, dim);  // normalised width
   TORCH_ARG(double, eps) = 1e-6;
   TORCH_ARG(int64_t, cond_dim) = 0;  // > 0: adaptive, parameters `dense.{weight,bias}` [3 dim, cond_dim]
 };
@@ -43,8 +43,8 @@ class GemmaRmsNormImpl : public torch::nn::Module {
   bool adaptive() const { return options.cond_dim() > 0; }
 
   GemmaRmsNormOptions options;
-  torch::Tensor weight;                 // [dim], plain norm only
-  torch::nn::Linear dense{nullptr};     // adaptive norm only
+  torch::Tensor weight;              // [dim], plain norm only
+  torch::nn::Linear dense{nullptr};  // adaptive norm only
 };
 TORCH_MODULE(GemmaRmsNorm);
 

@@ -98,11 +98,10 @@ int configure_runtime(int threads, int blas_threads) {
 }
 
 std::string runtime_summary() {
-  return detail::concat("fibertune ", FIBERTUNE_GIT_REVISION, "; LibTorch ", TORCH_VERSION_MAJOR,
-                        ".", TORCH_VERSION_MINOR, ".", TORCH_VERSION_PATCH,
-                        "; CUDA ", torch::cuda::is_available() ? "available" : "not available",
-                        "; direct OpenBLAS kernels ", have_direct_blas() ? "on" : "off",
-                        "; threads ", torch::get_num_threads());
+  return detail::concat("fibertune ", FIBERTUNE_GIT_REVISION, "; LibTorch ", TORCH_VERSION_MAJOR, ".",
+                        TORCH_VERSION_MINOR, ".", TORCH_VERSION_PATCH, "; CUDA ",
+                        torch::cuda::is_available() ? "available" : "not available", "; direct OpenBLAS kernels ",
+                        have_direct_blas() ? "on" : "off", "; threads ", torch::get_num_threads());
 }
 
 }  // namespace fibertune

@@ -12,9 +12,7 @@ namespace {
 
 using safetensors::DType;
 
-bool is_aligned(const void* data, size_t alignment) {
-  return reinterpret_cast<uintptr_t>(data) % alignment == 0;
-}
+bool is_aligned(const void* data, size_t alignment) { return reinterpret_cast<uintptr_t>(data) % alignment == 0; }
 
 torch::Tensor copy_out(std::span<const std::byte> bytes, const safetensors::TensorInfo& info) {
   // Torch assumes bool bytes are 0 or 1, so BOOL goes through uint8 and != 0.
@@ -58,8 +56,7 @@ torch::ScalarType to_scalar_type(safetensors::DType dtype) {
   fail("invalid safetensors dtype value ", static_cast<int>(dtype));
 }
 
-torch::Tensor to_tensor(const safetensors::File& file, const safetensors::TensorInfo& info,
-                        bool copy) {
+torch::Tensor to_tensor(const safetensors::File& file, const safetensors::TensorInfo& info, bool copy) {
   const auto bytes = file.bytes(info);
   const auto scalar_type = to_scalar_type(info.dtype);
   if (bytes.empty()) return torch::empty(info.shape, scalar_type);
@@ -69,8 +66,7 @@ torch::Tensor to_tensor(const safetensors::File& file, const safetensors::Tensor
   // from_blob wants a mutable pointer; the pages are PROT_READ, so this is read-only in fact.
   auto* data = const_cast<std::byte*>(bytes.data());
   return torch::from_blob(
-      data, info.shape, [keep = file.keepalive()](void*) {},
-      torch::TensorOptions().dtype(scalar_type));
+      data, info.shape, [keep = file.keepalive()](void*) {}, torch::TensorOptions().dtype(scalar_type));
 }
 
 torch::Tensor load_tensor(const safetensors::File& file, std::string_view name) {
@@ -87,8 +83,7 @@ std::map<std::string, torch::Tensor> load_tensors(const std::filesystem::path& p
   return tensors;
 }
 
-void save_tensors(const std::filesystem::path& path,
-                  const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+void save_tensors(const std::filesystem::path& path, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
                   const std::map<std::string, std::string>& metadata) {
   std::vector<torch::Tensor> dense;  // owns the bytes that `views` point at until written
   std::vector<safetensors::TensorView> views;
@@ -101,10 +96,7 @@ void save_tensors(const std::filesystem::path& path,
     const auto dtype = to_dtype(tensor.scalar_type(), context);
     // resolve_neg: a negative-bit view would otherwise be written un-negated.
     auto cpu = tensor.detach().to(torch::kCPU).resolve_neg().contiguous();
-    views.push_back({name,
-                     dtype,
-                     cpu.sizes().vec(),
-                     {static_cast<const std::byte*>(cpu.data_ptr()), cpu.nbytes()}});
+    views.push_back({name, dtype, cpu.sizes().vec(), {static_cast<const std::byte*>(cpu.data_ptr()), cpu.nbytes()}});
     dense.push_back(std::move(cpu));
   }
   safetensors::write(path, views, metadata);

@@ -22,8 +22,7 @@ torch::ScalarType to_scalar_type(safetensors::DType dtype);
 // that keeps the mapping alive; the mapping is read-only, so writing to the view crashes. Data
 // that is not aligned to its element size (safetensors does not require it) is always copied.
 // Copies turn BOOL bytes other than 0 and 1 into true.
-torch::Tensor to_tensor(const safetensors::File& file, const safetensors::TensorInfo& info,
-                        bool copy = true);
+torch::Tensor to_tensor(const safetensors::File& file, const safetensors::TensorInfo& info, bool copy = true);
 
 // A copy of the tensor `name`; throws naming the file if it is absent.
 torch::Tensor load_tensor(const safetensors::File& file, std::string_view name);
@@ -32,8 +31,7 @@ torch::Tensor load_tensor(const safetensors::File& file, std::string_view name);
 std::map<std::string, torch::Tensor> load_tensors(const std::filesystem::path& path);
 
 // Writes the tensors (from any device, any strides) in the order given, atomically.
-void save_tensors(const std::filesystem::path& path,
-                  const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
+void save_tensors(const std::filesystem::path& path, const std::vector<std::pair<std::string, torch::Tensor>>& tensors,
                   const std::map<std::string, std::string>& metadata = {});
 
 }  // namespace fibertune

@@ -23,13 +23,11 @@ ProbeSolver parse_probe_solver(std::string_view name) {
   fail("unknown probe solver '", name, "' (expected rls, adam or sgd)");
 }
 
-ActionProbe::ActionProbe(int64_t features, int64_t targets, ActionProbeOptions options,
-                         torch::Device device)
+ActionProbe::ActionProbe(int64_t features, int64_t targets, ActionProbeOptions options, torch::Device device)
     : options_(options), features_(features), targets_(targets) {
-  check(features > 0 && targets > 0, "action probe: sizes must be positive (d = ", features,
-        ", k = ", targets, ")");
-  check(options.forgetting > 0 && options.forgetting <= 1,
-        "action probe: forgetting must be in (0, 1], got ", options.forgetting);
+  check(features > 0 && targets > 0, "action probe: sizes must be positive (d = ", features, ", k = ", targets, ")");
+  check(options.forgetting > 0 && options.forgetting <= 1, "action probe: forgetting must be in (0, 1], got ",
+        options.forgetting);
   check(options.ridge > 0, "action probe: ridge must be positive, got ", options.ridge);
   const auto f64 = torch::TensorOptions().dtype(torch::kDouble).device(device);
   weight_ = torch::zeros({targets, features}, f64);
@@ -43,12 +41,10 @@ ActionProbe::ActionProbe(int64_t features, int64_t targets, ActionProbeOptions o
 }
 
 void ActionProbe::update(const torch::Tensor& pooled_in, const torch::Tensor& targets_in) {
-  check(pooled_in.dim() == 2 && pooled_in.size(1) == features_, "action probe: pooled features",
-        " must be [B, ", features_, "], got ", pooled_in.sizes());
-  check(targets_in.dim() == 2 && targets_in.size(1) == targets_ &&
-            targets_in.size(0) == pooled_in.size(0),
-        "action probe: targets must be [", pooled_in.size(0), ", ", targets_, "], got ",
-        targets_in.sizes());
+  check(pooled_in.dim() == 2 && pooled_in.size(1) == features_, "action probe: pooled features", " must be [B, ",
+        features_, "], got ", pooled_in.sizes());
+  check(targets_in.dim() == 2 && targets_in.size(1) == targets_ && targets_in.size(0) == pooled_in.size(0),
+        "action probe: targets must be [", pooled_in.size(0), ", ", targets_, "], got ", targets_in.sizes());
   out_dtype_ = pooled_in.scalar_type();
   torch::NoGradGuard no_grad;
   const auto r = pooled_in.detach().to(weight_.options());
@@ -127,8 +123,8 @@ void ActionProbe::load_state(const std::map<std::string, torch::Tensor>& state) 
   auto take = [&](const std::string& name, torch::Tensor& into) {
     const auto it = state.find(name);
     check(it != state.end(), "probe checkpoint: missing tensor '", name, "'");
-    check(it->second.sizes() == into.sizes(), "probe checkpoint: tensor '", name, "' has shape ",
-          it->second.sizes(), ", expected ", into.sizes());
+    check(it->second.sizes() == into.sizes(), "probe checkpoint: tensor '", name, "' has shape ", it->second.sizes(),
+          ", expected ", into.sizes());
     torch::NoGradGuard no_grad;
     into.copy_(it->second);
   };

@@ -33,20 +33,19 @@ enum class ProbeSolver { kRecursiveLeastSquares, kAdam, kSgd };
 // Sums tensors over the data-parallel ranks, in place (train/distributed.h ProcessGroup::sum).
 using StatisticsReducer = std::function<void(std::vector<torch::Tensor>&)>;
 
-std::string_view probe_solver_name(ProbeSolver solver);   // "rls", "adam", "sgd"
+std::string_view probe_solver_name(ProbeSolver solver);  // "rls", "adam", "sgd"
 ProbeSolver parse_probe_solver(std::string_view name);
 
 struct ActionProbeOptions {
   ProbeSolver solver = ProbeSolver::kRecursiveLeastSquares;
-  double forgetting = 0.99;    // RLS: beta, per micro-batch (window ~100 micro-batches)
-  double ridge = 1e-3;         // RLS: delta = ridge * tr(S_rr) / d
-  double learning_rate = 1e-3; // Adam / SGD
+  double forgetting = 0.99;     // RLS: beta, per micro-batch (window ~100 micro-batches)
+  double ridge = 1e-3;          // RLS: delta = ridge * tr(S_rr) / d
+  double learning_rate = 1e-3;  // Adam / SGD
 };
 
 class ActionProbe {
  public:
-  ActionProbe(int64_t features, int64_t targets, ActionProbeOptions options = {},
-              torch::Device device = torch::kCPU);
+  ActionProbe(int64_t features, int64_t targets, ActionProbeOptions options = {}, torch::Device device = torch::kCPU);
 
   // One update from pooled features [B, d] and targets [B, k]; inputs are detached here.
   void update(const torch::Tensor& pooled, const torch::Tensor& targets);
@@ -80,11 +79,11 @@ class ActionProbe {
 
   ActionProbeOptions options_;
   int64_t features_, targets_;
-  torch::Tensor weight_;   // [k, d], float64 master copy
-  torch::Tensor s_rr_;     // [d, d] float64 (RLS)
-  torch::Tensor s_ar_;     // [k, d] float64 (RLS)
-  torch::Tensor adam_m_;   // [k, d] float64 first moment (Adam)
-  torch::Tensor adam_v_;   // [k, d] float64 second moment (Adam)
+  torch::Tensor weight_;  // [k, d], float64 master copy
+  torch::Tensor s_rr_;    // [d, d] float64 (RLS)
+  torch::Tensor s_ar_;    // [k, d] float64 (RLS)
+  torch::Tensor adam_m_;  // [k, d] float64 first moment (Adam)
+  torch::Tensor adam_v_;  // [k, d] float64 second moment (Adam)
   torch::ScalarType out_dtype_ = torch::kFloat;
   torch::Tensor last_mse_;
   int64_t updates_ = 0;

@@ -21,10 +21,10 @@ void init_linear(torch::nn::Linear& linear, at::Generator& gen) {
 
 FixedAdapterImpl::FixedAdapterImpl(const FixedAdapterOptions& opts) : options(opts) {
   check(options.in_features() > 0 && options.out_features() > 0 && options.hidden() > 0,
-        "adapter: widths must be positive (d = ", options.in_features(),
-        ", d_t = ", options.out_features(), ", hidden = ", options.hidden(), ")");
-  ln = register_module("ln", torch::nn::LayerNorm(torch::nn::LayerNormOptions({options.in_features()})
-                                                      .eps(options.layer_norm_eps())));
+        "adapter: widths must be positive (d = ", options.in_features(), ", d_t = ", options.out_features(),
+        ", hidden = ", options.hidden(), ")");
+  ln = register_module(
+      "ln", torch::nn::LayerNorm(torch::nn::LayerNormOptions({options.in_features()}).eps(options.layer_norm_eps())));
   fc1 = register_module("fc1", torch::nn::Linear(options.in_features(), options.hidden()));
   fc2 = register_module("fc2", torch::nn::Linear(options.hidden(), options.hidden()));
   fc3 = register_module("fc3", torch::nn::Linear(options.hidden(), options.out_features()));

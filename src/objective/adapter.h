@@ -14,10 +14,10 @@ namespace fibertune {
 struct FixedAdapterOptions {
   FixedAdapterOptions(int64_t in_features, int64_t out_features)
       : in_features_(in_features), out_features_(out_features) {}
-  TORCH_ARG(int64_t, in_features);         // d: student token width
-  TORCH_ARG(int64_t, out_features);        // d_t: teacher token width
-  TORCH_ARG(int64_t, hidden) = 2048;       // h: the paper's adapter width
-  TORCH_ARG(uint64_t, seed) = 0;           // init seed; the same seed gives the same g anywhere
+  TORCH_ARG(int64_t, in_features);    // d: student token width
+  TORCH_ARG(int64_t, out_features);   // d_t: teacher token width
+  TORCH_ARG(int64_t, hidden) = 2048;  // h: the paper's adapter width
+  TORCH_ARG(uint64_t, seed) = 0;      // init seed; the same seed gives the same g anywhere
   TORCH_ARG(double, layer_norm_eps) = 1e-5;
 };
 

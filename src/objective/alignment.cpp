@@ -9,9 +9,7 @@ torch::Tensor centre_tokens(const torch::Tensor& x) {
   return x - x.mean(1, /*keepdim=*/true);
 }
 
-torch::Tensor normalise_rows(const torch::Tensor& x) {
-  return x / x.norm(2, -1, /*keepdim=*/true).clamp_min(1e-8);
-}
+torch::Tensor normalise_rows(const torch::Tensor& x) { return x / x.norm(2, -1, /*keepdim=*/true).clamp_min(1e-8); }
 
 torch::Tensor prepare_teacher(const torch::Tensor& teacher) {
   torch::NoGradGuard no_grad;

@@ -7,8 +7,8 @@
 namespace fibertune {
 
 LiteralTerms literal_aux_terms(const torch::Tensor& tokens, const torch::Tensor& teacher,
-                               const torch::Tensor& probe_weight, double eta,
-                               FixedAdapterImpl& adapter, const VariantSpec& spec) {
+                               const torch::Tensor& probe_weight, double eta, FixedAdapterImpl& adapter,
+                               const VariantSpec& spec) {
   LiteralTerms out;
   const int64_t b = tokens.size(0), t = tokens.size(1), d = tokens.size(2);
   const auto w = probe_weight.detach();
@@ -35,8 +35,7 @@ LiteralTerms literal_aux_terms(const torch::Tensor& tokens, const torch::Tensor&
     const auto cov = torch::mm(x.t(), x) / static_cast<double>(n - 1);
     const auto lambda = symmetric_eigh(cov).values.clamp_min(0);
     const auto p = lambda / lambda.sum();
-    const auto plogp = torch::where(p > 0, p * torch::where(p > 0, p, torch::ones_like(p)).log(),
-                                    torch::zeros_like(p));
+    const auto plogp = torch::where(p > 0, p * torch::where(p > 0, p, torch::ones_like(p)).log(), torch::zeros_like(p));
     const double log_k = std::log(static_cast<double>(std::min(n - 1, d)));
     out.rank = plogp.sum() / log_k;  // = -H
   }

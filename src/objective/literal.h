@@ -21,7 +21,7 @@ struct LiteralTerms {
 
 // tokens R [B, T, d], teacher Z [B, T, d_t] (already paired), probe weight W [k, d].
 LiteralTerms literal_aux_terms(const torch::Tensor& tokens, const torch::Tensor& teacher,
-                               const torch::Tensor& probe_weight, double eta,
-                               FixedAdapterImpl& adapter, const VariantSpec& spec);
+                               const torch::Tensor& probe_weight, double eta, FixedAdapterImpl& adapter,
+                               const VariantSpec& spec);
 
 }  // namespace fibertune

@@ -9,30 +9,33 @@
 
 namespace fibertune {
 
-AuxLosses aux_losses(const torch::Tensor& tokens, const torch::Tensor& prepared_teacher,
-                     const RidgeFilter* filter, FixedAdapterImpl* adapter, const VariantSpec& spec) {
+AuxLosses aux_losses(const torch::Tensor& tokens, const torch::Tensor& prepared_teacher, const RidgeFilter* filter,
+                     FixedAdapterImpl* adapter, const VariantSpec& spec) {
   check(tokens.dim() == 3, "tokens: expected [B, T, d], got ", tokens.sizes());
   AuxLosses out;
   if (!spec.any()) return out;
   check(!spec.filter || filter != nullptr, "aux losses: the variant filters but no filter was given");
   out.residual = spec.filter ? filter->residual(tokens) : tokens;
   if (spec.align) {
-    check(adapter != nullptr && prepared_teacher.defined(), "aux losses: alignment needs the adapter and teacher tokens");
+    check(adapter != nullptr && prepared_teacher.defined(),
+          "aux losses: alignment needs the adapter and teacher tokens");
     out.align = alignment_loss(adapter->forward(out.residual), prepared_teacher);
   }
   if (spec.rank) out.rank = -spectral_entropy(out.residual.reshape({-1, tokens.size(2)}));
   return out;
 }
 
-Objective::Objective(const ObjectiveOptions& options, int64_t token_dim, int64_t teacher_dim,
-                     int64_t action_dim, torch::Device device)
-    : options_(options), spec_(variant_spec(options.variant)), token_dim_(token_dim),
-      teacher_dim_(teacher_dim), action_dim_(action_dim) {
+Objective::Objective(const ObjectiveOptions& options, int64_t token_dim, int64_t teacher_dim, int64_t action_dim,
+                     torch::Device device)
+    : options_(options),
+      spec_(variant_spec(options.variant)),
+      token_dim_(token_dim),
+      teacher_dim_(teacher_dim),
+      action_dim_(action_dim) {
   options_.schedule.validate();
   if (spec_.align) {
-    adapter_ = FixedAdapter(FixedAdapterOptions(token_dim, teacher_dim)
-                                .hidden(options.adapter_hidden)
-                                .seed(options.adapter_seed));
+    adapter_ = FixedAdapter(
+        FixedAdapterOptions(token_dim, teacher_dim).hidden(options.adapter_hidden).seed(options.adapter_seed));
     adapter_->to(device);
     adapter_->eval();
   }
@@ -43,16 +46,15 @@ AuxTerms Objective::compute(const torch::Tensor& tokens_in, const torch::Tensor&
                             const torch::Tensor& probe_target, int64_t step) {
   AuxTerms terms;
   if (!spec_.any()) return terms;  // baseline: nothing enters the graph
-  check(tokens_in.dim() == 3 && tokens_in.size(2) == token_dim_, "hooked tokens: expected [B, T, ",
-        token_dim_, "], got ", tokens_in.sizes());
+  check(tokens_in.dim() == 3 && tokens_in.size(2) == token_dim_, "hooked tokens: expected [B, T, ", token_dim_,
+        "], got ", tokens_in.sizes());
   // The auxiliary terms run in float32 even when the policy computes in bfloat16.
   const auto tokens = tokens_in.is_floating_point() && c10::elementSize(tokens_in.scalar_type()) < 4
                           ? tokens_in.to(torch::kFloat)
                           : tokens_in;
   std::optional<RidgeFilter> filter;
   if (spec_.filter) {
-    check(probe_target.dim() == 2 && probe_target.size(0) == tokens.size(0) &&
-              probe_target.size(1) == action_dim_,
+    check(probe_target.dim() == 2 && probe_target.size(0) == tokens.size(0) && probe_target.size(1) == action_dim_,
           "probe target: expected [", tokens.size(0), ", ", action_dim_, "], got ", probe_target.sizes());
     probe_->update(tokens.detach().mean(1), probe_target);
     terms.probe_mse = probe_->last_mse();
@@ -64,8 +66,7 @@ AuxTerms Objective::compute(const torch::Tensor& tokens_in, const torch::Tensor&
           "teacher tokens: expected [", tokens.size(0), ", T_t, ", teacher_dim_, "], got ", teacher.sizes());
     prepared = prepare_teacher(pair_teacher_tokens(teacher.to(tokens.scalar_type()), tokens.size(1)));
   }
-  terms.losses = aux_losses(tokens, prepared, filter ? &*filter : nullptr,
-                            adapter_ ? adapter_.get() : nullptr, spec_);
+  terms.losses = aux_losses(tokens, prepared, filter ? &*filter : nullptr, adapter_ ? adapter_.get() : nullptr, spec_);
   terms.lambda_align = spec_.align ? options_.schedule.align_at(step) : 0.0;
   terms.lambda_rank = spec_.rank ? options_.schedule.rank_at(step) : 0.0;
   terms.weighted = torch::zeros({}, tokens.options());
@@ -93,8 +94,7 @@ std::map<std::string, torch::Tensor> Objective::state() const {
   std::map<std::string, torch::Tensor> out;
   if (probe_) out = probe_->state();
   if (adapter_) {
-    for (const auto& item : adapter_->named_parameters())
-      out["adapter." + item.key()] = item.value().detach().cpu();
+    for (const auto& item : adapter_->named_parameters()) out["adapter." + item.key()] = item.value().detach().cpu();
   }
   return out;
 }
@@ -106,8 +106,8 @@ void Objective::load_state(const std::map<std::string, torch::Tensor>& state) {
     for (auto& item : adapter_->named_parameters()) {
       const auto it = state.find("adapter." + item.key());
       check(it != state.end(), "objective checkpoint: missing tensor 'adapter.", item.key(), "'");
-      check(it->second.sizes() == item.value().sizes(), "objective checkpoint: tensor 'adapter.",
-            item.key(), "' has shape ", it->second.sizes(), ", expected ", item.value().sizes());
+      check(it->second.sizes() == item.value().sizes(), "objective checkpoint: tensor 'adapter.", item.key(),
+            "' has shape ", it->second.sizes(), ", expected ", item.value().sizes());
       item.value().copy_(it->second);
     }
   }

@@ -45,13 +45,13 @@ struct AuxLosses {
 // The stateless core: the active terms of `spec` for explicit inputs. `filter` may be null
 // only when the spec does not filter; `prepared_teacher` (see prepare_teacher) and `adapter`
 // are used only when the spec aligns.
-AuxLosses aux_losses(const torch::Tensor& tokens, const torch::Tensor& prepared_teacher,
-                     const RidgeFilter* filter, FixedAdapterImpl* adapter, const VariantSpec& spec);
+AuxLosses aux_losses(const torch::Tensor& tokens, const torch::Tensor& prepared_teacher, const RidgeFilter* filter,
+                     FixedAdapterImpl* adapter, const VariantSpec& spec);
 
 struct AuxTerms {
   AuxLosses losses;
-  torch::Tensor weighted;     // lambda_align(s) L_align + lambda_rank(s) L_rank; undefined for baseline
-  double lambda_align = 0;    // effective coefficients at this step
+  torch::Tensor weighted;   // lambda_align(s) L_align + lambda_rank(s) L_rank; undefined for baseline
+  double lambda_align = 0;  // effective coefficients at this step
   double lambda_rank = 0;
   // Metrics: detached 0-dim tensors on the tokens' device, undefined when this variant does
   // not compute the quantity. Computing them never waits for the device; the trainer reads them
@@ -63,13 +63,13 @@ struct AuxTerms {
 
 class Objective {
  public:
-  Objective(const ObjectiveOptions& options, int64_t token_dim, int64_t teacher_dim,
-            int64_t action_dim, torch::Device device = torch::kCPU);
+  Objective(const ObjectiveOptions& options, int64_t token_dim, int64_t teacher_dim, int64_t action_dim,
+            torch::Device device = torch::kCPU);
 
   // tokens [B, T, d] (with grad; half precision is promoted to float32 here), teacher
   // [B, T_t, d_t] (paired to T with pair_teacher_tokens), probe target [B, k], optimiser step.
-  AuxTerms compute(const torch::Tensor& tokens, const torch::Tensor& teacher,
-                   const torch::Tensor& probe_target, int64_t step);
+  AuxTerms compute(const torch::Tensor& tokens, const torch::Tensor& teacher, const torch::Tensor& probe_target,
+                   int64_t step);
 
   // rho_aux of computed terms against the task loss (Appendix B.5): a detached 0-dim tensor,
   // 0 for the baseline or a task loss that is not positive.

@@ -21,12 +21,10 @@ double tail_pressure(const std::vector<PressureSample>& samples, double tail_fra
   return sum / static_cast<double>(count);
 }
 
-CalibrationResult calibrate_pressure(
-    const std::function<std::vector<PressureSample>(const AuxSchedule&)>& short_run,
-    AuxSchedule start, const CalibrationOptions& options) {
+CalibrationResult calibrate_pressure(const std::function<std::vector<PressureSample>(const AuxSchedule&)>& short_run,
+                                     AuxSchedule start, const CalibrationOptions& options) {
   check(options.band_low > 0 && options.band_high > options.band_low,
-        "pressure calibration: need 0 < band_low < band_high, got ", options.band_low, " and ",
-        options.band_high);
+        "pressure calibration: need 0 < band_low < band_high, got ", options.band_low, " and ", options.band_high);
   check(start.lambda_align + start.lambda_rank > 0,
         "pressure calibration: both coefficients are zero, nothing to scale");
   const double centre = 0.5 * (options.band_low + options.band_high);
@@ -34,9 +32,8 @@ CalibrationResult calibrate_pressure(
   for (int round = 0; round < options.max_rounds; ++round) {
     const double rho = tail_pressure(short_run(result.schedule), options.tail_fraction);
     result.rounds.push_back({result.schedule.lambda_align, result.schedule.lambda_rank, rho});
-    log_info("pressure calibration round ", round + 1, ": lambda_align ",
-             result.schedule.lambda_align, ", lambda_rank ", result.schedule.lambda_rank,
-             ", tail rho_aux ", rho);
+    log_info("pressure calibration round ", round + 1, ": lambda_align ", result.schedule.lambda_align,
+             ", lambda_rank ", result.schedule.lambda_rank, ", tail rho_aux ", rho);
     if (rho >= options.band_low && rho <= options.band_high) {
       result.converged = true;
       return result;

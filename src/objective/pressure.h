@@ -51,8 +51,7 @@ struct CalibrationResult {
 // step. The coefficients keep their ratio; the scale after each round is
 // centre / tail_rho times the previous one (rho_aux is linear in the coefficients when the
 // losses do not react to them, and iteration absorbs the reaction).
-CalibrationResult calibrate_pressure(
-    const std::function<std::vector<PressureSample>(const AuxSchedule&)>& short_run,
-    AuxSchedule start, const CalibrationOptions& options = {});
+CalibrationResult calibrate_pressure(const std::function<std::vector<PressureSample>(const AuxSchedule&)>& short_run,
+                                     AuxSchedule start, const CalibrationOptions& options = {});
 
 }  // namespace fibertune

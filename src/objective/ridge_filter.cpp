@@ -15,8 +15,7 @@ RidgeFilter::RidgeFilter(const torch::Tensor& probe_weight, double eta) : eta_(e
   torch::NoGradGuard no_grad;
   w_ = probe_weight.detach();
   const auto w64 = w_.to(torch::kDouble);
-  const auto gram = torch::mm(w64, w64.t()) +
-                    eta * torch::eye(w64.size(0), w64.options());
+  const auto gram = torch::mm(w64, w64.t()) + eta * torch::eye(w64.size(0), w64.options());
   // M = (W W^T + eta I)^-1 through its Cholesky factor L and two triangular solves: W W^T + eta I
   // is positive definite for eta > 0, so no error check (which would wait for the device) is
   // needed.
@@ -32,9 +31,7 @@ torch::Tensor RidgeFilter::projection(const torch::Tensor& tokens) const {
   return torch::matmul(torch::matmul(torch::matmul(tokens, w_.t()), m_), w_);
 }
 
-torch::Tensor RidgeFilter::residual(const torch::Tensor& tokens) const {
-  return tokens - projection(tokens);
-}
+torch::Tensor RidgeFilter::residual(const torch::Tensor& tokens) const { return tokens - projection(tokens); }
 
 torch::Tensor RidgeFilter::explicit_matrix() const {
   torch::NoGradGuard no_grad;

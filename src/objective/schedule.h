@@ -46,7 +46,7 @@ struct ProtocolPreset {
   int64_t gpus;
   int64_t steps;
   double lr_peak;
-  double lr_final;          // cosine floor; equals lr_peak for constant schedules
+  double lr_final;  // cosine floor; equals lr_peak for constant schedules
   int64_t lr_warmup_steps;
   LrShape lr_shape;
   AuxSchedule aux;

@@ -12,7 +12,7 @@ namespace {
 bool use_gram_form(const torch::Tensor& x) { return x.size(0) <= x.size(1); }
 
 struct EntropyParts {
-  torch::Tensor h;         // 0-dim
+  torch::Tensor h;           // 0-dim
   torch::Tensor dh_dlambda;  // [m]
 };
 
@@ -64,8 +64,7 @@ class SpectralEntropyFunction : public torch::autograd::Function<SpectralEntropy
 void check_samples(const torch::Tensor& samples) {
   check(samples.dim() == 2, "rank prior: expected samples [N, d], got ", samples.sizes());
   const int64_t k = spectrum_size(samples.size(0), samples.size(1));
-  check(k >= 2, "rank prior: needs K = min(N - 1, d) >= 2, got N = ", samples.size(0),
-        ", d = ", samples.size(1));
+  check(k >= 2, "rank prior: needs K = min(N - 1, d) >= 2, got N = ", samples.size(0), ", d = ", samples.size(1));
 }
 
 }  // namespace

@@ -29,9 +29,9 @@ std::string_view variant_name(Variant variant) {
 }
 
 const std::vector<Variant>& all_variants() {
-  static const std::vector<Variant> kAll = {Variant::kBaseline,        Variant::kFullTokenAlign,
+  static const std::vector<Variant> kAll = {Variant::kBaseline,           Variant::kFullTokenAlign,
                                             Variant::kFullTokenAlignRank, Variant::kResidualAlign,
-                                            Variant::kResidualRank,    Variant::kFiberTune};
+                                            Variant::kResidualRank,       Variant::kFiberTune};
   return kAll;
 }
 

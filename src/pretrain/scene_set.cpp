@@ -17,7 +17,6 @@
 namespace fibertune::pretrain {
 namespace {
 
-
 constexpr uint64_t kFrameStream = 0x7363656e65ull;  // "scene"
 
 // Class fractions per patch of a render_size^2 class map, [G * G, C].
@@ -100,7 +99,7 @@ SceneSet render_scene_set(const SceneSetOptions& o) {
     env.set_condition(palette[static_cast<size_t>(c)].name);
     const uint64_t seed = sim::derive_seed(o.seed, kFrameStream, static_cast<uint64_t>(i));
     expert.reset(seed);
-    sim::Observation obs = env.reset(seed);
+    eval::Observation obs = env.reset(seed);
     sim::Rng pick(sim::derive_seed(seed, 1, 0));
     const int64_t last = std::max<int64_t>(1, expert.planned_steps());
     const int64_t frame = static_cast<int64_t>(pick.uniform() * static_cast<double>(last));
@@ -109,7 +108,7 @@ SceneSet render_scene_set(const SceneSetOptions& o) {
       obs = step.observation;
       if (step.done) break;
     }
-    const sim::Image image = env.render("front");
+    const eval::Image image = env.render("front");
     std::memcpy(rgb[i].data_ptr<uint8_t>(), image.rgb.data(), image.rgb.size());
     set.labels[i] = patch_fractions(env.scene_classes("front"), o.render_size, o.grid, set.num_classes);
     set.color[i] = c;

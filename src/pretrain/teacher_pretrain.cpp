@@ -26,8 +26,8 @@ struct Heads : torch::nn::Module {
 
 double learning_rate(const TeacherPretrainOptions& o, int64_t step) {
   if (step < o.warmup_steps) return o.lr * static_cast<double>(step + 1) / static_cast<double>(o.warmup_steps);
-  const double t = static_cast<double>(step - o.warmup_steps) /
-                   static_cast<double>(std::max<int64_t>(1, o.steps - o.warmup_steps));
+  const double t =
+      static_cast<double>(step - o.warmup_steps) / static_cast<double>(std::max<int64_t>(1, o.steps - o.warmup_steps));
   const double cosine = 0.5 * (1 + std::cos(std::numbers::pi * std::min(1.0, t)));
   return o.lr * (o.final_lr_fraction + (1 - o.final_lr_fraction) * cosine);
 }
@@ -41,7 +41,9 @@ torch::Tensor heads_loss(Heads& heads, const torch::Tensor& features, const torc
 }
 
 // Contiguous fold f of n rows: [begin, end).
-std::pair<int64_t, int64_t> fold_range(int64_t n, int64_t folds, int64_t f) { return {n * f / folds, n * (f + 1) / folds}; }
+std::pair<int64_t, int64_t> fold_range(int64_t n, int64_t folds, int64_t f) {
+  return {n * f / folds, n * (f + 1) / folds};
+}
 
 // Cross-fit ridge regression of targets [N, k] from features [N, d] (both centred on each
 // fold's training rows); the held-out predictions [N, k].
@@ -73,10 +75,8 @@ torch::Tensor teacher_features(Radio& teacher, const torch::Tensor& images) {
   return torch::cat(out);
 }
 
-PretrainedTeacher pretrain_teacher(const SceneSet& train, const SceneSet& held_out,
-                                   const TeacherPretrainOptions& o) {
-  check(train.size() >= o.batch_size, "teacher pretraining: ", train.size(), " scenes for a batch of ",
-        o.batch_size);
+PretrainedTeacher pretrain_teacher(const SceneSet& train, const SceneSet& held_out, const TeacherPretrainOptions& o) {
+  check(train.size() >= o.batch_size, "teacher pretraining: ", train.size(), " scenes for a batch of ", o.batch_size);
   check(o.steps >= 1 && o.log_every >= 1, "teacher pretraining: steps and log_every must be >= 1");
   Radio teacher = initial_teacher(o.architecture, o.init_seed);
   std::shared_ptr<Heads> heads;
@@ -142,11 +142,11 @@ TeacherProbe probe_teacher(Radio& teacher, const SceneSet& scenes, int64_t folds
   check(scenes.size() >= 2 * folds, "teacher probe: ", scenes.size(), " scenes for ", folds, " folds");
   torch::NoGradGuard no_grad;
   const auto single = (scenes.distractors == 0).nonzero().flatten();
-  check(single.size(0) >= 2 * folds, "teacher probe: ", single.size(0), " scenes without distractors for ",
-        folds, " folds");
+  check(single.size(0) >= 2 * folds, "teacher probe: ", single.size(0), " scenes without distractors for ", folds,
+        " folds");
   const auto images = scenes.images.index_select(0, single);
   const auto features = teacher_features(teacher, images).to(torch::kFloat64);  // [N, T, D]
-  const auto flat = features.flatten(1);                                            // [N, T D]
+  const auto flat = features.flatten(1);                                        // [N, T D]
   TeacherProbe probe;
   probe.scenes = single.size(0);
   // Colour is local and the block moves: a max over tokens keeps it wherever it is (the
@@ -165,7 +165,8 @@ TeacherProbe probe_teacher(Radio& teacher, const SceneSet& scenes, int64_t folds
 void save_teacher(Radio& teacher, const std::filesystem::path& path,
                   const std::map<std::string, std::string>& metadata) {
   std::vector<std::pair<std::string, torch::Tensor>> tensors;
-  for (const auto& item : teacher->named_parameters(true)) tensors.emplace_back("radio_model." + item.key(), item.value());
+  for (const auto& item : teacher->named_parameters(true))
+    tensors.emplace_back("radio_model." + item.key(), item.value());
   for (const auto& item : teacher->named_buffers(true)) tensors.emplace_back("radio_model." + item.key(), item.value());
   save_tensors(path, tensors, metadata);
 }

@@ -27,8 +27,8 @@ namespace fibertune::pretrain {
 
 struct TeacherPretrainOptions {
   std::string architecture = "radio-tiny";
-  uint64_t init_seed = 0;    // weights and heads
-  uint64_t order_seed = 0;   // batch order
+  uint64_t init_seed = 0;   // weights and heads
+  uint64_t order_seed = 0;  // batch order
   int64_t steps = 4000;
   int64_t batch_size = 64;
   double lr = 1e-3;
@@ -60,9 +60,9 @@ PretrainedTeacher pretrain_teacher(const SceneSet& train, const SceneSet& held_o
 // What a linear read-out of the teacher's tokens recovers on held-out scenes without
 // distractors (with one, nothing in the image says which block the task names).
 struct TeacherProbe {
-  double color_accuracy = 0;   // ridge classifier from the tokens' max over positions [N, D], cross-fit
-  double color_chance = 0;     // its majority-class rate
-  double position_rmse_cm = 0; // ridge regression of the block's (x, y) from the flattened tokens, cross-fit
+  double color_accuracy = 0;      // ridge classifier from the tokens' max over positions [N, D], cross-fit
+  double color_chance = 0;        // its majority-class rate
+  double position_rmse_cm = 0;    // ridge regression of the block's (x, y) from the flattened tokens, cross-fit
   double position_spread_cm = 0;  // RMSE of predicting the mean position (the scale to beat)
   int64_t scenes = 0;
 };

@@ -63,8 +63,9 @@ std::string rate_cell(const json& counts, const char* stage) {
   if (!counts.is_object() || !counts.contains(stage)) return "-";
   const auto& s = counts[stage];
   const auto n = counts.value("trials", 0);
-  return std::to_string(s.value("count", 0)) + "/" + std::to_string(n) + " (" + fmt::format("{:.1f}", 100 * s.value("rate", 0.0)) +
-         "%) [" + fmt::format("{:.1f}", 100 * s["wilson95"][0].get<double>()) + ", " +
+  return std::to_string(s.value("count", 0)) + "/" + std::to_string(n) + " (" +
+         fmt::format("{:.1f}", 100 * s.value("rate", 0.0)) + "%) [" +
+         fmt::format("{:.1f}", 100 * s["wilson95"][0].get<double>()) + ", " +
          fmt::format("{:.1f}", 100 * s["wilson95"][1].get<double>()) + "]";
 }
 
@@ -73,9 +74,9 @@ std::string rate_cell(const json& counts, const char* stage) {
 std::string difference_cell(const json& d) {
   if (!d.is_object() || !d.contains("difference")) return "-";
   const auto pp = [&](const char* key, int i) { return fmt::format("{:+.1f}", 100 * d[key][i].get<double>()); };
-  std::string s = fmt::format("{:+.1f}", 100 * d["difference"].get<double>()) + " pp, bootstrap [" + pp("bootstrap95", 0) +
-                  ", " + pp("bootstrap95", 1) + "], Newcombe [" + pp("newcombe95", 0) + ", " + pp("newcombe95", 1) +
-                  "], p = " + fmt::format("{:.2g}", d["mcnemar_p"].get<double>());
+  std::string s = fmt::format("{:+.1f}", 100 * d["difference"].get<double>()) + " pp, bootstrap [" +
+                  pp("bootstrap95", 0) + ", " + pp("bootstrap95", 1) + "], Newcombe [" + pp("newcombe95", 0) + ", " +
+                  pp("newcombe95", 1) + "], p = " + fmt::format("{:.2g}", d["mcnemar_p"].get<double>());
   if (!d.value("resolved", false))
     s += ": no difference resolved";
   else if (d["mcnemar_p"].get<double>() >= 0.05)
@@ -285,15 +286,16 @@ std::string premise(const json& doc) {
     if (formatted(format, b) == formatted(format, t))
       return "- Task-only fine-tuning left " + what + " unchanged at " + formatted(format, b) + ".\n";
     return "- Task-only fine-tuning " + std::string(t < b ? "lowered" : "raised") + " " + what + " from " +
-           formatted(format, b) + " (base) to " + formatted(format, t) + " (Baseline" + (seeds(doc) > 1 ? ", mean over seeds" : "") +
-           ").\n";
+           formatted(format, b) + " (base) to " + formatted(format, t) + " (Baseline" +
+           (seeds(doc) > 1 ? ", mean over seeds" : "") + ").\n";
   };
   const double chance = base.is_array() && !base.empty() && base[0].contains("color_decodability")
                             ? number(base[0]["color_decodability"], "chance")
                             : std::nan("");
-  std::string out = compare("the colour decodability of the hooked tokens" +
-                                (std::isfinite(chance) ? " (chance " + fmt::format("{:.3f}", chance) + ")" : std::string()),
-                            decodability, "{:.3f}");
+  std::string out =
+      compare("the colour decodability of the hooked tokens" +
+                  (std::isfinite(chance) ? " (chance " + fmt::format("{:.3f}", chance) + ")" : std::string()),
+              decodability, "{:.3f}");
   out += compare("the residual CKA with the teacher", kDiagnostics[1].value, "{:.4f}");
   out += compare("the residual effective rank", kDiagnostics[2].value, "{:.3f}");
   out += "- Held-out green success: base " + rate_cell(counts_of(doc, "base", "held_out"), "success") + ", Baseline " +
@@ -323,22 +325,31 @@ std::string protocol(const json& doc) {
   const auto& d = at(p, "diagnostics");
   const auto count = [](const json& j, const char* key) { return std::to_string(j.value(key, int64_t{0})); };
   std::string out;
-  out += "- Base policy: `" + p.value("base", "") + "` (pi05-mini pretrained on every block colour in the standard layout; assets/README.md).\n";
-  out += "- Teacher: `" + p.value("teacher", "") + "` (radio-tiny pretrained on labelled renders of the scene, frozen).\n";
+  out += "- Base policy: `" + p.value("base", "") +
+         "` (pi05-mini pretrained on every block colour in the standard layout; assets/README.md).\n";
+  out +=
+      "- Teacher: `" + p.value("teacher", "") + "` (radio-tiny pretrained on labelled renders of the scene, frozen).\n";
   out += "- Target task: " + count(t, "episodes") + " scripted demonstrations, " + t.value("layout", "") +
          " layout (never in the base's data), colours " + t["colors"].dump() + ", 0 or 1 distractor, DART noise " +
          fmt::format("{:.1f}", number(t, "action_noise_deg", 0)) + " deg, seed " + count(t, "seed") + ".\n";
-  out += "- Arms: " + arms_sentence(doc) + ". The aux coefficients follow Table B.4's SO-101 row scaled so that rho_aux's tail lands in the paper's 3-6% band (configs/pi05_mini_pickplace.toml says how they were calibrated); a scaled arm is a sensitivity point.\n";
-  out += "- Fine-tuning: every arm starts from the base; within a seed all arms see the same batches in the same order and the same flow noise (checked below): " +
-         count(tr, "steps") + " steps of " + count(tr, "batch_size") + " samples, learning rate " +
-         fmt::format("{:.3g}", number(tr, "peak_lr")) + " -> " + fmt::format("{:.3g}", number(tr, "decay_lr")) + " (cosine, " +
-         count(tr, "warmup_steps") + " warm-up steps), aux warm-up " + count(tr, "aux_warmup_steps") + " steps.\n";
+  out +=
+      "- Arms: " + arms_sentence(doc) +
+      ". The aux coefficients follow Table B.4's SO-101 row scaled so that rho_aux's tail lands in the paper's 3-6% band (configs/pi05_mini_pickplace.toml says how they were calibrated); a scaled arm is a sensitivity point.\n";
+  out +=
+      "- Fine-tuning: every arm starts from the base; within a seed all arms see the same batches in the same order and the same flow noise (checked below): " +
+      count(tr, "steps") + " steps of " + count(tr, "batch_size") + " samples, learning rate " +
+      fmt::format("{:.3g}", number(tr, "peak_lr")) + " -> " + fmt::format("{:.3g}", number(tr, "decay_lr")) +
+      " (cosine, " + count(tr, "warmup_steps") + " warm-up steps), aux warm-up " + count(tr, "aux_warmup_steps") +
+      " steps.\n";
   out += "- Seeds: " + std::to_string(seeds(doc)) + " (" + p.value("seeding", "") + ").\n";
-  out += "- Evaluation: " + count(e, "trials_per_color") +
-         " paired trials per colour and seed (every policy meets the same initial states), " + e.value("layout", "") +
-         " layout, " + count(e, "distractors") + " distractor(s), " + execution_phrase(e) + "; green held out. Rates pooled over seeds and trials with Wilson 95% intervals; each arm - Baseline over the paired trials with a seed-clustered paired bootstrap 95% interval (10,000 resamples: seeds, then trials within each) and Newcombe's interval and McNemar's exact p on the pooled pairs; \"no difference resolved\" unless both intervals exclude 0, \"borderline\" when they do but p >= 0.05.\n";
-  out += "- Diagnostics: " + count(d, "frames") + " frames evenly spaced over " + count(d, "episodes_per_color") +
-         " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens. Fine-tuned arms: mean ± sd over seeds; with several seeds, each arm - Baseline paired by seed with a t 95% interval.\n";
+  out +=
+      "- Evaluation: " + count(e, "trials_per_color") +
+      " paired trials per colour and seed (every policy meets the same initial states), " + e.value("layout", "") +
+      " layout, " + count(e, "distractors") + " distractor(s), " + execution_phrase(e) +
+      "; green held out. Rates pooled over seeds and trials with Wilson 95% intervals; each arm - Baseline over the paired trials with a seed-clustered paired bootstrap 95% interval (10,000 resamples: seeds, then trials within each) and Newcombe's interval and McNemar's exact p on the pooled pairs; \"no difference resolved\" unless both intervals exclude 0, \"borderline\" when they do but p >= 0.05.\n";
+  out +=
+      "- Diagnostics: " + count(d, "frames") + " frames evenly spaced over " + count(d, "episodes_per_color") +
+      " demonstrations of each of the eight colours (green included), cross-fit action probe, the teacher's tokens of the same image; the policy reads a prompt without a colour word; colour decodability is a cross-fit linear probe for the block colour from each channel's maximum over the tokens. Fine-tuned arms: mean ± sd over seeds; with several seeds, each arm - Baseline paired by seed with a t 95% interval.\n";
   return out;
 }
 
@@ -400,8 +411,9 @@ Chart curve(const json& doc, const char* key, const std::string& title, bool aux
 std::string timing(const json& doc) {
   const auto& t = at(doc, "timing");
   return "Wall time: recording " + fmt::format("{:.0f}", number(t, "record_s", 0)) + " s, fine-tuning " +
-         fmt::format("{:.0f}", number(t, "train_s", 0)) + " s, evaluation " + fmt::format("{:.0f}", number(t, "eval_s", 0)) +
-         " s, diagnostics " + fmt::format("{:.0f}", number(t, "diagnose_s", 0)) + " s, total " +
+         fmt::format("{:.0f}", number(t, "train_s", 0)) + " s, evaluation " +
+         fmt::format("{:.0f}", number(t, "eval_s", 0)) + " s, diagnostics " +
+         fmt::format("{:.0f}", number(t, "diagnose_s", 0)) + " s, total " +
          fmt::format("{:.0f}", number(t, "total_s", 0)) + " s (the sum of the stages, each timed when it last ran).\n";
 }
 
@@ -435,7 +447,8 @@ std::vector<Section> sections(const json& doc) {
   for (size_t s = 0; s < std::size(kStages); ++s) {
     behaviour.tables.push_back({kStageNames[s], behaviour_rows(doc, kStages[s])});
     if (!at(doc, "paired").empty())
-      behaviour.tables.push_back({std::string(kStageNames[s]) + ": paired differences", difference_rows(doc, kStages[s])});
+      behaviour.tables.push_back(
+          {std::string(kStageNames[s]) + ": paired differences", difference_rows(doc, kStages[s])});
   }
   if (seeds(doc) > 1)
     behaviour.tables.push_back({"task success per seed (in-distribution, held-out)", per_seed_rows(doc)});
@@ -452,8 +465,10 @@ std::string html_text(const std::string& markdown_lines) {
   while (start < markdown_lines.size()) {
     const size_t end = markdown_lines.find('\n', start);
     const auto line = markdown_lines.substr(start, end - start);
-    if (line.starts_with("- ")) out += "<li>" + escape_xml(line.substr(2)) + "</li>\n";
-    else if (!line.empty()) out += "</ul><p>" + escape_xml(line) + "</p><ul>\n";
+    if (line.starts_with("- "))
+      out += "<li>" + escape_xml(line.substr(2)) + "</li>\n";
+    else if (!line.empty())
+      out += "</ul><p>" + escape_xml(line) + "</p><ul>\n";
     if (end == std::string::npos) break;
     start = end + 1;
   }
@@ -494,7 +509,8 @@ std::string experiment_report_html(const json& doc) {
   h += svg_line_chart(curve(doc, "removed_energy", "energy removed by the filter", true));
   h += svg_line_chart(curve(doc, "probe_mse", "action probe MSE", true));
   h += svg_line_chart(curve(doc, "diag_residual_cka", "residual CKA on the validation frames", false));
-  h += svg_line_chart(curve(doc, "diag_residual_effective_rank", "residual effective rank on the validation frames", false));
+  h += svg_line_chart(
+      curve(doc, "diag_residual_effective_rank", "residual effective rank on the validation frames", false));
   h += "</div>\n<p>" + escape_xml(timing(doc)) + "</p>\n</body></html>\n";
   return h;
 }

@@ -28,7 +28,8 @@ std::vector<double> ticks(double lo, double hi) {
       break;
     }
   std::vector<double> out;
-  for (double t = std::ceil(lo / step) * step; t <= hi + 1e-9 * span; t += step) out.push_back(std::abs(t) < 1e-12 * span ? 0 : t);
+  for (double t = std::ceil(lo / step) * step; t <= hi + 1e-9 * span; t += step)
+    out.push_back(std::abs(t) < 1e-12 * span ? 0 : t);
   return out;
 }
 
@@ -78,8 +79,8 @@ std::string svg_line_chart(const Chart& c) {
     svg += "<text x=\"" + px(kLeft - 6) + "\" y=\"" + px(sy(t) + 4) + "\" text-anchor=\"end\">" + num(t) + "</text>\n";
   }
   for (double t : ticks(x0, x1))
-    svg += "<text x=\"" + px(sx(t)) + "\" y=\"" + px(kTop + ph + 16) + "\" text-anchor=\"middle\">" + num(t) +
-           "</text>\n";
+    svg +=
+        "<text x=\"" + px(sx(t)) + "\" y=\"" + px(kTop + ph + 16) + "\" text-anchor=\"middle\">" + num(t) + "</text>\n";
   svg += "<rect x=\"" + px(kLeft) + "\" y=\"" + px(kTop) + "\" width=\"" + px(pw) + "\" height=\"" + px(ph) +
          "\" fill=\"none\" stroke=\"#999\"/>\n";
   svg += "<text x=\"" + px(kLeft + pw / 2) + "\" y=\"" + px(h - 8) + "\" text-anchor=\"middle\">" +

@@ -13,7 +13,7 @@ ModelBatchPolicy::ModelBatchPolicy(const std::filesystem::path& checkpoint, cons
 
 std::vector<PolicyReply> ModelBatchPolicy::infer(const std::vector<const PolicyQuery*>& queries) {
   const auto start = std::chrono::steady_clock::now();
-  std::vector<const sim::Observation*> observations;
+  std::vector<const eval::Observation*> observations;
   for (const auto* q : queries) observations.push_back(&q->obs);
   const uint64_t seed = queries.front()->sample_seed ? *queries.front()->sample_seed
                                                      : eval::sample_seed(~replica_, static_cast<int64_t>(calls_++));
@@ -34,7 +34,8 @@ std::vector<PolicyReply> ModelBatchPolicy::infer(const std::vector<const PolicyQ
 
 PolicyInputs ModelBatchPolicy::inputs() const {
   PolicyInputs in;
-  for (const auto& slot : model_.processor().cameras) in.camera_names.push_back(eval::observation_camera_name(slot.key));
+  for (const auto& slot : model_.processor().cameras)
+    in.camera_names.push_back(eval::observation_camera_name(slot.key));
   in.state_dim = model_.processor().state_dim;
   return in;
 }

@@ -36,9 +36,9 @@ Dtype parse_dtype(std::string_view dtype, std::string_view what) {
     if (c < '0' || c > '9' || size > 16) return refuse("is not a numpy dtype string");
     size = size * 10 + (c - '0');
   }
-  if (order != '<' && order != '|' && order != '=' && !(order == '>' && size == 1))
-    return refuse("is big-endian");
-  const bool ok = (kind == 'b' && size == 1) || ((kind == 'i' || kind == 'u') && (size == 1 || size == 2 || size == 4 || size == 8)) ||
+  if (order != '<' && order != '|' && order != '=' && !(order == '>' && size == 1)) return refuse("is big-endian");
+  const bool ok = (kind == 'b' && size == 1) ||
+                  ((kind == 'i' || kind == 'u') && (size == 1 || size == 2 || size == 4 || size == 8)) ||
                   (kind == 'f' && (size == 4 || size == 8));
   if (!ok) return refuse("carries no numbers this server reads");
   return {kind, size};
@@ -128,10 +128,14 @@ NdArray list_of(const msgpack::object& o, const std::string& path) {
   for (uint32_t i = 0; i < o.via.array.size; ++i) {
     const Value v = scalar_of(o.via.array.ptr[i], path);
     double x = 0;
-    if (const auto* n = std::get_if<int64_t>(&v)) x = static_cast<double>(*n);
-    else if (const auto* f = std::get_if<double>(&v)) x = *f;
-    else if (const auto* b = std::get_if<bool>(&v)) x = *b ? 1 : 0;
-    else fail("serve: '", path, "' is a list of something other than numbers");
+    if (const auto* n = std::get_if<int64_t>(&v))
+      x = static_cast<double>(*n);
+    else if (const auto* f = std::get_if<double>(&v))
+      x = *f;
+    else if (const auto* b = std::get_if<bool>(&v))
+      x = *b ? 1 : 0;
+    else
+      fail("serve: '", path, "' is a list of something other than numbers");
     std::memcpy(a.data.data() + i * sizeof(double), &x, sizeof(double));
   }
   return a;
@@ -195,16 +199,26 @@ Message decode_message(std::string_view frame) {
 std::vector<float> to_floats(const NdArray& a, std::string_view what) {
   const Dtype d = parse_dtype(a.dtype, what);
   std::vector<float> out;
-  if (d.kind == 'f' && d.size == 4) append_as_floats<float>(a.data, out);
-  else if (d.kind == 'f') append_as_floats<double>(a.data, out);
-  else if (d.kind == 'b' || (d.kind == 'u' && d.size == 1)) append_as_floats<uint8_t>(a.data, out);
-  else if (d.kind == 'u' && d.size == 2) append_as_floats<uint16_t>(a.data, out);
-  else if (d.kind == 'u' && d.size == 4) append_as_floats<uint32_t>(a.data, out);
-  else if (d.kind == 'u') append_as_floats<uint64_t>(a.data, out);
-  else if (d.size == 1) append_as_floats<int8_t>(a.data, out);
-  else if (d.size == 2) append_as_floats<int16_t>(a.data, out);
-  else if (d.size == 4) append_as_floats<int32_t>(a.data, out);
-  else append_as_floats<int64_t>(a.data, out);
+  if (d.kind == 'f' && d.size == 4)
+    append_as_floats<float>(a.data, out);
+  else if (d.kind == 'f')
+    append_as_floats<double>(a.data, out);
+  else if (d.kind == 'b' || (d.kind == 'u' && d.size == 1))
+    append_as_floats<uint8_t>(a.data, out);
+  else if (d.kind == 'u' && d.size == 2)
+    append_as_floats<uint16_t>(a.data, out);
+  else if (d.kind == 'u' && d.size == 4)
+    append_as_floats<uint32_t>(a.data, out);
+  else if (d.kind == 'u')
+    append_as_floats<uint64_t>(a.data, out);
+  else if (d.size == 1)
+    append_as_floats<int8_t>(a.data, out);
+  else if (d.size == 2)
+    append_as_floats<int16_t>(a.data, out);
+  else if (d.size == 4)
+    append_as_floats<int32_t>(a.data, out);
+  else
+    append_as_floats<int64_t>(a.data, out);
   return out;
 }
 
@@ -267,12 +281,18 @@ Packer& Packer::value(const Value& v) {
   std::visit(
       [this](const auto& x) {
         using T = std::decay_t<decltype(x)>;
-        if constexpr (std::is_same_v<T, std::monostate>) nil();
-        else if constexpr (std::is_same_v<T, bool>) boolean(x);
-        else if constexpr (std::is_same_v<T, int64_t>) integer(x);
-        else if constexpr (std::is_same_v<T, double>) real(x);
-        else if constexpr (std::is_same_v<T, std::string>) text(x);
-        else array(x);
+        if constexpr (std::is_same_v<T, std::monostate>)
+          nil();
+        else if constexpr (std::is_same_v<T, bool>)
+          boolean(x);
+        else if constexpr (std::is_same_v<T, int64_t>)
+          integer(x);
+        else if constexpr (std::is_same_v<T, double>)
+          real(x);
+        else if constexpr (std::is_same_v<T, std::string>)
+          text(x);
+        else
+          array(x);
       },
       v);
   return *this;

@@ -49,7 +49,7 @@ ObsMap obs_map(std::string_view name_or_file, const std::vector<std::string>& ca
   return map_from_file(file);
 }
 
-sim::Image image_of(const NdArray& a, std::string_view key) {
+eval::Image image_of(const NdArray& a, std::string_view key) {
   const auto& s = a.shape;
   check(s.size() == 3 && (s[2] == 3 || s[0] == 3), "serve: '", key, "' has shape ", shape_text(s),
         ", expected an RGB image [H, W, 3] or [3, H, W]");
@@ -59,7 +59,7 @@ sim::Image image_of(const NdArray& a, std::string_view key) {
   const bool bytes = a.dtype == "|u1" || a.dtype == "<u1" || a.dtype == "=u1";
   check(bytes || (a.dtype.size() >= 2 && a.dtype[1] == 'f'), "serve: '", key, "' has dtype ", a.dtype,
         ", expected uint8 (|u1) or float in [0, 1] (<f4, <f8)");
-  sim::Image image{static_cast<int>(w), static_cast<int>(h), std::vector<uint8_t>(static_cast<size_t>(h * w * 3))};
+  eval::Image image{static_cast<int>(w), static_cast<int>(h), std::vector<uint8_t>(static_cast<size_t>(h * w * 3))};
   const auto* raw = reinterpret_cast<const uint8_t*>(a.data.data());
   if (bytes && !chw) {  // as the examples send them
     std::memcpy(image.rgb.data(), raw, image.rgb.size());
@@ -73,7 +73,8 @@ sim::Image image_of(const NdArray& a, std::string_view key) {
         const int64_t src = chw ? (c * h + y) * w + x : (y * w + x) * 3 + c;
         // openpi _parse_image: (255 * image).astype(np.uint8), here clamped first.
         image.rgb[static_cast<size_t>((y * w + x) * 3 + c)] =
-            bytes ? raw[src] : static_cast<uint8_t>(std::clamp(values[static_cast<size_t>(src)] * 255.0f, 0.0f, 255.0f));
+            bytes ? raw[src]
+                  : static_cast<uint8_t>(std::clamp(values[static_cast<size_t>(src)] * 255.0f, 0.0f, 255.0f));
       }
   return image;
 }
@@ -108,7 +109,7 @@ PolicyQuery policy_query(const Message& message, const ObsMap& map, const Policy
   return q;
 }
 
-Message observation_message(const sim::Observation& obs, const ObsMap& map,
+Message observation_message(const eval::Observation& obs, const ObsMap& map,
                             const std::vector<std::string>& camera_names, std::optional<uint64_t> sample_seed) {
   Message m;
   m[map.prompt_key] = obs.task;

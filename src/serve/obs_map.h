@@ -23,8 +23,8 @@
 #include <string_view>
 #include <vector>
 
+#include "eval/env.h"
 #include "serve/msgpack_numpy.h"
-#include "sim/env.h"
 
 namespace fibertune::serve {
 
@@ -48,7 +48,7 @@ ObsMap obs_map(std::string_view name_or_file, const std::vector<std::string>& ca
 
 // One query as the policy's code takes it.
 struct PolicyQuery {
-  sim::Observation obs;  // task, state, images by camera name
+  eval::Observation obs;  // task, state, images by camera name
   std::optional<uint64_t> sample_seed;
 };
 
@@ -64,12 +64,12 @@ PolicyQuery policy_query(const Message& message, const ObsMap& map, const Policy
 
 // An image as a client sends it: uint8 HWC, or float CHW / HWC in [0, 1]. Throws
 // fibertune::Error naming `key` on another rank, channel count or dtype.
-sim::Image image_of(const NdArray& a, std::string_view key);
+eval::Image image_of(const NdArray& a, std::string_view key);
 
 // The observation as fibertune's client sends it under `map`: images uint8 HWC from
 // obs.images by camera name (`camera_names` in the map's slot order), state float32, prompt,
 // and the sampling seed when given.
-Message observation_message(const sim::Observation& obs, const ObsMap& map,
+Message observation_message(const eval::Observation& obs, const ObsMap& map,
                             const std::vector<std::string>& camera_names, std::optional<uint64_t> sample_seed);
 
 }  // namespace fibertune::serve

@@ -17,7 +17,7 @@ void RemotePolicy::reset(uint64_t episode_seed) {
   calls_ = 0;
 }
 
-torch::Tensor RemotePolicy::sample_actions(const sim::Observation& obs) {
+torch::Tensor RemotePolicy::sample_actions(const eval::Observation& obs) {
   std::optional<uint64_t> seed;
   if (options_.send_seed) seed = eval::sample_seed(episode_seed_, calls_);
   ++calls_;

@@ -36,7 +36,7 @@ class RemotePolicy : public eval::Policy {
   void reset(uint64_t episode_seed) override;
   // [horizon, action_dim] float32 as the server sent them. Throws fibertune::Error on the
   // server's error text or a reply without actions.
-  torch::Tensor sample_actions(const sim::Observation& obs) override;
+  torch::Tensor sample_actions(const eval::Observation& obs) override;
   // The server's metadata frame, decoded.
   const Message& metadata() const { return metadata_; }
 

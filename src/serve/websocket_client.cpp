@@ -98,7 +98,10 @@ WebsocketClient::Frame WebsocketClient::receive() {
   if (ec) {
     const auto& reason = impl_->ws.reason();
     fail("serve client: the connection closed (", ec.message(),
-         reason.code ? ", code " + std::to_string(reason.code) + ": " + std::string(reason.reason.data(), reason.reason.size()) : std::string(), ")");
+         reason.code
+             ? ", code " + std::to_string(reason.code) + ": " + std::string(reason.reason.data(), reason.reason.size())
+             : std::string(),
+         ")");
   }
   return {impl_->ws.got_text(), beast::buffers_to_string(impl_->buffer.data())};
 }

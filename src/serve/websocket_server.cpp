@@ -91,7 +91,8 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
   // One read is always pending, so control frames (pings, close) are handled while a request
   // is with the Handler.
   void read() {
-    ws_.async_read_some(buffer_.prepare(kReadChunk), beast::bind_front_handler(&WsSession::on_read, shared_from_this()));
+    ws_.async_read_some(buffer_.prepare(kReadChunk),
+                        beast::bind_front_handler(&WsSession::on_read, shared_from_this()));
   }
 
   void on_read(beast::error_code ec, size_t bytes) {
@@ -144,9 +145,8 @@ class WsSession : public std::enable_shared_from_this<WsSession> {
       {
         auto session = std::move(self);
         auto executor = session->ws_.get_executor();
-        net::post(executor, [session = std::move(session), r = std::move(r)]() mutable {
-          session->on_response(std::move(r));
-        });
+        net::post(executor,
+                  [session = std::move(session), r = std::move(r)]() mutable { session->on_response(std::move(r)); });
       }
       { auto guard = std::move(work); }
     });
@@ -250,8 +250,9 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     response_.keep_alive(false);
     response_.set(http::field::server, "fibertune");
     response_.set(http::field::content_type, "text/plain");
-    response_.result(health ? http::status::ok : shared_.stopping ? http::status::service_unavailable
-                                                                    : http::status::upgrade_required);
+    response_.result(health             ? http::status::ok
+                     : shared_.stopping ? http::status::service_unavailable
+                                        : http::status::upgrade_required);
     response_.body() = health ? "OK\n" : "expected a websocket upgrade, or GET /healthz\n";
     response_.prepare_payload();
     http::async_write(stream_, response_, [self = shared_from_this()](beast::error_code, size_t) {
@@ -273,7 +274,9 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
 // that never ran.
 struct WebsocketServer::Impl {
   Impl(const ServerOptions& o, std::string metadata, Handler& handler)
-      : options(o), shared(handler, std::move(metadata), o.max_frame_bytes), acceptor(net::make_strand(ioc)),
+      : options(o),
+        shared(handler, std::move(metadata), o.max_frame_bytes),
+        acceptor(net::make_strand(ioc)),
         signals(ioc) {}
 
   void accept() {
@@ -309,9 +312,7 @@ WebsocketServer::WebsocketServer(const ServerOptions& options, std::string metad
   check(!ec, "serve: cannot listen on ", options.host, ":", options.port, " (", ec.message(), ")");
 }
 
-WebsocketServer::~WebsocketServer() {
-  stop();
-}
+WebsocketServer::~WebsocketServer() { stop(); }
 
 uint16_t WebsocketServer::port() const { return impl_->acceptor.local_endpoint().port(); }
 

@@ -53,8 +53,8 @@ double yaw_of(const std::array<double, 4>& q) {
 
 ScriptedExpert::ScriptedExpert(ExpertOptions options) : options_(options) {
   check(options_.control_hz > 0, "expert control_hz must be positive");
-  check(options_.timing_jitter >= 0 && options_.timing_jitter < 0.5,
-        "expert timing_jitter ", options_.timing_jitter, ": expected [0, 0.5)");
+  check(options_.timing_jitter >= 0 && options_.timing_jitter < 0.5, "expert timing_jitter ", options_.timing_jitter,
+        ": expected [0, 0.5)");
   reset(0);
 }
 
@@ -78,7 +78,7 @@ double ScriptedExpert::close_command(int64_t step) const {
   return options_.open_gripper * (1 - smooth(static_cast<double>(t - phase_start_[kClose]) / span));
 }
 
-void ScriptedExpert::lift_when_gripped(const Observation& obs, Phase phase) {
+void ScriptedExpert::lift_when_gripped(const eval::Observation& obs, Phase phase) {
   const double gripper = obs.state[5];
   const int64_t since = obs.step - last_gripper_step_;
   if (phase == kClose && last_gripper_step_ >= phase_start_[kClose] && since >= 1) {
@@ -95,11 +95,11 @@ void ScriptedExpert::lift_when_gripped(const Observation& obs, Phase phase) {
 
 int64_t ScriptedExpert::planned_steps() const { return phase_start_[kHold]; }
 
-void ScriptedExpert::update_anchors(const Observation& obs) {
+void ScriptedExpert::update_anchors(const eval::Observation& obs) {
   const auto& pv = obs.privileged;
   if (!started_) {
-    check(obs.state.size() == static_cast<size_t>(kNumJoints), "expert: observation state has ",
-          obs.state.size(), " values, expected ", kNumJoints);
+    check(obs.state.size() == static_cast<size_t>(kNumJoints), "expert: observation state has ", obs.state.size(),
+          " values, expected ", kNumJoints);
     a_.start = pv.tool_pos;
     a_.start_roll = from_lerobot(4, obs.state[4]);
     a_.start_gripper = obs.state[5];
@@ -126,15 +126,12 @@ void ScriptedExpert::update_anchors(const Observation& obs) {
   if (phase <= kCarry) {
     // Place so that the block, not the tool point, ends over the box centre: use the block's
     // offset in the jaw once it is held, the expected one before.
-    Vec3 offset = {a_.grasp[0] - pv.cube_pos[0], a_.grasp[1] - pv.cube_pos[1],
-                   options_.grasp_above_center};
+    Vec3 offset = {a_.grasp[0] - pv.cube_pos[0], a_.grasp[1] - pv.cube_pos[1], options_.grasp_above_center};
     if (phase >= kLift)
-      offset = {pv.tool_pos[0] - pv.cube_pos[0], pv.tool_pos[1] - pv.cube_pos[1],
-                pv.tool_pos[2] - pv.cube_pos[2]};
+      offset = {pv.tool_pos[0] - pv.cube_pos[0], pv.tool_pos[1] - pv.cube_pos[1], pv.tool_pos[2] - pv.cube_pos[2]};
     const double bx = pv.target_pos[0] + offset[0], by = pv.target_pos[1] + offset[1];
     a_.over_box = {bx, by, options_.carry_height};
-    a_.release = {bx, by,
-                  pv.target_pos[2] + options_.release_clearance + kCubeHalf + offset[2]};
+    a_.release = {bx, by, pv.target_pos[2] + options_.release_clearance + kCubeHalf + offset[2]};
     a_.retreat = {bx, by, options_.carry_height};
   }
 }
@@ -201,7 +198,7 @@ std::array<float, 6> ScriptedExpert::target_at(int64_t step) const {
   return out;
 }
 
-std::vector<std::array<float, 6>> ScriptedExpert::plan(const Observation& obs, int horizon) {
+std::vector<std::array<float, 6>> ScriptedExpert::plan(const eval::Observation& obs, int horizon) {
   check(horizon >= 1, "expert: horizon must be >= 1, got ", horizon);
   if (obs.step == 0) {  // a new episode without reset(): same durations, nothing carried over
     started_ = false;

@@ -10,15 +10,15 @@
 #include <cstdint>
 #include <vector>
 
-#include "sim/env.h"
+#include "eval/env.h"
 #include "sim/kinematics.h"
 
 namespace fibertune::sim {
 
 struct ExpertOptions {
   double control_hz = 30;
-  double timing_jitter = 0.2;   // each phase lasts nominal * U(1 - j, 1 + j)
-  double open_gripper = 45;     // LeRobot units (0 closed .. 100 open)
+  double timing_jitter = 0.2;     // each phase lasts nominal * U(1 - j, 1 + j)
+  double open_gripper = 45;       // LeRobot units (0 closed .. 100 open)
   double approach_height = 0.06;  // tool point above the table before descending, m
   double carry_height = 0.065;
   double grasp_above_center = 0.004;  // tool point above the cube centre when closing
@@ -40,7 +40,7 @@ class ScriptedExpert {
   void reset(uint64_t seed);
   // Joint targets (LeRobot units) for control steps obs.step .. obs.step + horizon - 1, from
   // the observed joint state and ground truth; [horizon][6].
-  std::vector<std::array<float, 6>> plan(const Observation& obs, int horizon);
+  std::vector<std::array<float, 6>> plan(const eval::Observation& obs, int horizon);
   // Nominal episode length in control steps for the drawn durations.
   int64_t planned_steps() const;
 
@@ -51,16 +51,16 @@ class ScriptedExpert {
     double start_roll = 0, grasp_roll = 0;
     double start_gripper = 0;
   };
-  void update_anchors(const Observation& obs);
+  void update_anchors(const eval::Observation& obs);
   // Ends the close phase once the jaw has stopped on the block (its state no longer falls
   // although the command is below it), moving the lift and every later phase earlier.
-  void lift_when_gripped(const Observation& obs, Phase phase);
+  void lift_when_gripped(const eval::Observation& obs, Phase phase);
   // The gripper command of the close phase at control step `step`.
   double close_command(int64_t step) const;
   std::array<float, 6> target_at(int64_t step) const;
 
   ExpertOptions options_;
-  std::array<int64_t, kHold + 1> phase_start_{};  // control step each phase begins
+  std::array<int64_t, kHold + 1> phase_start_{};    // control step each phase begins
   std::array<int64_t, kHold + 1> nominal_start_{};  // ... as drawn by reset()
   Anchors a_;
   bool started_ = false;

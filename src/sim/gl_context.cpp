@@ -33,8 +33,8 @@ Platform& platform(GlBackend backend) {
   static std::unique_ptr<Platform> loaded;
   std::lock_guard<std::mutex> lock(mutex);
   if (loaded) {
-    check(loaded->backend == backend, "renderer ", gl_backend_name(backend), ": this process ",
-          "already renders with ", gl_backend_name(loaded->backend),
+    check(loaded->backend == backend, "renderer ", gl_backend_name(backend), ": this process ", "already renders with ",
+          gl_backend_name(loaded->backend),
           " (MuJoCo binds to one GL platform per process); use the same --renderer throughout");
     return *loaded;
   }
@@ -55,8 +55,8 @@ Platform& platform(GlBackend backend) {
     handle = dlopen(n, RTLD_NOW | RTLD_GLOBAL);
     if (handle) break;
   }
-  check(handle != nullptr, "renderer ", gl_backend_name(backend), ": cannot load ", names[0],
-        " (", dlerror(), "); install it or ", other_backend_hint(backend));
+  check(handle != nullptr, "renderer ", gl_backend_name(backend), ": cannot load ", names[0], " (", dlerror(),
+        "); install it or ", other_backend_hint(backend));
   loaded = std::make_unique<Platform>(Platform{backend, handle});
   return *loaded;
 }
@@ -77,9 +77,7 @@ GlBackend parse_gl_backend(const std::string& name) {
   fail("unknown renderer '", name, "' (expected osmesa or egl)");
 }
 
-std::string gl_backend_name(GlBackend backend) {
-  return backend == GlBackend::kOsMesa ? "osmesa" : "egl";
-}
+std::string gl_backend_name(GlBackend backend) { return backend == GlBackend::kOsMesa ? "osmesa" : "egl"; }
 
 struct GlContext::State {
   // OSMesa
@@ -95,8 +93,7 @@ struct GlContext::State {
   decltype(&eglDestroyContext) egl_destroy = nullptr;
 };
 
-GlContext::GlContext(GlBackend backend, int width, int height)
-    : backend_(backend), state_(std::make_unique<State>()) {
+GlContext::GlContext(GlBackend backend, int width, int height) : backend_(backend), state_(std::make_unique<State>()) {
   void* lib = platform(backend).handle;
   auto& s = *state_;
   if (backend == GlBackend::kOsMesa) {
@@ -104,8 +101,7 @@ GlContext::GlContext(GlBackend backend, int width, int height)
     s.osmesa_make_current = symbol<decltype(&OSMesaMakeCurrent)>(lib, "OSMesaMakeCurrent", backend);
     s.osmesa_destroy = symbol<decltype(&OSMesaDestroyContext)>(lib, "OSMesaDestroyContext", backend);
     s.osmesa = create(OSMESA_RGBA, 24, 8, 0, nullptr);
-    check(s.osmesa != nullptr, "renderer osmesa: OSMesaCreateContextExt failed; ",
-          other_backend_hint(backend));
+    check(s.osmesa != nullptr, "renderer osmesa: OSMesaCreateContextExt failed; ", other_backend_hint(backend));
     s.width = width;
     s.height = height;
     s.buffer.assign(static_cast<size_t>(width) * height * 4, 0);
@@ -122,18 +118,30 @@ GlContext::GlContext(GlBackend backend, int width, int height)
     EGLint major = 0, minor = 0;
     check(s.display != EGL_NO_DISPLAY && initialize(s.display, &major, &minor),
           "renderer egl: eglInitialize failed (EGL error 0x", fmt::format("{:x}", get_error()),
-          "; EGL_PLATFORM=", std::getenv("EGL_PLATFORM") ? std::getenv("EGL_PLATFORM") : "",
-          "); ", other_backend_hint(backend));
-    const EGLint attributes[] = {EGL_RED_SIZE, 8, EGL_GREEN_SIZE, 8, EGL_BLUE_SIZE, 8,
-                                 EGL_ALPHA_SIZE, 8, EGL_DEPTH_SIZE, 24, EGL_STENCIL_SIZE, 8,
-                                 EGL_SURFACE_TYPE, EGL_PBUFFER_BIT, EGL_RENDERABLE_TYPE,
-                                 EGL_OPENGL_BIT, EGL_NONE};
+          "; EGL_PLATFORM=", std::getenv("EGL_PLATFORM") ? std::getenv("EGL_PLATFORM") : "", "); ",
+          other_backend_hint(backend));
+    const EGLint attributes[] = {EGL_RED_SIZE,
+                                 8,
+                                 EGL_GREEN_SIZE,
+                                 8,
+                                 EGL_BLUE_SIZE,
+                                 8,
+                                 EGL_ALPHA_SIZE,
+                                 8,
+                                 EGL_DEPTH_SIZE,
+                                 24,
+                                 EGL_STENCIL_SIZE,
+                                 8,
+                                 EGL_SURFACE_TYPE,
+                                 EGL_PBUFFER_BIT,
+                                 EGL_RENDERABLE_TYPE,
+                                 EGL_OPENGL_BIT,
+                                 EGL_NONE};
     EGLConfig config = nullptr;
     EGLint count = 0;
     check(choose(s.display, attributes, &config, 1, &count) && count > 0,
           "renderer egl: no RGBA8 + depth24 OpenGL config; ", other_backend_hint(backend));
-    check(bind_api(EGL_OPENGL_API), "renderer egl: eglBindAPI(EGL_OPENGL_API) failed; ",
-          other_backend_hint(backend));
+    check(bind_api(EGL_OPENGL_API), "renderer egl: eglBindAPI(EGL_OPENGL_API) failed; ", other_backend_hint(backend));
     s.egl = create(s.display, config, EGL_NO_CONTEXT, nullptr);
     check(s.egl != EGL_NO_CONTEXT, "renderer egl: eglCreateContext failed (EGL error 0x",
           fmt::format("{:x}", get_error()), "); ", other_backend_hint(backend));

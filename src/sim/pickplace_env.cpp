@@ -42,14 +42,12 @@ int id_of(const mjModel* m, mjtObj type, const char* name) {
 bool touching(const mjData* d, int geom_a, int geom_b) {
   for (int i = 0; i < d->ncon; ++i) {
     const auto& c = d->contact[i];
-    if ((c.geom1 == geom_a && c.geom2 == geom_b) || (c.geom1 == geom_b && c.geom2 == geom_a))
-      return true;
+    if ((c.geom1 == geom_a && c.geom2 == geom_b) || (c.geom1 == geom_b && c.geom2 == geom_a)) return true;
   }
   return false;
 }
 
-void look_at(mjModel* m, int cam, const std::array<double, 3>& pos,
-             const std::array<double, 3>& target) {
+void look_at(mjModel* m, int cam, const std::array<double, 3>& pos, const std::array<double, 3>& target) {
   // Camera axes: -z looks at the target, x is horizontal, y completes a right-handed frame.
   mjtNum look[3] = {target[0] - pos[0], target[1] - pos[1], target[2] - pos[2]};
   mju_normalize3(look);
@@ -82,21 +80,19 @@ const char* layout_name(Layout layout) {
 
 float to_lerobot(int joint, double radians) {
   if (joint == kNumJoints - 1)
-    return static_cast<float>((radians - kJointLower[joint]) /
-                              (kJointUpper[joint] - kJointLower[joint]) * 100.0);
+    return static_cast<float>((radians - kJointLower[joint]) / (kJointUpper[joint] - kJointLower[joint]) * 100.0);
   return static_cast<float>(radians * 180.0 / std::numbers::pi);
 }
 
 double from_lerobot(int joint, double value) {
-  if (joint == kNumJoints - 1)
-    return kJointLower[joint] + value / 100.0 * (kJointUpper[joint] - kJointLower[joint]);
+  if (joint == kNumJoints - 1) return kJointLower[joint] + value / 100.0 * (kJointUpper[joint] - kJointLower[joint]);
   return value * std::numbers::pi / 180.0;
 }
 
 PickPlaceEnv::PickPlaceEnv(PickPlaceOptions options) : options_(std::move(options)) {
   install_mujoco_error_handler();
-  check(options_.control_hz > 0 && options_.control_hz <= 200, "sim control_hz ",
-        options_.control_hz, ": expected (0, 200]");
+  check(options_.control_hz > 0 && options_.control_hz <= 200, "sim control_hz ", options_.control_hz,
+        ": expected (0, 200]");
   check(options_.episode_seconds > 0 && options_.episode_seconds <= 600, "sim episode_seconds ",
         options_.episode_seconds, ": expected (0, 600]");
   check(options_.steps_after_success >= 0, "sim steps_after_success must be >= 0");
@@ -104,8 +100,7 @@ PickPlaceEnv::PickPlaceEnv(PickPlaceOptions options) : options_(std::move(option
   check(std::abs(sps - std::round(sps)) < 1e-6, "sim timestep ", options_.scene.timestep,
         ": 1/timestep must be a whole number of steps per second");
   steps_per_second_ = static_cast<int>(std::round(sps));
-  check(steps_per_second_ >= options_.control_hz, "sim: control_hz ", options_.control_hz,
-        " exceeds the physics rate");
+  check(steps_per_second_ >= options_.control_hz, "sim: control_hz ", options_.control_hz, " exceeds the physics rate");
   find_color(options_.palette, options_.color);
   max_steps_ = static_cast<int64_t>(std::llround(options_.episode_seconds * options_.control_hz));
 
@@ -135,8 +130,7 @@ PickPlaceEnv::PickPlaceEnv(PickPlaceOptions options) : options_(std::move(option
   const int cube_joint = id_of(model_, mjOBJ_JOINT, "cube");
   cube_qpos_ = model_->jnt_qposadr[cube_joint];
   cube_dof_ = model_->jnt_dofadr[cube_joint];
-  for (const char* name : kJointNames)
-    joint_qpos_.push_back(model_->jnt_qposadr[id_of(model_, mjOBJ_JOINT, name)]);
+  for (const char* name : kJointNames) joint_qpos_.push_back(model_->jnt_qposadr[id_of(model_, mjOBJ_JOINT, name)]);
   for (int i = 0; i < options_.scene.num_distractors; ++i) {
     const std::string name = "distractor" + std::to_string(i);
     const int body = id_of(model_, mjOBJ_BODY, name.c_str());
@@ -153,8 +147,8 @@ PickPlaceEnv::~PickPlaceEnv() {
 }
 
 void PickPlaceEnv::build_renderer() {
-  renderer_ = std::make_unique<Renderer>(model_, options_.renderer, options_.scene.image_width,
-                                         options_.scene.image_height);
+  renderer_ =
+      std::make_unique<Renderer>(model_, options_.renderer, options_.scene.image_width, options_.scene.image_height);
 }
 
 void PickPlaceEnv::set_render(bool render) {
@@ -175,9 +169,7 @@ void PickPlaceEnv::set_condition(const std::string& condition) {
 
 const BlockColor& PickPlaceEnv::color() const { return find_color(options_.palette, options_.color); }
 
-std::string PickPlaceEnv::task() const {
-  return "pick up the " + options_.color + " block and place it in the box";
-}
+std::string PickPlaceEnv::task() const { return "pick up the " + options_.color + " block and place it in the box"; }
 
 void PickPlaceEnv::randomize(uint64_t seed) {
   // One stream per quantity, so adding a randomised quantity later does not move the others.
@@ -190,8 +182,7 @@ void PickPlaceEnv::randomize(uint64_t seed) {
   const double* box_ys = near_box ? kNearBoxY : kBoxY;
   const double cube_x = layout.uniform(kCubeX[0], kCubeX[1]);
   const double cube_y = side * layout.uniform(kCubeY[0], kCubeY[1]);
-  const double yaw = std::atan2(cube_y, cube_x - kPanAxisX) +
-                     side * layout.uniform(-kCubeYawSpread, kCubeYawSpread);
+  const double yaw = std::atan2(cube_y, cube_x - kPanAxisX) + side * layout.uniform(-kCubeYawSpread, kCubeYawSpread);
   const double box_x = layout.uniform(box_xs[0], box_xs[1]);
   const double box_y = side * layout.uniform(box_ys[0], box_ys[1]);
   model_->body_pos[3 * target_body_ + 0] = box_x;
@@ -271,13 +262,12 @@ void PickPlaceEnv::randomize(uint64_t seed) {
   // The arm at home with a little joint noise.
   auto home = top_down_ik(kHomeTool, std::numbers::pi / 2);
   check(home.has_value(), "pick-place scene: the home pose is out of reach");
-  for (int j = 0; j < kNumJoints - 1; ++j)
-    data_->qpos[joint_qpos_[j]] = (*home)[j] + arm.uniform(-0.03, 0.03);
+  for (int j = 0; j < kNumJoints - 1; ++j) data_->qpos[joint_qpos_[j]] = (*home)[j] + arm.uniform(-0.03, 0.03);
   data_->qpos[joint_qpos_[kNumJoints - 1]] = kHomeGripper;
   for (int j = 0; j < kNumJoints; ++j) data_->ctrl[j] = data_->qpos[joint_qpos_[j]];
 }
 
-Observation PickPlaceEnv::reset(uint64_t seed) {
+eval::Observation PickPlaceEnv::reset(uint64_t seed) {
   mj_resetData(model_, data_);
   randomize(seed);
   mj_forward(model_, data_);
@@ -296,22 +286,21 @@ Observation PickPlaceEnv::reset(uint64_t seed) {
 
 void PickPlaceEnv::physics_step(bool& contact_seen) {
   mj_step(model_, data_);
-  contact_seen = contact_seen || touching(data_, cube_geom_, fixed_pad_) ||
-                 touching(data_, cube_geom_, moving_pad_);
+  contact_seen = contact_seen || touching(data_, cube_geom_, fixed_pad_) || touching(data_, cube_geom_, moving_pad_);
 }
 
-StepResult PickPlaceEnv::step(std::span<const float> action) {
+eval::StepResult PickPlaceEnv::step(std::span<const float> action) {
   check(started_, "pick-place env: step() before reset()");
   check(!done_, "pick-place env: step() after the episode ended; call reset()");
-  check(action.size() == static_cast<size_t>(kNumJoints), "pick-place env: action has ",
-        action.size(), " components, expected ", kNumJoints);
-  StepResult result;
+  check(action.size() == static_cast<size_t>(kNumJoints), "pick-place env: action has ", action.size(),
+        " components, expected ", kNumJoints);
+  eval::StepResult result;
   for (size_t j = 0; j < action.size(); ++j) {
     if (!std::isfinite(action[j])) {
       done_ = true;
       result.done = true;
-      result.failure = "non-finite action at step " + std::to_string(step_) + " (" +
-                       kJointNames[j] + " = " + std::to_string(action[j]) + ")";
+      result.failure = "non-finite action at step " + std::to_string(step_) + " (" + kJointNames[j] + " = " +
+                       std::to_string(action[j]) + ")";
       result.stages = flags_;
       result.observation = observe();
       return result;
@@ -403,10 +392,10 @@ int PickPlaceEnv::camera_id(const std::string& camera) const {
   return id;
 }
 
-Image PickPlaceEnv::render(const std::string& camera) {
+eval::Image PickPlaceEnv::render(const std::string& camera) {
   const int id = camera_id(camera);
   if (!renderer_) build_renderer();
-  Image image;
+  eval::Image image;
   renderer_->render(model_, data_, id, image);
   return image;
 }
@@ -428,8 +417,8 @@ std::vector<uint8_t> PickPlaceEnv::scene_classes(const std::string& camera) {
     if (model_->body_rootid[b] == base) body_class[static_cast<size_t>(b)] = kArmClass;
   body_class[static_cast<size_t>(target_body_)] = kBoxClass;
   const auto& palette = options_.palette;
-  const auto block = std::find_if(palette.begin(), palette.end(),
-                                  [&](const BlockColor& c) { return c.name == options_.color; });
+  const auto block =
+      std::find_if(palette.begin(), palette.end(), [&](const BlockColor& c) { return c.name == options_.color; });
   body_class[static_cast<size_t>(cube_body_)] = static_cast<uint8_t>(kFirstColorClass + (block - palette.begin()));
   for (size_t i = 0; i < distractor_body_.size(); ++i)
     body_class[static_cast<size_t>(distractor_body_[i])] =
@@ -440,8 +429,8 @@ std::vector<uint8_t> PickPlaceEnv::scene_classes(const std::string& camera) {
   return classes;
 }
 
-Observation PickPlaceEnv::observe() {
-  Observation o;
+eval::Observation PickPlaceEnv::observe() {
+  eval::Observation o;
   o.step = step_;
   o.time = static_cast<double>(step_) / options_.control_hz;
   o.task = task();

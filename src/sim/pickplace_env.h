@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "sim/env.h"
+#include "eval/env.h"
 #include "sim/gl_context.h"
 #include "sim/scene.h"
 #include "sim/stages.h"
@@ -41,12 +41,12 @@ const char* layout_name(Layout layout);
 struct PickPlaceOptions {
   SceneOptions scene;
   std::vector<BlockColor> palette = default_palette();
-  std::string color = "yellow";   // the block's colour (a palette name)
+  std::string color = "yellow";  // the block's colour (a palette name)
   Layout layout = Layout::kStandard;
   double control_hz = 30;
-  double episode_seconds = 10;    // the episode limit
+  double episode_seconds = 10;  // the episode limit
   GlBackend renderer = GlBackend::kOsMesa;
-  bool render = true;             // render camera images into observations
+  bool render = true;  // render camera images into observations
   bool randomize_lighting = true;
   bool randomize_camera = true;
   // Control steps to keep running after success before done (recordings end on a settled
@@ -60,7 +60,7 @@ struct PickPlaceOptions {
 // their colour: kFirstColorClass + the colour's palette index.
 enum SceneClass : uint8_t { kNothingClass = 0, kTableClass = 1, kArmClass = 2, kBoxClass = 3, kFirstColorClass = 4 };
 
-class PickPlaceEnv : public Env {
+class PickPlaceEnv : public eval::Env {
  public:
   // Builds the scene and (when rendering) the renderer. Throws fibertune::Error on bad options
   // or a renderer that cannot start.
@@ -69,12 +69,12 @@ class PickPlaceEnv : public Env {
 
   std::vector<std::string> conditions() const override;
   void set_condition(const std::string& condition) override;
-  Observation reset(uint64_t seed) override;
-  StepResult step(std::span<const float> action) override;
+  eval::Observation reset(uint64_t seed) override;
+  eval::StepResult step(std::span<const float> action) override;
   int action_dim() const override { return kNumJoints; }
   double control_hz() const override { return options_.control_hz; }
   int64_t max_steps() const override { return max_steps_; }
-  const StageSteps& stage_steps() const override { return stage_steps_; }
+  const eval::StageSteps& stage_steps() const override { return stage_steps_; }
   void set_render(bool render) override;
   std::vector<std::string> camera_names() const override { return {"front", "wrist"}; }
 
@@ -92,7 +92,7 @@ class PickPlaceEnv : public Env {
   // Recomputes derived quantities after a caller edited data()->qpos.
   void forward();
   // Renders camera `name` of the current state.
-  Image render(const std::string& camera);
+  eval::Image render(const std::string& camera);
   // The model geom id seen at each pixel of camera `name` (Renderer::segment), -1 for none.
   std::vector<int> segment(const std::string& camera);
   int cube_geom() const { return cube_geom_; }
@@ -108,7 +108,7 @@ class PickPlaceEnv : public Env {
  private:
   void build_renderer();
   int camera_id(const std::string& camera) const;
-  Observation observe();
+  eval::Observation observe();
   void randomize(uint64_t seed);
   void physics_step(bool& contact_seen);
 
@@ -129,8 +129,8 @@ class PickPlaceEnv : public Env {
   bool started_ = false;
   int64_t success_hold_ = 0;
   int64_t clipped_ = 0;
-  StageSteps stage_steps_;
-  StageFlags flags_;
+  eval::StageSteps stage_steps_;
+  eval::StageFlags flags_;
 };
 
 // Joint angles (radians) <-> LeRobot SO-101 units (degrees; gripper 0..100 over its range).

@@ -68,16 +68,16 @@ std::vector<FeatureSpec> demonstration_features(int width, int height, FeatureTy
   return f;
 }
 
-Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color,
-                       uint64_t seed, bool& success, double action_noise_deg) {
+Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color, uint64_t seed,
+                       bool& success, double action_noise_deg) {
   env.set_condition(color);
   env.set_render(true);
   expert.reset(seed);
-  Observation obs = env.reset(seed);
+  eval::Observation obs = env.reset(seed);
   std::vector<std::vector<float>> states, actions;
-  std::vector<Image> front, wrist;
+  std::vector<eval::Image> front, wrist;
   JointNoise noise(seed, action_noise_deg, env.control_hz());
-  StepResult step;
+  eval::StepResult step;
   while (!step.done) {
     const auto a = expert.plan(obs, 1)[0];
     states.push_back(obs.state);
@@ -100,7 +100,7 @@ Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::str
   }
   ep.features["observation.state"] = state;
   ep.features["action"] = action;
-  const auto stack = [t](const std::vector<Image>& images) {
+  const auto stack = [t](const std::vector<eval::Image>& images) {
     const int h = images.front().height, w = images.front().width;
     auto out = torch::empty({t, h, w, 3}, torch::kUInt8);
     for (int64_t i = 0; i < t; ++i)
@@ -144,10 +144,9 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
   wo.robot_type = "so101_follower";
   wo.video = options.video;
   wo.video.fps = static_cast<int>(std::lround(first.control_hz()));
-  LeRobotWriter writer(options.out,
-                       demonstration_features(env_options.scene.image_width, env_options.scene.image_height,
-                                              options.camera_type),
-                       wo);
+  LeRobotWriter writer(
+      options.out,
+      demonstration_features(env_options.scene.image_width, env_options.scene.image_height, options.camera_type), wo);
   RecordSummary summary;
   std::vector<int64_t> next_attempt(options.colors.size(), 0);
   for (int64_t e = 0; e < options.episodes; ++e) {
@@ -157,8 +156,7 @@ RecordSummary record_demonstrations(const RecordOptions& options) {
     bool success = false;
     for (int64_t tries = 0;; ++tries) {
       check(tries < options.max_attempts_per_episode, "sim record: the expert failed ",
-            options.max_attempts_per_episode, " attempts in a row for colour ", color,
-            " (episode ", e, ")");
+            options.max_attempts_per_episode, " attempts in a row for colour ", color, " (episode ", e, ")");
       // Per colour, attempts draw consecutive seeds, independent of the other colours.
       const uint64_t seed = demonstration_seed(options.seed, color, next_attempt[c]++);
       Episode ep = record_episode(env, expert, color, seed, success, options.action_noise_deg);

@@ -28,13 +28,13 @@ struct RecordOptions {
   std::vector<std::string> colors = {"yellow", "orange", "purple"};  // round robin
   uint64_t seed = 0;
   std::filesystem::path out;
-  PickPlaceOptions env;     // render is forced on; steps_after_success as given here
+  PickPlaceOptions env;  // render is forced on; steps_after_success as given here
   // Distractor cubes per episode, in turn for each colour (episode e has colour
   // colors[e % C] and distractor_counts[(e / C) % size]), so every colour sees every count;
   // empty: env.scene.num_distractors for all. A mixture of scene variants in one dataset.
   std::vector<int> distractor_counts;
   ExpertOptions expert;
-  int steps_after_success = 15;   // frames kept after success (the arm retreating)
+  int steps_after_success = 15;  // frames kept after success (the arm retreating)
   // Std (degrees) of the slowly varying noise added to the executed arm joints; the recorded
   // action stays the expert's target (DART; recorder.cpp). 0: the expert's own motion.
   double action_noise_deg = 0;
@@ -55,8 +55,8 @@ struct RecordSummary {
 // Runs one expert episode of `color` from `seed` and returns it as an Episode; `success`
 // tells whether the expert completed the task. `env` must render. With action_noise_deg > 0
 // the executed joints are perturbed (RecordOptions::action_noise_deg), seeded by `seed`.
-Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color,
-                       uint64_t seed, bool& success, double action_noise_deg = 0);
+Episode record_episode(PickPlaceEnv& env, ScriptedExpert& expert, const std::string& color, uint64_t seed,
+                       bool& success, double action_noise_deg = 0);
 
 // Writes the dataset to options.out (atomically, via LeRobotWriter). Throws fibertune::Error
 // if the folder exists, an option is out of range, or the expert fails an episode

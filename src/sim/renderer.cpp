@@ -9,9 +9,8 @@ namespace fibertune::sim {
 
 Renderer::Renderer(const mjModel* model, GlBackend backend, int width, int height)
     : gl_(backend, width, height), width_(width), height_(height) {
-  check(width <= model->vis.global.offwidth && height <= model->vis.global.offheight,
-        "renderer: image ", width, "x", height, " exceeds the model's offscreen buffer ",
-        model->vis.global.offwidth, "x", model->vis.global.offheight);
+  check(width <= model->vis.global.offwidth && height <= model->vis.global.offheight, "renderer: image ", width, "x",
+        height, " exceeds the model's offscreen buffer ", model->vis.global.offwidth, "x", model->vis.global.offheight);
   install_mujoco_error_handler();
   mjv_defaultScene(&scene_);
   mjv_defaultOption(&option_);
@@ -23,8 +22,8 @@ Renderer::Renderer(const mjModel* model, GlBackend backend, int width, int heigh
     mjr_makeContext(model, &context_, mjFONTSCALE_50);
   } catch (const Error& e) {
     mjv_freeScene(&scene_);
-    fail("renderer ", gl_backend_name(backend), ": MuJoCo could not create its render context (",
-         e.what(), "); pick the other --renderer (osmesa or egl)");
+    fail("renderer ", gl_backend_name(backend), ": MuJoCo could not create its render context (", e.what(),
+         "); pick the other --renderer (osmesa or egl)");
   }
   mjr_setBuffer(mjFB_OFFSCREEN, &context_);
   check(context_.currentBuffer == mjFB_OFFSCREEN, "renderer ", gl_backend_name(backend),
@@ -52,14 +51,13 @@ void Renderer::draw(const mjModel* model, mjData* data, int camera_id) {
   mjr_readPixels(rows_.data(), nullptr, viewport, &context_);
 }
 
-void Renderer::render(const mjModel* model, mjData* data, int camera_id, Image& out) {
+void Renderer::render(const mjModel* model, mjData* data, int camera_id, eval::Image& out) {
   draw(model, data, camera_id);
   const size_t row = static_cast<size_t>(width_) * 3;
   out.width = width_;
   out.height = height_;
   out.rgb.resize(rows_.size());
-  for (int y = 0; y < height_; ++y)
-    std::memcpy(out.rgb.data() + row * y, rows_.data() + row * (height_ - 1 - y), row);
+  for (int y = 0; y < height_; ++y) std::memcpy(out.rgb.data() + row * y, rows_.data() + row * (height_ - 1 - y), row);
 }
 
 void Renderer::segment(const mjModel* model, mjData* data, int camera_id, std::vector<int>& geoms) {

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "sim/env.h"
+#include "eval/env.h"
 #include "sim/gl_context.h"
 
 namespace fibertune::sim {
@@ -25,7 +25,7 @@ class Renderer {
 
   // Renders fixed camera `camera_id` for the state in `data` into `out` (resized as needed),
   // upright: MuJoCo reads rows bottom-up, so they are flipped here.
-  void render(const mjModel* model, mjData* data, int camera_id, Image& out);
+  void render(const mjModel* model, mjData* data, int camera_id, eval::Image& out);
 
   // The geom seen at each pixel of the same view, upright, [height * width] row-major: its id
   // in the model, or -1 where no geom is (the sky). Rendered with MuJoCo's segmentation

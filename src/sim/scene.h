@@ -17,13 +17,11 @@
 namespace fibertune::sim {
 
 inline constexpr int kNumJoints = 6;
-inline constexpr std::array<const char*, kNumJoints> kJointNames = {
-    "shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll", "gripper"};
+inline constexpr std::array<const char*, kNumJoints> kJointNames = {"shoulder_pan", "shoulder_lift", "elbow_flex",
+                                                                    "wrist_flex",   "wrist_roll",    "gripper"};
 // Joint limits in radians (new calibration). ref: so101_new_calib.xml joint ranges.
-inline constexpr std::array<double, kNumJoints> kJointLower = {-1.91986, -1.74533, -1.69,
-                                                               -1.65806, -2.74385, -0.17453};
-inline constexpr std::array<double, kNumJoints> kJointUpper = {1.91986, 1.74533, 1.69,
-                                                               1.65806, 2.84121, 1.74533};
+inline constexpr std::array<double, kNumJoints> kJointLower = {-1.91986, -1.74533, -1.69, -1.65806, -2.74385, -0.17453};
+inline constexpr std::array<double, kNumJoints> kJointUpper = {1.91986, 1.74533, 1.69, 1.65806, 2.84121, 1.74533};
 
 // Geometry of the chain at q = 0 (metres, base frame; z up, x forward).
 inline constexpr double kPanAxisX = 0.039, kPanAxisZ = 0.062;
@@ -34,9 +32,9 @@ inline constexpr double kWristToRoll = 0.061;                       // wrist_fle
 inline constexpr double kRollToTcp = 0.098;                         // roll frame -> pinch point
 
 // The cube and the target box.
-inline constexpr double kCubeHalf = 0.0125;       // a 2.5 cm cube
-inline constexpr double kBoxInnerHalf = 0.04;     // 8 x 8 cm inside
-inline constexpr double kBoxWallHeight = 0.025;   // above the box floor
+inline constexpr double kCubeHalf = 0.0125;      // a 2.5 cm cube
+inline constexpr double kBoxInnerHalf = 0.04;    // 8 x 8 cm inside
+inline constexpr double kBoxWallHeight = 0.025;  // above the box floor
 inline constexpr double kBoxWallThickness = 0.005;
 inline constexpr double kBoxFloorThickness = 0.004;
 
@@ -65,7 +63,7 @@ const BlockColor& find_color(const std::vector<BlockColor>& palette, const std::
 std::vector<BlockColor> parse_palette(const std::string& text);
 
 struct SceneOptions {
-  int image_width = 128;   // both cameras
+  int image_width = 128;  // both cameras
   int image_height = 128;
   int num_distractors = 0;  // extra cubes in other palette colours
   // Multisample anti-aliasing of the offscreen buffer (MuJoCo's offsamples); 0 is fastest.

@@ -44,12 +44,12 @@ std::string describe(const torch::Tensor& t) { return detail::concat(dtype_name(
 
 // The per-step constants of one parameter, in the order torch::optim::AdamW applies them.
 struct StepScalars {
-  double decay;         // 1 - lr * wd
+  double decay;  // 1 - lr * wd
   double beta1, one_minus_beta1, beta2, one_minus_beta2;
-  double bc2_sqrt;      // sqrt(1 - beta2^t)
+  double bc2_sqrt;  // sqrt(1 - beta2^t)
   double eps;
-  double neg_step;      // -lr / (1 - beta1^t)
-  double grad_scale;    // the clipping coefficient (1: none)
+  double neg_step;    // -lr / (1 - beta1^t)
+  double grad_scale;  // the clipping coefficient (1: none)
 };
 
 // x86-64 builds target the baseline ISA (SSE2); the fused loop is also compiled for AVX2 and
@@ -89,7 +89,8 @@ FIBERTUNE_FUSED_CLONES void fused_range(P* __restrict p, const G* __restrict g, 
 
 template <typename P, typename G, typename O>
 void fused_update(P* p, const G* g, O* m, O* v, int64_t n, const StepScalars& s) {
-  at::parallel_for(0, n, kFusedGrain, [&](int64_t begin, int64_t end) { fused_range<P, G, O>(p, g, m, v, begin, end, s); });
+  at::parallel_for(0, n, kFusedGrain,
+                   [&](int64_t begin, int64_t end) { fused_range<P, G, O>(p, g, m, v, begin, end, s); });
 }
 
 template <typename P, typename G, typename O>
@@ -157,9 +158,9 @@ void foreach_chunk(const std::vector<ForeachItem>& items, const StepScalars& s) 
   }
   // A bfloat16 / float16 parameter: form the new value in float32 inside D, then round once.
   at::_foreach_reciprocal_(D);
-  at::_foreach_mul_(D, M);                // m / denom
-  at::_foreach_mul_(D, neg_step);         // -lr / bc1 * m / denom
-  at::_foreach_add_(D, P, s.decay);       // + (1 - lr wd) p
+  at::_foreach_mul_(D, M);           // m / denom
+  at::_foreach_mul_(D, neg_step);    // -lr / bc1 * m / denom
+  at::_foreach_add_(D, P, s.decay);  // + (1 - lr wd) p
   for (size_t i = 0; i < P.size(); ++i) P[i].copy_(D[i]);
 }
 
@@ -294,8 +295,8 @@ void AdamW::step(double lr) {
   torch::NoGradGuard no_grad;
   ++steps_;
   const auto& o = options_;
-  StepScalars s{1.0 - lr * o.weight_decay, o.beta1, 1.0 - o.beta1, o.beta2, 1.0 - o.beta2, 0.0, o.eps, 0.0,
-                grad_scale_};
+  StepScalars s{
+      1.0 - lr * o.weight_decay, o.beta1, 1.0 - o.beta1, o.beta2, 1.0 - o.beta2, 0.0, o.eps, 0.0, grad_scale_};
   grad_scale_ = 1.0;
   std::vector<ForeachItem> foreach_items;
   for (size_t i = 0; i < parameters_.size(); ++i) {
@@ -350,8 +351,8 @@ namespace {
 // The value of an integer scalar entry, or a problem appended to `problems`.
 std::optional<int64_t> int_scalar(const std::string& key, const torch::Tensor& t, std::vector<std::string>& problems) {
   if (!t.defined() || t.numel() != 1 || t.is_floating_point() || t.is_complex() || t.scalar_type() == torch::kBool) {
-    problems.push_back(detail::concat(key, " is ", t.defined() ? describe(t) : "undefined",
-                                      ", expected an int64 scalar"));
+    problems.push_back(
+        detail::concat(key, " is ", t.defined() ? describe(t) : "undefined", ", expected an int64 scalar"));
     return std::nullopt;
   }
   return t.to(torch::kCPU).reshape({}).item<int64_t>();

@@ -75,8 +75,7 @@ std::string step_name(int64_t step) { return fmt::format("{:06}", step); }
 // A step directory's name (all digits) -> its step; nothing for anything else.
 std::optional<int64_t> parse_step_name(const std::string& name) {
   if (name.empty() || name.size() > 18) return std::nullopt;
-  if (!std::all_of(name.begin(), name.end(), [](char c) { return c >= '0' && c <= '9'; }))
-    return std::nullopt;
+  if (!std::all_of(name.begin(), name.end(), [](char c) { return c >= '0' && c <= '9'; })) return std::nullopt;
   return std::stoll(name);
 }
 
@@ -91,7 +90,7 @@ constexpr const char* kObjectiveFile = "objective_state.safetensors";
 // The first file a complete step directory lacks; empty when it has them all.
 std::string missing_part(const fs::path& dir) {
   for (const fs::path& part : {fs::path(kPretrained) / "config.json", fs::path(kPretrained) / kProcessorFile,
-                              fs::path(kTrainingState) / kProgressFile})
+                               fs::path(kTrainingState) / kProgressFile})
     if (!fs::is_regular_file(dir / part)) return part.string();
   return {};
 }
@@ -273,7 +272,8 @@ fs::path resolve_checkpoint(const fs::path& path) {
   }
   if (fs::is_directory(path / "checkpoints"))
     fail(path.string(), ": the run has no complete checkpoint yet (checkpoints/last is missing)");
-  fail(path.string(), ": not a checkpoint (expected a run directory with checkpoints/last, a checkpoints/ "
+  fail(path.string(),
+       ": not a checkpoint (expected a run directory with checkpoints/last, a checkpoints/ "
        "directory with last, a step directory with pretrained_model/ and training_state/, or a "
        "step's pretrained_model/)");
 }

@@ -80,8 +80,8 @@ PolicyProcessor policy_processor_from_json(const nlohmann::json& json, const std
 void write_policy_processor(const std::filesystem::path& folder, const PolicyProcessor& processor);
 
 struct CheckpointWrite {
-  PolicyModel* policy = nullptr;                                 // required
-  const PolicyProcessor* processor = nullptr;               // required
+  PolicyModel* policy = nullptr;                                    // required
+  const PolicyProcessor* processor = nullptr;                       // required
   const std::map<std::string, torch::Tensor>* optimizer = nullptr;  // AdamW::state(); null: no file
   const std::map<std::string, torch::Tensor>* objective = nullptr;  // Objective::state(); may be null
   TrainingProgress progress;
@@ -106,12 +106,12 @@ std::filesystem::path write_checkpoint(const std::filesystem::path& run_dir, con
 std::filesystem::path resolve_checkpoint(const std::filesystem::path& path);
 
 struct CheckpointRead {
-  std::filesystem::path dir;                               // the step directory
-  std::filesystem::path pretrained_model;                  // dir / "pretrained_model"
+  std::filesystem::path dir;               // the step directory
+  std::filesystem::path pretrained_model;  // dir / "pretrained_model"
   PolicyProcessor processor;
   TrainingProgress progress;
-  std::map<std::string, torch::Tensor> optimizer;          // empty when not requested or absent
-  std::map<std::string, torch::Tensor> objective;          // empty when absent or not requested
+  std::map<std::string, torch::Tensor> optimizer;  // empty when not requested or absent
+  std::map<std::string, torch::Tensor> objective;  // empty when absent or not requested
 };
 
 // Reads a checkpoint's metadata and, with `training_state`, the optimiser and objective

@@ -54,10 +54,9 @@ int64_t env_int(const char* name, int64_t fallback, int64_t low, int64_t high) {
   errno = 0;
   char* end = nullptr;
   const long long value = std::strtoll(text, &end, 10);
-  check(*text != '\0' && *end == '\0' && errno == 0, "environment variable ", name, "='", text,
-        "' is not an integer");
-  check(value >= low && value <= high, "environment variable ", name, "=", value,
-        " is out of range: expected ", low, "..", high);
+  check(*text != '\0' && *end == '\0' && errno == 0, "environment variable ", name, "='", text, "' is not an integer");
+  check(value >= low && value <= high, "environment variable ", name, "=", value, " is out of range: expected ", low,
+        "..", high);
   return value;
 }
 
@@ -157,8 +156,8 @@ ProcessPlacement placement_from_environment() {
   ProcessPlacement placement;
   placement.world_size = env_int("WORLD_SIZE", 1, 1, std::numeric_limits<int32_t>::max());
   if (placement.world_size > 1) {
-    check(std::getenv("RANK") != nullptr, "environment variable RANK is not set but WORLD_SIZE=",
-          placement.world_size, " is (start the workers with `fibertune train --nproc-per-node N` or torchrun)");
+    check(std::getenv("RANK") != nullptr, "environment variable RANK is not set but WORLD_SIZE=", placement.world_size,
+          " is (start the workers with `fibertune train --nproc-per-node N` or torchrun)");
   }
   placement.rank = env_int("RANK", 0, 0, placement.world_size - 1);
   // Without LOCAL_RANK the processes are taken to share one node.
@@ -245,19 +244,21 @@ ProcessGroup::ProcessGroup(const ProcessPlacement& placement, const DistributedO
   check(placement.rank >= 0 && placement.rank < placement.world_size, "distributed: rank=", placement.rank,
         " is outside 0..", placement.world_size - 1);
   check(options.timeout_s > 0, "distributed.timeout_s=", options.timeout_s, " must be positive");
-  check(placement.master_port >= 1 && placement.master_port <= 65535, "distributed: master_port=",
-        placement.master_port, " is outside 1..65535");
+  check(placement.master_port >= 1 && placement.master_port <= 65535,
+        "distributed: master_port=", placement.master_port, " is outside 1..65535");
   impl_->backend_name = resolve_backend(options, device);
   impl_->where = placement.master_addr + ":" + std::to_string(placement.master_port);
   impl_->timeout = std::chrono::milliseconds(options.timeout_s * 1000);
   impl_->device = device;
   if (placement.world_size == 1) return;  // every collective is the identity
 
-  check(distributed_backend_available(impl_->backend_name), "distributed.backend='", impl_->backend_name,
-        "' is not available in this build (",
-        impl_->backend_name == "nccl" ? "needs a CUDA LibTorch with NCCL" : "needs the Gloo headers, Debian: libgloo-dev",
-        "); world_size ", placement.world_size, " needs it");
-  if (impl_->backend_name == "nccl") check(device.is_cuda(), "distributed.backend='nccl' needs a CUDA device, got ", device.str());
+  check(
+      distributed_backend_available(impl_->backend_name), "distributed.backend='", impl_->backend_name,
+      "' is not available in this build (",
+      impl_->backend_name == "nccl" ? "needs a CUDA LibTorch with NCCL" : "needs the Gloo headers, Debian: libgloo-dev",
+      "); world_size ", placement.world_size, " needs it");
+  if (impl_->backend_name == "nccl")
+    check(device.is_cuda(), "distributed.backend='nccl' needs a CUDA device, got ", device.str());
 
   // Rendezvous: rank 0 hosts the store and waits for the others to connect; the others retry
   // until the timeout.
@@ -272,9 +273,8 @@ ProcessGroup::ProcessGroup(const ProcessPlacement& placement, const DistributedO
     // The prefix keeps our keys apart from anything else sharing the store.
     impl_->store = c10::make_intrusive<c10d::PrefixStore>("fibertune/", tcp);
   } catch (const std::exception& e) {
-    fail("distributed: rendezvous at ", impl_->where, " (rank ", placement.rank, " of ", placement.world_size,
-         ", ", placement.rank == 0 ? "hosting" : "connecting", ", timeout ", options.timeout_s,
-         " s) failed: ", describe(e));
+    fail("distributed: rendezvous at ", impl_->where, " (rank ", placement.rank, " of ", placement.world_size, ", ",
+         placement.rank == 0 ? "hosting" : "connecting", ", timeout ", options.timeout_s, " s) failed: ", describe(e));
   }
 
   try {
@@ -357,7 +357,8 @@ void ProcessGroup::average_gradients(const std::vector<torch::Tensor>& parameter
       mix(0xffffffffull);
       continue;
     }
-    check(!g.is_sparse(), "distributed: the gradient of parameter ", i, " is sparse; only dense gradients are supported");
+    check(!g.is_sparse(), "distributed: the gradient of parameter ", i,
+          " is sparse; only dense gradients are supported");
     mix(static_cast<uint64_t>(g.numel()));
     mix(static_cast<uint64_t>(g.scalar_type()));
     grads.push_back(g);

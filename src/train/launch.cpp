@@ -99,8 +99,8 @@ std::string resolve_program(const std::string& program) {
 struct Worker {
   int64_t rank = 0;
   pid_t pid = -1;
-  int status = -1;       // exit status once reaped (-1 while running)
-  int out[2] = {-1, -1};  // read ends: stdout, stderr
+  int status = -1;         // exit status once reaped (-1 while running)
+  int out[2] = {-1, -1};   // read ends: stdout, stderr
   std::string pending[2];  // a partial line per stream
   std::string prefix;
 };
@@ -193,16 +193,17 @@ class SignalScope {
 };
 
 void check_options(const LaunchOptions& options, const std::vector<std::string>& argv) {
-  check(options.nproc_per_node >= 1 && options.nproc_per_node <= 1024, "launch: --nproc-per-node=",
-        options.nproc_per_node, " must be in 1..1024");
+  check(options.nproc_per_node >= 1 && options.nproc_per_node <= 1024,
+        "launch: --nproc-per-node=", options.nproc_per_node, " must be in 1..1024");
   check(options.nnodes >= 1, "launch: --nnodes=", options.nnodes, " must be at least 1");
   check(options.node_rank >= 0 && options.node_rank < options.nnodes, "launch: --node-rank=", options.node_rank,
         " must be in 0..", options.nnodes - 1, " (--nnodes=", options.nnodes, ")");
   check(options.master_port >= 0 && options.master_port <= 65535, "launch: --master-port=", options.master_port,
         " must be in 0..65535");
-  check(options.master_port != 0 || options.nnodes == 1,
-        "launch: --master-port=0 (a free local port) works on one node only; give every node the same port for --nnodes=",
-        options.nnodes);
+  check(
+      options.master_port != 0 || options.nnodes == 1,
+      "launch: --master-port=0 (a free local port) works on one node only; give every node the same port for --nnodes=",
+      options.nnodes);
   check(!options.master_addr.empty(), "launch: --master-addr is empty");
   check(!argv.empty() && !argv[0].empty(), "launch: no program to run");
 }
@@ -212,8 +213,8 @@ void check_options(const LaunchOptions& options, const std::vector<std::string>&
 // calls are allowed (the parent may have other threads).
 std::vector<std::string> shared_environment(const LaunchOptions& options, int64_t port) {
   std::vector<std::string> env;
-  const char* kOwned[] = {"RANK=", "WORLD_SIZE=", "LOCAL_RANK=", "LOCAL_WORLD_SIZE=", "GROUP_RANK=",
-                          "MASTER_ADDR=", "MASTER_PORT="};
+  const char* kOwned[] = {
+      "RANK=", "WORLD_SIZE=", "LOCAL_RANK=", "LOCAL_WORLD_SIZE=", "GROUP_RANK=", "MASTER_ADDR=", "MASTER_PORT="};
   for (char** e = environ; *e != nullptr; ++e) {
     bool owned = false;
     for (const char* key : kOwned) owned = owned || std::strncmp(*e, key, std::strlen(key)) == 0;

@@ -13,10 +13,10 @@ enum class LrScheduleKind { kCosine, kConstant };
 // TOML keys `schedule.*`.
 struct LrScheduleOptions {
   LrScheduleKind kind = LrScheduleKind::kCosine;  // schedule.kind: "cosine" or "constant"
-  int64_t warmup_steps = 1000;   // schedule.warmup_steps
-  int64_t decay_steps = 30000;   // schedule.decay_steps (cosine)
-  double peak_lr = 2.5e-5;       // schedule.peak_lr
-  double decay_lr = 2.5e-6;      // schedule.decay_lr: the floor the cosine reaches at decay_steps
+  int64_t warmup_steps = 1000;                    // schedule.warmup_steps
+  int64_t decay_steps = 30000;                    // schedule.decay_steps (cosine)
+  double peak_lr = 2.5e-5;                        // schedule.peak_lr
+  double decay_lr = 2.5e-6;                       // schedule.decay_lr: the floor the cosine reaches at decay_steps
   // schedule.scale_to_steps: LeRobot's rule for runs shorter than decay_steps: warm-up scales
   // by steps / decay_steps (truncated) and the decay spans the run.
   bool scale_to_steps = true;

@@ -53,7 +53,9 @@ const FeatureStats& stats_of(const StatsTable& table, const std::string& key, co
 int64_t width_of(const FeatureStats& s, NormMode mode, const std::string& key, const fs::path& file) {
   const auto& t = mode == NormMode::kMeanStd ? s.mean : mode == NormMode::kMinMax ? s.min : s.q01;
   check(t.defined() && t.dim() == 1 && t.numel() >= 1, file.string(), ": '", key, "' has no ",
-        mode == NormMode::kMeanStd ? "mean" : mode == NormMode::kMinMax ? "min" : "q01",
+        mode == NormMode::kMeanStd  ? "mean"
+        : mode == NormMode::kMinMax ? "min"
+                                    : "q01",
         " vector for its normalisation ", norm_mode_name(mode));
   return t.numel();
 }
@@ -97,9 +99,10 @@ PolicyProcessor lerobot_policy_processor(const fs::path& folder, const PolicySou
   p.action_stats = stats_of(table, p.action_key, sources.stats);
   p.state_dim = width_of(p.state_stats, p.state_norm, p.state_key, sources.stats);
   p.action_dim = width_of(p.action_stats, p.action_norm, p.action_key, sources.stats);
-  check(p.state_dim <= architecture.max_state_dim && p.action_dim <= architecture.max_action_dim, sources.stats.string(),
-        ": state / action widths ", p.state_dim, " / ", p.action_dim, " exceed the policy's max_state_dim / ",
-        "max_action_dim ", architecture.max_state_dim, " / ", architecture.max_action_dim);
+  check(p.state_dim <= architecture.max_state_dim && p.action_dim <= architecture.max_action_dim,
+        sources.stats.string(), ": state / action widths ", p.state_dim, " / ", p.action_dim,
+        " exceed the policy's max_state_dim / ", "max_action_dim ", architecture.max_state_dim, " / ",
+        architecture.max_action_dim);
   return p;
 }
 

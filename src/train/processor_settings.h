@@ -19,17 +19,17 @@
 namespace fibertune {
 
 struct ProcessorSettings {
-  PolicyOptions policy;              // architecture config name, tokenizer, prompt options
-  std::vector<CameraSlot> cameras;   // policy slot -> dataset camera key
+  PolicyOptions policy;             // architecture config name, tokenizer, prompt options
+  std::vector<CameraSlot> cameras;  // policy slot -> dataset camera key
   int64_t image_size = 0;
   std::string state_key = "observation.state";
   std::string action_key = "action";
-  int64_t state_dim = 0;             // the dataset's widths (before zero padding)
+  int64_t state_dim = 0;  // the dataset's widths (before zero padding)
   int64_t action_dim = 0;
   NormMode state_norm = NormMode::kQuantiles;
   NormMode action_norm = NormMode::kQuantiles;
   std::vector<int64_t> delta_action_dims;  // action dimensions predicted as offsets from the state
-  double fps = 0;                    // the dataset's control rate
+  double fps = 0;                          // the dataset's control rate
   std::string robot_type;
 };
 

@@ -47,14 +47,15 @@ void bind_run(Config& c, TrainOptions& o) {
   c.bind("train.log_every", o.log_every, "steps between metrics lines (step 0 and the last are logged too)");
   c.bind("train.val_every", o.val_every,
          "steps between validation task losses on data.val_fraction's episodes (0: off; the last step too)");
-  c.bind("train.diagnose_every", o.diagnose_every,
-         "steps between the paper's diagnostics on the validation set (residual CKA, effective rank, probe R^2; 0: off)");
+  c.bind(
+      "train.diagnose_every", o.diagnose_every,
+      "steps between the paper's diagnostics on the validation set (residual CKA, effective rank, probe R^2; 0: off)");
   c.bind("train.val_batches", o.val_batches, "batches of the fixed validation set (drawn once, fixed noise)");
   c.bind("train.save_every", o.save_every, "steps between checkpoints (one is written at the end too)");
   c.bind("train.keep_last", o.keep_last, "checkpoints kept (0: all)");
-  c.bind("train.resume", o.resume,
-         "continue from the run directory's last checkpoint; false fails when one exists");
-  c.bind("hook.layer", o.hook.layer, "prefix layer whose image tokens the objective acts on (-1: the policy's default)");
+  c.bind("train.resume", o.resume, "continue from the run directory's last checkpoint; false fails when one exists");
+  c.bind("hook.layer", o.hook.layer,
+         "prefix layer whose image tokens the objective acts on (-1: the policy's default)");
   c.bind("hook.camera", o.hook.camera, "camera slot whose image tokens the objective acts on");
 }
 
@@ -102,8 +103,7 @@ void bind_objective(Config& c, ObjectiveOptions& o) {
   c.bind("objective.decay_start", a.decay_start, "step where the coefficients start to decay");
   c.bind("objective.decay_end", a.decay_end, "step where the decay reaches decay_to");
   c.bind("objective.decay_to", a.decay_to, "coefficient factor after the decay, in [0, 1]");
-  c.bind_enum("objective.decay_shape", a.shape,
-              {{"linear", DecayShape::kLinear}, {"cosine", DecayShape::kCosine}},
+  c.bind_enum("objective.decay_shape", a.shape, {{"linear", DecayShape::kLinear}, {"cosine", DecayShape::kCosine}},
               "shape of the decay between decay_start and decay_end");
 }
 
@@ -118,7 +118,8 @@ void bind_optim(Config& c, AdamWOptions& o, LrScheduleOptions& s) {
               "learning-rate schedule: warm-up then cosine decay, or warm-up then constant");
   c.bind("schedule.warmup_steps", s.warmup_steps, "linear warm-up steps (from peak/(warmup+1))");
   c.bind("schedule.decay_steps", s.decay_steps, "cosine decay length in absolute steps");
-  c.bind("schedule.peak_lr", s.peak_lr, "schedule peak; with decay_lr it sets the floor ratio (keep equal to optim.lr)");
+  c.bind("schedule.peak_lr", s.peak_lr,
+         "schedule peak; with decay_lr it sets the floor ratio (keep equal to optim.lr)");
   c.bind("schedule.decay_lr", s.decay_lr, "cosine floor reached at decay_steps");
   c.bind("schedule.scale_to_steps", s.scale_to_steps,
          "LeRobot's rule for runs shorter than decay_steps: scale warm-up and decay to the run");

@@ -2,8 +2,8 @@
 #include "train/trainer.h"
 
 #include <ATen/CPUGeneratorImpl.h>
-#include <torch/torch.h>
 #include <fmt/format.h>
+#include <torch/torch.h>
 
 #include <algorithm>
 #include <chrono>
@@ -112,7 +112,8 @@ std::vector<CameraSlot> camera_slots(const TrainDataOptions& data, const FrameSo
           data.dataset.string(), " has no camera '", keys[i], "'");
     slots.push_back({keys[i], keys[i]});
   }
-  check(!slots.empty(), "data.camera_keys: the dataset ", data.dataset.string(), " has no camera, and the policy needs one");
+  check(!slots.empty(), "data.camera_keys: the dataset ", data.dataset.string(),
+        " has no camera, and the policy needs one");
   check(static_cast<int64_t>(slots.size()) <= max_cameras, "data.camera_keys: ", slots.size(),
         " cameras, but the policy has ", max_cameras, " camera slots");
   return slots;
@@ -173,9 +174,8 @@ EpisodeSplit split_for(const TrainOptions& options, const LeRobotDataset& datase
 
 // data.loader completed with this rank's share, the training episodes, the policy's shapes
 // and the dataset's statistics (the action's recomputed for delta actions).
-LoaderOptions loader_options_for(const TrainOptions& options, const LeRobotDataset& dataset,
-                                 const EpisodeSplit& split, const PolicyModel& policy,
-                                 const ProcessGroup& group) {
+LoaderOptions loader_options_for(const TrainOptions& options, const LeRobotDataset& dataset, const EpisodeSplit& split,
+                                 const PolicyModel& policy, const ProcessGroup& group) {
   LoaderOptions l = options.data.loader;
   l.world_size = group.world_size();
   l.rank = group.rank();
@@ -187,16 +187,16 @@ LoaderOptions loader_options_for(const TrainOptions& options, const LeRobotDatas
   l.max_action_dim = policy.max_action_dim();
   l.stats = dataset.stats();
   if (!l.delta_action_dims.empty())
-    l.stats[l.action_key] = delta_action_stats(dataset, split.train, l.state_key, l.action_key,
-                                               l.action_horizon, l.delta_action_dims);
+    l.stats[l.action_key] =
+        delta_action_stats(dataset, split.train, l.state_key, l.action_key, l.action_horizon, l.delta_action_dims);
   if (options.data.augment.enabled) l.image_transform = openpi_augment_transform(options.data.augment);
   return l;
 }
 
 // config.toml (the resolved options), run.json (this invocation appended to the earlier ones)
 // and metrics.jsonl (emptied, or cut back to the resumed step). Rank 0 only.
-void write_run_files(const TrainOptions& options, const EpisodeSplit& split, int64_t world_size,
-                     int64_t start_step, bool resumed, const std::string& started) {
+void write_run_files(const TrainOptions& options, const EpisodeSplit& split, int64_t world_size, int64_t start_step,
+                     bool resumed, const std::string& started) {
   const fs::path run_dir = options.output_dir;
   fs::create_directories(run_dir);
   TrainOptions copy = options;
@@ -232,7 +232,8 @@ std::string progress_line(const StepMetrics& m, int64_t steps, const VariantSpec
   std::string line = fmt::format("step {}/{}  lr {:.4g}  loss {:.4g}", m.step, steps, m.lr, m.task_loss);
   if (spec.any()) line += fmt::format("  aux {:.4g}  rho_aux {:.4g}", m.aux_weighted, m.rho_aux);
   if (val) line += fmt::format("  val {:.4g}", m.val_task_loss);
-  if (diag) line += fmt::format("  residual CKA {:.4g}  erank {:.4g}", m.diag_residual_cka, m.diag_residual_effective_rank);
+  if (diag)
+    line += fmt::format("  residual CKA {:.4g}  erank {:.4g}", m.diag_residual_cka, m.diag_residual_effective_rank);
   return line + fmt::format("  grad {:.4g}  {:.3g} samples/s", m.grad_norm, m.samples_per_s);
 }
 
@@ -305,7 +306,8 @@ TrainingRun::TrainingRun(const TrainOptions& options)
   PolicyOptions policy_options = options.policy;
   if (resumed_) policy_options.pretrained = resumed_->pretrained_model;
   // Any policy form (a run, a checkpoint, an exported or LeRobot folder) starts a fine-tune.
-  else if (!policy_options.pretrained.empty()) policy_options.pretrained = policy_weights_folder(policy_options.pretrained);
+  else if (!policy_options.pretrained.empty())
+    policy_options.pretrained = policy_weights_folder(policy_options.pretrained);
   policy_ = make_policy(policy_options);
   policy_->to(device_);
   policy_->module().train();
@@ -483,10 +485,10 @@ bool TrainingRun::step(int64_t step, const std::function<void(const StepMetrics&
   const double* values = host.data_ptr<double>();
   for (int64_t micro = 0; micro < options_.grad_accum; ++micro) {
     const double task = values[kStepSums + 2 * micro], aux = values[kStepSums + 2 * micro + 1];
-    check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ",
-          micro, ": task ", task, ", aux ", aux, ")",
-          result_.last_checkpoint.empty() ? std::string() : "; the last checkpoint " +
-                                                                result_.last_checkpoint.string() + " is intact");
+    check(std::isfinite(task) && std::isfinite(aux), "train: non-finite loss at step ", step, " (micro-batch ", micro,
+          ": task ", task, ", aux ", aux, ")",
+          result_.last_checkpoint.empty() ? std::string()
+                                          : "; the last checkpoint " + result_.last_checkpoint.string() + " is intact");
   }
   const double lr = options_.optim.lr * learning_rate(schedule_, step) / schedule_.peak_lr;
   optimizer_->step(lr);

@@ -60,7 +60,7 @@ namespace fibertune {
 
 // Dataset and preprocessing (TOML keys `data.*`, next to the LoaderOptions keys).
 struct TrainDataOptions {
-  std::filesystem::path dataset;     // data.dataset: a LeRobot v2.1/v3.0 directory
+  std::filesystem::path dataset;  // data.dataset: a LeRobot v2.1/v3.0 directory
   // data.camera_keys: dataset camera keys filling the policy's slots in order ("" = an empty
   // slot); empty: every dataset camera in order.
   std::vector<std::string> camera_keys;
@@ -73,7 +73,7 @@ struct TrainDataOptions {
   // the statistics from the dataset and world_size / rank from the process group: those are
   // not configuration keys.
   LoaderOptions loader;
-  AugmentOptions augment;            // data.augment.*: openpi's training augmentation
+  AugmentOptions augment;  // data.augment.*: openpi's training augmentation
 };
 
 struct TrainOptions {
@@ -87,9 +87,9 @@ struct TrainOptions {
   // train.diagnose_every: steps between the paper's diagnostics (diagnostics/cross_fit.h) on the
   // validation set's frames, with the teacher loaded for every variant (0: off).
   int64_t diagnose_every = 0;
-  int64_t val_batches = 4;           // train.val_batches: batches in the fixed validation set
-  int64_t save_every = 1000;         // train.save_every: steps between checkpoints (and at the end)
-  int keep_last = 2;                 // train.keep_last: checkpoints kept (0: all)
+  int64_t val_batches = 4;    // train.val_batches: batches in the fixed validation set
+  int64_t save_every = 1000;  // train.save_every: steps between checkpoints (and at the end)
+  int keep_last = 2;          // train.keep_last: checkpoints kept (0: all)
   // train.resume: continue from output_dir's last checkpoint when one exists (the default: a
   // re-run of an interrupted command resumes). false with an existing checkpoint is an error
   // naming it, so a run never silently overwrites another.
@@ -99,10 +99,10 @@ struct TrainOptions {
   std::string preset;
   // The invoking command line, recorded in run.json (not a configuration key).
   std::vector<std::string> command_line;
-  PolicyHook hook;                   // hook.layer, hook.camera
+  PolicyHook hook;  // hook.layer, hook.camera
   PolicyOptions policy;
   TeacherOptions teacher;
-  ObjectiveOptions objective;        // objective.variant, coefficients, probe (presets: train.preset)
+  ObjectiveOptions objective;  // objective.variant, coefficients, probe (presets: train.preset)
   AdamWOptions optim;
   LrScheduleOptions schedule;
   TrainDataOptions data;
@@ -116,10 +116,10 @@ struct StepMetrics {
   int64_t step = 0;
   double lr = 0;
   double task_loss = 0;
-  double aux_weighted = 0;            // 0 for baseline
+  double aux_weighted = 0;  // 0 for baseline
   double align = std::nan(""), rank = std::nan("");
   double lambda_align = 0, lambda_rank = 0;
-  double rho_aux = std::nan("");      // Appendix B.5
+  double rho_aux = std::nan("");  // Appendix B.5
   double h_shape = std::nan("");
   double removed_energy = std::nan("");  // ||R P||^2 / ||R||^2 (variants that filter)
   double probe_mse = std::nan("");       // the online probe's MSE before its update
@@ -138,10 +138,10 @@ struct StepMetrics {
 };
 
 struct TrainResult {
-  int64_t steps_done = 0;             // total optimiser steps in the run directory
-  int64_t resumed_from = 0;           // 0 for a fresh run
+  int64_t steps_done = 0;    // total optimiser steps in the run directory
+  int64_t resumed_from = 0;  // 0 for a fresh run
   std::filesystem::path last_checkpoint;
-  std::vector<StepMetrics> logged;    // the metrics lines of this invocation
+  std::vector<StepMetrics> logged;  // the metrics lines of this invocation
 };
 
 // Runs (or resumes) training. `on_step` is called on rank 0 after each logged step. Throws

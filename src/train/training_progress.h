@@ -12,15 +12,15 @@
 namespace fibertune {
 
 struct TrainingProgress {
-  int64_t step = 0;                  // optimiser steps completed
-  LoaderState loader;                // where the data stream resumes
-  int64_t samples_seen = 0;          // global samples consumed
-  uint64_t seed = 0;                 // the run seed (flow noise streams derive from it)
+  int64_t step = 0;          // optimiser steps completed
+  LoaderState loader;        // where the data stream resumes
+  int64_t samples_seen = 0;  // global samples consumed
+  uint64_t seed = 0;         // the run seed (flow noise streams derive from it)
   // The hash of every batch of steps 0 .. step-1, chained (16 hex digits; data/batch_hash.h),
   // so that a resumed run continues metrics.jsonl's batch_chain. Empty in older checkpoints:
   // the chain then restarts at the resumed step.
   std::string batch_chain;
-  nlohmann::json metrics;            // the last logged metrics (informational)
+  nlohmann::json metrics;  // the last logged metrics (informational)
 };
 
 nlohmann::json to_json(const TrainingProgress& progress);

@@ -53,14 +53,15 @@ Diagnostics ValidationSet::diagnostics(PolicyModel& policy, Teacher& teacher, Po
     auto generator =
         at::make_generator<at::CPUGeneratorImpl>(derive_key({seed, static_cast<uint64_t>(RngStream::kValidation), i}));
     const auto out = policy.forward_train(b, hook, generator);
-    tokens.push_back(out.hooked.to(torch::kCPU, torch::kFloat));                      // [B, T, d]
-    const auto z = teacher.encode(b.images.select(1, hook.camera));                   // [B, T_t, d_t]
+    tokens.push_back(out.hooked.to(torch::kCPU, torch::kFloat));     // [B, T, d]
+    const auto z = teacher.encode(b.images.select(1, hook.camera));  // [B, T_t, d_t]
     teacher_tokens.push_back(pair_teacher_tokens(z, out.hooked.size(1)).to(torch::kCPU, torch::kFloat));
     actions.push_back(b.actions.select(1, 0).narrow(-1, 0, b.action_dim).to(torch::kCPU, torch::kFloat));  // [B, k]
     indices.push_back(b.indices.to(torch::kCPU));
   }
   const auto order = torch::argsort(torch::cat(indices));
-  return compute_diagnostics(torch::cat(tokens).index_select(0, order), torch::cat(teacher_tokens).index_select(0, order),
+  return compute_diagnostics(torch::cat(tokens).index_select(0, order),
+                             torch::cat(teacher_tokens).index_select(0, order),
                              torch::cat(actions).index_select(0, order));
 }
 

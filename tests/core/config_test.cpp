@@ -49,11 +49,10 @@ void bind_all(Config& config, Options& o) {
   config.bind("train.output_dir", o.output, "run directory");
   config.bind("data.camera_keys", o.cameras, "camera keys");
   config.bind("data.episodes", o.ids, "episode ids");
-  config.bind_enum("objective.variant", o.variant,
-                   {{"baseline", Variant::kBaseline},
-                    {"full-token", Variant::kFullToken},
-                    {"fibertune", Variant::kFiberTune}},
-                   "objective variant");
+  config.bind_enum(
+      "objective.variant", o.variant,
+      {{"baseline", Variant::kBaseline}, {"full-token", Variant::kFullToken}, {"fibertune", Variant::kFiberTune}},
+      "objective variant");
   config.bind("data.loader.batch_size", o.batch, "samples per micro-batch");
 }
 
@@ -71,9 +70,9 @@ TEST_F(ConfigTest, BindingKeepsDefaultsAndOrder) {
   EXPECT_EQ(o_.lr, 5e-5);
   EXPECT_EQ(o_.variant, Variant::kFiberTune);
   const std::vector<std::string> expected = {
-      "train.flag",       "train.count",      "train.steps",      "train.seed",
-      "optim.lr",         "policy.name",      "train.output_dir", "data.camera_keys",
-      "data.episodes",    "objective.variant", "data.loader.batch_size"};
+      "train.flag",    "train.count",       "train.steps",           "train.seed",
+      "optim.lr",      "policy.name",       "train.output_dir",      "data.camera_keys",
+      "data.episodes", "objective.variant", "data.loader.batch_size"};
   EXPECT_EQ(config_.keys(), expected);
   for (const auto& key : expected) EXPECT_FALSE(config_.was_set(key)) << key;
   EXPECT_FALSE(config_.was_set("no.such"));
@@ -150,7 +149,7 @@ TEST_F(ConfigTest, LaterSourcesWin) {
   EXPECT_EQ(o_.steps, 10);  // the file's value
   EXPECT_EQ(o_.count, 1);   // the earlier file's, untouched by the later one
   config_.load_file(file);
-  EXPECT_EQ(o_.lr, 1e-3);   // order, not kind of source, decides
+  EXPECT_EQ(o_.lr, 1e-3);  // order, not kind of source, decides
 }
 
 TEST_F(ConfigTest, OverridesReadTomlValuesAndBareWords) {
@@ -228,10 +227,17 @@ TEST_F(ConfigTest, ToTomlRoundTripsExactly) {
 }
 
 TEST_F(ConfigTest, DoublesRoundTripBitForBit) {
-  const std::vector<double> values = {
-      0.0, -0.0, 1.0, 5e-5, 1e-300, 4.9406564584124654e-324 /* smallest subnormal */,
-      std::numeric_limits<double>::max(), std::nextafter(1.0, 2.0), 123456789012345678.0,
-      std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+  const std::vector<double> values = {0.0,
+                                      -0.0,
+                                      1.0,
+                                      5e-5,
+                                      1e-300,
+                                      4.9406564584124654e-324 /* smallest subnormal */,
+                                      std::numeric_limits<double>::max(),
+                                      std::nextafter(1.0, 2.0),
+                                      123456789012345678.0,
+                                      std::numeric_limits<double>::infinity(),
+                                      -std::numeric_limits<double>::infinity()};
   for (const double value : values) {
     o_.lr = value;
     Options fresh;
@@ -291,19 +297,15 @@ TEST_F(ConfigTest, HelpListsKeyTypeDefaultAndHelp) {
     }
     return fields;
   };
-  EXPECT_EQ(columns(lines[4]),
-            (std::vector<std::string>{"optim.lr", "double", "default 5e-05", "peak learning rate"}));
-  EXPECT_EQ(columns(lines[9]),
-            (std::vector<std::string>{"objective.variant", "one of baseline|full-token|fibertune",
-                                      "default \"fibertune\"", "objective variant"}));
+  EXPECT_EQ(columns(lines[4]), (std::vector<std::string>{"optim.lr", "double", "default 5e-05", "peak learning rate"}));
+  EXPECT_EQ(columns(lines[9]), (std::vector<std::string>{"objective.variant", "one of baseline|full-token|fibertune",
+                                                         "default \"fibertune\"", "objective variant"}));
   EXPECT_EQ(columns(lines[7]),
-            (std::vector<std::string>{"data.camera_keys", "list of strings", "default [\"top\"]",
-                                      "camera keys"}));
+            (std::vector<std::string>{"data.camera_keys", "list of strings", "default [\"top\"]", "camera keys"}));
   // Columns line up: each field starts at the same offset on every line.
-  const std::vector<std::string> helps = {"a switch", "an int", "optimiser steps", "the seed",
-                                          "peak learning rate", "policy name", "run directory",
-                                          "camera keys", "episode ids", "objective variant",
-                                          "samples per micro-batch"};
+  const std::vector<std::string> helps = {
+      "a switch",      "an int",      "optimiser steps", "the seed",          "peak learning rate",     "policy name",
+      "run directory", "camera keys", "episode ids",     "objective variant", "samples per micro-batch"};
   for (size_t i = 0; i < lines.size(); ++i) {
     EXPECT_EQ(lines[i].find("default "), lines[0].find("default ")) << lines[i];
     EXPECT_EQ(lines[i].size() - helps[i].size(), lines[0].size() - helps[0].size()) << lines[i];
@@ -316,14 +318,12 @@ TEST_F(ConfigTest, UnknownKeysNameSourceAndSuggest) {
                {"run.toml:2", "unknown key 'optim.lrr'", "did you mean 'optim.lr'?"});
   expect_error([&] { config_.set("optim.lrr=1e-4"); },
                {"override 'optim.lrr=1e-4'", "unknown key 'optim.lrr'", "did you mean 'optim.lr'?"});
-  expect_error([&] { config_.set("--tarin.steps=5"); },
-               {"override '--tarin.steps=5'", "did you mean 'train.steps'?"});
+  expect_error([&] { config_.set("--tarin.steps=5"); }, {"override '--tarin.steps=5'", "did you mean 'train.steps'?"});
   // The same last part suggests a key far away in edits.
   expect_error([&] { config_.set("lr=1"); }, {"unknown key 'lr'", "did you mean 'optim.lr'?"});
   expect_error([&] { config_.set("completely.different=1"); }, {"unknown key 'completely.different'"});
   // An empty table that matches nothing is still an unknown key.
-  expect_error([&] { config_.load_string("[optimm]\n", "t.toml"); },
-               {"t.toml:1", "unknown key 'optimm'"});
+  expect_error([&] { config_.load_string("[optimm]\n", "t.toml"); }, {"t.toml:1", "unknown key 'optimm'"});
   // A table given a value.
   expect_error([&] { config_.load_string("optim = 5\n", "t.toml"); },
                {"t.toml:1", "key 'optim' is a table of settings (e.g. 'optim.lr')", "integer 5"});
@@ -336,8 +336,7 @@ TEST_F(ConfigTest, UnknownKeysNameSourceAndSuggest) {
 
 TEST_F(ConfigTest, FirstErrorInDocumentOrder) {
   // toml++ keeps tables in key order; the report must follow the file.
-  expect_error([&] { config_.load_string("[train]\nzzz = 1\naaa = 2\n", "o.toml"); },
-               {"o.toml:2", "'train.zzz'"});
+  expect_error([&] { config_.load_string("[train]\nzzz = 1\naaa = 2\n", "o.toml"); }, {"o.toml:2", "'train.zzz'"});
 }
 
 TEST_F(ConfigTest, TypeErrorsNameSourceKeyTypeAndValue) {
@@ -361,8 +360,7 @@ TEST_F(ConfigTest, TypeErrorsNameSourceKeyTypeAndValue) {
                {"key 'data.camera_keys'", "got integer 2 at index 1"});
   expect_error([&] { config_.load_string("data.episodes = [1, 2.5]\n", "run.toml"); },
                {"key 'data.episodes'", "list of int64", "got float 2.5 at index 1"});
-  expect_error([&] { config_.load_string("optim.lr = { x = 1 }\n", "run.toml"); },
-               {"key 'optim.lr'", "got a table"});
+  expect_error([&] { config_.load_string("optim.lr = { x = 1 }\n", "run.toml"); }, {"key 'optim.lr'", "got a table"});
   expect_error([&] { config_.set("optim.lr=fast"); },
                {"override 'optim.lr=fast'", "key 'optim.lr'", "expects a double", "got 'fast'"});
   expect_error([&] { config_.set("train.flag=yes"); }, {"expects a bool", "got 'yes'"});
@@ -380,10 +378,9 @@ TEST_F(ConfigTest, EnumsTakeOnlyTheirNames) {
   config_.load_string("objective.variant = \"fibertune\"\n", "run.toml");
   EXPECT_EQ(o_.variant, Variant::kFiberTune);
   expect_error([&] { config_.set("objective.variant=fibertun"); },
-               {"key 'objective.variant'", "one of baseline|full-token|fibertune",
-                "got \"fibertun\"", "did you mean 'fibertune'?"});
-  expect_error([&] { config_.load_string("objective.variant = 1\n", "run.toml"); },
-               {"run.toml:1", "got integer 1"});
+               {"key 'objective.variant'", "one of baseline|full-token|fibertune", "got \"fibertun\"",
+                "did you mean 'fibertune'?"});
+  expect_error([&] { config_.load_string("objective.variant = 1\n", "run.toml"); }, {"run.toml:1", "got integer 1"});
   EXPECT_EQ(o_.variant, Variant::kFiberTune);
 }
 
@@ -391,21 +388,20 @@ TEST_F(ConfigTest, MalformedTomlNamesFileAndLine) {
   const fs::path file = dir_ / "bad.toml";
   testing::write_bytes(file, "[optim]\nlr = 1e-4\nsteps = = 3\n");
   expect_error([&] { config_.load_file(file); }, {file.string() + ":3:", "malformed TOML"});
-  expect_error([&] { config_.load_string("[optim\n", "inline text"); },
-               {"inline text:1:", "malformed TOML"});
+  expect_error([&] { config_.load_string("[optim\n", "inline text"); }, {"inline text:1:", "malformed TOML"});
   expect_error([&] { config_.load_string("optim.lr = 1\noptim.lr = 2\n", "dup.toml"); },
                {"dup.toml:2:", "malformed TOML"});
-  expect_error([&] { config_.load_file(dir_ / "missing.toml"); },
-               {"missing.toml", "cannot open the config file"});
+  expect_error([&] { config_.load_file(dir_ / "missing.toml"); }, {"missing.toml", "cannot open the config file"});
   expect_error([&] { config_.load_file(dir_); }, {dir_.string(), "is a directory"});
 }
 
 TEST_F(ConfigTest, NonAsciiTextOnlyInStringsAndComments) {
   // UTF-8 in strings (basic, literal, multi-line) and comments loads as written.
-  config_.load_string("# r\xc3\xa9glages\n[policy] # \xce\xb1\nname = \"caf\xc3\xa9 \xce\xa2\"\n"
-                      "[train]\noutput_dir = '/data/\xc3\xa9t\xc3\xa9'\n"
-                      "[data]\ncamera_keys = [\"\"\"\n\xc2\xa7 top\"\"\"]\n",
-                      "utf8.toml");
+  config_.load_string(
+      "# r\xc3\xa9glages\n[policy] # \xce\xb1\nname = \"caf\xc3\xa9 \xce\xa2\"\n"
+      "[train]\noutput_dir = '/data/\xc3\xa9t\xc3\xa9'\n"
+      "[data]\ncamera_keys = [\"\"\"\n\xc2\xa7 top\"\"\"]\n",
+      "utf8.toml");
   EXPECT_EQ(o_.name, "caf\xc3\xa9 \xce\xa2");
   EXPECT_EQ(o_.output, fs::path("/data/\xc3\xa9t\xc3\xa9"));
   EXPECT_EQ(o_.cameras, (std::vector<std::string>{"\xc2\xa7 top"}));
@@ -443,8 +439,7 @@ TEST_F(ConfigTest, MalformedOverrides) {
                {"override 'optim.lr=1\\ntrain.steps = 2'", "expects a double"});
   EXPECT_EQ(o_.steps, 6000);
   // Text that to_toml() could not write back (TOML is UTF-8) is refused, shown escaped.
-  expect_error([&] { config_.set("policy.name=caf\xe9"); },
-               {"override 'policy.name=caf\\xe9'", "not valid UTF-8"});
+  expect_error([&] { config_.set("policy.name=caf\xe9"); }, {"override 'policy.name=caf\\xe9'", "not valid UTF-8"});
   expect_error([&] { config_.set("policy.name=\xed\xa0\x80"); }, {"not valid UTF-8"});  // a surrogate
   expect_error([&] { config_.set("policy.name=\xc0\xaf"); }, {"not valid UTF-8"});      // overlong '/'
   config_.set("policy.name=caf\xc3\xa9 \xf0\x9f\xa4\x96");
@@ -456,8 +451,7 @@ TEST_F(ConfigTest, BadBindingsAreErrors) {
   Config config;
   config.bind("optim.lr", o.lr, "");
   expect_error([&] { config.bind("optim.lr", o.steps, ""); }, {"key 'optim.lr' is bound twice"});
-  expect_error([&] { config.bind("optim", o.steps, ""); },
-               {"keys 'optim' and 'optim.lr' cannot both be bound"});
+  expect_error([&] { config.bind("optim", o.steps, ""); }, {"keys 'optim' and 'optim.lr' cannot both be bound"});
   expect_error([&] { config.bind("optim.lr.warm", o.steps, ""); },
                {"keys 'optim.lr' and 'optim.lr.warm' cannot both be bound"});
   expect_error([&] { config.bind("bad key", o.steps, ""); }, {"key 'bad key' is malformed"});

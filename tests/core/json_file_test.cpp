@@ -23,7 +23,8 @@ TEST(ParseJson, ParsesWithinTheLimits) {
 TEST(ParseJson, RefusesNestingDeeperThanTheLimitBeforeBuildingIt) {
   // 200k levels in 400 KB: deep enough to overflow the stack of a recursive reader.
   const std::string deep = std::string(200'000, '[') + std::string(200'000, ']');
-  EXPECT_EQ(error_of([&] { parse_json(deep, "x.json"); }), "x.json: nests deeper than 64 levels (the json_max_depth limit; raise it with --limit json_max_depth=N)");
+  EXPECT_EQ(error_of([&] { parse_json(deep, "x.json"); }),
+            "x.json: nests deeper than 64 levels (the json_max_depth limit; raise it with --limit json_max_depth=N)");
   const std::string at_limit = std::string(64, '[') + std::string(64, ']');
   EXPECT_NO_THROW(parse_json(at_limit, "x.json"));
   EXPECT_NE(error_of([&] { parse_json("[" + at_limit + "]", "x.json"); }), "(no fibertune::Error)");
@@ -76,8 +77,10 @@ TEST(ReadJsonlFile, ReadsObjectsAndNamesTheBadLine) {
   EXPECT_EQ(error_of([&] { read_jsonl_file(dir.path() / "bad.jsonl"); }),
             (dir.path() / "bad.jsonl").string() + ": line 2: expected a JSON object");
   testing::write_bytes(dir.path() / "deep.jsonl", "{\"a\": " + std::string(100, '[') + std::string(100, ']') + "}\n");
-  EXPECT_EQ(error_of([&] { read_jsonl_file(dir.path() / "deep.jsonl"); }),
-            (dir.path() / "deep.jsonl").string() + ": line 1: nests deeper than 64 levels (the json_max_depth limit; raise it with --limit json_max_depth=N)");
+  EXPECT_EQ(
+      error_of([&] { read_jsonl_file(dir.path() / "deep.jsonl"); }),
+      (dir.path() / "deep.jsonl").string() +
+          ": line 1: nests deeper than 64 levels (the json_max_depth limit; raise it with --limit json_max_depth=N)");
 }
 
 }  // namespace

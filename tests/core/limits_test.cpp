@@ -49,8 +49,8 @@ TEST(DecodeBudget, AllowsTheFloorOrTheRatioTimesTheFileAndNamesTheLimit) {
   ScopedLimits l;
   l->decode_floor_bytes = 1000;
   l->decode_max_ratio = 10;
-  EXPECT_EQ(DecodeBudget("small", 20).allowance(), 1000u);   // the floor
-  EXPECT_EQ(DecodeBudget("large", 500).allowance(), 5000u);  // 10x the file
+  EXPECT_EQ(DecodeBudget("small", 20).allowance(), 1000u);                  // the floor
+  EXPECT_EQ(DecodeBudget("large", 500).allowance(), 5000u);                 // 10x the file
   EXPECT_EQ(DecodeBudget("huge", ~uint64_t{0}).allowance(), ~uint64_t{0});  // no overflow
 
   DecodeBudget budget("data/file-000.parquet", 20);

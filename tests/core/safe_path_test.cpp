@@ -61,7 +61,9 @@ TEST(Printable, EscapesControlCharactersAndKeepsUtf8) {
   EXPECT_EQ(printable("green block"), "green block");
   EXPECT_EQ(printable("caf\xc3\xa9"), "caf\xc3\xa9");
   EXPECT_EQ(printable("a\x1b[2Jb\n"), "a\\x1b[2Jb\\x0a");
-  EXPECT_EQ(printable("x\xc2\x9b" "31m"), "x\\x9b31m");  // C1 CSI encoded in UTF-8
+  EXPECT_EQ(printable("x\xc2\x9b"
+                      "31m"),
+            "x\\x9b31m");  // C1 CSI encoded in UTF-8
   EXPECT_EQ(printable("\x7f"), "\\x7f");
 }
 

@@ -53,7 +53,9 @@ TEST(BatchHash, EveryFieldChangesIt) {
       [](Batch& b) { std::swap(b.tasks[0], b.tasks[1]); },
       [](Batch& b) { b.action_dim = 4; },
       [](Batch& b) { b.state = b.state.to(torch::kDouble); },
-      [](Batch& b) { b.actions = b.actions.reshape({2, 15}); },
+      [](Batch& b) {
+        b.actions = b.actions.reshape({2, 15});
+      },
   };
   for (size_t i = 0; i < edits.size(); ++i) {
     auto b = small_batch();

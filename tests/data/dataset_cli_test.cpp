@@ -36,8 +36,8 @@ class DatasetCli : public TempDirTest {
 
   CliResult run(const std::string& args) {
     const auto out = dir_ / "stdout", err = dir_ / "stderr";
-    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" + out.string() + " 2>" +
-                            err.string();
+    const std::string cmd =
+        std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" + out.string() + " 2>" + err.string();
     const int status = std::system(cmd.c_str());
     return {WEXITSTATUS(status), read_bytes(out), read_bytes(err)};
   }
@@ -55,9 +55,12 @@ class DatasetCli : public TempDirTest {
     parquet::SchemaBuilder schema;
     std::vector<parquet::Column> columns;
     for (const auto& d : reader.schema()) {
-      const auto type = d.type == parquet::PhysicalType::kFloat ? parquet::ValueType::kFloat : parquet::ValueType::kInt64;
-      if (d.is_list()) schema.list(d.path, type);
-      else schema.column(d.path, type);
+      const auto type =
+          d.type == parquet::PhysicalType::kFloat ? parquet::ValueType::kFloat : parquet::ValueType::kInt64;
+      if (d.is_list())
+        schema.list(d.path, type);
+      else
+        schema.column(d.path, type);
       columns.push_back(reader.read_column(d.path));
       if (d.path == name) edit(columns.back());
     }
@@ -72,9 +75,8 @@ class DatasetCli : public TempDirTest {
 TEST_F(DatasetCli, InfoSummarisesTheDataset) {
   const auto r = run("dataset info " + root_.string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  for (const std::string needle :
-       {"codebase_version: v3.0", "fps: 30", "episodes: 3", "frames: 19", "tasks: 2", "0: pick up the red block",
-        "1: open the drawer"})
+  for (const std::string needle : {"codebase_version: v3.0", "fps: 30", "episodes: 3", "frames: 19", "tasks: 2",
+                                   "0: pick up the red block", "1: open the drawer"})
     EXPECT_NE(r.out.find(needle), std::string::npos) << needle << " in\n" << r.out;
   // Each feature on a line with its dtype and shape.
   std::istringstream lines(r.out);
@@ -82,7 +84,8 @@ TEST_F(DatasetCli, InfoSummarisesTheDataset) {
   for (std::string line; std::getline(lines, line);) {
     std::istringstream words(line);
     std::string key, dtype;
-    if (line.starts_with("  ") && line.find('[') != std::string::npos && words >> key >> dtype) features[key] = dtype + line.substr(line.find('['));
+    if (line.starts_with("  ") && line.find('[') != std::string::npos && words >> key >> dtype)
+      features[key] = dtype + line.substr(line.find('['));
   }
   EXPECT_EQ(features["observation.state"].substr(0, 10), "float32[6]");
   EXPECT_EQ(features[kCamera].substr(0, 17), "video[64, 64, 3] ");
@@ -130,13 +133,14 @@ TEST_F(DatasetCli, VerifyPassesAGoodDataset) {
 }
 
 TEST_F(DatasetCli, VerifyCatchesACorruptedIndex) {
-  edit_column("data/chunk-000/file-000.parquet", "index", [](parquet::Column& c) {
-    std::get<std::vector<int64_t>>(c.values)[10] = 12;
-  });
+  edit_column("data/chunk-000/file-000.parquet", "index",
+              [](parquet::Column& c) { std::get<std::vector<int64_t>>(c.values)[10] = 12; });
   const auto r = run("dataset verify " + root_.string());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.out.find("problem: "), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("data/chunk-000/file-000.parquet: row 12: index 12 is repeated (first at row 10)"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("data/chunk-000/file-000.parquet: row 12: index 12 is repeated (first at row 10)"),
+            std::string::npos)
+      << r.out;
   EXPECT_NE(r.err.find("verify found 1 problem"), std::string::npos) << r.err;
 }
 
@@ -150,9 +154,8 @@ TEST_F(DatasetCli, VerifyCatchesAMissingVideo) {
 
 TEST_F(DatasetCli, VerifyListsEveryProblemItFinds) {
   // Timestamps off the frame grid in episode 2, and a stats file without one feature.
-  edit_column("data/chunk-000/file-000.parquet", "timestamp", [](parquet::Column& c) {
-    std::get<std::vector<float>>(c.values)[15] += 0.01f;
-  });
+  edit_column("data/chunk-000/file-000.parquet", "timestamp",
+              [](parquet::Column& c) { std::get<std::vector<float>>(c.values)[15] += 0.01f; });
   auto stats = read_stats_json(root_ / "meta/stats.json");
   stats.erase("action");
   write_stats_json(root_ / "meta/stats.json", stats);

@@ -29,7 +29,7 @@ TEST(DeltaActions, OffsetsInTheListedDimensionsAndBack) {
 
 TEST(DeltaActions, DimensionsAreChecked) {
   EXPECT_NO_THROW(check_delta_dims({0, 1}, 2, 3, "k"));
-  EXPECT_THROW(check_delta_dims({2}, 2, 3, "k"), Error);   // past the action
+  EXPECT_THROW(check_delta_dims({2}, 2, 3, "k"), Error);  // past the action
   EXPECT_THROW(check_delta_dims({0, 0}, 2, 3, "k"), Error);
   EXPECT_THROW(check_delta_dims({-1}, 2, 3, "k"), Error);
   try {

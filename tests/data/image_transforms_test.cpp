@@ -14,8 +14,7 @@ TEST(ImageTransforms, Uint8HwcBecomesUnitChw) {
   ASSERT_EQ(chw.sizes(), torch::IntArrayRef({3, 2, 3}));
   EXPECT_EQ(chw[2][0][1].item<float>(), 1.0f);
   EXPECT_EQ(chw.sum().item<float>(), 1.0f);
-  EXPECT_EQ(uint8_hwc_to_unit_chw(torch::zeros({4, 2, 3, 3}, torch::kByte)).sizes(),
-            torch::IntArrayRef({4, 3, 2, 3}));
+  EXPECT_EQ(uint8_hwc_to_unit_chw(torch::zeros({4, 2, 3, 3}, torch::kByte)).sizes(), torch::IntArrayRef({4, 3, 2, 3}));
   EXPECT_THROW(uint8_hwc_to_unit_chw(torch::zeros({2, 3, 3})), Error);
 }
 
@@ -63,9 +62,7 @@ torch::Tensor reference(const torch::Tensor& images, int64_t size) {
   return to_signed_unit(resize_with_pad(uint8_hwc_to_unit_chw(images), size));
 }
 
-float max_difference(const torch::Tensor& a, const torch::Tensor& b) {
-  return (a - b).abs().max().item<float>();
-}
+float max_difference(const torch::Tensor& a, const torch::Tensor& b) { return (a - b).abs().max().item<float>(); }
 
 TEST(ImageTransforms, FusedPathMatchesTheLibTorchReference) {
   torch::manual_seed(7);
@@ -75,10 +72,9 @@ TEST(ImageTransforms, FusedPathMatchesTheLibTorchReference) {
   // Downscales near 1 (the AVX2 shuffle path), a strong one (past its 16-pixel window: the
   // portable path), upscales, non-square in both directions, an unchanged axis, the identity,
   // odd sizes and channel counts other than 3.
-  const std::vector<Case> cases = {{256, 256, 3, 224}, {480, 640, 3, 224}, {640, 480, 3, 224},
-                                   {100, 60, 3, 224},  {224, 112, 3, 224}, {224, 224, 3, 224},
-                                   {3, 5, 3, 8},       {1, 1, 3, 4},       {300, 17, 3, 224},
-                                   {37, 91, 1, 50},    {64, 48, 4, 56},    {20, 30, 5, 33},
+  const std::vector<Case> cases = {{256, 256, 3, 224}, {480, 640, 3, 224}, {640, 480, 3, 224}, {100, 60, 3, 224},
+                                   {224, 112, 3, 224}, {224, 224, 3, 224}, {3, 5, 3, 8},       {1, 1, 3, 4},
+                                   {300, 17, 3, 224},  {37, 91, 1, 50},    {64, 48, 4, 56},    {20, 30, 5, 33},
                                    {230, 250, 3, 224}, {123, 456, 3, 97}};
   // Both implementations: the SIMD one where this CPU has it, and the portable one.
   for (const ImageKernel kernel : {ImageKernel::kBest, ImageKernel::kPortable}) {

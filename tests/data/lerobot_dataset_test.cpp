@@ -48,14 +48,16 @@ void rewrite_parquet(const fs::path& path, const std::function<void(const std::s
   parquet::SchemaBuilder schema;
   std::vector<parquet::Column> columns;
   for (const auto& d : reader.schema()) {
-    const auto type = d.type == parquet::PhysicalType::kFloat    ? parquet::ValueType::kFloat
-                      : d.type == parquet::PhysicalType::kDouble ? parquet::ValueType::kDouble
-                      : d.type == parquet::PhysicalType::kInt64  ? parquet::ValueType::kInt64
-                      : d.type == parquet::PhysicalType::kInt32  ? parquet::ValueType::kInt32
+    const auto type = d.type == parquet::PhysicalType::kFloat     ? parquet::ValueType::kFloat
+                      : d.type == parquet::PhysicalType::kDouble  ? parquet::ValueType::kDouble
+                      : d.type == parquet::PhysicalType::kInt64   ? parquet::ValueType::kInt64
+                      : d.type == parquet::PhysicalType::kInt32   ? parquet::ValueType::kInt32
                       : d.type == parquet::PhysicalType::kBoolean ? parquet::ValueType::kBoolean
-                                                                   : parquet::ValueType::kString;
-    if (d.is_list()) schema.list(d.path, type);
-    else schema.column(d.path, type);
+                                                                  : parquet::ValueType::kString;
+    if (d.is_list())
+      schema.list(d.path, type);
+    else
+      schema.column(d.path, type);
     columns.push_back(reader.read_column(d.path));
     edit(d.path, columns.back());
   }
@@ -133,11 +135,14 @@ TEST_F(LeRobotDatasetTest, BadQueriesAreErrors) {
   const auto ds = LeRobotDataset::open(base_dataset() / "ds");
   EXPECT_NE(error_of([&] { ds->get(19, {}, {}); }).find("frame 19 is out of range (19 frames)"), std::string::npos);
   EXPECT_NE(error_of([&] { ds->get(-1, {}, {}); }).find("out of range"), std::string::npos);
-  EXPECT_NE(error_of([&] { ds->get(0, {{"reward", {0}}}, {}); }).find("'reward', which is not a numeric feature"),
+  EXPECT_NE(error_of([&] {
+              ds->get(0, {{"reward", {0}}}, {});
+            }).find("'reward', which is not a numeric feature"),
             std::string::npos);
   EXPECT_NE(error_of([&] { ds->get(0, {{kCamera, {0}}}, {}); }).find("not supported"), std::string::npos);
-  EXPECT_NE(error_of([&] { ds->get(0, {}, {"observation.images.wrist"}); }).find("is not a camera (video or image feature)"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { ds->get(0, {}, {"observation.images.wrist"}); }).find("is not a camera (video or image feature)"),
+      std::string::npos);
   EXPECT_NE(error_of([&] { ds->read_episode(3); }).find("no episode 3"), std::string::npos);
 }
 
@@ -242,8 +247,8 @@ TEST_F(LeRobotDatasetTest, SchemaMismatchesNameFileColumnAndBothSides) {
     info["features"]["observation.state"]["dtype"] = "float32";
     info["features"]["observation.state"]["shape"] = {7};
   });
-  expect_error(root, {data_file.string(), "column 'observation.state' row 0 has 6 values",
-                      "info.json declares shape [7]"});
+  expect_error(root,
+               {data_file.string(), "column 'observation.state' row 0 has 6 values", "info.json declares shape [7]"});
   edit_info(root, [](Json& info) {
     info["features"]["observation.state"]["shape"] = {6};
     info["features"]["observation.velocity"] = {{"dtype", "float32"}, {"shape", {6}}, {"names", nullptr}};
@@ -313,7 +318,7 @@ TEST_F(LeRobotDatasetTest, DamagedBytesGiveErrorsNeverCrashes) {
   // (the damage hit a value) or fails with a fibertune::Error, never anything else.
   const auto root = copy();
   for (const fs::path& rel : std::vector<fs::path>{data_file, episodes_file, fs::path("meta/tasks.parquet"),
-                                                    fs::path("meta/info.json"), video_file}) {
+                                                   fs::path("meta/info.json"), video_file}) {
     const auto original = read_bytes(root / rel);
     for (size_t k = 0; k < 24; ++k) {
       auto damaged = original;

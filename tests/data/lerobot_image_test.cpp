@@ -41,7 +41,8 @@ TEST_F(LeRobotImageTest, FramesRoundTripExactly) {
   EXPECT_EQ(ds->camera_keys(), std::vector<std::string>{kCamera});
   int64_t from = 0;
   for (int64_t k = 0; k < 2; ++k) {
-    const auto want = synthetic_episode(k, lengths[static_cast<size_t>(k)], "pick up the red block").cameras.at(kCamera);
+    const auto want =
+        synthetic_episode(k, lengths[static_cast<size_t>(k)], "pick up the red block").cameras.at(kCamera);
     EXPECT_TRUE(torch::equal(ds->read_episode(k).cameras.at(kCamera), want)) << "episode " << k;
     for (int64_t i = 0; i < lengths[static_cast<size_t>(k)]; ++i)
       EXPECT_TRUE(torch::equal(ds->get(from + i, {}, {kCamera}).cameras.at(kCamera), want[i])) << k << "/" << i;

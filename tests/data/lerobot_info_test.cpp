@@ -119,18 +119,20 @@ TEST_F(LeRobotInfoTest, BadFieldsGetOneLineNamingThem) {
                "info.json.total_frames: expected a non-negative integer, got -1");
   expect_error(replaced(kV30Info, "\"chunks_size\": 1000,", "\"chunks_size\": 0,"),
                "info.json.chunks_size: expected a positive integer");
-  expect_error(replaced(kV30Info, "\"dtype\": \"float32\", \"shape\": [6],\n", "\"dtype\": \"float16\", \"shape\": [6],\n"),
-               "'action'");
+  expect_error(
+      replaced(kV30Info, "\"dtype\": \"float32\", \"shape\": [6],\n", "\"dtype\": \"float16\", \"shape\": [6],\n"),
+      "'action'");
   expect_error(replaced(kV30Info, "\"shape\": [128, 128, 3]", "\"shape\": [128, 128]"), "[H, W, C]");
-  expect_error(replaced(kV30Info, "\"video_path\": \"videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4\",", ""),
-               "video_path");
+  expect_error(
+      replaced(kV30Info, "\"video_path\": \"videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4\",",
+               ""),
+      "video_path");
   expect_error("{\"codebase_version\": ", "not valid JSON");
 }
 
 TEST(PathTemplate, ExpandsPythonFormatFields) {
   EXPECT_EQ(format_path_template("videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
-                                 {{"chunk_index", 2}, {"file_index", 17}},
-                                 {{"video_key", "observation.images.front"}}),
+                                 {{"chunk_index", 2}, {"file_index", 17}}, {{"video_key", "observation.images.front"}}),
             "videos/observation.images.front/chunk-002/file-017.mp4");
   EXPECT_EQ(format_path_template("a-{n}", {{"n", 12345}}), "a-12345");
   EXPECT_EQ(format_path_template("{n:03d}", {{"n", 12345}}), "12345");  // wider than the width

@@ -123,9 +123,9 @@ TEST_F(LeRobotV21BadInput, CorruptJsonLinesNameFileAndLine) {
   write_bytes(root_ / "meta/episodes.jsonl", text);
   EXPECT_NE(open_error().find("meta/episodes.jsonl: line 2: not valid JSON"), std::string::npos) << open_error();
   fs::copy_file(kFixture / "meta/episodes.jsonl", root_ / "meta/episodes.jsonl", fs::copy_options::overwrite_existing);
-  write_bytes(root_ / "meta/tasks.jsonl", "{\"task_index\": 0, \"task\": \"a\"}\n{\"task_index\": 0, \"task\": \"b\"}\n");
-  EXPECT_NE(open_error().find("meta/tasks.jsonl: entry 1: task_index 0 is out of range or repeated"),
-            std::string::npos)
+  write_bytes(root_ / "meta/tasks.jsonl",
+              "{\"task_index\": 0, \"task\": \"a\"}\n{\"task_index\": 0, \"task\": \"b\"}\n");
+  EXPECT_NE(open_error().find("meta/tasks.jsonl: entry 1: task_index 0 is out of range or repeated"), std::string::npos)
       << open_error();
   fs::remove(root_ / "meta/tasks.jsonl");
   EXPECT_NE(open_error().find("meta/tasks.jsonl: cannot open"), std::string::npos) << open_error();
@@ -147,8 +147,9 @@ TEST_F(LeRobotV21BadInput, EpisodesJsonlLongerThanTheData) {
   write_bytes(root_ / "meta/episodes.jsonl",
               "{\"episode_index\": 0, \"tasks\": [\"stack the blocks\"], \"length\": 12}\n"
               "{\"episode_index\": 1, \"tasks\": [\"push the button\"], \"length\": 12}\n");
-  EXPECT_NE(open_error().find("episode 1: dataset_from_index 12 / dataset_to_index 24 point outside the data (21 frames)"),
-            std::string::npos)
+  EXPECT_NE(
+      open_error().find("episode 1: dataset_from_index 12 / dataset_to_index 24 point outside the data (21 frames)"),
+      std::string::npos)
       << open_error();
 }
 

@@ -88,10 +88,10 @@ TEST_F(LeRobotWriterTest, RoundTripReturnsTheSameNumbersStringsAndFrames) {
 
 TEST_F(LeRobotWriterTest, WritesManyEpisodesPerFileWithContinuingTimestamps) {
   write_small_dataset(out(), {7, 5, 9});
-  EXPECT_EQ(files_under(out()), (std::set<std::string>{
-                                    "meta/info.json", "meta/stats.json", "meta/tasks.parquet",
-                                    "meta/episodes/chunk-000/file-000.parquet", "data/chunk-000/file-000.parquet",
-                                    "videos/" + kCamera + "/chunk-000/file-000.mp4"}));
+  EXPECT_EQ(files_under(out()),
+            (std::set<std::string>{"meta/info.json", "meta/stats.json", "meta/tasks.parquet",
+                                   "meta/episodes/chunk-000/file-000.parquet", "data/chunk-000/file-000.parquet",
+                                   "videos/" + kCamera + "/chunk-000/file-000.mp4"}));
   EXPECT_FALSE(fs::exists(dir_ / "ds.partial"));
   const auto ds = LeRobotDataset::open(out());
   const double starts[] = {0, 7 / 30.0, 12 / 30.0};
@@ -106,13 +106,13 @@ TEST_F(LeRobotWriterTest, WritesManyEpisodesPerFileWithContinuingTimestamps) {
 
 TEST_F(LeRobotWriterTest, RollsDataAndVideoFilesBySizeAndChunks) {
   LeRobotWriterOptions options;
-  options.data_files_size_in_mb = 1e-6;   // every episode passes it: one file each
+  options.data_files_size_in_mb = 1e-6;  // every episode passes it: one file each
   options.video_files_size_in_mb = 1e-6;
   options.chunks_size = 2;
   write_small_dataset(out(), {4, 3, 5}, options);
   const auto files = files_under(out());
-  for (const char* f : {"data/chunk-000/file-000.parquet", "data/chunk-000/file-001.parquet",
-                        "data/chunk-001/file-000.parquet"})
+  for (const char* f :
+       {"data/chunk-000/file-000.parquet", "data/chunk-000/file-001.parquet", "data/chunk-001/file-000.parquet"})
     EXPECT_TRUE(files.count(f)) << f;
   EXPECT_TRUE(files.count("videos/" + kCamera + "/chunk-001/file-000.mp4"));
   const auto ds = LeRobotDataset::open(out());
@@ -134,13 +134,13 @@ TEST_F(LeRobotWriterTest, ColumnsAndDtypesAreLeRobots) {
     parquet::PhysicalType type;
     bool list;
   };
-  for (const Want& w : {Want{"observation.state", parquet::PhysicalType::kFloat, true},
-                        Want{"action", parquet::PhysicalType::kFloat, true},
-                        Want{"timestamp", parquet::PhysicalType::kFloat, false},
-                        Want{"frame_index", parquet::PhysicalType::kInt64, false},
-                        Want{"episode_index", parquet::PhysicalType::kInt64, false},
-                        Want{"index", parquet::PhysicalType::kInt64, false},
-                        Want{"task_index", parquet::PhysicalType::kInt64, false}}) {
+  for (const Want& w :
+       {Want{"observation.state", parquet::PhysicalType::kFloat, true},
+        Want{"action", parquet::PhysicalType::kFloat, true}, Want{"timestamp", parquet::PhysicalType::kFloat, false},
+        Want{"frame_index", parquet::PhysicalType::kInt64, false},
+        Want{"episode_index", parquet::PhysicalType::kInt64, false},
+        Want{"index", parquet::PhysicalType::kInt64, false},
+        Want{"task_index", parquet::PhysicalType::kInt64, false}}) {
     ASSERT_TRUE(data.has_column(w.name)) << w.name;
     EXPECT_EQ(data.column(w.name).type, w.type) << w.name;
     EXPECT_EQ(data.column(w.name).is_list(), w.list) << w.name;
@@ -151,11 +151,12 @@ TEST_F(LeRobotWriterTest, ColumnsAndDtypesAreLeRobots) {
   const auto episodes = parquet::Reader::open(out() / "meta/episodes/chunk-000/file-000.parquet");
   EXPECT_EQ(episodes.num_rows(), 2);
   const std::string v = "videos/" + kCamera + "/";
-  for (const std::string& name : std::vector<std::string>{"episode_index", "tasks", "length", "data/chunk_index", "data/file_index", "dataset_from_index",
-        "dataset_to_index", v + "chunk_index", v + "file_index", v + "from_timestamp", v + "to_timestamp",
-        "meta/episodes/chunk_index", "meta/episodes/file_index", std::string("stats/action/mean"),
-        std::string("stats/action/q99"), std::string("stats/action/count"), "stats/" + kCamera + "/std",
-        std::string("stats/timestamp/max")})
+  for (const std::string& name : std::vector<std::string>{
+           "episode_index", "tasks", "length", "data/chunk_index", "data/file_index", "dataset_from_index",
+           "dataset_to_index", v + "chunk_index", v + "file_index", v + "from_timestamp", v + "to_timestamp",
+           "meta/episodes/chunk_index", "meta/episodes/file_index", std::string("stats/action/mean"),
+           std::string("stats/action/q99"), std::string("stats/action/count"), "stats/" + kCamera + "/std",
+           std::string("stats/timestamp/max")})
     EXPECT_TRUE(episodes.has_column(name)) << name;
   EXPECT_EQ(episodes.column(v + "from_timestamp").type, parquet::PhysicalType::kDouble);
   EXPECT_TRUE(episodes.column("tasks").is_list());
@@ -266,8 +267,7 @@ TEST_F(LeRobotWriterTest, ExceptionWhileRecordingLeavesNothing) {
     LeRobotWriter writer(out(), small_features());
     writer.add_episode(synthetic_episode(0, 4, "a"));
     throw std::runtime_error("the robot disconnected");
-  } catch (const std::runtime_error&) {
-  }
+  } catch (const std::runtime_error&) {}
   EXPECT_TRUE(fs::is_empty(dir_));
 }
 
@@ -284,8 +284,9 @@ TEST_F(LeRobotWriterTest, RejectsABadEpisodeAndKeepsTheGoodOnes) {
             std::string::npos);
   auto wrong_shape = synthetic_episode(1, 3, "b");
   wrong_shape.features["observation.state"] = torch::zeros({3, 5});
-  EXPECT_NE(error_of([&] { writer.add_episode(wrong_shape); }).find("'observation.state' has shape [3, 5], expected [3, 6]"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { writer.add_episode(wrong_shape); }).find("'observation.state' has shape [3, 5], expected [3, 6]"),
+      std::string::npos);
   auto extra = synthetic_episode(1, 3, "b");
   extra.features["reward"] = torch::zeros({3});
   EXPECT_NE(error_of([&] { writer.add_episode(extra); }).find("feature 'reward' is not declared"), std::string::npos);
@@ -348,8 +349,9 @@ TEST_F(LeRobotWriterTest, ReplacesItsOwnLeftoverButNotSomebodysFolder) {
   const auto partial = dir_ / "ds.partial";
   fs::create_directories(partial);
   write_bytes(partial / "notes.txt", "not a dataset");
-  EXPECT_NE(error_of([&] { LeRobotWriter(out(), small_features()); }).find("is not an unfinished dataset of this writer"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { LeRobotWriter(out(), small_features()); }).find("is not an unfinished dataset of this writer"),
+      std::string::npos);
   EXPECT_EQ(read_bytes(partial / "notes.txt"), "not a dataset");
 
   fs::remove_all(partial);

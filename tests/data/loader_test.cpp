@@ -20,8 +20,8 @@
 namespace fibertune {
 namespace {
 
-using testing::error_of;
 using testing::action_of;
+using testing::error_of;
 using testing::image_of;
 using testing::kFront;
 using testing::kWrist;
@@ -201,7 +201,8 @@ TEST(Loader, ResumeReproducesTheRest) {
     EXPECT_EQ(resumed.state(), state);
     const auto rest = take(resumed, 14 - k);
     for (size_t i = 0; i < rest.size(); ++i)
-      expect_same(rest[i], all[static_cast<size_t>(k) + i], "resumed at " + std::to_string(k) + ", batch " + std::to_string(i));
+      expect_same(rest[i], all[static_cast<size_t>(k) + i],
+                  "resumed at " + std::to_string(k) + ", batch " + std::to_string(i));
   }
 }
 
@@ -220,8 +221,9 @@ TEST(Loader, ResumeRefusesAnotherConfiguration) {
             "world_size 1)");
   bad = good;
   bad.epoch_frames = 30;
-  EXPECT_EQ(error_of([&] { Loader(source(), o, bad); }),
-            "loader: the resume state was saved for 30 frames per epoch, this loader selects 25 (another dataset or split?)");
+  EXPECT_EQ(
+      error_of([&] { Loader(source(), o, bad); }),
+      "loader: the resume state was saved for 30 frames per epoch, this loader selects 25 (another dataset or split?)");
   bad = good;
   bad.batch_in_epoch = 6;
   EXPECT_EQ(error_of([&] { Loader(source(), o, bad); }),
@@ -334,7 +336,8 @@ TEST(Loader, NormalisesPadsAndFlagsEpisodeEnds) {
         const bool past_end = f + k >= lengths[e];
         EXPECT_EQ(b.action_is_pad[i][k].item<bool>(), past_end) << "offset " << k;
         const int64_t source_frame = i - f + std::min(f + k, lengths[e] - 1);
-        const auto want = (2 * (action_of(source_frame).to(torch::kDouble) - a.q01) / (a.q99 - a.q01) - 1).to(torch::kFloat);
+        const auto want =
+            (2 * (action_of(source_frame).to(torch::kDouble) - a.q01) / (a.q99 - a.q01) - 1).to(torch::kFloat);
         EXPECT_TRUE(torch::allclose(b.actions[i][k].slice(0, 0, 2), want, 1e-6, 1e-6)) << "offset " << k;
         EXPECT_TRUE(torch::equal(b.actions[i][k].slice(0, 2), torch::zeros({2})));
       }
@@ -364,10 +367,11 @@ TEST(Loader, ImagesAndMasksFollowTheCameraSlots) {
   o.shuffle = false;
   o.cameras = {{"base_0_rgb", kFront},
                {"left_wrist_0_rgb", kWrist},
-               {"right_wrist_0_rgb", ""},                          // configured empty
+               {"right_wrist_0_rgb", ""},                           // configured empty
                {"top", "observation.images.not_in_this_dataset"}};  // absent from the dataset
   Loader loader(source(), o);
-  EXPECT_EQ(loader.camera_names(), (std::vector<std::string>{"base_0_rgb", "left_wrist_0_rgb", "right_wrist_0_rgb", "top"}));
+  EXPECT_EQ(loader.camera_names(),
+            (std::vector<std::string>{"base_0_rgb", "left_wrist_0_rgb", "right_wrist_0_rgb", "top"}));
   const auto b = *loader.next();
   EXPECT_EQ(b.images.sizes(), (std::vector<int64_t>{4, 4, 3, 8, 8}));
   EXPECT_EQ(b.images.scalar_type(), torch::kFloat);
@@ -382,7 +386,8 @@ TEST(Loader, ImagesAndMasksFollowTheCameraSlots) {
     EXPECT_TRUE(torch::equal(b.images[i][0].select(1, 0), -torch::ones({3, 8})));
     EXPECT_TRUE(torch::equal(b.images[i][0].select(1, 7), -torch::ones({3, 8})));
     // The pixel values themselves: x / 255 * 2 - 1.
-    EXPECT_NEAR(b.images[i][0][1][1][0].item<float>(), image_of(i, 0, 6, 8)[0][0][1].item<int>() / 255.0f * 2 - 1, 1e-6);
+    EXPECT_NEAR(b.images[i][0][1][1][0].item<float>(), image_of(i, 0, 6, 8)[0][0][1].item<int>() / 255.0f * 2 - 1,
+                1e-6);
     EXPECT_TRUE(torch::equal(b.images[i][2], -torch::ones({3, 8, 8})));
     EXPECT_TRUE(torch::equal(b.images[i][3], -torch::ones({3, 8, 8})));
   }
@@ -547,15 +552,20 @@ TEST(Loader, RejectsBadConfigurations) {
   };
   EXPECT_EQ(with([](auto& o) { o.stats.erase("action"); }),
             "loader: QUANTILES normalisation of 'action' needs its statistics (meta/stats.json), and none were given");
-  EXPECT_EQ(with([](auto& o) { o.stats["action"].q99 = torch::Tensor(); }), "normalisation of 'action': stats lack 'q99'");
+  EXPECT_EQ(with([](auto& o) { o.stats["action"].q99 = torch::Tensor(); }),
+            "normalisation of 'action': stats lack 'q99'");
   EXPECT_EQ(with([](auto& o) { o.stats["action"].q01 = torch::zeros({3}, torch::kDouble); }),
             "normalisation of 'action': stats 'q01' has 3 values, the feature has 2");
   EXPECT_EQ(with([](auto& o) { o.state_key = "observation.joints"; }),
             "loader: frame 0 has no feature 'observation.joints' (it has: action, observation.state)");
   EXPECT_EQ(with([](auto& o) { o.max_state_dim = 2; }),
             "loader: state 'observation.state' has 3 values, more than max_state_dim 2");
-  EXPECT_EQ(with([](auto& o) { o.max_action_dim = 1; }), "loader: action 'action' has 2 values, more than max_action_dim 1");
-  EXPECT_EQ(with([](auto& o) { o.cameras = {{"a", kFront}, {"a", kWrist}}; }), "loader: camera slot 'a' is configured twice");
+  EXPECT_EQ(with([](auto& o) { o.max_action_dim = 1; }),
+            "loader: action 'action' has 2 values, more than max_action_dim 1");
+  EXPECT_EQ(with([](auto& o) {
+              o.cameras = {{"a", kFront}, {"a", kWrist}};
+            }),
+            "loader: camera slot 'a' is configured twice");
   EXPECT_EQ(with([](auto& o) { o.episodes = {2, 9}; }), "loader: episode 9 is not in the dataset");
   EXPECT_EQ(with([](auto& o) { o.episodes = {2, 2}; }), "loader: the episode list names an episode twice");
   EXPECT_EQ(with([](auto& o) { o.batch_size = 0; }), "loader: batch_size must be at least 1, got 0");

@@ -25,8 +25,8 @@ TEST(Normalize, QuantilesMapQ01AndQ99ToMinusOneAndOne) {
   const auto x = torch::tensor({{-1.0, 0.0, 2.0}, {1.0, 4.0, 2.5}, {3.0, 2.0, 1.0}}, kF64);
   const auto y = normalize(x, s, NormMode::kQuantiles, "action");
   // 2 (x - q01) / (q99 - q01) - 1, eps = 1e-8 standing in for the zero width; no clipping.
-  const auto expected = torch::tensor(
-      {{-1.0, -1.0, -1.0}, {1.0, 1.0, 2 * 0.5 / 1e-8 - 1}, {3.0, 0.0, 2 * -1.0 / 1e-8 - 1}}, kF64);
+  const auto expected =
+      torch::tensor({{-1.0, -1.0, -1.0}, {1.0, 1.0, 2 * 0.5 / 1e-8 - 1}, {3.0, 0.0, 2 * -1.0 / 1e-8 - 1}}, kF64);
   EXPECT_TRUE(torch::allclose(y, expected, 1e-12, 1e-6)) << y;
   EXPECT_TRUE(torch::allclose(unnormalize(y, s, NormMode::kQuantiles, "action"), x, 1e-12, 1e-9));
 }

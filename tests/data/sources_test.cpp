@@ -28,8 +28,8 @@ namespace fibertune {
 namespace {
 
 namespace fs = std::filesystem;
-using testing::TempDirTest;
 using testing::expect_error;
+using testing::TempDirTest;
 
 const fs::path kFixtures = fs::path(FIBERTUNE_TEST_DATA_DIR) / "sources";
 const fs::path kLiberoFixture = kFixtures / "libero" / "pick_up_the_red_block_demo.hdf5";
@@ -47,7 +47,8 @@ class LiberoTest : public TempDirTest {
 
 TEST(LiberoTaskText, FileNamesLoseSceneWordsAndTheDemoSuffix) {
   EXPECT_EQ(libero_task_from_file_name("KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5"), "turn on the stove");
-  EXPECT_EQ(libero_task_from_file_name("/x/LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket_demo.hdf5"),
+  EXPECT_EQ(libero_task_from_file_name(
+                "/x/LIVING_ROOM_SCENE2_put_both_the_alphabet_soup_and_the_tomato_sauce_in_the_basket_demo.hdf5"),
             "put both the alphabet soup and the tomato sauce in the basket");
   EXPECT_EQ(libero_task_from_file_name("pick_up_the_black_bowl_demo.hdf5"), "pick up the black bowl");
   EXPECT_EQ(libero_task_from_file_name("open_the_top_drawer.h5"), "open the top drawer");
@@ -141,9 +142,9 @@ TEST_F(LiberoTest, TruncatedFileIsAnErrorNamingIt) {
 struct Spec {
   std::vector<int> demos = {0};
   int frames = 3;
-  int image_frames = -1;      // agentview frames (-1: = frames)
+  int image_frames = -1;  // agentview frames (-1: = frames)
   bool wrist = true;
-  bool split_pose = false;    // ee_pos + ee_ori instead of ee_states
+  bool split_pose = false;  // ee_pos + ee_ori instead of ee_states
   bool float_images = false;
   std::string problem_info = R"({"language_instruction": "stack the bowls"})";  // empty: none
 };
@@ -167,8 +168,10 @@ fs::path write_libero(const fs::path& path, const Spec& s) {
       for (int j = 0; j < 8; ++j) {
         const double v = state[t * 8 + j];
         (j < 6 ? pose : grip).push_back(v);
-        if (j < 3) pos.push_back(v);
-        else if (j < 6) ori.push_back(v);
+        if (j < 3)
+          pos.push_back(v);
+        else if (j < 6)
+          ori.push_back(v);
       }
     if (s.split_pose) {
       w.dataset(g + "/obs/ee_pos", {hsize_t(T), 3}, pos);
@@ -192,7 +195,8 @@ fs::path write_libero(const fs::path& path, const Spec& s) {
 TEST_F(LiberoTest, DemosComeInNumericOrderAndFoldersInNameOrder) {
   fs::create_directories(dir_ / "suite");
   write_libero(dir_ / "suite" / "b_demo.hdf5", {.demos = {10, 2, 0}});
-  write_libero(dir_ / "suite" / "KITCHEN_SCENE1_a_task_demo.hdf5", {.demos = {1}, .split_pose = true, .problem_info = ""});
+  write_libero(dir_ / "suite" / "KITCHEN_SCENE1_a_task_demo.hdf5",
+               {.demos = {1}, .split_pose = true, .problem_info = ""});
   fs::create_directories(dir_ / "suite" / "not_a_file.hdf5");  // folders are skipped
   testing::write_bytes(dir_ / "suite" / "notes.txt", "ignored");
   const LiberoSource source(dir_ / "suite");
@@ -229,7 +233,8 @@ TEST_F(LiberoTest, BadFilesNameTheFileAndObject) {
   write_libero(dir_ / "floats.hdf5", {.float_images = true});
   expect_error([&] { LiberoSource{dir_ / "floats.hdf5"}; }, {"agentview_rgb", "float32, expected uint8"});
   write_libero(dir_ / "json.hdf5", {.problem_info = "{not json"});
-  expect_error([&] { LiberoSource{dir_ / "json.hdf5"}; }, {p("json.hdf5"), "attribute 'problem_info'", "not valid JSON"});
+  expect_error([&] { LiberoSource{dir_ / "json.hdf5"}; },
+               {p("json.hdf5"), "attribute 'problem_info'", "not valid JSON"});
   write_libero(dir_ / "none.hdf5", {.demos = {}});
   expect_error([&] { LiberoSource{dir_ / "none.hdf5"}; }, {p("none.hdf5"), "no demo_<n> groups"});
   {
@@ -325,7 +330,8 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
   using numpy::Array;
   using numpy::DType;
   Array actions(DType::kFloat64, {7}), rel(DType::kFloat64, {7}), robot(DType::kFloat64, {15});
-  Array rgb_static(DType::kUInt8, {static_size, static_width, 3}), rgb_gripper(DType::kUInt8, {gripper_size, gripper_width, 3});
+  Array rgb_static(DType::kUInt8, {static_size, static_width, 3}),
+      rgb_gripper(DType::kUInt8, {gripper_size, gripper_width, 3});
   for (Array* image : {&rgb_static, &rgb_gripper}) {
     const int64_t h = image->shape()[0], w = image->shape()[1];
     auto px = image->mutable_values<uint8_t>();
@@ -333,7 +339,8 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
       for (int64_t x = 0; x < w; ++x)
         for (int c = 0; c < 3; ++c) {
           const bool marker = image == &rgb_static && w >= 16 && y < 8 && x < 8;
-          px[(y * w + x) * 3 + c] = static_cast<uint8_t>(marker ? (c == 0 ? 255 : 0) : 60 + y + x + 30 * c + 2 * (i - 100));
+          px[(y * w + x) * 3 + c] =
+              static_cast<uint8_t>(marker ? (c == 0 ? 255 : 0) : 60 + y + x + 30 * c + 2 * (i - 100));
         }
   }
   for (int j = 0; j < 7; ++j) {
@@ -341,8 +348,8 @@ void write_frame(const fs::path& path, int i, bool robot_obs = true, int static_
     rel.mutable_values<double>()[j] = 0.001 * i;
   }
   for (int j = 0; j < 15; ++j) robot.mutable_values<double>()[j] = i;
-  std::vector<testing::NpzMember> entries = {{"actions", actions}, {"rel_actions", rel},
-                                          {"rgb_static", rgb_static}, {"rgb_gripper", rgb_gripper}};
+  std::vector<testing::NpzMember> entries = {
+      {"actions", actions}, {"rel_actions", rel}, {"rgb_static", rgb_static}, {"rgb_gripper", rgb_gripper}};
   if (robot_obs) entries.push_back({"robot_obs", robot});
   testing::write_npz(path, entries, testing::ZipMethod::kDeflated);
 }
@@ -351,7 +358,8 @@ TEST_F(CalvinTest, BuiltFramesWithAnnotationsRead) {
   const fs::path d = dir_ / "built";
   fs::create_directories(d / "lang_annotations");
   for (int i = 100; i <= 107; ++i) write_frame(d / ("episode_0000" + std::to_string(i) + ".npz"), i);
-  fs::copy_file(kFixtures / "calvin" / "lang_annotations" / "auto_lang_ann.npy", d / "lang_annotations" / "auto_lang_ann.npy");
+  fs::copy_file(kFixtures / "calvin" / "lang_annotations" / "auto_lang_ann.npy",
+                d / "lang_annotations" / "auto_lang_ann.npy");
   const CalvinSource source(d);
   EXPECT_EQ(source.features().size(), 4u);  // these frames have no scene_obs
   const Episode e = source.read_episode(0);
@@ -419,11 +427,12 @@ bool is_red(const torch::Tensor& pixel) {
 std::unique_ptr<LeRobotDataset> convert_and_compare(const EpisodeSource& source, const fs::path& out,
                                                     double max_image_error, ConvertOptions options = {}) {
   int64_t calls = 0;
-  const ConvertReport report = convert_to_lerobot(source, out, options, [&](int64_t done, int64_t total, int64_t, const std::string&) {
-    ++calls;
-    EXPECT_EQ(done, calls);
-    EXPECT_LE(done, total);
-  });
+  const ConvertReport report =
+      convert_to_lerobot(source, out, options, [&](int64_t done, int64_t total, int64_t, const std::string&) {
+        ++calls;
+        EXPECT_EQ(done, calls);
+        EXPECT_LE(done, total);
+      });
   const VerifyReport verify = verify_lerobot_dataset(out);
   for (const auto& p : verify.problems) ADD_FAILURE() << p;
   auto ds = LeRobotDataset::open(out);
@@ -510,7 +519,8 @@ TEST_F(CalvinTest, ConvertsToLeRobotAndReadsBack) {
   fs::create_directories(d / "lang_annotations");
   for (int i = 100; i <= 107; ++i)
     write_frame(d / ("episode_0000" + std::to_string(i) + ".npz"), i, true, 64, 64, 32, 32);
-  fs::copy_file(kFixtures / "calvin" / "lang_annotations" / "auto_lang_ann.npy", d / "lang_annotations" / "auto_lang_ann.npy");
+  fs::copy_file(kFixtures / "calvin" / "lang_annotations" / "auto_lang_ann.npy",
+                d / "lang_annotations" / "auto_lang_ann.npy");
   const CalvinSource source(d);
   ConvertOptions options;
   options.fps = 15;

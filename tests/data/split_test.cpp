@@ -93,13 +93,16 @@ TEST(Split, ExplicitListsAreCheckedAndComplemented) {
   EXPECT_EQ(s.validation, (std::vector<int64_t>{15}));
   EXPECT_EQ(error_of([&] { split_episodes(t, lists({}, {3})); }),
             "split: validation_episodes names episode 3, which the dataset lacks (6 episodes, indices 10 to 15)");
-  EXPECT_EQ(error_of([&] { split_episodes(t, lists({10, 10}, {})); }),
-            "split: train_episodes names episode 10 twice");
-  EXPECT_EQ(error_of([&] { split_episodes(t, lists({10, 11}, {11})); }),
+  EXPECT_EQ(error_of([&] { split_episodes(t, lists({10, 10}, {})); }), "split: train_episodes names episode 10 twice");
+  EXPECT_EQ(error_of([&] {
+              split_episodes(t, lists({10, 11}, {11}));
+            }),
             "split: episode 11 is in both train_episodes and validation_episodes");
   EXPECT_EQ(error_of([&] { split_episodes(t, both_kinds()); }),
             "split: give either validation_fraction or explicit train/validation episode lists, not both");
-  EXPECT_EQ(error_of([&] { split_episodes(t, lists({}, {10, 11, 12, 13, 14, 15})); }),
+  EXPECT_EQ(error_of([&] {
+              split_episodes(t, lists({}, {10, 11, 12, 13, 14, 15}));
+            }),
             "split: no training episode is left");
 }
 

@@ -20,8 +20,9 @@ TEST(LinearCka, IdentityInvariancesAndIndependence) {
   // The sample (Gram) form and the feature form agree.
   const auto wide = torch::randn({6, 40}, kF64), other = torch::randn({6, 30}, kF64);
   const auto wc = wide - wide.mean(0, true), oc = other - other.mean(0, true);
-  const double feature_form = torch::mm(wc.t(), oc).pow(2).sum().item<double>() /
-                              (torch::mm(wc.t(), wc).norm().item<double>() * torch::mm(oc.t(), oc).norm().item<double>());
+  const double feature_form =
+      torch::mm(wc.t(), oc).pow(2).sum().item<double>() /
+      (torch::mm(wc.t(), wc).norm().item<double>() * torch::mm(oc.t(), oc).norm().item<double>());
   EXPECT_NEAR(linear_cka(wide, other), feature_form, 1e-12);
   EXPECT_THROW(linear_cka(x, torch::randn({199, 3}, kF64)), Error);
 }
@@ -47,12 +48,12 @@ TEST(CrossFitDiagnostics, SeparatesActionAndResidualStructure) {
   torch::manual_seed(2);
   const int64_t n = 64, t = 9, d = 24, k = 3, dt = 8;
   const auto basis = std::get<0>(torch::linalg_qr(torch::randn({d, d}, kF64)));
-  const auto action_dirs = basis.slice(1, 0, k).t();      // [k, d]
-  const auto teacher_dirs = basis.slice(1, k, k + dt).t(); // [dt, d]
+  const auto action_dirs = basis.slice(1, 0, k).t();        // [k, d]
+  const auto teacher_dirs = basis.slice(1, k, k + dt).t();  // [dt, d]
   const auto actions = torch::randn({n, k}, kF64);
   const auto teacher = torch::randn({n, t, dt}, kF64);
-  const auto tokens = torch::matmul(actions, action_dirs).unsqueeze(1) * 3.0 +
-                      torch::matmul(teacher, teacher_dirs) + 0.01 * torch::randn({n, t, d}, kF64);
+  const auto tokens = torch::matmul(actions, action_dirs).unsqueeze(1) * 3.0 + torch::matmul(teacher, teacher_dirs) +
+                      0.01 * torch::randn({n, t, d}, kF64);
   const auto diag = compute_diagnostics(tokens, teacher, actions);
   EXPECT_GT(diag.probe_r2, 0.9);
   EXPECT_GT(diag.residual_cka, 0.95);

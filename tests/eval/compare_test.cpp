@@ -29,8 +29,10 @@ EvalReport make_report(const std::string& name, int n, const std::vector<std::ve
       t.condition = r.options.conditions[c];
       t.trial = i;
       t.seed = trial_seed(r.options.seed, t.condition, i);
-      if (success[c][i]) t.first_step = {3, 5, 9};
-      else if (i % 2) t.first_step.contact = 4;
+      if (success[c][i])
+        t.first_step = {3, 5, 9};
+      else if (i % 2)
+        t.first_step.contact = 4;
       r.add(t);
     }
   }
@@ -64,8 +66,7 @@ TEST(Compare, TableHasEveryRowAndCell) {
   // The held-out success cells of both policies, and the paired line of the success block.
   EXPECT_NE(table.find(format_rate(0, 4)), std::string::npos);
   EXPECT_NE(table.find(format_rate(1, 4)), std::string::npos);
-  EXPECT_NE(table.find("paired over 8 trials: both 1, only Baseline 1, only FiberTune 2, neither 4"),
-            std::string::npos)
+  EXPECT_NE(table.find("paired over 8 trials: both 1, only Baseline 1, only FiberTune 2, neither 4"), std::string::npos)
       << table;
   // 1 of 8 more: far from resolved.
   EXPECT_NE(table.find("FiberTune - Baseline: +12.5 pp"), std::string::npos) << table;

@@ -23,10 +23,9 @@ TEST(Wilson, MatchesThePapersIntervals) {
   const struct {
     int64_t k, n;
     double lo, hi;
-  } rows[] = {{120, 128, 88.2, 96.8}, {124, 128, 92.2, 98.8}, {104, 128, 73.6, 87.1},
-              {106, 128, 75.3, 88.4}, {93, 128, 64.4, 79.6},  {100, 128, 70.2, 84.4},
-              {78, 96, 72.3, 87.8},   {80, 96, 74.6, 89.5},   {15, 32, 30.9, 63.6},
-              {20, 32, 45.3, 77.1}};
+  } rows[] = {{120, 128, 88.2, 96.8}, {124, 128, 92.2, 98.8}, {104, 128, 73.6, 87.1}, {106, 128, 75.3, 88.4},
+              {93, 128, 64.4, 79.6},  {100, 128, 70.2, 84.4}, {78, 96, 72.3, 87.8},   {80, 96, 74.6, 89.5},
+              {15, 32, 30.9, 63.6},   {20, 32, 45.3, 77.1}};
   for (const auto& r : rows) {
     const Interval ci = wilson_interval(r.k, r.n);
     EXPECT_NEAR(100 * ci.lo, r.lo, 0.051) << r.k << "/" << r.n;
@@ -50,20 +49,20 @@ TEST(Wilson, EdgesAndErrors) {
 
 // An Env whose outcome is scripted by the seed: stages are reached at fixed steps when the
 // seed's low bits say so. Records every reset seed and every action.
-class ScriptedEnv : public sim::Env {
+class ScriptedEnv : public eval::Env {
  public:
   std::vector<std::string> conditions() const override { return {"a", "b", "c"}; }
   void set_condition(const std::string& c) override { condition_ = c; }
-  sim::Observation reset(uint64_t seed) override {
+  eval::Observation reset(uint64_t seed) override {
     seeds.push_back({condition_, seed});
     seed_ = seed;
     step_ = 0;
     stages_ = {};
     return observe();
   }
-  sim::StepResult step(std::span<const float> action) override {
+  eval::StepResult step(std::span<const float> action) override {
     actions.emplace_back(action.begin(), action.end());
-    sim::StepResult r;
+    eval::StepResult r;
     if (step_ == 2 && (seed_ & 1)) stages_.contact = step_;
     if (step_ == 4 && (seed_ & 1) && (seed_ & 2)) stages_.lift = step_;
     if (step_ == 6 && (seed_ & 1) && (seed_ & 2) && (seed_ & 4)) stages_.success = step_;
@@ -77,7 +76,7 @@ class ScriptedEnv : public sim::Env {
   int action_dim() const override { return 2; }
   double control_hz() const override { return 30; }
   int64_t max_steps() const override { return 12; }
-  const sim::StageSteps& stage_steps() const override { return stages_; }
+  const eval::StageSteps& stage_steps() const override { return stages_; }
   void set_render(bool) override {}
   std::vector<std::string> camera_names() const override { return {}; }
 
@@ -85,8 +84,8 @@ class ScriptedEnv : public sim::Env {
   std::vector<std::vector<float>> actions;
 
  private:
-  sim::Observation observe() const {
-    sim::Observation o;
+  eval::Observation observe() const {
+    eval::Observation o;
     o.step = step_;
     o.state = {static_cast<float>(step_), 0};
     return o;
@@ -94,7 +93,7 @@ class ScriptedEnv : public sim::Env {
   std::string condition_ = "a";
   uint64_t seed_ = 0;
   int64_t step_ = 0;
-  sim::StageSteps stages_;
+  eval::StageSteps stages_;
 };
 
 TEST(TemporalEnsemble, WeightsEveryChunkCoveringTheStepOldestFirst) {
@@ -130,11 +129,17 @@ TEST(TemporalEnsemble, WeightsEveryChunkCoveringTheStepOldestFirst) {
 
 TEST(TemporalEnsemble, RejectsMisshapenChunksAndSteppingBack) {
   TemporalEnsemble e(2, 0.01);
-  fibertune::testing::expect_error([&] { e.add(0, std::vector<float>{1, 2, 3}, 2); },
-                                   {"chunk of 3 values, expected 2 x 2"});
+  fibertune::testing::expect_error(
+      [&] {
+        e.add(0, std::vector<float>{1, 2, 3}, 2);
+      },
+      {"chunk of 3 values, expected 2 x 2"});
   e.add(5, std::vector<float>{1, 2}, 1);
-  fibertune::testing::expect_error([&] { e.add(4, std::vector<float>{1, 2}, 1); },
-                                   {"chunk at step 4 after one at step 5"});
+  fibertune::testing::expect_error(
+      [&] {
+        e.add(4, std::vector<float>{1, 2}, 1);
+      },
+      {"chunk at step 4 after one at step 5"});
   fibertune::testing::expect_error([&] { e.action(6); }, {"no stored chunk covers step 6"});
   EXPECT_THROW(TemporalEnsemble(0, 0.0), Error);
   EXPECT_THROW(TemporalEnsemble(1, std::nan("")), Error);
@@ -146,7 +151,7 @@ class CountingPolicy : public Policy {
   explicit CountingPolicy(int horizon) : horizon_(horizon) {}
   std::string name() const override { return "counting"; }
   void reset(uint64_t) override {}
-  torch::Tensor sample_actions(const sim::Observation& obs) override {
+  torch::Tensor sample_actions(const eval::Observation& obs) override {
     ++queries;
     auto t = torch::empty({horizon_, 2});
     for (int i = 0; i < horizon_; ++i) {
@@ -228,8 +233,7 @@ TEST(Runner, SeedsArePairedAcrossPoliciesAndIndependentOfConditionOrder) {
   o.conditions = {"c", "a", "b"};
   o.replan_steps = 2;
   run_evaluation(e2, p2, o, "scripted");
-  std::set<std::pair<std::string, uint64_t>> s1(e1.seeds.begin(), e1.seeds.end()),
-      s2(e2.seeds.begin(), e2.seeds.end());
+  std::set<std::pair<std::string, uint64_t>> s1(e1.seeds.begin(), e1.seeds.end()), s2(e2.seeds.begin(), e2.seeds.end());
   EXPECT_EQ(s1, s2);
   EXPECT_EQ(s1.size(), 12u);  // all distinct
   EXPECT_EQ(trial_seed(99, "a", 0), e1.seeds[0].second);
@@ -302,7 +306,7 @@ TEST(Runner, RejectsBadChunksAndOptions) {
   class BadPolicy : public CountingPolicy {
    public:
     BadPolicy() : CountingPolicy(1) {}
-    torch::Tensor sample_actions(const sim::Observation&) override { return torch::zeros({3}); }
+    torch::Tensor sample_actions(const eval::Observation&) override { return torch::zeros({3}); }
   };
   ScriptedEnv env;
   BadPolicy bad;

@@ -115,7 +115,7 @@ class ModelPolicyTest : public ::testing::Test {
 
 // The recorded episode replayed: the observation before each frame's action, as the recorder
 // saw it (same env options, colour, seed and expert).
-std::vector<sim::Observation> replay(int64_t frames) {
+std::vector<eval::Observation> replay(int64_t frames) {
   auto eo = env_options();
   eo.render = true;
   eo.steps_after_success = 2;
@@ -126,7 +126,7 @@ std::vector<sim::Observation> replay(int64_t frames) {
   const uint64_t seed = sim::demonstration_seed(kRecordSeed, "yellow", 0);
   env.set_condition("yellow");
   expert.reset(seed);
-  std::vector<sim::Observation> out{env.reset(seed)};
+  std::vector<eval::Observation> out{env.reset(seed)};
   while (static_cast<int64_t>(out.size()) < frames) {
     const auto a = expert.plan(out.back(), 1)[0];
     auto step = env.step(a);
@@ -195,8 +195,8 @@ TEST_F(ModelPolicyTest, BatchMatchesTheTrainingLoader) {
     }
     // Bit-exact with the loader's kernel on the raw render: the slot holds the right camera.
     const auto& front = observations[static_cast<size_t>(frames[i])].images.at("front");
-    const auto raw = torch::from_blob(const_cast<uint8_t*>(front.rgb.data()), {front.height, front.width, 3},
-                                      torch::kByte);
+    const auto raw =
+        torch::from_blob(const_cast<uint8_t*>(front.rgb.data()), {front.height, front.width, 3}, torch::kByte);
     EXPECT_TRUE(torch::equal(e.images[0][0], pi05_image_preprocess(raw, 64)));
   }
   // Frames differ more from each other than from their own decoded copy.
@@ -212,8 +212,8 @@ TEST_F(ModelPolicyTest, EmptyAndMissingCamerasAndErrors) {
   auto obs = replay(1).front();
 
   const Batch full = observation_batch(obs, p, shape);
-  EXPECT_EQ(full.camera_names, (std::vector<std::string>{"observation.images.front", "observation.images.wrist",
-                                                          "empty_camera_2"}));
+  EXPECT_EQ(full.camera_names,
+            (std::vector<std::string>{"observation.images.front", "observation.images.wrist", "empty_camera_2"}));
   EXPECT_TRUE(torch::equal(full.image_masks, torch::tensor({{true, true, false}})));
   EXPECT_TRUE(torch::equal(full.images[0][2], torch::full({3, 64, 64}, -1.0f)));
   EXPECT_EQ(full.actions.sizes(), (std::vector<int64_t>{1, 50, 32}));
@@ -228,7 +228,7 @@ TEST_F(ModelPolicyTest, EmptyAndMissingCamerasAndErrors) {
   EXPECT_TRUE(torch::equal(partial.images[0][1], torch::full({3, 64, 64}, -1.0f)));
   EXPECT_TRUE(torch::equal(partial.images[0][0], full.images[0][0]));
 
-  const auto message = [&](const sim::Observation& o) {
+  const auto message = [&](const eval::Observation& o) {
     try {
       observation_batch(o, p, shape);
     } catch (const Error& e) {
@@ -397,7 +397,7 @@ TEST_F(ModelPolicyTest, FeaturesOfACheckpointOnDatasetFrames) {
   EXPECT_EQ(f.teacher.sizes().slice(0, 2), f.tokens.sizes().slice(0, 2));
   EXPECT_EQ(f.actions.sizes(), (std::vector<int64_t>{n, 6}));
   EXPECT_TRUE(torch::equal(f.colors, torch::ones({n}, torch::kLong)));  // "yellow", the second word
-  EXPECT_TRUE(f.frames.diff().gt(1).all().item<bool>());                 // spread, in order
+  EXPECT_TRUE(f.frames.diff().gt(1).all().item<bool>());                // spread, in order
   const auto again = extract_features(s.run, s.dataset, o);
   EXPECT_TRUE(torch::equal(f.tokens, again.tokens));
   EXPECT_TRUE(torch::equal(f.teacher, again.teacher));
@@ -415,8 +415,8 @@ TEST_F(ModelPolicyTest, FeaturesOfACheckpointOnDatasetFrames) {
 
 TEST_F(ModelPolicyTest, CommandLineDiagnosesACheckpoint) {
   const auto dump = g_shared->root / "features.safetensors";
-  const auto r = run_cli("diagnose --checkpoint " + g_shared->run.string() + " --dataset " + g_shared->dataset.string() +
-                         " --max-frames 12 --folds 2 --json --dump " + dump.string());
+  const auto r = run_cli("diagnose --checkpoint " + g_shared->run.string() + " --dataset " +
+                         g_shared->dataset.string() + " --max-frames 12 --folds 2 --json --dump " + dump.string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_TRUE(j.contains("color_decodability")) << r.out;

@@ -79,11 +79,11 @@ TEST_F(PolicySourceTest, ActsExactlyAsThePolicyWithItsProcessorFile) {
 
   eval::ModelPolicy lerobot(lerobot_, {"cpu", "", stats_, {}});
   eval::ModelPolicy reference(reference_);
-  sim::Observation obs;
+  eval::Observation obs;
   obs.task = "pick up the yellow block and place it in the box";
   obs.state = {10, -20, 30, 40, -5, 60};
   for (const char* camera : {"front", "wrist"}) {
-    sim::Image image{96, 96, std::vector<uint8_t>(96 * 96 * 3)};
+    eval::Image image{96, 96, std::vector<uint8_t>(96 * 96 * 3)};
     for (size_t i = 0; i < image.rgb.size(); ++i) image.rgb[i] = static_cast<uint8_t>(i * 13 + camera[0]);
     obs.images[camera] = image;
   }
@@ -95,9 +95,13 @@ TEST_F(PolicySourceTest, ActsExactlyAsThePolicyWithItsProcessorFile) {
 TEST_F(PolicySourceTest, SaysWhatIsMissing) {
   EXPECT_NE(error_of([&] { read_policy(lerobot_); }).find("--stats DATASET/meta/stats.json"), std::string::npos);
   write_stats_json(stats_, {{"observation.state", processor_.state_stats}});
-  EXPECT_NE(error_of([&] { read_policy(lerobot_, {stats_, {}}); }).find("no statistics for 'action'"),
+  EXPECT_NE(error_of([&] {
+              read_policy(lerobot_, {stats_, {}});
+            }).find("no statistics for 'action'"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { read_policy(base_, {stats_, {}}); }).find("--stats is for a LeRobot policy folder"),
+  EXPECT_NE(error_of([&] {
+              read_policy(base_, {stats_, {}});
+            }).find("--stats is for a LeRobot policy folder"),
             std::string::npos);
   std::ofstream(lerobot_ / "config.json") << R"({"type": "pi05", "fibertune_config": "pi05-mini"})";
   EXPECT_NE(error_of([&] { read_policy(lerobot_, {stats_, {}}); }).find("needs 'input_features'"), std::string::npos);

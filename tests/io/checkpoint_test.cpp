@@ -14,16 +14,13 @@ class CheckpointTest : public TempDirTest {
  protected:
   // Two shards: shard 1 holds a and b, shard 2 holds c.
   void write_shards() {
-    write(dir_ / "model-00001-of-00002.safetensors",
-          {{"a", DType::kF32, {2}, std::as_bytes(std::span(a_))},
-           {"b", DType::kF32, {1}, std::as_bytes(std::span(b_))}});
-    write(dir_ / "model-00002-of-00002.safetensors",
-          {{"c", DType::kF32, {2}, std::as_bytes(std::span(c_))}});
+    write(dir_ / "model-00001-of-00002.safetensors", {{"a", DType::kF32, {2}, std::as_bytes(std::span(a_))},
+                                                      {"b", DType::kF32, {1}, std::as_bytes(std::span(b_))}});
+    write(dir_ / "model-00002-of-00002.safetensors", {{"c", DType::kF32, {2}, std::as_bytes(std::span(c_))}});
   }
   void write_index(const std::string& weight_map) {
     write_bytes(dir_ / "model.safetensors.index.json",
-                "{\"metadata\": {\"total_size\": 20, \"format\": \"pt\"}, \"weight_map\": {" +
-                    weight_map + "}}");
+                "{\"metadata\": {\"total_size\": 20, \"format\": \"pt\"}, \"weight_map\": {" + weight_map + "}}");
   }
   static std::string kValidMap() {
     return R"("a": "model-00001-of-00002.safetensors", "b": "model-00001-of-00002.safetensors",
@@ -70,8 +67,7 @@ TEST_F(CheckpointTest, OpensShardsThroughTheIndex) {
 
 TEST_F(CheckpointTest, OpensASingleFileAndADirectoryHoldingOne) {
   float x[3] = {7, 8, 9};
-  write(dir_ / "model.safetensors", {{"x", DType::kF32, {3}, std::as_bytes(std::span(x))}},
-        {{"eta", "0.1"}});
+  write(dir_ / "model.safetensors", {{"x", DType::kF32, {3}, std::as_bytes(std::span(x))}}, {{"eta", "0.1"}});
   for (const auto& path : {dir_ / "model.safetensors", dir_}) {
     const Checkpoint checkpoint = Checkpoint::open(path);
     EXPECT_EQ(checkpoint.names(), std::vector<std::string>{"x"});
@@ -88,8 +84,7 @@ TEST_F(CheckpointTest, AtNamesTheCheckpoint) {
     checkpoint.at("zz");
     FAIL() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_EQ(std::string(e.what()),
-              (dir_ / "model.safetensors.index.json").string() + ": no tensor named 'zz'");
+    EXPECT_EQ(std::string(e.what()), (dir_ / "model.safetensors.index.json").string() + ": no tensor named 'zz'");
   }
 }
 
@@ -102,11 +97,9 @@ TEST_F(CheckpointTest, MissingShardNamesIndexShardAndTensor) {
 
 TEST_F(CheckpointTest, TensorAbsentFromItsShard) {
   write_shards();
-  write_index(
-      R"("a": "model-00001-of-00002.safetensors", "c": "model-00001-of-00002.safetensors")");
-  expect_open_error(
-      dir_ / "model.safetensors.index.json",
-      {"tensor 'c' is mapped to shard 'model-00001-of-00002.safetensors'", "no such tensor"});
+  write_index(R"("a": "model-00001-of-00002.safetensors", "c": "model-00001-of-00002.safetensors")");
+  expect_open_error(dir_ / "model.safetensors.index.json",
+                    {"tensor 'c' is mapped to shard 'model-00001-of-00002.safetensors'", "no such tensor"});
 }
 
 TEST_F(CheckpointTest, MalformedIndexes) {
@@ -116,8 +109,7 @@ TEST_F(CheckpointTest, MalformedIndexes) {
   expect_open_error(index, {"\"weight_map\""});
   write_index(R"("a": 1)");
   expect_open_error(index, {"weight_map entry of tensor 'a' must be a shard file name"});
-  write_index(
-      R"("a": "model-00001-of-00002.safetensors", "a": "model-00001-of-00002.safetensors")");
+  write_index(R"("a": "model-00001-of-00002.safetensors", "a": "model-00001-of-00002.safetensors")");
   expect_open_error(index, {"duplicate key 'a'"});
   write_index(R"("a": "/etc/model.safetensors")");
   expect_open_error(index, {"shard '/etc/model.safetensors'", "is absolute"});
@@ -136,8 +128,7 @@ TEST_F(CheckpointTest, ShardErrorsNameTheShard) {
     Checkpoint::open(dir_);
     FAIL() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_EQ(std::string(e.what()).rfind((dir_ / "broken.safetensors").string() + ": ", 0), 0u)
-        << e.what();
+    EXPECT_EQ(std::string(e.what()).rfind((dir_ / "broken.safetensors").string() + ": ", 0), 0u) << e.what();
   }
 }
 

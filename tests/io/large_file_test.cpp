@@ -26,8 +26,8 @@ TEST_F(LargeFileTest, ReadsTensorsBeyondFourGiB) {
   const std::string size = std::to_string(big);
   const std::string header = R"({"big": {"dtype": "F32", "shape": [)" + std::to_string(big / 4) +
                              R"(], "data_offsets": [0, )" + size +
-                             R"(]}, "tail": {"dtype": "F64", "shape": [3], "data_offsets": [)" +
-                             size + ", " + std::to_string(big + 24) + "]}}";
+                             R"(]}, "tail": {"dtype": "F64", "shape": [3], "data_offsets": [)" + size + ", " +
+                             std::to_string(big + 24) + "]}}";
   const double tail[3] = {1.5, -2.25, 1e300};
   const std::string tail_bytes(reinterpret_cast<const char*>(tail), sizeof tail);
   const auto path = dir_ / "large.safetensors";

@@ -28,9 +28,7 @@ std::vector<std::byte> pattern(size_t size, unsigned seed) {
   return bytes;
 }
 
-std::vector<std::byte> as_vector(std::span<const std::byte> bytes) {
-  return {bytes.begin(), bytes.end()};
-}
+std::vector<std::byte> as_vector(std::span<const std::byte> bytes) { return {bytes.begin(), bytes.end()}; }
 
 TEST(DTypeTest, NamesSizesAndParsingAgree) {
   const size_t sizes[] = {8, 4, 2, 2, 8, 4, 2, 1, 1, 1};
@@ -95,10 +93,8 @@ TEST_F(SafetensorsFileTest, RoundTripsEveryDTypeIncludingScalarAndEmptyTensors) 
 }
 
 TEST_F(SafetensorsFileTest, RoundTripsMetadata) {
-  const std::map<std::string, std::string> metadata = {{"eta", "0.0001"},
-                                                       {"empty", ""},
-                                                       {"quoted \"key\"", "line\nbreak"},
-                                                       {"unicode", "\u00e9t\u00e9"}};
+  const std::map<std::string, std::string> metadata = {
+      {"eta", "0.0001"}, {"empty", ""}, {"quoted \"key\"", "line\nbreak"}, {"unicode", "\u00e9t\u00e9"}};
   write(dir_ / "meta.safetensors", {}, metadata);
   const File file = File::open(dir_ / "meta.safetensors");
   EXPECT_EQ(file.metadata(), metadata);
@@ -109,8 +105,7 @@ TEST_F(SafetensorsFileTest, DataSectionStartsAtAMultipleOfEightAfterSpacePadding
   const auto data = pattern(3, 0);
   for (size_t length = 1; length <= 16; ++length) {
     const auto path = dir_ / ("pad" + std::to_string(length) + ".safetensors");
-    write(path, {{std::string(length, 'n'), DType::kU8, {3}, data}},
-          {{"k", std::string(length, 'v')}});
+    write(path, {{std::string(length, 'n'), DType::kU8, {3}, data}}, {{"k", std::string(length, 'v')}});
     const File file = File::open(path);
     EXPECT_EQ(file.data_offset() % 8, 0u) << length;
     const std::string raw = read_bytes(path);
@@ -164,14 +159,12 @@ TEST_F(SafetensorsFileTest, OpenReadsOnlyTheHeader) {
   // A 64 MiB tensor that is a hole in the file, then a small tensor after it.
   const uint64_t hole = uint64_t{64} << 20;
   const std::string size = std::to_string(hole);
-  const std::string header = R"({"hole": {"dtype": "U8", "shape": [)" + size +
-                             R"(], "data_offsets": [0, )" + size +
-                             R"(]}, "tail": {"dtype": "I32", "shape": [2], "data_offsets": [)" +
-                             size + ", " + std::to_string(hole + 8) + "]}}";
+  const std::string header = R"({"hole": {"dtype": "U8", "shape": [)" + size + R"(], "data_offsets": [0, )" + size +
+                             R"(]}, "tail": {"dtype": "I32", "shape": [2], "data_offsets": [)" + size + ", " +
+                             std::to_string(hole + 8) + "]}}";
   const int32_t tail[2] = {-7, 123456};
   const std::string tail_bytes(reinterpret_cast<const char*>(tail), sizeof tail);
-  const bool sparse =
-      write_with_hole(dir_ / "lazy.safetensors", raw_file(header), hole, tail_bytes);
+  const bool sparse = write_with_hole(dir_ / "lazy.safetensors", raw_file(header), hole, tail_bytes);
 
   const File file = File::open(dir_ / "lazy.safetensors");
   const auto hole_bytes = file.bytes(file.at("hole"));
@@ -226,8 +219,7 @@ TEST_F(WriterValidationTest, ByteSizeMustMatchShape) {
 }
 
 TEST_F(WriterValidationTest, NamesMustBeUnique) {
-  expect_rejected({{"w", DType::kU8, {8}, eight_}, {"w", DType::kU8, {8}, eight_}},
-                  "duplicate tensor name 'w'");
+  expect_rejected({{"w", DType::kU8, {8}, eight_}, {"w", DType::kU8, {8}, eight_}}, "duplicate tensor name 'w'");
 }
 
 TEST_F(WriterValidationTest, MetadataNameIsReserved) {

@@ -24,8 +24,8 @@ void PrintTo(const MalformedCase& c, std::ostream* os) { *os << c.name; }
 
 // One valid F32 [2] entry for `name` at [begin, begin + 8).
 std::string entry(const std::string& name, int begin) {
-  return "\"" + name + "\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [" +
-         std::to_string(begin) + ", " + std::to_string(begin + 8) + "]}";
+  return "\"" + name + "\": {\"dtype\": \"F32\", \"shape\": [2], \"data_offsets\": [" + std::to_string(begin) + ", " +
+         std::to_string(begin + 8) + "]}";
 }
 
 // A JSON object of the given "key": value members.
@@ -36,9 +36,7 @@ std::string object(std::initializer_list<std::string> members) {
 }
 
 // A header holding one tensor 'w' whose fields are `fields`, over 16 data bytes.
-std::string with_w(const std::string& fields) {
-  return raw_file("{\"w\": {" + fields + "}}", std::string(16, '\0'));
-}
+std::string with_w(const std::string& fields) { return raw_file("{\"w\": {" + fields + "}}", std::string(16, '\0')); }
 
 const std::string kShape = "\"shape\": [2]";
 const std::string kOffsets = "\"data_offsets\": [0, 8]";
@@ -65,15 +63,11 @@ std::vector<MalformedCase> malformed_cases() {
        with_w("\"dtype\": \"F128\", " + kShape + ", " + kOffsets),
        {"tensor 'w'", "unknown dtype 'F128'"}},
       {"MissingShape", with_w(kDtype + ", " + kOffsets), {"tensor 'w'", "missing field 'shape'"}},
-      {"ShapeNotArray",
-       with_w(kDtype + ", \"shape\": 2, " + kOffsets),
-       {"tensor 'w'", "\"shape\" must be an array"}},
+      {"ShapeNotArray", with_w(kDtype + ", \"shape\": 2, " + kOffsets), {"tensor 'w'", "\"shape\" must be an array"}},
       {"ShapeFloat",
        with_w(kDtype + ", \"shape\": [2.0], " + kOffsets),
        {"tensor 'w'", "\"shape\" must be an array of integers"}},
-      {"NegativeDim",
-       with_w(kDtype + ", \"shape\": [-2], " + kOffsets),
-       {"tensor 'w'", "negative dimension -2"}},
+      {"NegativeDim", with_w(kDtype + ", \"shape\": [-2], " + kOffsets), {"tensor 'w'", "negative dimension -2"}},
       {"DimOverflowsInt64",
        with_w(kDtype + ", \"shape\": [9223372036854775808], " + kOffsets),
        {"tensor 'w'", "dimension 9223372036854775808 overflows int64"}},
@@ -83,9 +77,7 @@ std::vector<MalformedCase> malformed_cases() {
       {"ByteSizeOverflows",
        with_w(kDtype + ", \"shape\": [4611686018427387904], " + kOffsets),
        {"tensor 'w'", "overflows a 64-bit byte count"}},
-      {"MissingOffsets",
-       with_w(kDtype + ", " + kShape),
-       {"tensor 'w'", "missing field 'data_offsets'"}},
+      {"MissingOffsets", with_w(kDtype + ", " + kShape), {"tensor 'w'", "missing field 'data_offsets'"}},
       {"OffsetsNotPair",
        with_w(kDtype + ", " + kShape + ", \"data_offsets\": [0, 4, 8]"),
        {"tensor 'w'", "\"data_offsets\" must be [begin, end]"}},
@@ -107,18 +99,12 @@ std::vector<MalformedCase> malformed_cases() {
       {"Overlap",
        raw_file(object({entry("a", 0), entry("b", 4)}), std::string(12, '\0')),
        {"tensors 'a' and 'b' overlap"}},
-      {"DuplicateName",
-       raw_file(object({entry("w", 0), entry("w", 8)}), std::string(16, '\0')),
-       {"duplicate key 'w'"}},
-      {"MetadataNotObject",
-       raw_file("{\"__metadata__\": [\"a\"]}"),
-       {"\"__metadata__\" must be an object"}},
+      {"DuplicateName", raw_file(object({entry("w", 0), entry("w", 8)}), std::string(16, '\0')), {"duplicate key 'w'"}},
+      {"MetadataNotObject", raw_file("{\"__metadata__\": [\"a\"]}"), {"\"__metadata__\" must be an object"}},
       {"MetadataValueNotString",
        raw_file("{\"__metadata__\": {\"k\": 1}}"),
        {"__metadata__ value of 'k' must be a string"}},
-      {"MetadataDuplicateKey",
-       raw_file("{\"__metadata__\": {\"k\": \"1\", \"k\": \"2\"}}"),
-       {"duplicate key 'k'"}},
+      {"MetadataDuplicateKey", raw_file("{\"__metadata__\": {\"k\": \"1\", \"k\": \"2\"}}"), {"duplicate key 'k'"}},
       {"DuplicateFieldInEntry",
        with_w(kDtype + ", " + kDtype + ", " + kShape + ", " + kOffsets),
        {"duplicate key 'dtype'"}},
@@ -128,8 +114,7 @@ std::vector<MalformedCase> malformed_cases() {
   };
 }
 
-class MalformedFileTest : public TempDirTest,
-                          public ::testing::WithParamInterface<MalformedCase> {};
+class MalformedFileTest : public TempDirTest, public ::testing::WithParamInterface<MalformedCase> {};
 
 TEST_P(MalformedFileTest, FailsWithOneLineNamingFileAndCulprit) {
   const auto path = dir_ / (GetParam().name + ".safetensors");
@@ -142,8 +127,7 @@ TEST_P(MalformedFileTest, FailsWithOneLineNamingFileAndCulprit) {
     EXPECT_EQ(message.rfind(path.string() + ": ", 0), 0u) << message;
     EXPECT_EQ(message.find('\n'), std::string::npos) << message;
     for (const auto& part : GetParam().expected) {
-      EXPECT_NE(message.find(part), std::string::npos)
-          << "missing '" << part << "' in: " << message;
+      EXPECT_NE(message.find(part), std::string::npos) << "missing '" << part << "' in: " << message;
     }
   }
 }
@@ -157,8 +141,7 @@ TEST_F(HeaderEdgeCaseTest, AcceptsWhatTheFormatAllows) {
   // Empty tensors anywhere (even inside another tensor's range), trailing header spaces, an
   // unordered header, unknown entry fields and trailing bytes after the last tensor.
   const std::string header =
-      object({entry("b", 8), entry("a", 0),
-              R"("e": {"dtype": "I64", "shape": [3, 0], "data_offsets": [4, 4], "x": 1})",
+      object({entry("b", 8), entry("a", 0), R"("e": {"dtype": "I64", "shape": [3, 0], "data_offsets": [4, 4], "x": 1})",
               R"("s": {"dtype": "BOOL", "shape": [0], "data_offsets": [17, 17]})"}) +
       "   ";
   write_bytes(dir_ / "ok.safetensors", raw_file(header, std::string(17, '\1')));

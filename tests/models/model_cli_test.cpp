@@ -31,8 +31,8 @@ class ModelCliTest : public testing::TempDirTest {
  protected:
   CliResult run(const std::string& args) {
     const auto out = dir_ / "stdout", err = dir_ / "stderr";
-    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" + out.string() +
-                            " 2>" + err.string();
+    const std::string cmd =
+        std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" + out.string() + " 2>" + err.string();
     const int status = std::system(cmd.c_str());
     return {WEXITSTATUS(status), testing::read_bytes(out), testing::read_bytes(err)};
   }
@@ -99,15 +99,20 @@ std::vector<std::pair<std::string, torch::Tensor>> toy_pi05(const std::string& p
       {p + "paligemma.lm_head.weight", torch::zeros({50, 16})},
       {prefix + "action_in_proj.weight", torch::zeros({12, 7})},
   };
-  for (int i = 0; i < 3; ++i) t.push_back({v + "encoder.layers." + std::to_string(i) + ".mlp.fc1.weight", torch::zeros({4, 8})});
+  for (int i = 0; i < 3; ++i)
+    t.push_back({v + "encoder.layers." + std::to_string(i) + ".mlp.fc1.weight", torch::zeros({4, 8})});
   for (int i = 0; i < 2; ++i) {
     const auto n = std::to_string(i);
-    t.push_back({p + "paligemma.model.language_model.layers." + n + ".self_attn.q_proj.weight", torch::zeros({16, 16})});
+    t.push_back(
+        {p + "paligemma.model.language_model.layers." + n + ".self_attn.q_proj.weight", torch::zeros({16, 16})});
     t.push_back({p + "gemma_expert.model.layers." + n + ".self_attn.q_proj.weight", torch::zeros({16, 12})});
-    if (!pi0) t.push_back({p + "gemma_expert.model.layers." + n + ".input_layernorm.dense.weight", torch::zeros({36, 12})});
+    if (!pi0)
+      t.push_back({p + "gemma_expert.model.layers." + n + ".input_layernorm.dense.weight", torch::zeros({36, 12})});
   }
-  if (pi0) t.push_back({prefix + "state_proj.weight", torch::zeros({12, 7})});
-  else t.push_back({prefix + "time_mlp_in.weight", torch::zeros({12, 12})});
+  if (pi0)
+    t.push_back({prefix + "state_proj.weight", torch::zeros({12, 7})});
+  else
+    t.push_back({prefix + "time_mlp_in.weight", torch::zeros({12, 12})});
   return t;
 }
 

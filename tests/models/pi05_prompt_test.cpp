@@ -121,13 +121,15 @@ TEST_F(Pi05TokensTest, WithoutDiscreteState) {
 }
 
 TEST_F(Pi05TokensTest, Errors) {
-  EXPECT_NE(error_of([&] { tokenize_pi05_prompts(*tok_, {"a", "b"}, torch::zeros({3, 4})); })
-                .find("[B, D] with B = 2"),
+  EXPECT_NE(error_of([&] {
+              tokenize_pi05_prompts(*tok_, {"a", "b"}, torch::zeros({3, 4}));
+            }).find("[B, D] with B = 2"),
             std::string::npos);
   Pi05PromptOptions options;
   options.max_length = 0;
-  EXPECT_NE(error_of([&] { tokenize_pi05_prompts(*tok_, {"a"}, torch::zeros({1, 4}), options); })
-                .find("max_length"),
+  EXPECT_NE(error_of([&] {
+              tokenize_pi05_prompts(*tok_, {"a"}, torch::zeros({1, 4}), options);
+            }).find("max_length"),
             std::string::npos);
 }
 

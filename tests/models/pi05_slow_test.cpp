@@ -89,12 +89,18 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
     for (const auto& t : file.tensors()) {
       EXPECT_EQ(t.dtype, safetensors::DType::kBF16) << t.name;
       std::string part = "heads";
-      if (t.name.find("vision_tower") != std::string::npos) part = "siglip";
-      else if (t.name.find("multi_modal_projector") != std::string::npos) part = "projector";
-      else if (t.name.find("paligemma.lm_head") != std::string::npos) part = "embedding";
-      else if (t.name.find("language_model") != std::string::npos) part = "gemma";
-      else if (t.name.find("gemma_expert.lm_head") != std::string::npos) part = "expert_lm_head";
-      else if (t.name.find("gemma_expert") != std::string::npos) part = "expert";
+      if (t.name.find("vision_tower") != std::string::npos)
+        part = "siglip";
+      else if (t.name.find("multi_modal_projector") != std::string::npos)
+        part = "projector";
+      else if (t.name.find("paligemma.lm_head") != std::string::npos)
+        part = "embedding";
+      else if (t.name.find("language_model") != std::string::npos)
+        part = "gemma";
+      else if (t.name.find("gemma_expert.lm_head") != std::string::npos)
+        part = "expert_lm_head";
+      else if (t.name.find("gemma_expert") != std::string::npos)
+        part = "expert";
       millions[part] += static_cast<double>(t.numel()) / 1e6;
     }
     EXPECT_NEAR(millions["siglip"], 412.4, 0.1);
@@ -114,8 +120,9 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
     EXPECT_EQ(shape(ex + "self_attn.q_proj.weight"), (std::vector<int64_t>{2048, 1024}));
     EXPECT_EQ(shape(ex + "self_attn.o_proj.weight"), (std::vector<int64_t>{1024, 2048}));
     EXPECT_EQ(shape(ex + "post_attention_layernorm.dense.weight"), (std::vector<int64_t>{3072, 1024}));
-    EXPECT_EQ(shape("paligemma_with_expert.paligemma.model.vision_tower.vision_model.embeddings.patch_embedding.weight"),
-              (std::vector<int64_t>{1152, 3, 14, 14}));
+    EXPECT_EQ(
+        shape("paligemma_with_expert.paligemma.model.vision_tower.vision_model.embeddings.patch_embedding.weight"),
+        (std::vector<int64_t>{1152, 3, 14, 14}));
     EXPECT_EQ(shape("paligemma_with_expert.paligemma.lm_head.weight"), (std::vector<int64_t>{257152, 2048}));
   }
   WeightsReport report;
@@ -140,10 +147,10 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
   out.task_loss.backward();
   // A fresh adaRMS dense is zero, so every residual gate is 0: the gates' denses and the heads get
   // gradient, the gated branches (q/k/v/o, MLP) get exactly zero until the gates open.
-  for (const auto* p : {&model->expert().layer(0).input_layernorm->dense->weight,
-                        &model->expert().layer(17).post_attention_layernorm->dense->weight,
-                        &model->expert().norm->dense->weight, &model->action_in_proj->weight,
-                        &model->action_out_proj->weight}) {
+  for (const auto* p :
+       {&model->expert().layer(0).input_layernorm->dense->weight,
+        &model->expert().layer(17).post_attention_layernorm->dense->weight, &model->expert().norm->dense->weight,
+        &model->action_in_proj->weight, &model->action_out_proj->weight}) {
     ASSERT_TRUE(p->grad().defined());
     EXPECT_TRUE(torch::isfinite(p->grad()).all().item<bool>());
     EXPECT_GT(p->grad().abs().max().item<double>(), 0.0);
@@ -157,7 +164,6 @@ TEST_F(Pi05Full, RandomCheckpointLoadsTrainsTheExpertAndSamples) {
   EXPECT_EQ(sampled.sizes(), torch::IntArrayRef({1, 50, 32}));
   EXPECT_TRUE(torch::isfinite(sampled).all().item<bool>());
 }
-
 
 // A checkpoint of the full pi05 in LeRobot's mixed precision (bf16 with the float32 keep-list),
 // exported with --dtype keep: the export holds the checkpoint's tensors byte for byte and
@@ -195,7 +201,8 @@ TEST_F(Pi05Full, CheckpointExportsBitExactly) {
   ASSERT_EQ(WEXITSTATUS(status), 0) << testing::read_bytes(dir_ / "stderr");
 
   {
-    const auto source = safetensors::File::open(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors");
+    const auto source =
+        safetensors::File::open(run / "checkpoints" / "last" / "pretrained_model" / "model.safetensors");
     const auto exported = safetensors::File::open(out / "model.safetensors");
     ASSERT_EQ(source.tensors().size(), exported.tensors().size());
     std::set<safetensors::DType> dtypes;

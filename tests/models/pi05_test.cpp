@@ -145,7 +145,8 @@ TEST(Pi05, BFloat16KeepsLeRobotsFloat32Modules) {
   f.model->set_precision(torch::kBFloat16);
   for (const auto& p : f.model->named_parameters()) {
     const auto& n = p.key();
-    const bool keep = n.find("vision_tower") != std::string::npos || n.find("multi_modal_projector") != std::string::npos ||
+    const bool keep = n.find("vision_tower") != std::string::npos ||
+                      n.find("multi_modal_projector") != std::string::npos ||
                       n.find("layernorm") != std::string::npos || n.find(".norm.") != std::string::npos ||
                       n.starts_with("action_out_proj");
     EXPECT_EQ(p.value().scalar_type(), keep ? torch::kFloat : torch::kBFloat16) << n;
@@ -166,22 +167,27 @@ TEST(Pi05, BadInputsAreOneLineErrors) {
   Fixture f;
   auto obs = f.obs;
   obs.images = torch::zeros({2, 2, 3, 32, 32});
-  EXPECT_NE(error_of([&] { f.model->forward_train(obs, f.actions, 7, {}, f.sample); })
-                .find("images must be [B, C, 3, 64, 64], got [2, 2, 3, 32, 32]"),
+  EXPECT_NE(error_of([&] {
+              f.model->forward_train(obs, f.actions, 7, {}, f.sample);
+            }).find("images must be [B, C, 3, 64, 64], got [2, 2, 3, 32, 32]"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { f.model->forward_train(f.obs, f.actions.narrow(2, 0, 7), 7, {}, f.sample); })
-                .find("actions must be [2, 50, 32]"),
+  EXPECT_NE(error_of([&] {
+              f.model->forward_train(f.obs, f.actions.narrow(2, 0, 7), 7, {}, f.sample);
+            }).find("actions must be [2, 50, 32]"),
             std::string::npos);
   obs = f.obs;
   obs.tokens = obs.tokens.clone();
   obs.tokens[0][0] = 768;
-  EXPECT_NE(error_of([&] { f.model->forward_train(obs, f.actions, 7, {}, f.sample); }).find("token ids must lie in [0, 768)"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { f.model->forward_train(obs, f.actions, 7, {}, f.sample); }).find("token ids must lie in [0, 768)"),
+      std::string::npos);
   obs = f.obs;
   obs.image_masks = obs.image_masks.to(torch::kLong);
   EXPECT_NE(error_of([&] { f.model->sample_actions(obs, f.sample.noise); }).find("image_masks must be bool"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { f.model->forward_train(f.obs, f.actions, 7, {true, 3, 0}, f.sample); }).find("hook layer 3"),
+  EXPECT_NE(error_of([&] {
+              f.model->forward_train(f.obs, f.actions, 7, {true, 3, 0}, f.sample);
+            }).find("hook layer 3"),
             std::string::npos);
   EXPECT_NE(error_of([&] { pi05_config("pi06"); }).find("known: pi05, pi05-tiny"), std::string::npos);
 }

@@ -180,11 +180,11 @@ TEST_F(Pi05Weights, ConfigJsonGivesEveryDimension) {
     return testing::error_of([&] { pi05_config_from_json(bad, "wide.json"); });
   };
   EXPECT_NE(refused("/expert/depth", 2).find("expert 2/8/1/8"), std::string::npos);
-  EXPECT_NE(refused("/vision/patch_size", 15).find("wide.json.vision: image_size 64 is not a multiple of patch_size 15"),
-            std::string::npos);
+  EXPECT_NE(
+      refused("/vision/patch_size", 15).find("wide.json.vision: image_size 64 is not a multiple of patch_size 15"),
+      std::string::npos);
   EXPECT_NE(refused("/hook_layer", 3).find("wide.json.hook_layer: is 3, expected 0..2"), std::string::npos);
-  EXPECT_NE(refused("/language/width", 0).find("wide.json.language.width: is 0, expected 1..16384"),
-            std::string::npos);
+  EXPECT_NE(refused("/language/width", 0).find("wide.json.language.width: is 0, expected 1..16384"), std::string::npos);
   EXPECT_NE(refused("/expert/adarms_cond_dim", 32).find("adarms_cond_dim must be 0 for the VLM"), std::string::npos);
   EXPECT_NE(refused("/language", "big").find("wide.json.language: expected an object"), std::string::npos);
 }

@@ -26,11 +26,11 @@ const std::filesystem::path kSourceAssets = std::filesystem::path(FIBERTUNE_TEST
 const std::filesystem::path kTinyTokenizer = kSourceAssets / "tokenizer" / "tiny.model";
 constexpr int64_t kStateDim = 6, kActionDim = 5;
 
-#define EXPECT_ERROR(stmt, text)                                                        \
-  do {                                                                                  \
-    const std::string msg_ = error_of([&] { stmt; });                                   \
-    EXPECT_NE(msg_.find(text), std::string::npos) << "error: " << msg_;                 \
-    EXPECT_EQ(msg_.find('\n'), std::string::npos) << "not one line: " << msg_;          \
+#define EXPECT_ERROR(stmt, text)                                               \
+  do {                                                                         \
+    const std::string msg_ = error_of([&] { stmt; });                          \
+    EXPECT_NE(msg_.find(text), std::string::npos) << "error: " << msg_;        \
+    EXPECT_EQ(msg_.find('\n'), std::string::npos) << "not one line: " << msg_; \
   } while (false)
 
 PolicyOptions tiny_options(uint64_t seed = 7) {
@@ -220,8 +220,8 @@ TEST_F(PolicySeam, SavePretrainedRoundTripsBitExactlyInFloat32) {
     EXPECT_TRUE(same_parameters(policy->module(), loaded->module())) << sub;
     const auto batch = tiny_batch();
     auto g1 = make_generator(2), g2 = make_generator(2);
-    EXPECT_TRUE(torch::equal(policy->forward_train(batch, {}, g1).task_loss,
-                             loaded->forward_train(batch, {}, g2).task_loss));
+    EXPECT_TRUE(
+        torch::equal(policy->forward_train(batch, {}, g1).task_loss, loaded->forward_train(batch, {}, g2).task_loss));
   }
   EXPECT_TRUE(std::filesystem::exists(dir_ / "f32" / "config.json"));
 }
@@ -234,9 +234,10 @@ TEST_F(PolicySeam, SavePretrainedKeepsMixedPrecisionBitExactly) {
   // LeRobot's float32 keep-list stays float32 on disk, the rest is bf16.
   const auto stored = load_tensors(dir_ / "mixed" / "model.safetensors");
   EXPECT_EQ(stored.at("action_out_proj.weight").scalar_type(), torch::kFloat);
-  EXPECT_EQ(stored.at("paligemma_with_expert.paligemma.model.vision_tower.vision_model.embeddings.patch_embedding.weight")
-                .scalar_type(),
-            torch::kFloat);
+  EXPECT_EQ(
+      stored.at("paligemma_with_expert.paligemma.model.vision_tower.vision_model.embeddings.patch_embedding.weight")
+          .scalar_type(),
+      torch::kFloat);
   EXPECT_EQ(stored.at("action_in_proj.weight").scalar_type(), torch::kBFloat16);
   EXPECT_EQ(stored.at("paligemma_with_expert.paligemma.lm_head.weight").scalar_type(), torch::kBFloat16);
   std::ifstream in(dir_ / "mixed" / "config.json");
@@ -308,8 +309,11 @@ TEST_F(PolicySeam, BatchErrorsNameTheTensor) {
   };
   expect_batch_error([](Batch& b) { b.images = b.images.narrow(3, 0, 32); },
                      "batch.images must be float [B, C, 3, 64, 64] with 1 <= C <= 2, got Float [2, 2, 3, 32, 64]");
-  expect_batch_error([](Batch& b) { b.images = torch::cat({b.images, b.images.narrow(1, 0, 1)}, 1); },
-                     "batch.images must be float");
+  expect_batch_error(
+      [](Batch& b) {
+        b.images = torch::cat({b.images, b.images.narrow(1, 0, 1)}, 1);
+      },
+      "batch.images must be float");
   expect_batch_error([](Batch& b) { b.images = b.images.to(torch::kByte); }, "batch.images must be float");
   expect_batch_error([](Batch& b) { b.image_masks = b.image_masks.to(torch::kFloat); },
                      "batch.image_masks must be bool [2, 2], got Float [2, 2]");
@@ -365,7 +369,8 @@ TEST_F(Assets, SourceTreeWhenTheVariableIsUnset) {
   const auto path = asset_path("tokenizer/tiny.model");
   EXPECT_TRUE(std::filesystem::equivalent(path, kTinyTokenizer)) << path;
   EXPECT_TRUE(std::filesystem::equivalent(assets_dir(), kSourceAssets));
-  EXPECT_ERROR(asset_path("tokenizer/huge.model"), "asset 'tokenizer/huge.model' not found in the source tree's assets ");
+  EXPECT_ERROR(asset_path("tokenizer/huge.model"),
+               "asset 'tokenizer/huge.model' not found in the source tree's assets ");
   EXPECT_ERROR(asset_path("tokenizer/huge.model"), "FIBERTUNE_ASSETS is unset");
   EXPECT_ERROR(asset_path("tokenizer"), "not found");  // a folder is not an asset file
 }

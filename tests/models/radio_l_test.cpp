@@ -21,12 +21,9 @@ using RadioLargeTest = testing::TempDirTest;
 std::vector<std::pair<std::string, std::vector<int64_t>>> radio_l_names() {
   const std::string m = "radio_model.model.";
   std::vector<std::pair<std::string, std::vector<int64_t>>> names = {
-      {m + "patch_generator.embedder.weight", {1024, 768}},
-      {m + "patch_generator.pos_embed", {1, 128 * 128, 1024}},
-      {m + "patch_generator.cls_token.token", {8, 1024}},
-      {m + "reg_token", {1, 4, 1024}},
-      {"radio_model.input_conditioner.norm_mean", {3, 1, 1}},
-      {"radio_model.input_conditioner.norm_std", {3, 1, 1}},
+      {m + "patch_generator.embedder.weight", {1024, 768}},   {m + "patch_generator.pos_embed", {1, 128 * 128, 1024}},
+      {m + "patch_generator.cls_token.token", {8, 1024}},     {m + "reg_token", {1, 4, 1024}},
+      {"radio_model.input_conditioner.norm_mean", {3, 1, 1}}, {"radio_model.input_conditioner.norm_std", {3, 1, 1}},
   };
   for (int i = 0; i < 24; ++i) {
     const std::string b = m + "blocks." + std::to_string(i) + ".";

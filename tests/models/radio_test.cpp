@@ -93,11 +93,14 @@ TEST(Radio, FrozenAndInEvalMode) {
 
 TEST(Radio, RejectsBadImages) {
   Radio radio(radio_options("radio-tiny"));
-  EXPECT_NE(error_of([&] { radio->encode(torch::rand({1, 4, 16, 16})); }).find("[B, 3, H, W]"),
+  EXPECT_NE(error_of([&] { radio->encode(torch::rand({1, 4, 16, 16})); }).find("[B, 3, H, W]"), std::string::npos);
+  EXPECT_NE(error_of([&] {
+              radio->encode(torch::rand({1, 3, 16, 20}));
+            }).find("multiples of the patch size 8"),
             std::string::npos);
-  EXPECT_NE(error_of([&] { radio->encode(torch::rand({1, 3, 16, 20})); }).find("multiples of the patch size 8"),
-            std::string::npos);
-  EXPECT_NE(error_of([&] { radio->encode(torch::ones({1, 3, 16, 16}, torch::kByte)); }).find("float"),
+  EXPECT_NE(error_of([&] {
+              radio->encode(torch::ones({1, 3, 16, 16}, torch::kByte));
+            }).find("float"),
             std::string::npos);
 }
 
@@ -163,8 +166,7 @@ TEST_F(RadioTest, ShardedCheckpoint) {
   }
   save_tensors(dir_ / "a.safetensors", first);
   save_tensors(dir_ / "b.safetensors", second);
-  testing::write_bytes(dir_ / "model.safetensors.index.json",
-                       "{\"metadata\":{},\"weight_map\":{" + weight_map + "}}");
+  testing::write_bytes(dir_ / "model.safetensors.index.json", "{\"metadata\":{},\"weight_map\":{" + weight_map + "}}");
   Radio radio = load_radio(dir_, radio_options("radio-tiny"));
   const auto dump = load_tensors(kParity);
   EXPECT_LE(rel_err(radio->encode(dump.at("in.a")), dump.at("a.features")), 1e-5);
@@ -193,9 +195,9 @@ TEST_F(RadioTest, OneErrorNamesEveryMismatch) {
   EXPECT_NE(depth_message.find("unexpected: radio_model.model.blocks.1."), std::string::npos) << depth_message;
   // Not a RADIO checkpoint at all.
   save_tensors(dir_ / "other.safetensors", {{"vision.weight", torch::ones({2})}});
-  EXPECT_NE(error_of([&] { load_radio(dir_ / "other.safetensors", radio_options("radio-tiny")); })
-                .find("no RADIO tensors"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { load_radio(dir_ / "other.safetensors", radio_options("radio-tiny")); }).find("no RADIO tensors"),
+      std::string::npos);
 }
 
 }  // namespace

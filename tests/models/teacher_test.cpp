@@ -119,7 +119,8 @@ TEST(TeacherSeam, ErrorsNameTheSettingOrTensor) {
   auto options = tiny_teacher();
   options.name = "radio-h";
   expect([&] { make_teacher(options, 64); }, "known: radio-l, radio-tiny");
-  expect([&] { make_teacher(tiny_teacher(20), 64); }, "teacher.image_size 20 must be a positive multiple of radio-tiny's patch size 8");
+  expect([&] { make_teacher(tiny_teacher(20), 64); },
+         "teacher.image_size 20 must be a positive multiple of radio-tiny's patch size 8");
   expect([&] { make_teacher(tiny_teacher(-8), 64); }, "teacher.image_size -8 must be a positive multiple");
   expect([&] { make_teacher(tiny_teacher(), 4); }, "the policy's image size is 4");
   options = tiny_teacher();
@@ -130,8 +131,11 @@ TEST(TeacherSeam, ErrorsNameTheSettingOrTensor) {
   expect([&] { make_teacher(options, 64); }, "absent.safetensors");
 
   auto teacher = make_teacher(tiny_teacher(), 64);
-  expect([&] { teacher->encode(torch::zeros({3, 64, 64})); },
-         "radio-tiny: teacher images must be float [B, 3, S, S] in [-1, 1], got Float [3, 64, 64]");
+  expect(
+      [&] {
+        teacher->encode(torch::zeros({3, 64, 64}));
+      },
+      "radio-tiny: teacher images must be float [B, 3, S, S] in [-1, 1], got Float [3, 64, 64]");
   expect([&] { teacher->encode(torch::zeros({1, 3, 64, 48})); }, "got Float [1, 3, 64, 48]");
   expect([&] { teacher->encode(torch::zeros({1, 3, 64, 64}, torch::kByte)); }, "got Byte [1, 3, 64, 64]");
   expect([&] { teacher->encode(torch::Tensor()); }, "got undefined");

@@ -44,8 +44,8 @@ TEST_F(TokenizerTest, IdsMatchSentencePieceEncoder) {
   // BOS first, no EOS (PaliGemma as openpi calls it: encode(add_bos=True)).
   EXPECT_EQ(tok.encode("pick up the red block"), (std::vector<int>{2, 411, 354, 262, 340, 379}));
   // A pi0.5 prompt: the newline has no piece of its own and falls back to its byte.
-  std::vector<int> prompt = {282, 744, 477, 354, 262, 443, 757, 284, 744, 725, 752, 725,
-                             728, 736, 750, 725, 736, 740, 740, 313, 728, 758};
+  std::vector<int> prompt = {282, 744, 477, 354, 262, 443, 757, 284, 744, 725, 752,
+                             725, 728, 736, 750, 725, 736, 740, 740, 313, 728, 758};
   prompt.push_back(14);
   for (int id : {283, 744, 725}) prompt.push_back(id);
   EXPECT_EQ(tok.encode("Task: pick up the cube, State: 0 128 255 -1;\nAction: ", false), prompt);
@@ -73,7 +73,9 @@ TEST_F(TokenizerTest, Errors) {
   EXPECT_NE(error_of([&] { Tokenizer::load(dir_ / "junk.model"); }).find("not a SentencePiece model"),
             std::string::npos);
   const auto tok = Tokenizer::load(kTinyModel);
-  EXPECT_NE(error_of([&] { tok.decode({5, 768}); }).find("token id 768 is outside the vocabulary [0, 768)"),
+  EXPECT_NE(error_of([&] {
+              tok.decode({5, 768});
+            }).find("token id 768 is outside the vocabulary [0, 768)"),
             std::string::npos);
   EXPECT_NE(error_of([&] { tok.piece(-1); }).find("outside the vocabulary"), std::string::npos);
 }

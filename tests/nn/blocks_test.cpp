@@ -131,9 +131,9 @@ TEST(Mlp, GatedAndVitMatchTheirFormulas) {
   const auto names = gated->named_parameters();
   EXPECT_EQ(names.size(), 3U);  // gate_proj, up_proj, down_proj without biases
   const auto x = torch::randn({2, 6}, kF64);
-  const auto expected = torch::mm(gelu_tanh(torch::mm(x, gated->gate_proj->weight.t())) *
-                                      torch::mm(x, gated->up_proj->weight.t()),
-                                  gated->down_proj->weight.t());
+  const auto expected =
+      torch::mm(gelu_tanh(torch::mm(x, gated->gate_proj->weight.t())) * torch::mm(x, gated->up_proj->weight.t()),
+                gated->down_proj->weight.t());
   EXPECT_LT(max_diff(gated(x), expected), 1e-12);
 
   VitMlp vit(VitMlpOptions(6, 10));

@@ -25,8 +25,7 @@ TEST_P(GramEighTest, BothSidesMatchTheExplicitGramMatrix) {
     // Column i of `vectors` belongs to values[i]: V diag(lambda) V^T rebuilds the matrix and V
     // is orthogonal.
     EXPECT_TRUE(torch::allclose(weighted_outer(eig.vectors, eig.values), gram, tol, tol)) << rows;
-    EXPECT_TRUE(torch::allclose(torch::mm(eig.vectors.t(), eig.vectors),
-                                torch::eye(n, x.options()), tol, tol)) << rows;
+    EXPECT_TRUE(torch::allclose(torch::mm(eig.vectors.t(), eig.vectors), torch::eye(n, x.options()), tol, tol)) << rows;
     EXPECT_TRUE(torch::all(eig.values.slice(0, 1) >= eig.values.slice(0, 0, -1)).item<bool>());
   }
 }

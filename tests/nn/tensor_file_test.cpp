@@ -17,9 +17,8 @@ class TensorFileTest : public ::testing::Test {
  protected:
   void SetUp() override {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = std::filesystem::temp_directory_path() /
-           ("fibertune_" + std::string(info->test_suite_name()) + "_" + info->name() + "_" +
-            std::to_string(::getpid()));
+    dir_ = std::filesystem::temp_directory_path() / ("fibertune_" + std::string(info->test_suite_name()) + "_" +
+                                                     info->name() + "_" + std::to_string(::getpid()));
     std::filesystem::remove_all(dir_);
     std::filesystem::create_directories(dir_);
   }
@@ -28,9 +27,8 @@ class TensorFileTest : public ::testing::Test {
   std::filesystem::path dir_;
 };
 
-const torch::ScalarType kAllTypes[] = {
-    torch::kDouble, torch::kFloat, torch::kHalf, torch::kBFloat16, torch::kLong,
-    torch::kInt,    torch::kShort, torch::kChar, torch::kByte,     torch::kBool};
+const torch::ScalarType kAllTypes[] = {torch::kDouble, torch::kFloat, torch::kHalf, torch::kBFloat16, torch::kLong,
+                                       torch::kInt,    torch::kShort, torch::kChar, torch::kByte,     torch::kBool};
 
 // Values that fit every dtype exactly (small integers), varied per position.
 torch::Tensor sample(torch::ScalarType type, torch::IntArrayRef shape) {
@@ -50,8 +48,7 @@ TEST(DTypeMappingTest, UnsupportedTypeNamesContext) {
     to_dtype(torch::kComplexFloat, "f.safetensors: tensor 'z'");
     FAIL() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_EQ(std::string(e.what()).rfind("f.safetensors: tensor 'z': dtype ComplexFloat", 0), 0u)
-        << e.what();
+    EXPECT_EQ(std::string(e.what()).rfind("f.safetensors: tensor 'z': dtype ComplexFloat", 0), 0u) << e.what();
   }
 }
 
@@ -98,8 +95,7 @@ TEST_F(TensorFileTest, UnsupportedTensorsNameTheTensorAndWriteNothing) {
       save_tensors(path, {{"ok", torch::ones({2})}, {"bad", tensor}});
       FAIL() << "expected an error";
     } catch (const Error& e) {
-      EXPECT_EQ(std::string(e.what()).rfind(path.string() + ": tensor 'bad': " + part, 0), 0u)
-          << e.what();
+      EXPECT_EQ(std::string(e.what()).rfind(path.string() + ": tensor 'bad': " + part, 0), 0u) << e.what();
     }
     EXPECT_FALSE(std::filesystem::exists(path));
   };
@@ -138,8 +134,7 @@ TEST_F(TensorFileTest, MisalignedDataIsCopiedEvenWhenAViewWasAsked) {
 
 TEST_F(TensorFileTest, BoolBytesOtherThanZeroAndOneReadAsTrue) {
   const uint8_t raw[] = {0, 1, 2, 255};
-  safetensors::write(dir_ / "b.safetensors",
-                     {{"b", DType::kBool, {4}, std::as_bytes(std::span(raw))}});
+  safetensors::write(dir_ / "b.safetensors", {{"b", DType::kBool, {4}, std::as_bytes(std::span(raw))}});
   const auto file = safetensors::File::open(dir_ / "b.safetensors");
   EXPECT_TRUE(torch::equal(load_tensor(file, "b"), torch::tensor({false, true, true, true})));
 }
@@ -151,8 +146,7 @@ TEST_F(TensorFileTest, LoadTensorNamesFileForMissingTensor) {
     load_tensor(file, "nope");
     FAIL() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_EQ(std::string(e.what()),
-              (dir_ / "a.safetensors").string() + ": no tensor named 'nope'");
+    EXPECT_EQ(std::string(e.what()), (dir_ / "a.safetensors").string() + ": no tensor named 'nope'");
   }
 }
 

@@ -14,8 +14,7 @@ namespace {
 using ScalarFn = std::function<torch::Tensor(const torch::Tensor&)>;
 
 // Largest relative mismatch between analytic and central-difference directional derivatives.
-double directional_error(const ScalarFn& f, const torch::Tensor& x0, int directions = 6,
-                         double eps = 1e-6) {
+double directional_error(const ScalarFn& f, const torch::Tensor& x0, int directions = 6, double eps = 1e-6) {
   const auto x = x0.clone().requires_grad_(true);
   const auto grad = torch::autograd::grad({f(x)}, {x})[0];
   double worst = 0;
@@ -52,14 +51,16 @@ TEST_F(GradientCheck, ResidualFilter) {
 
 TEST_F(GradientCheck, AlignmentOnResidual) {
   const auto spec = variant_spec(Variant::kResidualAlign);
-  EXPECT_LT(directional_error([&](const auto& x) { return aux_losses(x, teacher_, &filter_, adapter_.get(), spec).align; },
-                              tokens_), 1e-6);
+  EXPECT_LT(directional_error(
+                [&](const auto& x) { return aux_losses(x, teacher_, &filter_, adapter_.get(), spec).align; }, tokens_),
+            1e-6);
 }
 
 TEST_F(GradientCheck, AlignmentOnFullTokens) {
   const auto spec = variant_spec(Variant::kFullTokenAlign);
-  EXPECT_LT(directional_error([&](const auto& x) { return aux_losses(x, teacher_, nullptr, adapter_.get(), spec).align; },
-                              tokens_), 1e-6);
+  EXPECT_LT(directional_error(
+                [&](const auto& x) { return aux_losses(x, teacher_, nullptr, adapter_.get(), spec).align; }, tokens_),
+            1e-6);
 }
 
 TEST_F(GradientCheck, RankPriorGramForm) {
@@ -75,8 +76,9 @@ TEST_F(GradientCheck, RankPriorCovarianceForm) {
 
 TEST_F(GradientCheck, RankPriorOnResidual) {
   const auto spec = variant_spec(Variant::kResidualRank);
-  EXPECT_LT(directional_error([&](const auto& x) { return aux_losses(x, teacher_, &filter_, nullptr, spec).rank; },
-                              tokens_), 1e-6);
+  EXPECT_LT(
+      directional_error([&](const auto& x) { return aux_losses(x, teacher_, &filter_, nullptr, spec).rank; }, tokens_),
+      1e-6);
 }
 
 TEST_F(GradientCheck, WeightedFiberTuneLoss) {

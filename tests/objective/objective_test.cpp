@@ -21,8 +21,7 @@ struct Batch {
 };
 
 Batch make_batch(int64_t teacher_tokens = 16) {
-  return {torch::randn({4, 16, 12}).requires_grad_(true), torch::randn({4, teacher_tokens, 6}),
-          torch::randn({4, 3})};
+  return {torch::randn({4, 16, 12}).requires_grad_(true), torch::randn({4, teacher_tokens, 6}), torch::randn({4, 3})};
 }
 
 TEST(Objective, BaselineAddsNothing) {

@@ -19,7 +19,9 @@ struct Case {
   double value_tol, grad_tol;
 };
 
-void PrintTo(const Case& c, std::ostream* os) { *os << c.file << (c.dtype == torch::kDouble ? " float64" : " float32"); }
+void PrintTo(const Case& c, std::ostream* os) {
+  *os << c.file << (c.dtype == torch::kDouble ? " float64" : " float32");
+}
 
 class ReferenceVectors : public ::testing::TestWithParam<Case> {};
 
@@ -62,9 +64,7 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(Case{"small", torch::kDouble, 1e-9, 1e-7}, Case{"medium", torch::kDouble, 1e-9, 1e-7},
                       Case{"wide", torch::kDouble, 1e-9, 1e-7}, Case{"small", torch::kFloat, 1e-4, 1e-3},
                       Case{"medium", torch::kFloat, 1e-4, 1e-3}, Case{"wide", torch::kFloat, 1e-4, 1e-3}),
-    [](const auto& info) {
-      return info.param.file + (info.param.dtype == torch::kDouble ? "_f64" : "_f32");
-    });
+    [](const auto& info) { return info.param.file + (info.param.dtype == torch::kDouble ? "_f64" : "_f32"); });
 
 // The literal transcription (the bench's baseline) must agree with the same ground truth.
 TEST(LiteralPath, MatchesReferenceVectors) {

@@ -79,8 +79,11 @@ TEST(Pressure, CalibrationLandsInBandKeepingTheRatio) {
     std::vector<PressureSample> samples;
     for (int step = 0; step < 50; ++step) {
       const double align = -0.9 / (1 + 5 * s.lambda_align);
-      samples.push_back({.task = 0.1, .align = align, .rank = -0.95,
-                         .lambda_align = s.align_at(step), .lambda_rank = s.rank_at(step)});
+      samples.push_back({.task = 0.1,
+                         .align = align,
+                         .rank = -0.95,
+                         .lambda_align = s.align_at(step),
+                         .lambda_rank = s.rank_at(step)});
     }
     return samples;
   };

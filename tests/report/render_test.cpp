@@ -45,7 +45,8 @@ int series_pixels(const png::Image& img, int64_t x0, int64_t y0, int64_t w, int6
 
 TEST(ReportRender, ChromiumDrawsTheCharts) {
   const auto chromium = find_on_path({"chromium", "chromium-browser", "google-chrome"});
-  if (chromium.empty()) GTEST_SKIP() << "headless Chromium is not installed (Debian: chromium); report.html's rendering is not checked";
+  if (chromium.empty())
+    GTEST_SKIP() << "headless Chromium is not installed (Debian: chromium); report.html's rendering is not checked";
   const auto dir = fs::temp_directory_path() / "fibertune_render_test";
   fs::remove_all(dir);
   fs::create_directories(dir);
@@ -63,8 +64,9 @@ TEST(ReportRender, ChromiumDrawsTheCharts) {
   const auto shot = dir / "charts.png";
   const std::string cmd = chromium.string() +
                           " --headless --no-sandbox --disable-gpu --hide-scrollbars --force-device-scale-factor=1"
-                          " --window-size=1064,1600 --screenshot=" + shot.string() + " file://" +
-                          (dir / "charts.html").string() + " >" + (dir / "chromium.log").string() + " 2>&1";
+                          " --window-size=1064,1600 --screenshot=" +
+                          shot.string() + " file://" + (dir / "charts.html").string() + " >" +
+                          (dir / "chromium.log").string() + " 2>&1";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << "chromium failed; see " << (dir / "chromium.log");
   const auto img = png::read_file(shot);
   ASSERT_EQ(img.width, 1064);

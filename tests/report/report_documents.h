@@ -23,26 +23,34 @@ inline json eval_report(int id_success, int green_success) {
 }
 
 inline json paired(double difference, double lo, double hi, double p, bool resolved) {
-  return {{"pairs", 4}, {"difference", difference}, {"newcombe95", {lo - 0.05, hi + 0.05}},
-          {"bootstrap95", {lo, hi}}, {"mcnemar_p", p}, {"resolved", resolved}};
+  return {
+      {"pairs", 4},     {"difference", difference}, {"newcombe95", {lo - 0.05, hi + 0.05}}, {"bootstrap95", {lo, hi}},
+      {"mcnemar_p", p}, {"resolved", resolved}};
 }
 
 inline json document() {
   json d;
-  d["protocol"] = {{"command", "demo"},
-                   {"base", "assets/pi05_mini_sim_base"},
-                   {"teacher", "assets/radio_tiny_sim.safetensors"},
-                   {"seeds", 1},
-                   {"seeding", "seed s = 1..1"},
-                   {"arms", {{{"label", "Baseline"}, {"variant", "baseline"}},
-                             {{"label", "FiberTune"}, {"variant", "fibertune"}, {"lambda_align", 0.00625},
-                              {"lambda_rank", 0.003125}}}},
-                   {"target", {{"episodes", 60}, {"colors", {"yellow"}}, {"layout", "mirrored"}, {"seed", 0}}},
-                   {"training", {{"steps", 3000}, {"batch_size", 8}, {"peak_lr", 1e-4}, {"decay_lr", 1e-5}}},
-                   {"evaluation", {{"trials_per_color", 4}, {"colors", {"yellow", "green"}}, {"held_out", {"green"}},
-                                   {"layout", "mirrored"}, {"distractors", 1}, {"replan_steps", 5}}},
-                   {"diagnostics", {{"frames", 256}, {"episodes_per_color", 2}}}};
-  d["arms"] = {{{"key", "base"}, {"label", "Base"}}, {{"key", "baseline"}, {"label", "Baseline"}},
+  d["protocol"] = {
+      {"command", "demo"},
+      {"base", "assets/pi05_mini_sim_base"},
+      {"teacher", "assets/radio_tiny_sim.safetensors"},
+      {"seeds", 1},
+      {"seeding", "seed s = 1..1"},
+      {"arms",
+       {{{"label", "Baseline"}, {"variant", "baseline"}},
+        {{"label", "FiberTune"}, {"variant", "fibertune"}, {"lambda_align", 0.00625}, {"lambda_rank", 0.003125}}}},
+      {"target", {{"episodes", 60}, {"colors", {"yellow"}}, {"layout", "mirrored"}, {"seed", 0}}},
+      {"training", {{"steps", 3000}, {"batch_size", 8}, {"peak_lr", 1e-4}, {"decay_lr", 1e-5}}},
+      {"evaluation",
+       {{"trials_per_color", 4},
+        {"colors", {"yellow", "green"}},
+        {"held_out", {"green"}},
+        {"layout", "mirrored"},
+        {"distractors", 1},
+        {"replan_steps", 5}}},
+      {"diagnostics", {{"frames", 256}, {"episodes_per_color", 2}}}};
+  d["arms"] = {{{"key", "base"}, {"label", "Base"}},
+               {{"key", "baseline"}, {"label", "Baseline"}},
                {{"key", "fibertune"}, {"label", "FiberTune"}}};
   d["eval"] = {{"base", eval_report(1, 2)}, {"baseline", eval_report(3, 0)}, {"fibertune", eval_report(4, 1)}};
   auto& ft = d["paired"]["fibertune"];
@@ -50,7 +58,8 @@ inline json document() {
   ft["held_out"]["success"] = paired(0.25, -0.2, 0.6, 1.0, false);
   ft["in_distribution"]["contact"] = paired(-0.1, -0.2, -0.01, 0.12, true);
   d["paired_vs_base"]["baseline"]["held_out"]["success"] = paired(-0.5, -0.9, -0.1, 0.04, true);
-  d["diagnostics"]["base"] = json::array({{{"residual_cka", 0.5}, {"residual_effective_rank", 9.0},
+  d["diagnostics"]["base"] = json::array({{{"residual_cka", 0.5},
+                                           {"residual_effective_rank", 9.0},
                                            {"color_decodability", {{"tokens", 0.9}, {"chance", 0.125}}}}});
   d["diagnostics"]["baseline"] = json::array(
       {{{"residual_cka", 0.3}, {"residual_effective_rank", 6.0}, {"color_decodability", {{"tokens", 0.6}}}}});
@@ -69,7 +78,8 @@ inline json three_seeds() {
   auto d = document();
   d["protocol"]["command"] = "compare";
   d["protocol"]["seeds"] = 3;
-  d["diagnostics"]["baseline"] = json::array({{{"residual_cka", 0.2}}, {{"residual_cka", 0.3}}, {{"residual_cka", 0.4}}});
+  d["diagnostics"]["baseline"] =
+      json::array({{{"residual_cka", 0.2}}, {{"residual_cka", 0.3}}, {{"residual_cka", 0.4}}});
   d["diagnostics"]["fibertune"] =
       json::array({{{"residual_cka", 0.4}}, {{"residual_cka", 0.45}}, {{"residual_cka", 0.5}}});
   for (const char* arm : {"base", "baseline", "fibertune"})

@@ -47,7 +47,9 @@ TEST(ExperimentReport, MarkdownStatesProtocolPremiseBehaviourAndDiagnostics) {
   EXPECT_NE(md.find("green (held out)"), std::string::npos);
   EXPECT_NE(md.find("FiberTune (fibertune, lambda_align 0.00625, lambda_rank 0.003125)"), std::string::npos) << md;
   // A diagnostic not measured for an arm is a dash, never a made-up number.
-  EXPECT_NE(md.find("| colour decodability (linear probe, all hues), chance 0.125 | 0.900 | 0.600 | - |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| colour decodability (linear probe, all hues), chance 0.125 | 0.900 | 0.600 | - |"),
+            std::string::npos)
+      << md;
   EXPECT_NE(md.find("One seed"), std::string::npos);
   EXPECT_NE(md.find("fibertune compare --seeds 8"), std::string::npos);
   EXPECT_NE(md.find("Identical batches across arms: verified"), std::string::npos) << md;
@@ -72,7 +74,7 @@ TEST(ExperimentReport, HtmlIsSelfContainedWithCharts) {
   EXPECT_EQ(html.rfind("<!DOCTYPE html>", 0), 0u);
   EXPECT_EQ(html.find("<script"), std::string::npos);
   EXPECT_EQ(html.find("http://www.w3.org/2000/svg"), html.find("http://"));  // the only URL is the SVG namespace
-  EXPECT_GE(std::count(html.begin(), html.end(), '<') , 100);
+  EXPECT_GE(std::count(html.begin(), html.end(), '<'), 100);
   for (const char* title : {"task loss", "rho_aux (aux pressure)", "alignment cosine reached",
                             "energy removed by the filter", "action probe MSE"})
     EXPECT_NE(html.find(title), std::string::npos) << title;

@@ -3,8 +3,8 @@
 // batcher: /healthz, the metadata frame, one test per malformed input (each answered with a
 // text frame and close 1011 while other connections go on), 8 clients x 200 requests, pings
 // during a slow inference, batching across clients and a stop that finishes what is in flight.
-#include <gtest/gtest.h>
 #include <fmt/format.h>
+#include <gtest/gtest.h>
 
 #include <algorithm>
 #include <atomic>
@@ -32,7 +32,8 @@ using namespace std::chrono_literals;
 
 std::string from_hex(std::string_view hex) {
   std::string out;
-  for (size_t i = 0; i + 1 < hex.size(); i += 2) out.push_back(static_cast<char>(std::stoi(std::string(hex.substr(i, 2)), nullptr, 16)));
+  for (size_t i = 0; i + 1 < hex.size(); i += 2)
+    out.push_back(static_cast<char>(std::stoi(std::string(hex.substr(i, 2)), nullptr, 16)));
   return out;
 }
 
@@ -87,8 +88,9 @@ TEST(MsgpackNumpy, RefusesMalformedFramesInOneLine) {
   EXPECT_NE(error_of([] { decode_message(std::string("\x80\x80", 2)); }).find("after its message"), std::string::npos);
   Packer short_data;
   short_data.map(1).key("x").array({"<f4", {2}, "1234"});
-  EXPECT_NE(error_of([&] { decode_message(short_data.bytes()); }).find("'x': data has 4 bytes, shape [2] of <f4 needs 8"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { decode_message(short_data.bytes()); }).find("'x': data has 4 bytes, shape [2] of <f4 needs 8"),
+      std::string::npos);
   Packer complex_dtype;
   complex_dtype.map(1).key("x").array({"<c8", {1}, "12345678"});
   EXPECT_NE(error_of([&] { decode_message(complex_dtype.bytes()); }).find("dtype '<c8'"), std::string::npos);
@@ -100,7 +102,7 @@ TEST(MsgpackNumpy, RefusesMalformedFramesInOneLine) {
 
 TEST(ObsMap, MapsLiberoKeysToTheCameraSlots) {
   const ObsMap map = obs_map("libero", {});
-  sim::Observation obs;
+  eval::Observation obs;
   obs.task = "put the bowl on the plate";
   obs.state = {1, 2, 3};
   obs.images["front"] = {2, 1, {1, 2, 3, 4, 5, 6}};
@@ -118,23 +120,29 @@ TEST(ObsMap, MapsLiberoKeysToTheCameraSlots) {
 TEST(ObsMap, ReadsFloatChwImagesAsOpenpiDoes) {
   const float chw[] = {0.0f, 1.0f, 0.5f, 0.25f, 0.1f, 2.0f};  // [3, 1, 2]
   NdArray a = float32_array({3, 1, 2}, chw);
-  const sim::Image image = image_of(a, "img");
+  const eval::Image image = image_of(a, "img");
   ASSERT_EQ(image.width, 2);
   ASSERT_EQ(image.height, 1);
   // pixel (0, 0) = (c0, c1, c2) at x 0; 255 * x truncated, clamped to [0, 255]
   EXPECT_EQ(image.rgb, (std::vector<uint8_t>{0, 127, 25, 255, 63, 255}));
-  EXPECT_NE(error_of([] { image_of({"|u1", {4, 4, 4}, std::string(64, 0)}, "rgba"); }).find("'rgba' has shape [4, 4, 4]"),
+  EXPECT_NE(error_of([] {
+              image_of({"|u1", {4, 4, 4}, std::string(64, 0)}, "rgba");
+            }).find("'rgba' has shape [4, 4, 4]"),
             std::string::npos);
 }
 
 TEST(ObsMap, NamesMissingKeysAndWrongWidths) {
   const ObsMap map = obs_map("lerobot", {"observation.images.front"});
   Message m = {{"task", std::string("t")}};
-  EXPECT_NE(error_of([&] { policy_query(m, map, {{"front"}, 2}); }).find("no 'observation.state' (it has task)"),
+  EXPECT_NE(error_of([&] {
+              policy_query(m, map, {{"front"}, 2});
+            }).find("no 'observation.state' (it has task)"),
             std::string::npos);
   const float s[] = {1, 2, 3};
   m["observation.state"] = float32_array({3}, s);
-  EXPECT_NE(error_of([&] { policy_query(m, map, {{"front"}, 2}); }).find("has 3 values, the policy takes 2"),
+  EXPECT_NE(error_of([&] {
+              policy_query(m, map, {{"front"}, 2});
+            }).find("has 3 values, the policy takes 2"),
             std::string::npos);
   EXPECT_NE(error_of([] { obs_map("nonsense", {}); }).find("unknown observation map 'nonsense'"), std::string::npos);
 }
@@ -177,12 +185,12 @@ class ServerTest : public ::testing::Test {
   }
   std::string url() const { return "ws://127.0.0.1:" + std::to_string(server_->port()); }
   static std::string observation(float state) {
-    sim::Observation obs;
+    eval::Observation obs;
     obs.task = "t";
     obs.state = {state};
     obs.images["front"] = {1, 1, {1, 2, 3}};
-    return encode_message(observation_message(obs, obs_map("lerobot", {"observation.images.front"}),
-                                              {"front"}, std::nullopt));
+    return encode_message(
+        observation_message(obs, obs_map("lerobot", {"observation.images.front"}), {"front"}, std::nullopt));
   }
   static float first_action(const std::string& reply) { return first_action(decode_message(reply)); }
   static float first_action(const Message& reply) {
@@ -317,9 +325,10 @@ TEST_F(ServerTest, PingsAndHealthAreAnsweredDuringASlowInference) {
   ASSERT_FALSE(reply.text) << reply.data;
   ASSERT_TRUE(client.last_pong().has_value());
   const double pong_ms = std::chrono::duration<double, std::milli>(*client.last_pong() - ping_sent).count();
-  const double reply_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ping_sent).count();
+  const double reply_ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ping_sent).count();
   fmt::print("during a 1.5 s inference: pong after {:.2f} ms, /healthz in {:.2f} ms, reply after {:.0f} ms\n", pong_ms,
-              health_ms, reply_ms);
+             health_ms, reply_ms);
   // A network loop blocked by the inference would answer both after >= 1.3 s.
   EXPECT_GT(reply_ms, 1000.0);
   EXPECT_LT(pong_ms, 700.0);

@@ -60,14 +60,12 @@ TEST_F(RecordTest, DatasetReadsBackAndVerifies) {
   PickPlaceEnv env(eo);
   ScriptedExpert expert;
   bool success = false;
-  const Episode ep =
-      record_episode(env, expert, "yellow", demonstration_seed(7, "yellow", 0), success);
+  const Episode ep = record_episode(env, expert, "yellow", demonstration_seed(7, "yellow", 0), success);
   ASSERT_TRUE(success);
   ASSERT_EQ(ep.length(), ds->episodes()[0].to - ds->episodes()[0].from);
   for (int64_t t : {int64_t{0}, ep.length() / 2, ep.length() - 1}) {
     const auto s = ds->get(t, {}, {});
-    EXPECT_TRUE(torch::equal(s.features.at("observation.state").flatten(),
-                             ep.features.at("observation.state")[t]))
+    EXPECT_TRUE(torch::equal(s.features.at("observation.state").flatten(), ep.features.at("observation.state")[t]))
         << "frame " << t;
     EXPECT_TRUE(torch::equal(s.features.at("action").flatten(), ep.features.at("action")[t]));
   }
@@ -141,8 +139,10 @@ TEST_F(RecordTest, CommandLineRecordVerifyAndEval) {
   EXPECT_NE(run(cli + " sim record --episodes 1 --out " + out), 0);  // exists: refused
 
   const auto eval_dir = (dir_ / "eval").string();
-  ASSERT_EQ(run(cli + " eval --policy expert --env pickplace --colors yellow,green --trials-per-color 1 "
-                      "--videos 1 --out " + eval_dir),
+  ASSERT_EQ(run(cli +
+                " eval --policy expert --env pickplace --colors yellow,green --trials-per-color 1 "
+                "--videos 1 --out " +
+                eval_dir),
             0);
   std::ifstream in(dir_ / "eval" / "eval.json");
   const auto j = nlohmann::json::parse(in);

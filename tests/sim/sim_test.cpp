@@ -35,7 +35,7 @@ std::vector<std::vector<float>> run_expert(PickPlaceEnv& env, uint64_t seed, int
                                            std::vector<std::vector<uint8_t>>* images = nullptr) {
   ScriptedExpert expert;
   expert.reset(seed);
-  Observation obs = env.reset(seed);
+  eval::Observation obs = env.reset(seed);
   std::vector<std::vector<float>> states = {obs.state};
   for (int i = 0; i < steps; ++i) {
     const auto r = env.step(expert.plan(obs, 1)[0]);
@@ -116,7 +116,7 @@ TEST(SimEnv, SameSeedGivesIdenticalTrajectoryAndImages) {
 
 TEST(SimEnv, ControlStepsRunAt30HzOver2msPhysics) {
   PickPlaceEnv env(fast_options());
-  Observation obs = env.reset(1);
+  eval::Observation obs = env.reset(1);
   for (int i = 0; i < 30; ++i) obs = env.step(obs.state).observation;
   EXPECT_NEAR(env.data()->time, 1.0, 1e-9);  // 500 physics steps
   EXPECT_EQ(obs.step, 30);
@@ -143,7 +143,7 @@ TEST(SimEnv, OutOfRangeActionsAreClippedToTheJointLimits) {
 
 TEST(SimEnv, NonFiniteActionEndsTheEpisodeAsAFailure) {
   PickPlaceEnv env(fast_options());
-  Observation obs = env.reset(5);
+  eval::Observation obs = env.reset(5);
   auto action = obs.state;
   action[2] = std::numeric_limits<float>::quiet_NaN();
   const auto r = env.step(action);
@@ -182,8 +182,8 @@ TEST(SimEnv, TimeLimitEndsTheEpisode) {
   PickPlaceOptions o = fast_options();
   o.episode_seconds = 0.5;
   PickPlaceEnv env(o);
-  Observation obs = env.reset(2);
-  StepResult r;
+  eval::Observation obs = env.reset(2);
+  eval::StepResult r;
   int steps = 0;
   while (!r.done) {
     r = env.step(obs.state);
@@ -239,7 +239,7 @@ TEST(SimStages, DetectorsOnConstructedInputs) {
 
 TEST(SimStages, DetectorsOnConstructedSimulatorStates) {
   PickPlaceEnv env(fast_options());
-  const Observation obs = env.reset(9);
+  const eval::Observation obs = env.reset(9);
   EXPECT_FALSE(env.stages_now().contact);
   EXPECT_FALSE(env.stages_now().in_box);
   // Put the cube on the box floor: in the box, released and at rest.
@@ -257,8 +257,7 @@ TEST(SimStages, DetectorsOnConstructedSimulatorStates) {
 
 // Projects a world point into camera `cam` (MuJoCo cameras look along -z, y up), pixel
 // coordinates with rows from the top.
-std::array<double, 2> project(const mjModel* m, const mjData* d, int cam, const double p[3],
-                              int width, int height) {
+std::array<double, 2> project(const mjModel* m, const mjData* d, int cam, const double p[3], int width, int height) {
   const mjtNum* c = d->cam_xpos + 3 * cam;
   const mjtNum* r = d->cam_xmat + 9 * cam;  // columns: camera x, y, z in world
   double v[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
@@ -278,8 +277,8 @@ TEST(SimRender, CubeHasItsColourAtItsProjectedPixelAndImagesAreUpright) {
   const int cam = mj_name2id(env.model(), mjOBJ_CAMERA, "front");
   for (const auto& color : palette) {
     env.set_condition(color.name);
-    const Observation obs = env.reset(11);
-    const Image& img = obs.images.at("front");
+    const eval::Observation obs = env.reset(11);
+    const eval::Image& img = obs.images.at("front");
     ASSERT_EQ(img.width, 128);
     ASSERT_EQ(img.height, 128);
     ASSERT_EQ(img.rgb.size(), 128u * 128u * 3u);
@@ -305,8 +304,8 @@ TEST(SimRender, CubeHasItsColourAtItsProjectedPixelAndImagesAreUpright) {
         nearest = c.name;
       }
     }
-    EXPECT_EQ(nearest, color.name) << "pixel " << u << "," << v << " = " << int(rgb[0]) << " "
-                                   << int(rgb[1]) << " " << int(rgb[2]);
+    EXPECT_EQ(nearest, color.name) << "pixel " << u << "," << v << " = " << int(rgb[0]) << " " << int(rgb[1]) << " "
+                                   << int(rgb[2]);
     // Upright: the sky (nothing, black) is at the top, the grey table at the bottom.
     const uint8_t* top_row = img.rgb.data() + (2 * img.width + 2) * 3;
     const uint8_t* bottom_row = img.rgb.data() + ((img.height - 3) * img.width + 2) * 3;
@@ -318,10 +317,10 @@ TEST(SimRender, SegmentationNamesTheGeomAtEachPixel) {
   // The cube's projected top is the cube geom, the sky is no geom, every other id is a model
   // geom, and the cube covers the pixels whose colour is the cube's.
   PickPlaceEnv env(fast_options(true));
-  const Observation obs = env.reset(11);
+  const eval::Observation obs = env.reset(11);
   const int cam = mj_name2id(env.model(), mjOBJ_CAMERA, "front");
   const auto geoms = env.segment("front");
-  const Image& img = obs.images.at("front");
+  const eval::Image& img = obs.images.at("front");
   ASSERT_EQ(geoms.size(), static_cast<size_t>(img.width) * img.height);
   const double top[3] = {obs.privileged.cube_pos[0], obs.privileged.cube_pos[1],
                          obs.privileged.cube_pos[2] + kCubeHalf * 0.9};
@@ -342,7 +341,7 @@ TEST(SimRender, SegmentationNamesTheGeomAtEachPixel) {
   EXPECT_GT(cube_pixels, 4);
   EXPECT_LT(cube_pixels, img.width * img.height / 20);
   // Segmentation leaves the colour rendering as it was.
-  const Image again = env.render("front");
+  const eval::Image again = env.render("front");
   EXPECT_EQ(again.rgb, img.rgb);
   EXPECT_THROW(env.segment("top"), Error);
 }
@@ -398,16 +397,15 @@ TEST(SimRender, EglBackendRendersTheSameScene) {
   o.renderer = GlBackend::kEgl;
   try {
     PickPlaceEnv env(o);
-    const Observation obs = env.reset(11);
-    const Image& img = obs.images.at("front");
+    const eval::Observation obs = env.reset(11);
+    const eval::Image& img = obs.images.at("front");
     ASSERT_EQ(img.rgb.size(), 128u * 128u * 3u);
     uint64_t sum = 0;
     for (uint8_t c : img.rgb) sum += c;
     EXPECT_GT(sum, 128u * 128u * 3u * 40u);  // a lit scene, not a blank buffer
   } catch (const Error& e) {
     const std::string what = e.what();
-    if (what.find("already renders with osmesa") != std::string::npos ||
-        what.find("cannot load") != std::string::npos)
+    if (what.find("already renders with osmesa") != std::string::npos || what.find("cannot load") != std::string::npos)
       GTEST_SKIP() << what;
     FAIL() << what;
   }
@@ -417,7 +415,7 @@ TEST(SimScene, DistractorsAreOtherColoursAwayFromTheBlock) {
   PickPlaceOptions o = fast_options();
   o.scene.num_distractors = 3;
   PickPlaceEnv env(o);
-  const Observation obs = env.reset(21);
+  const eval::Observation obs = env.reset(21);
   const mjModel* m = env.model();
   const mjData* d = env.data();
   const int cube_geom = mj_name2id(m, mjOBJ_GEOM, "cube");
@@ -438,8 +436,7 @@ TEST(SimScene, DistractorsAreOtherColoursAwayFromTheBlock) {
 TEST(SimScene, ShippedMjcfMatchesTheCode) {
   // assets/sim/so101_pickplace.xml is regenerated by `fibertune sim mjcf --out ...`.
   const std::filesystem::path shipped =
-      std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets" / "sim" /
-      "so101_pickplace.xml";
+      std::filesystem::path(FIBERTUNE_TEST_DATA_DIR) / ".." / ".." / "assets" / "sim" / "so101_pickplace.xml";
   const std::string text = testing::read_bytes(shipped);
   ASSERT_FALSE(text.empty()) << shipped;
   EXPECT_EQ(text, build_mjcf({})) << "regenerate with: fibertune sim mjcf --out " << shipped;
@@ -463,8 +460,8 @@ TEST(SimExpert, SucceedsOnEveryColour) {
     env.set_condition(color.name);
     for (uint64_t seed = 100; seed < 103; ++seed) {
       expert.reset(seed);
-      Observation obs = env.reset(seed);
-      StepResult r;
+      eval::Observation obs = env.reset(seed);
+      eval::StepResult r;
       while (!r.done) {
         r = env.step(expert.plan(obs, 1)[0]);
         obs = r.observation;
@@ -480,11 +477,11 @@ TEST(SimExpert, SucceedsOnEveryColour) {
 }
 
 // Runs one expert episode to its end; returns the environment's stage steps.
-StageSteps expert_episode(PickPlaceEnv& env, ScriptedExpert& expert, uint64_t seed,
-                          std::vector<Observation>* observations = nullptr) {
+eval::StageSteps expert_episode(PickPlaceEnv& env, ScriptedExpert& expert, uint64_t seed,
+                                std::vector<eval::Observation>* observations = nullptr) {
   expert.reset(seed);
-  Observation obs = env.reset(seed);
-  StepResult r;
+  eval::Observation obs = env.reset(seed);
+  eval::StepResult r;
   while (!r.done) {
     if (observations) observations->push_back(obs);
     r = env.step(expert.plan(obs, 1)[0]);
@@ -518,7 +515,7 @@ TEST(SimExpert, LiftsAsSoonAsTheJawStopsOnTheBlock) {
   PickPlaceEnv env(fast_options());
   ScriptedExpert expert;
   for (uint64_t seed = 310; seed < 314; ++seed) {
-    std::vector<Observation> obs;
+    std::vector<eval::Observation> obs;
     ASSERT_GE(expert_episode(env, expert, seed, &obs).success, 0);
     // The first step, once the jaw is closing (falling >= 1 unit a step), that it fell < 0.3.
     size_t stop = 0;
@@ -541,14 +538,14 @@ TEST(SimLayout, MirroredReflectsTheSameDrawsAndTheExpertSolvesIt) {
   PickPlaceEnv a(standard), b(mirrored);
   ScriptedExpert expert;
   for (uint64_t seed = 200; seed < 203; ++seed) {
-    const Observation oa = a.reset(seed), ob = b.reset(seed);
+    const eval::Observation oa = a.reset(seed), ob = b.reset(seed);
     EXPECT_NEAR(ob.privileged.cube_pos[0], oa.privileged.cube_pos[0], 1e-9);
     EXPECT_NEAR(ob.privileged.cube_pos[1], -oa.privileged.cube_pos[1], 1e-9);
     EXPECT_NEAR(ob.privileged.target_pos[1], -oa.privileged.target_pos[1], 1e-9);
     EXPECT_LT(ob.privileged.cube_pos[1] * ob.privileged.target_pos[1], 0.0);  // opposite sides
     expert.reset(seed);
-    Observation obs = ob;
-    StepResult r;
+    eval::Observation obs = ob;
+    eval::StepResult r;
     while (!r.done) {
       r = b.step(expert.plan(obs, 1)[0]);
       obs = r.observation;
@@ -567,7 +564,7 @@ TEST(SimLayout, NearBoxKeepsTheBlockAndMovesTheBoxNearerTheArm) {
   PickPlaceEnv a(standard), b(near);
   ScriptedExpert expert;
   for (uint64_t seed = 200; seed < 203; ++seed) {
-    const Observation oa = a.reset(seed), ob = b.reset(seed);
+    const eval::Observation oa = a.reset(seed), ob = b.reset(seed);
     EXPECT_NEAR(ob.privileged.cube_pos[0], oa.privileged.cube_pos[0], 1e-9);
     EXPECT_NEAR(ob.privileged.cube_pos[1], oa.privileged.cube_pos[1], 1e-9);
     const auto& sb = oa.privileged.target_pos;
@@ -585,8 +582,8 @@ TEST(SimLayout, BlockYawIsWithin25DegreesOfFacingTheArm) {
   for (uint64_t seed = 0; seed < 50; ++seed) {
     const auto& pv = env.reset(seed).privileged;
     const double pan = std::atan2(pv.cube_pos[1], pv.cube_pos[0] - kPanAxisX);
-    const double roll = roll_for_cube(pan, std::atan2(2 * pv.cube_quat[0] * pv.cube_quat[3],
-                                                      1 - 2 * pv.cube_quat[3] * pv.cube_quat[3]));
+    const double roll = roll_for_cube(
+        pan, std::atan2(2 * pv.cube_quat[0] * pv.cube_quat[3], 1 - 2 * pv.cube_quat[3] * pv.cube_quat[3]));
     EXPECT_LE(std::abs(roll), 25 * std::numbers::pi / 180 + 1e-6) << "seed " << seed;
   }
 }

@@ -24,8 +24,7 @@
 namespace fibertune::testing {
 
 // Runs `action`, which must throw a one-line fibertune::Error containing every one of `parts`.
-inline void expect_error(const std::function<void()>& action,
-                         const std::vector<std::string>& parts) {
+inline void expect_error(const std::function<void()>& action, const std::vector<std::string>& parts) {
   try {
     action();
     ADD_FAILURE() << "no error; expected one containing '" << parts.front() << "'";
@@ -62,8 +61,7 @@ class TempDirTest : public ::testing::Test {
     for (char& c : name) {
       if (c == '/') c = '_';  // parameterised test names contain slashes
     }
-    dir_ = std::filesystem::temp_directory_path() /
-           ("fibertune_" + name + "_" + std::to_string(::getpid()));
+    dir_ = std::filesystem::temp_directory_path() / ("fibertune_" + name + "_" + std::to_string(::getpid()));
     std::filesystem::remove_all(dir_);
     std::filesystem::create_directories(dir_);
   }
@@ -73,8 +71,7 @@ class TempDirTest : public ::testing::Test {
 };
 
 // The 8-byte little-endian length `declared_length` followed by `header` and `data`.
-inline std::string raw_file(std::string_view header, std::string_view data,
-                            uint64_t declared_length) {
+inline std::string raw_file(std::string_view header, std::string_view data, uint64_t declared_length) {
   std::string bytes(8, '\0');
   std::memcpy(bytes.data(), &declared_length, 8);
   bytes.append(header);
@@ -111,8 +108,8 @@ inline std::vector<nlohmann::json> read_jsonl(const std::filesystem::path& path)
 
 // Writes `prefix`, then `tail` at offset prefix.size() + hole, leaving the bytes between as a
 // hole where the filesystem supports sparse files. Returns whether it did (few blocks used).
-inline bool write_with_hole(const std::filesystem::path& path, std::string_view prefix,
-                            uint64_t hole, std::string_view tail) {
+inline bool write_with_hole(const std::filesystem::path& path, std::string_view prefix, uint64_t hole,
+                            std::string_view tail) {
   const int fd = ::open(path.c_str(), O_CREAT | O_WRONLY | O_TRUNC, 0644);
   EXPECT_GE(fd, 0) << path;
   EXPECT_EQ(::write(fd, prefix.data(), prefix.size()), static_cast<ssize_t>(prefix.size()));

@@ -32,8 +32,8 @@ class CliTest : public ::testing::Test {
 
   CliResult run(const std::string& args) {
     const auto out = dir_ / "stdout", err = dir_ / "stderr";
-    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" +
-                            out.string() + " 2>" + err.string();
+    const std::string cmd =
+        std::string(FIBERTUNE_CLI_PATH) + " --threads 1 " + args + " >" + out.string() + " 2>" + err.string();
     const int status = std::system(cmd.c_str());
     return {WEXITSTATUS(status), read_bytes(out), read_bytes(err)};
   }
@@ -41,7 +41,10 @@ class CliTest : public ::testing::Test {
   // A dump like tests/fixtures/objective/small.safetensors with one tensor replaced or removed.
   std::string edited_dump(const std::string& name, const torch::Tensor& replacement) {
     auto tensors = load_tensors(reference("small"));
-    if (replacement.defined()) tensors[name] = replacement; else tensors.erase(name);
+    if (replacement.defined())
+      tensors[name] = replacement;
+    else
+      tensors.erase(name);
     std::vector<std::pair<std::string, torch::Tensor>> items(tensors.begin(), tensors.end());
     const auto path = dir_ / "edited.safetensors";
     save_tensors(path, items, {{"eta", "0.0001"}});
@@ -96,17 +99,22 @@ TEST_F(CliTest, ObjectiveEvalComputesInFloat32ForFloat32Dumps) {
 TEST_F(CliTest, BadInputGivesOneLineNamingTheTensor) {
   const auto out = (dir_ / "o.safetensors").string();
   expect_one_line_error(run("objective eval --in " + edited_dump("in.teacher", {}) + " --out " + out), "in.teacher");
-  expect_one_line_error(run("objective eval --in " + edited_dump("in.tokens", torch::randn({2, 5}, torch::kDouble)) +
-                            " --out " + out), "in.tokens");
-  expect_one_line_error(run("objective eval --in " + edited_dump("in.teacher", torch::randn({2, 4, 6}, torch::kDouble)) +
-                            " --out " + out), "in.teacher");
+  expect_one_line_error(
+      run("objective eval --in " + edited_dump("in.tokens", torch::randn({2, 5}, torch::kDouble)) + " --out " + out),
+      "in.tokens");
+  expect_one_line_error(run("objective eval --in " +
+                            edited_dump("in.teacher", torch::randn({2, 4, 6}, torch::kDouble)) + " --out " + out),
+                        "in.teacher");
   auto nan_tokens = torch::randn({2, 5, 12}, torch::kDouble);
   nan_tokens[0][1][2] = std::nan("");
-  expect_one_line_error(run("objective eval --in " + edited_dump("in.tokens", nan_tokens) + " --out " + out), "non-finite");
-  expect_one_line_error(run("objective eval --in " + edited_dump("in.tokens", torch::ones({2, 5, 12}, torch::kInt)) +
-                            " --out " + out), "F32 or F64");
-  expect_one_line_error(run("objective eval --in " + edited_dump("in.tokens", torch::randn({1, 1, 12}, torch::kDouble)) +
-                            " --out " + out), "in.tokens");
+  expect_one_line_error(run("objective eval --in " + edited_dump("in.tokens", nan_tokens) + " --out " + out),
+                        "non-finite");
+  expect_one_line_error(
+      run("objective eval --in " + edited_dump("in.tokens", torch::ones({2, 5, 12}, torch::kInt)) + " --out " + out),
+      "F32 or F64");
+  expect_one_line_error(run("objective eval --in " +
+                            edited_dump("in.tokens", torch::randn({1, 1, 12}, torch::kDouble)) + " --out " + out),
+                        "in.tokens");
   expect_one_line_error(run("objective eval --in " + (dir_ / "missing.safetensors").string() + " --out " + out),
                         "missing.safetensors");
   expect_one_line_error(run("objective eval --in " + reference("small") + " --out " + out + " --variant nope"),
@@ -121,8 +129,9 @@ TEST_F(CliTest, SingleTokenSampleIsRejected) {
   tensors["in.actions"] = tensors["in.actions"].slice(0, 0, 1);
   std::vector<std::pair<std::string, torch::Tensor>> items(tensors.begin(), tensors.end());
   save_tensors(dir_ / "one.safetensors", items);
-  expect_one_line_error(run("objective eval --in " + (dir_ / "one.safetensors").string() + " --out " +
-                            (dir_ / "o.safetensors").string()), "B*T");
+  expect_one_line_error(
+      run("objective eval --in " + (dir_ / "one.safetensors").string() + " --out " + (dir_ / "o.safetensors").string()),
+      "B*T");
 }
 
 TEST_F(CliTest, DiagnoseJson) {
@@ -134,8 +143,8 @@ TEST_F(CliTest, DiagnoseJson) {
   const auto r = run("diagnose --features " + (dir_ / "f.safetensors").string() + " --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
-  for (const char* key : {"residual_cka", "residual_effective_rank", "full_token_cka",
-                          "full_token_effective_rank", "h_shape", "probe_r2"})
+  for (const char* key : {"residual_cka", "residual_effective_rank", "full_token_cka", "full_token_effective_rank",
+                          "h_shape", "probe_r2"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_GT(j["residual_cka"].get<double>(), j["full_token_cka"].get<double>());
   EXPECT_EQ(j["settings"]["probe_ridge_scale"], "relative");
@@ -155,10 +164,11 @@ TEST_F(CliTest, DiagnoseJson) {
 }
 
 TEST_F(CliTest, HelpForEverySubcommandAndPlannedOnesFailCleanly) {
-  for (const char* sub : {"objective", "objective eval", "objective bench", "diagnose", "train",
-                          "eval", "demo", "serve", "serve bench", "export", "dataset", "dataset bench", "dataset info",
-                          "dataset get", "dataset verify", "dataset convert", "dataset stats", "sim",
-                          "sim record", "sim bench", "report", "model", "model inspect", "model bench"}) {
+  for (const char* sub :
+       {"objective",    "objective eval", "objective bench", "diagnose",        "train",         "eval",
+        "demo",         "serve",          "serve bench",     "export",          "dataset",       "dataset bench",
+        "dataset info", "dataset get",    "dataset verify",  "dataset convert", "dataset stats", "sim",
+        "sim record",   "sim bench",      "report",          "model",           "model inspect", "model bench"}) {
     const auto r = run(std::string(sub) + " --help");
     EXPECT_EQ(r.exit_code, 0) << sub << ": " << r.err;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub;

@@ -72,8 +72,9 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
   EXPECT_TRUE(report.at("batch_check").at("equal").get<bool>()) << report.at("batch_check");
   EXPECT_FALSE(report.at("training").at("fibertune").empty());
   const auto md = read_bytes(out / "report.md");
-  for (const char* part : {"## Protocol", "## Does the setting have the problem", "task success", "FiberTune - Baseline",
-                           "colour decodability", "residual CKA", "fibertune compare --seeds 8"})
+  for (const char* part :
+       {"## Protocol", "## Does the setting have the problem", "task success", "FiberTune - Baseline",
+        "colour decodability", "residual CKA", "fibertune compare --seeds 8"})
     EXPECT_NE(md.find(part), std::string::npos) << part;
   const auto html = read_bytes(out / "report.html");
   EXPECT_NE(html.find("<svg"), std::string::npos);
@@ -98,8 +99,10 @@ TEST(Demo, FineTunesTheShippedBaseEvaluatesDiagnosesReportsAndResumes) {
 TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   const auto dir = fresh_dir("fibertune_compare_test");
   const auto out = dir / "compare";
-  const auto run = run_cli(dir, "compare --quick --seeds 2 --episodes 3 --steps 6 --variants baseline,fibertune:2x "
-                                "--set train.log_every=1 --out " + out.string());
+  const auto run = run_cli(dir,
+                           "compare --quick --seeds 2 --episodes 3 --steps 6 --variants baseline,fibertune:2x "
+                           "--set train.log_every=1 --out " +
+                               out.string());
   ASSERT_EQ(run.exit_code, 0) << run.out;
   const auto report = nlohmann::json::parse(read_bytes(out / "report.json"));
   // The batch-hash check: within a seed every step's chain is equal across arms, across seeds
@@ -130,7 +133,8 @@ TEST(Compare, ArmsOfASeedSeeIdenticalBatchesAndSeedsPool) {
   // Pooled over the two seeds' paired trials, with the seeds' own evaluation episodes.
   EXPECT_EQ(report.at("eval").at("baseline").at("trials").size(), 8u);
   EXPECT_EQ(report.at("eval_per_seed").at("base").size(), 2u);
-  EXPECT_NE(report.at("eval").at("base").at("trials")[0].at("seed"), report.at("eval").at("base").at("trials")[4].at("seed"));
+  EXPECT_NE(report.at("eval").at("base").at("trials")[0].at("seed"),
+            report.at("eval").at("base").at("trials")[4].at("seed"));
   EXPECT_EQ(report.at("paired").at("fibertune_2x").at("all").at("success").at("pairs"), 8);
   EXPECT_TRUE(report.at("paired").at("fibertune_2x").at("all").at("success").contains("bootstrap95"));
   EXPECT_EQ(report.at("diagnostics").at("fibertune_2x").size(), 2u);

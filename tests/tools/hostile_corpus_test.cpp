@@ -20,8 +20,8 @@
 #include <thread>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "support/test_support.h"
 
@@ -98,7 +98,7 @@ std::map<std::string, std::string> snapshot(const fs::path& root, const fs::path
       it.disable_recursion_pending();
       continue;
     }
-    struct stat st{};
+    struct stat st {};
     ::lstat(it->path().c_str(), &st);
     entries[it->path().lexically_relative(root).string()] =
         S_ISDIR(st.st_mode) ? "folder"
@@ -114,8 +114,10 @@ std::string differences(const std::map<std::string, std::string>& before,
   std::string out;
   for (const auto& [path, what] : after) {
     const auto it = before.find(path);
-    if (it == before.end()) out += "  written: " + path + "\n";
-    else if (it->second != what) out += "  changed: " + path + "\n";
+    if (it == before.end())
+      out += "  written: " + path + "\n";
+    else if (it->second != what)
+      out += "  changed: " + path + "\n";
   }
   for (const auto& [path, what] : before)
     if (!after.count(path)) out += "  deleted: " + path + "\n";
@@ -131,8 +133,10 @@ void overlay(const fs::path& from, const fs::path& to) {
       continue;
     }
     fs::remove(target);
-    if (e.is_symlink()) fs::copy_symlink(e.path(), target);
-    else fs::copy_file(e.path(), target);
+    if (e.is_symlink())
+      fs::copy_symlink(e.path(), target);
+    else
+      fs::copy_file(e.path(), target);
   }
 }
 
@@ -148,10 +152,14 @@ class HostileCorpus : public testing::TempDirTest {
   // The base of a case: a fixture folder, the v2.1 fixture converted to v3.0 by the CLI, or none.
   void lay_base(const std::string& base, const fs::path& in) {
     const auto copy = [&](const fs::path& from) { fs::copy(from, in, fs::copy_options::recursive); };
-    if (base == "v21") copy(kFixtures / "lerobot" / "v21");
-    else if (base == "calvin") copy(kFixtures / "sources" / "calvin");
-    else if (base == "v3") copy(v3_base());
-    else ASSERT_EQ(base, "none");
+    if (base == "v21")
+      copy(kFixtures / "lerobot" / "v21");
+    else if (base == "calvin")
+      copy(kFixtures / "sources" / "calvin");
+    else if (base == "v3")
+      copy(v3_base());
+    else
+      ASSERT_EQ(base, "none");
   }
 
   fs::path v3_base() {
@@ -208,7 +216,7 @@ TEST_F(HostileCorpus, EveryCaseExitsWithOneLineAndWritesNothingOutside) {
     const std::string expect = c["expect"];
     EXPECT_TRUE(error.find(expect) != std::string::npos || o.out.find(expect) != std::string::npos)
         << "'" << expect << "' in neither " << error << " nor " << o.out;
-    for (size_t i = 0; i + 1 < lines.size(); ++i) EXPECT_EQ(lines[i].rfind("[", 0), 0u) << lines[i];
+    for (size_t i = 0; i + 1 < lines.size(); ++i) EXPECT_TRUE(lines[i].starts_with('[')) << lines[i];
     // Nothing outside `out` changed but the harness's own stdout.txt and stderr.txt.
     auto after = snapshot(dir_ / "cases", out);
     for (const char* own : {"stdout.txt", "stderr.txt"}) after.erase((fs::path(name) / own).string());
@@ -216,14 +224,13 @@ TEST_F(HostileCorpus, EveryCaseExitsWithOneLineAndWritesNothingOutside) {
     EXPECT_FALSE(fs::exists(fs::path(out.string() + ".partial")));
 
     const std::string ended = o.timed_out ? "hung"
-                              : !o.exited  ? "signal " + std::to_string(o.signal)
-                                           : "exit " + std::to_string(o.code);
-    table << name << "\t" << ended << "\t" << o.peak_rss_kb / 1024 << " MB\t" << o.seconds << " s\t" << error
-          << "\n";
+                              : !o.exited ? "signal " + std::to_string(o.signal)
+                                          : "exit " + std::to_string(o.code);
+    table << name << "\t" << ended << "\t" << o.peak_rss_kb / 1024 << " MB\t" << o.seconds << " s\t" << error << "\n";
     if (o.peak_rss_kb > worst_rss) worst_rss = o.peak_rss_kb, worst = name;
   }
-  fmt::print("case\tended\tpeak RSS\twall\terror\n{}worst peak RSS: {} MB ({})\n", table.str(),
-              worst_rss / 1024, worst);
+  fmt::print("case\tended\tpeak RSS\twall\terror\n{}worst peak RSS: {} MB ({})\n", table.str(), worst_rss / 1024,
+             worst);
 }
 
 }  // namespace

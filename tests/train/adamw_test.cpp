@@ -82,10 +82,9 @@ AdamWOptions test_options(double clip) {
 }
 
 torch::optim::AdamW torch_adamw(const Named& params, const AdamWOptions& o) {
-  return torch::optim::AdamW(tensors(params), torch::optim::AdamWOptions(o.lr)
-                                                  .betas({o.beta1, o.beta2})
-                                                  .eps(o.eps)
-                                                  .weight_decay(o.weight_decay));
+  return torch::optim::AdamW(
+      tensors(params),
+      torch::optim::AdamWOptions(o.lr).betas({o.beta1, o.beta2}).eps(o.eps).weight_decay(o.weight_decay));
 }
 
 void set_torch_lr(torch::optim::AdamW& opt, double lr) {
@@ -372,8 +371,11 @@ TEST(AdamW, InvalidParametersAndOptionsAreNamed) {
   const auto leaf = torch::zeros({2}).requires_grad_(true);
   expect_error([&] { AdamW({{"a", leaf * 2}}, {}); }, {"'a'", "not a leaf"});
   expect_error([&] { AdamW({{"a", torch::zeros({2})}}, {}); }, {"'a'", "does not require grad"});
-  expect_error([&] { AdamW({{"a", leaf}, {"a", torch::zeros({1}).requires_grad_(true)}}, {}); },
-               {"'a'", "listed twice"});
+  expect_error(
+      [&] {
+        AdamW({{"a", leaf}, {"a", torch::zeros({1}).requires_grad_(true)}}, {});
+      },
+      {"'a'", "listed twice"});
   expect_error([&] { AdamW({{"a", leaf}, {"b", leaf}}, {}); }, {"'b'", "same tensor"});
   expect_error([&] { AdamW({{"i", torch::zeros({2}, torch::kLong)}}, {}); }, {"'i'", "int64"});
   expect_error([&] { AdamW({}, {}); }, {"no parameters"});

@@ -44,9 +44,7 @@ class TinyPolicy : public PolicyModel {
   std::string architecture() const override { return "tiny"; }
   std::string config_name() const override { return "tiny"; }
   torch::nn::Module& module() override { return module_; }
-  std::vector<std::pair<std::string, torch::Tensor>> trainable_parameters() override {
-    return {{"weight", weight()}};
-  }
+  std::vector<std::pair<std::string, torch::Tensor>> trainable_parameters() override { return {{"weight", weight()}}; }
   PolicyTrainOutput forward_train(const Batch&, const PolicyHook&, at::Generator&) override { return {}; }
   torch::Tensor sample_actions(const Batch&, at::Generator&) override { return {}; }
   int64_t image_size() const override { return 8; }
@@ -164,8 +162,7 @@ void expect_same_processor(const PolicyProcessor& a, const PolicyProcessor& b) {
   EXPECT_EQ(a.robot_type, b.robot_type);
 }
 
-void expect_same_tensors(const std::map<std::string, torch::Tensor>& a,
-                         const std::map<std::string, torch::Tensor>& b) {
+void expect_same_tensors(const std::map<std::string, torch::Tensor>& a, const std::map<std::string, torch::Tensor>& b) {
   ASSERT_EQ(a.size(), b.size());
   for (const auto& [name, t] : a) {
     ASSERT_TRUE(b.count(name)) << name;
@@ -176,12 +173,12 @@ void expect_same_tensors(const std::map<std::string, torch::Tensor>& a,
   }
 }
 
-#define EXPECT_ERROR_HAS(expr, ...)                                            \
-  do {                                                                         \
-    const std::string message_ = error_of([&] { (void)(expr); });              \
-    for (const std::string& part_ : std::initializer_list<std::string>{__VA_ARGS__})                            \
-      EXPECT_NE(message_.find(part_), std::string::npos) << message_;          \
-    EXPECT_EQ(message_.find('\n'), std::string::npos) << message_;             \
+#define EXPECT_ERROR_HAS(expr, ...)                                                  \
+  do {                                                                               \
+    const std::string message_ = error_of([&] { (void)(expr); });                    \
+    for (const std::string& part_ : std::initializer_list<std::string>{__VA_ARGS__}) \
+      EXPECT_NE(message_.find(part_), std::string::npos) << message_;                \
+    EXPECT_EQ(message_.find('\n'), std::string::npos) << message_;                   \
   } while (0)
 
 TEST(CheckpointJson, ProcessorRoundTripsExactly) {
@@ -326,8 +323,7 @@ TEST_F(CheckpointFiles, WriteReadRoundTrip) {
   EXPECT_EQ(dir, checkpoints() / "000500");
   for (const auto* part : {"pretrained_model/config.json", "pretrained_model/model.safetensors",
                            "pretrained_model/fibertune_processor.json", "training_state/training_step.json",
-                           "training_state/optimizer_state.safetensors",
-                           "training_state/objective_state.safetensors"})
+                           "training_state/optimizer_state.safetensors", "training_state/objective_state.safetensors"})
     EXPECT_TRUE(fs::is_regular_file(dir / part)) << part;
   EXPECT_TRUE(fs::is_symlink(checkpoints() / "last"));
   EXPECT_EQ(last_target(), "000500");  // relative: the run directory can move
@@ -337,8 +333,9 @@ TEST_F(CheckpointFiles, WriteReadRoundTrip) {
   EXPECT_EQ(read.dir, fs::canonical(dir));
   EXPECT_EQ(read.pretrained_model, fs::canonical(dir) / "pretrained_model");
   // The tokenizer travels inside the checkpoint, named relatively, and is read from there.
-  EXPECT_EQ(Json::parse(testing::read_bytes(dir / "pretrained_model" / "fibertune_processor.json"))["policy"]["tokenizer"],
-            "tokenizer.model");
+  EXPECT_EQ(
+      Json::parse(testing::read_bytes(dir / "pretrained_model" / "fibertune_processor.json"))["policy"]["tokenizer"],
+      "tokenizer.model");
   EXPECT_EQ(read.processor.policy.tokenizer, read.pretrained_model / "tokenizer.model");
   EXPECT_EQ(testing::read_bytes(read.processor.policy.tokenizer), "sentencepiece bytes");
   auto expected = processor_;
@@ -353,8 +350,7 @@ TEST_F(CheckpointFiles, WriteReadRoundTrip) {
 
   // The weights, each in its own dtype (float32 parameter, bf16 buffer).
   const auto weights = load_tensors(read.pretrained_model / "model.safetensors");
-  expect_same_tensors({{"weight", policy.weight()}, {"table", policy.module().named_buffers()["table"]}},
-                      weights);
+  expect_same_tensors({{"weight", policy.weight()}, {"table", policy.module().named_buffers()["table"]}}, weights);
 
   const auto light = read_checkpoint(run(), /*training_state=*/false);
   EXPECT_TRUE(light.optimizer.empty());
@@ -439,8 +435,7 @@ TEST_F(CheckpointFiles, ResolveAcceptsEveryDocumentedPath) {
   EXPECT_EQ(resolve_checkpoint(checkpoints() / "last"), dir);
   EXPECT_EQ(resolve_checkpoint(checkpoints() / "000200"), dir);
   EXPECT_EQ(resolve_checkpoint(checkpoints() / "000100"), fs::canonical(checkpoints() / "000100"));
-  EXPECT_EQ(resolve_checkpoint(checkpoints() / "000100" / "pretrained_model"),
-            fs::canonical(checkpoints() / "000100"));
+  EXPECT_EQ(resolve_checkpoint(checkpoints() / "000100" / "pretrained_model"), fs::canonical(checkpoints() / "000100"));
   EXPECT_EQ(resolve_checkpoint(checkpoints() / "000200" / "pretrained_model/"), dir);
   EXPECT_EQ(resolve_checkpoint(run().string() + "/"), dir);
 }
@@ -495,7 +490,6 @@ TEST_F(CheckpointFiles, ResolveErrorsNameThePath) {
   EXPECT_ERROR_HAS(read_checkpoint(run()), "fibertune_processor.json", "not valid JSON");
 }
 
-
 // ---- fibertune export ------------------------------------------------------------------------
 
 struct CliResult {
@@ -507,8 +501,8 @@ class ExportCli : public CheckpointFiles {
  protected:
   CliResult run_cli(const std::string& args) {
     const auto out = dir_ / "stdout", err = dir_ / "stderr";
-    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 export " + args + " >" +
-                            out.string() + " 2>" + err.string();
+    const std::string cmd =
+        std::string(FIBERTUNE_CLI_PATH) + " --threads 1 export " + args + " >" + out.string() + " 2>" + err.string();
     const int status = std::system(cmd.c_str());
     return {WEXITSTATUS(status), testing::read_bytes(out), testing::read_bytes(err)};
   }
@@ -572,8 +566,8 @@ TEST_F(ExportCli, Float32AndBfloat16ReloadBitExactly) {
   EXPECT_EQ(files_in(out), (std::vector<std::string>{"config.json", "fibertune_processor.json", "model.safetensors"}));
   EXPECT_EQ(files_in(dir_), (std::vector<std::string>{"deploy", "run", "stderr", "stdout", "tokenizer_source.model"}));
   expect_reload_matches(*policy, out, torch::kFloat);
-  const auto processor = policy_processor_from_json(
-      Json::parse(testing::read_bytes(out / "fibertune_processor.json")), "export");
+  const auto processor =
+      policy_processor_from_json(Json::parse(testing::read_bytes(out / "fibertune_processor.json")), "export");
   expect_same_processor(processor_, processor);
 
   // bf16 over the same folder: refused without --force, then replaced with it.
@@ -626,8 +620,8 @@ TEST_F(ExportCli, ErrorsAreOneLine) {
   const auto out = dir_ / "deploy";
   auto r = run_cli("--checkpoint " + (dir_ / "missing").string() + " --out " + out.string());
   EXPECT_EQ(r.exit_code, 1);
-  EXPECT_EQ(r.err, "fibertune: error: " + (dir_ / "missing").string() +
-                       ": no such checkpoint (the path does not exist)\n");
+  EXPECT_EQ(r.err,
+            "fibertune: error: " + (dir_ / "missing").string() + ": no such checkpoint (the path does not exist)\n");
   r = run_cli("--checkpoint " + dir_.string() + " --out " + out.string() + " --format onnx");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_EQ(r.err, "fibertune: error: unknown --format 'onnx' (available: lerobot)\n");

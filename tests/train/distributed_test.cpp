@@ -62,14 +62,18 @@ class ScopedEnv {
     for (const auto& [name, value] : vars) {
       const char* old = std::getenv(name);
       saved_.emplace_back(name, old ? std::optional<std::string>(old) : std::nullopt);
-      if (value) ::setenv(name, value->c_str(), 1);
-      else ::unsetenv(name);
+      if (value)
+        ::setenv(name, value->c_str(), 1);
+      else
+        ::unsetenv(name);
     }
   }
   ~ScopedEnv() {
     for (const auto& [name, value] : saved_) {
-      if (value) ::setenv(name.c_str(), value->c_str(), 1);
-      else ::unsetenv(name.c_str());
+      if (value)
+        ::setenv(name.c_str(), value->c_str(), 1);
+      else
+        ::unsetenv(name.c_str());
     }
   }
 
@@ -126,8 +130,11 @@ TEST(Distributed, OptionsAreValidated) {
 
 TEST(Distributed, PlacementFromEnvironment) {
   {
-    ScopedEnv env({{"RANK", std::nullopt}, {"WORLD_SIZE", std::nullopt}, {"LOCAL_RANK", std::nullopt},
-                   {"MASTER_ADDR", std::nullopt}, {"MASTER_PORT", std::nullopt}});
+    ScopedEnv env({{"RANK", std::nullopt},
+                   {"WORLD_SIZE", std::nullopt},
+                   {"LOCAL_RANK", std::nullopt},
+                   {"MASTER_ADDR", std::nullopt},
+                   {"MASTER_PORT", std::nullopt}});
     const auto p = placement_from_environment();
     EXPECT_EQ(p.rank, 0);
     EXPECT_EQ(p.world_size, 1);
@@ -136,8 +143,8 @@ TEST(Distributed, PlacementFromEnvironment) {
     EXPECT_EQ(p.master_port, 29500);
   }
   {
-    ScopedEnv env({{"RANK", "5"}, {"WORLD_SIZE", "8"}, {"LOCAL_RANK", "1"}, {"MASTER_ADDR", "node0"},
-                   {"MASTER_PORT", "1234"}});
+    ScopedEnv env(
+        {{"RANK", "5"}, {"WORLD_SIZE", "8"}, {"LOCAL_RANK", "1"}, {"MASTER_ADDR", "node0"}, {"MASTER_PORT", "1234"}});
     const auto p = placement_from_environment();
     EXPECT_EQ(p.rank, 5);
     EXPECT_EQ(p.world_size, 8);
@@ -153,7 +160,8 @@ TEST(Distributed, PlacementFromEnvironment) {
     ScopedEnv env(vars);
     return error_of([] { placement_from_environment(); });
   };
-  EXPECT_THAT(env_error({{"RANK", std::nullopt}, {"WORLD_SIZE", "2"}}), HasSubstr("environment variable RANK is not set"));
+  EXPECT_THAT(env_error({{"RANK", std::nullopt}, {"WORLD_SIZE", "2"}}),
+              HasSubstr("environment variable RANK is not set"));
   EXPECT_THAT(env_error({{"RANK", "x1"}, {"WORLD_SIZE", "2"}}),
               HasSubstr("environment variable RANK='x1' is not an integer"));
   EXPECT_THAT(env_error({{"RANK", "2"}, {"WORLD_SIZE", "2"}}),
@@ -226,7 +234,8 @@ std::vector<RankResult> run_ranks(int world, const RankFn& fn) {
     char chunk[4096];
     for (;;) {
       pollfd p{pipes[rank], POLLIN, 0};
-      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
+      const auto left =
+          std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
       if (left.count() <= 0 || ::poll(&p, 1, static_cast<int>(left.count())) <= 0) {
         for (pid_t pid : pids) ::kill(pid, SIGKILL);
         ADD_FAILURE() << "rank " << rank << " did not finish in 90 s";
@@ -262,8 +271,8 @@ std::vector<double> to_values(const std::vector<torch::Tensor>& tensors) {
   return out;
 }
 
-#define SKIP_WITHOUT_GLOO()                                                                        \
-  if (!distributed_backend_available("gloo"))                                                      \
+#define SKIP_WITHOUT_GLOO()                   \
+  if (!distributed_backend_available("gloo")) \
   GTEST_SKIP() << "this build has no c10d Gloo backend (Debian: libgloo-dev at build time)"
 
 void expect_ranks_ok(const std::vector<RankResult>& results) {
@@ -343,8 +352,9 @@ torch::Tensor base_gradient(const torch::Tensor& p, int64_t i) {
 void set_gradients(const std::vector<torch::Tensor>& params, int64_t rank) {
   for (size_t i = 0; i < params.size(); ++i) {
     if (i == 4) continue;
-    auto g = (base_gradient(params[i], static_cast<int64_t>(i)) * static_cast<double>(rank + 1) +
-              static_cast<double>(rank)).to(params[i].scalar_type());
+    auto g =
+        (base_gradient(params[i], static_cast<int64_t>(i)) * static_cast<double>(rank + 1) + static_cast<double>(rank))
+            .to(params[i].scalar_type());
     if (i == 1) g = g.t().contiguous().t();  // a non-contiguous gradient
     params[i].mutable_grad() = g;
   }
@@ -363,8 +373,10 @@ TEST(DistributedGloo, AverageGradientsOverBucketsAndDtypes) {
       group.average_gradients(params, bytes);
       std::vector<torch::Tensor> grads;
       for (size_t i = 0; i < params.size(); ++i) {
-        if (i == 4) out.push_back(params[i].grad().defined() ? 1.0 : 0.0);
-        else grads.push_back(params[i].grad());
+        if (i == 4)
+          out.push_back(params[i].grad().defined() ? 1.0 : 0.0);
+        else
+          grads.push_back(params[i].grad());
       }
       out.push_back(params[5].grad().scalar_type() == torch::kBFloat16 ? 1.0 : 0.0);
       const auto v = to_values(grads);
@@ -378,8 +390,10 @@ TEST(DistributedGloo, AverageGradientsOverBucketsAndDtypes) {
   for (size_t s = 0; s < bucket_sizes.size(); ++s) {
     std::vector<torch::Tensor> grads;
     for (size_t i = 0; i < params.size(); ++i) {
-      if (i == 4) want.push_back(0.0);  // still undefined
-      else grads.push_back(base_gradient(params[i], static_cast<int64_t>(i)) * 1.5 + 0.5);
+      if (i == 4)
+        want.push_back(0.0);  // still undefined
+      else
+        grads.push_back(base_gradient(params[i], static_cast<int64_t>(i)) * 1.5 + 0.5);
     }
     want.push_back(1.0);  // bf16 stays bf16
     const auto v = to_values(grads);
@@ -416,8 +430,7 @@ torch::nn::Sequential make_model(uint64_t seed) {
   torch::manual_seed(seed);
   return torch::nn::Sequential(torch::nn::Linear(5, 8), torch::nn::Tanh(), torch::nn::Linear(8, 3));
 }
-void sgd_step(torch::nn::Sequential& model, const torch::Tensor& x, const torch::Tensor& y,
-              ProcessGroup* group) {
+void sgd_step(torch::nn::Sequential& model, const torch::Tensor& x, const torch::Tensor& y, ProcessGroup* group) {
   model->zero_grad();
   torch::mse_loss(model->forward(x), y).backward();
   auto params = model->parameters();
@@ -500,9 +513,8 @@ std::vector<double> probe_run(ProbeSolver solver, int64_t rank, int64_t world, P
 TEST(DistributedGloo, TwoRanksOfFourHoldTheProbeOfOneRankOfEight) {
   SKIP_WITHOUT_GLOO();
   for (const ProbeSolver solver : {ProbeSolver::kRecursiveLeastSquares, ProbeSolver::kAdam}) {
-    const auto results = run_ranks(2, [solver](ProcessGroup& group) {
-      return probe_run(solver, group.rank(), 2, &group);
-    });
+    const auto results =
+        run_ranks(2, [solver](ProcessGroup& group) { return probe_run(solver, group.rank(), 2, &group); });
     expect_ranks_ok(results);
     const auto want = probe_run(solver, 0, 1, nullptr);
     for (const auto& r : results) expect_near(r.values, want, 2e-5, std::string(probe_solver_name(solver)));
@@ -552,8 +564,8 @@ class LaunchTest : public ::testing::Test {
  protected:
   void SetUp() override {
     dir_ = std::filesystem::temp_directory_path() /
-           ("fibertune_launch_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) +
-            "_" + std::to_string(::getpid()));
+           ("fibertune_launch_" + std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()) + "_" +
+            std::to_string(::getpid()));
     std::filesystem::remove_all(dir_);
     std::filesystem::create_directories(dir_);
   }
@@ -586,7 +598,6 @@ class LaunchTest : public ::testing::Test {
     err_ = testing::read_bytes(err_path);
     return code;
   }
-
 
   std::filesystem::path dir_;
   std::string out_, err_;

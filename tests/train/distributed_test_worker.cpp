@@ -52,7 +52,8 @@ int main(int argc, char** argv) {
       touch(dir + "/rank_" + rank + ".txt", rank + " " + env("WORLD_SIZE") + " " + env("LOCAL_RANK") + " " +
                                                 env("LOCAL_WORLD_SIZE") + " " + env("MASTER_ADDR") + " " +
                                                 env("MASTER_PORT") + "\n");
-      std::cout << "hello from " << rank << "\n" << "second line " << rank << std::flush;  // no final newline
+      std::cout << "hello from " << rank << "\n"
+                << "second line " << rank << std::flush;  // no final newline
       std::cerr << "note " << rank << "\n";
       return 0;
     }

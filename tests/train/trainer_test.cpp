@@ -8,8 +8,8 @@
 
 #include <atomic>
 #include <cmath>
-#include <cstring>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -24,8 +24,8 @@
 #include "data/lerobot/info.h"
 #include "data/lerobot/writer.h"
 #include "models/tokenizer.h"
-#include "support/test_support.h"
 #include "nn/tensor_file.h"
+#include "support/test_support.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
 #include "train/train_config.h"
@@ -158,9 +158,9 @@ TEST_F(TrainerTest, WritesMetricsCheckpointsAndRunFiles) {
   for (int64_t s = 0; s < 4; ++s) {
     const auto& m = lines[s];
     EXPECT_EQ(m["step"].get<int64_t>(), s);
-    for (const char* key : {"lr", "task_loss", "aux_weighted", "align", "rank", "lambda_align", "lambda_rank",
-                            "rho_aux", "h_shape", "removed_energy", "probe_mse", "align_cosine", "grad_norm",
-                            "samples_per_s"}) {
+    for (const char* key :
+         {"lr", "task_loss", "aux_weighted", "align", "rank", "lambda_align", "lambda_rank", "rho_aux", "h_shape",
+          "removed_energy", "probe_mse", "align_cosine", "grad_norm", "samples_per_s"}) {
       ASSERT_TRUE(m[key].is_number()) << key << " at step " << s << ": " << m.dump();
       EXPECT_TRUE(std::isfinite(m[key].get<double>())) << key;
     }
@@ -270,8 +270,8 @@ TEST_F(TrainerTest, BaselineSharesStepZeroAndLogsNoAuxTerms) {
   // The arms of one seed see the same batches: the controlled protocol, checked by hash.
   EXPECT_EQ(lines[0]["batch_hash"], read_jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_hash"]);
   EXPECT_EQ(lines[0]["batch_chain"], read_jsonl(root_ / "a" / "metrics.jsonl")[0]["batch_chain"]);
-  EXPECT_FALSE(fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" /
-                          "objective_state.safetensors"));
+  EXPECT_FALSE(
+      fs::exists(root_ / "baseline" / "checkpoints" / "000001" / "training_state" / "objective_state.safetensors"));
   // The fibertune run's weights moved differently from the baseline's after the same step 0.
   EXPECT_NE(base.logged[0].grad_norm, run_a().logged[0].grad_norm);
 }
@@ -302,7 +302,9 @@ TEST_F(TrainerTest, RefusesToOverwriteAndNamesBadSettings) {
   EXPECT_NE(bad.find("optim.lrr"), std::string::npos) << bad;
   const fs::path file = root_ / "bad.toml";
   std::ofstream(file) << "[objective]\nvariant = \"fibretune\"\n";
-  const auto bad_variant = error_of([&] { resolve_train_options({{ConfigSource::Kind::kFile, file.string()}}, options); });
+  const auto bad_variant = error_of([&] {
+    resolve_train_options({{ConfigSource::Kind::kFile, file.string()}}, options);
+  });
   EXPECT_NE(bad_variant.find("objective.variant"), std::string::npos) << bad_variant;
   EXPECT_NE(bad_variant.find("bad.toml"), std::string::npos) << bad_variant;
 
@@ -426,10 +428,10 @@ TEST_F(TrainerTest, TwoRanksTrainAsOneAndResumeExactly) {
   const auto single = train(one);
   const auto two_ranks = [&](const std::string& name, int64_t steps) {
     const auto out = root_ / (name + ".out");
-    const std::string cmd = std::string(FIBERTUNE_CLI_PATH) + " --threads 1 train --nproc-per-node 2 --config " +
-                            (root_ / "dp_one" / "config.toml").string() + " --train.output_dir=" +
-                            (root_ / name).string() + " --data.batch_size=1 --train.steps=" + std::to_string(steps) +
-                            " >" + out.string() + " 2>&1";
+    const std::string cmd =
+        std::string(FIBERTUNE_CLI_PATH) + " --threads 1 train --nproc-per-node 2 --config " +
+        (root_ / "dp_one" / "config.toml").string() + " --train.output_dir=" + (root_ / name).string() +
+        " --data.batch_size=1 --train.steps=" + std::to_string(steps) + " >" + out.string() + " 2>&1";
     const int status = std::system(cmd.c_str());
     EXPECT_EQ(WEXITSTATUS(status), 0) << read_bytes(out);
   };
@@ -573,7 +575,9 @@ TEST(TrainConfig, PresetAppliesUnderExplicitKeys) {
   EXPECT_EQ(oft.objective.schedule.decay_end, 20000);
 
   TrainOptions bad;
-  const auto e = error_of([&] { resolve_train_options({{ConfigSource::Kind::kOverride, "train.preset=so-101"}}, bad); });
+  const auto e = error_of([&] {
+    resolve_train_options({{ConfigSource::Kind::kOverride, "train.preset=so-101"}}, bad);
+  });
   EXPECT_NE(e.find("train.preset"), std::string::npos) << e;
   EXPECT_NE(e.find("so101-pi05"), std::string::npos) << e;
 }

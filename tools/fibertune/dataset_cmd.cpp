@@ -38,9 +38,9 @@ void run_info(const DatasetArgs& args) {
   if (args.json) {
     Json features = Json::object();
     for (const auto& f : info.features) features[f.key] = {{"dtype", feature_type_name(f.type)}, {"shape", f.shape}};
-    const Json out = {{"codebase_version", version}, {"robot_type", info.robot_type}, {"fps", info.fps},
-                      {"episodes", ds->num_episodes()}, {"frames", ds->num_frames()}, {"features", features},
-                      {"cameras", ds->camera_keys()}, {"tasks", ds->tasks()}};
+    const Json out = {{"codebase_version", version},    {"robot_type", info.robot_type}, {"fps", info.fps},
+                      {"episodes", ds->num_episodes()}, {"frames", ds->num_frames()},    {"features", features},
+                      {"cameras", ds->camera_keys()},   {"tasks", ds->tasks()}};
     std::cout << out.dump() << "\n";
     return;
   }
@@ -68,8 +68,11 @@ void run_get(const DatasetArgs& args) {
   const auto ds = LeRobotDataset::open(args.dir);
   const auto cameras = ds->camera_keys();
   const auto s = ds->get(args.index, {}, cameras);
-  Json out = {{"index", s.index}, {"episode_index", s.episode_index}, {"frame_index", s.frame_index},
-              {"timestamp", s.timestamp}, {"task", s.task}};
+  Json out = {{"index", s.index},
+              {"episode_index", s.episode_index},
+              {"frame_index", s.frame_index},
+              {"timestamp", s.timestamp},
+              {"task", s.task}};
   for (const auto& [key, t] : s.features) out[key] = tensor_json(t.reshape({-1}));
   for (const auto& [key, frame] : s.cameras) {
     // The picture itself would swamp the output: its shape and per-channel mean identify it.
@@ -89,7 +92,8 @@ void run_verify(const DatasetArgs& args) {
   std::cout << "ok: " << args.dir << ": " << report.episodes << " episodes, " << report.frames << " frames, "
             << report.data_files << " data files, " << report.video_files << " video files, "
             << report.video_frames_decoded << " video frames decoded"
-            << (report.image_frames_decoded ? ", " + std::to_string(report.image_frames_decoded) + " images decoded" : "")
+            << (report.image_frames_decoded ? ", " + std::to_string(report.image_frames_decoded) + " images decoded"
+                                            : "")
             << "\n";
 }
 
@@ -111,12 +115,18 @@ void register_dataset(CLI::App& app, Action& action) {
   static VideoBenchOptions bench;
   auto* b = dataset->add_subcommand(
       "bench", "Camera pipeline (decode + pi0.5 resize-with-pad + [-1, 1]) against PyAV, same files, same run");
-  b->add_option("--cameras", bench.cameras, "Video files, one per camera")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--cameras", bench.cameras, "Video files, one per camera")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--frames", bench.frames, "Frames per camera")->check(CLI::PositiveNumber)->capture_default_str();
-  b->add_option("--size", bench.size, "Frame width and height (even)")->check(CLI::PositiveNumber)->capture_default_str();
+  b->add_option("--size", bench.size, "Frame width and height (even)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--python", bench.python, "Python interpreter with PyAV")->capture_default_str();
-  b->add_option("--workers", bench.workers, "Loader-style worker threads, each with a single-threaded decoder (0: one per hardware thread)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+  b->add_option("--workers", bench.workers,
+                "Loader-style worker threads, each with a single-threaded decoder (0: one per hardware thread)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_video_bench(bench); }; });
 

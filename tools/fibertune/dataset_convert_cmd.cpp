@@ -25,7 +25,7 @@ struct ConvertSettings {
   int64_t max_episodes = -1;
   std::string encoder = "libsvtav1";
   std::string cameras;  // empty: as the source stores them
-  int crf = -1;  // < 0: the encoder's default
+  int crf = -1;         // < 0: the encoder's default
   std::string robot_type;
   std::string calvin_actions = "rel_actions";
   bool calvin_no_language = false;
@@ -61,8 +61,7 @@ void run_convert(const ConvertSettings& s) {
   const ConvertReport report = convert_to_lerobot(*source, s.out, options, progress);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   fmt::print("{}: LeRobot v3.0, {} episodes, {} frames, video {}, {:.1f} s\n", s.out.string(),
-              static_cast<long long>(report.episodes), static_cast<long long>(report.frames),
-              report.encoder, seconds);
+             static_cast<long long>(report.episodes), static_cast<long long>(report.frames), report.encoder, seconds);
 }
 
 }  // namespace
@@ -78,11 +77,13 @@ void register_dataset_convert(CLI::App& dataset, Action& action) {
                 "episode_XXXXXXX.npz (e.g. task_D_D/training); LeRobot: the dataset root")
       ->required();
   c->add_option("--out", s.out, "New dataset folder (must not exist; written atomically)")->required();
-  c->add_option("--fps", s.fps, "Frame rate to declare (default: LIBERO 10 as LeRobot's conversions, CALVIN 30, "
-                                "LeRobot: the source's)")
+  c->add_option("--fps", s.fps,
+                "Frame rate to declare (default: LIBERO 10 as LeRobot's conversions, CALVIN 30, "
+                "LeRobot: the source's)")
       ->check(CLI::PositiveNumber);
   c->add_option("--max-episodes", s.max_episodes, "Convert only the first N episodes")->check(CLI::PositiveNumber);
-  c->add_option("--encoder", s.encoder, "Video encoder (libsvtav1 as LeRobot; libx264 for H.264)")->capture_default_str();
+  c->add_option("--encoder", s.encoder, "Video encoder (libsvtav1 as LeRobot; libx264 for H.264)")
+      ->capture_default_str();
   c->add_option("--cameras", s.cameras,
                 "Store cameras as video or image (PNG in the data files, readable without FFmpeg); default: "
                 "video, or as a LeRobot source has them")

@@ -16,8 +16,8 @@
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -78,8 +78,10 @@ bool wants(const PretrainArgs& a, const std::string& stage) {
 }
 
 nlohmann::json probe_json(const pretrain::TeacherProbe& p) {
-  return {{"color_accuracy", p.color_accuracy}, {"color_chance", p.color_chance},
-          {"position_rmse_cm", p.position_rmse_cm}, {"position_spread_cm", p.position_spread_cm},
+  return {{"color_accuracy", p.color_accuracy},
+          {"color_chance", p.color_chance},
+          {"position_rmse_cm", p.position_rmse_cm},
+          {"position_spread_cm", p.position_spread_cm},
           {"scenes", p.scenes}};
 }
 
@@ -111,16 +113,22 @@ nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::p
       fmt::print("demo pretrain: teacher step {} loss {:.4f}\n", static_cast<long long>(step), loss);
     };
     auto trained = pretrain::pretrain_teacher(train_set, held_out, to);
-    const nlohmann::json training = {
-        {"architecture", to.architecture},
-        {"scenes", {{"train", r.teacher_scenes}, {"held_out", r.teacher_held_out},
-                    {"train_seed", r.teacher_scene_seed}, {"held_out_seed", r.teacher_held_out_seed},
-                    {"classes", train_set.num_classes}, {"colors", train_set.colors}}},
-        {"steps", to.steps}, {"batch_size", to.batch_size}, {"lr", to.lr}, {"final_loss", trained.final_loss},
-        {"held_out_patch_accuracy", trained.patch_accuracy},
-        {"held_out_block_patch_color_accuracy", trained.block_patch_accuracy},
-        {"held_out_block_patches", trained.block_patches},
-        {"seconds", demo::seconds_since(start)}};
+    const nlohmann::json training = {{"architecture", to.architecture},
+                                     {"scenes",
+                                      {{"train", r.teacher_scenes},
+                                       {"held_out", r.teacher_held_out},
+                                       {"train_seed", r.teacher_scene_seed},
+                                       {"held_out_seed", r.teacher_held_out_seed},
+                                       {"classes", train_set.num_classes},
+                                       {"colors", train_set.colors}}},
+                                     {"steps", to.steps},
+                                     {"batch_size", to.batch_size},
+                                     {"lr", to.lr},
+                                     {"final_loss", trained.final_loss},
+                                     {"held_out_patch_accuracy", trained.patch_accuracy},
+                                     {"held_out_block_patch_color_accuracy", trained.block_patch_accuracy},
+                                     {"held_out_block_patches", trained.block_patches},
+                                     {"seconds", demo::seconds_since(start)}};
     fs::create_directories(dir);
     pretrain::save_teacher(trained.teacher, weights,
                            {{"fibertune.asset", "radio-tiny pretrained on the embedded pick-place scene"}});
@@ -135,10 +143,11 @@ nlohmann::json teacher_stage(const PretrainArgs& a, const Recipe& r, const fs::p
   j["probe_pretrained"] = probe_json(after);
   j["probe_random_init"] = probe_json(before);
   write_file_atomically(dir / "teacher.json", j.dump(2) + "\n");
-  fmt::print("demo pretrain: teacher colour probe {:.3f} (chance {:.3f}; random init {:.3f}), block position RMSE {:.2f} cm "
-              "(spread {:.2f}; random init {:.2f})\n",
-              after.color_accuracy, after.color_chance, before.color_accuracy, after.position_rmse_cm,
-              after.position_spread_cm, before.position_rmse_cm);
+  fmt::print(
+      "demo pretrain: teacher colour probe {:.3f} (chance {:.3f}; random init {:.3f}), block position RMSE {:.2f} cm "
+      "(spread {:.2f}; random init {:.2f})\n",
+      after.color_accuracy, after.color_chance, before.color_accuracy, after.position_rmse_cm, after.position_spread_cm,
+      before.position_rmse_cm);
   return j;
 }
 
@@ -175,22 +184,35 @@ nlohmann::json eval_stage(const PretrainArgs& a, const Recipe& r, const fs::path
   for (int n : r.source_distractors) {
     if (fs::exists(folder(n) / "eval.json")) continue;
     fs::create_directories(folder(n));
-    std::vector<std::string> args = {"--threads", "1", "eval", "--checkpoint", checkpoint.string(),
-                                     "--trials-per-color", std::to_string(r.eval_trials), "--colors", colors,
-                                     "--held-out", "", "--distractors", std::to_string(n), "--seed",
-                                     std::to_string(r.eval_seed), "--renderer", a.renderer, "--out",
+    std::vector<std::string> args = {"--threads",
+                                     "1",
+                                     "eval",
+                                     "--checkpoint",
+                                     checkpoint.string(),
+                                     "--trials-per-color",
+                                     std::to_string(r.eval_trials),
+                                     "--colors",
+                                     colors,
+                                     "--held-out",
+                                     "",
+                                     "--distractors",
+                                     std::to_string(n),
+                                     "--seed",
+                                     std::to_string(r.eval_seed),
+                                     "--renderer",
+                                     a.renderer,
+                                     "--out",
                                      folder(n).string()};
     for (auto& arg : demo::execution_args()) args.push_back(std::move(arg));
-    children.push_back({"evaluating the base with " + std::to_string(n) + " distractor(s)", std::move(args),
-                        folder(n) / "eval.log"});
+    children.push_back(
+        {"evaluating the base with " + std::to_string(n) + " distractor(s)", std::move(args), folder(n) / "eval.log"});
   }
   if (!children.empty()) demo::run_parallel(children);
   nlohmann::json out = nlohmann::json::object();
   for (int n : r.source_distractors) {
     const auto report = demo::read_json_or_empty(folder(n) / "eval.json");
-    out["distractors_" + std::to_string(n)] = {{"all", report["all"]},
-                                               {"per_condition", report["per_condition"]},
-                                               {"seconds", report["timing"]["seconds"]}};
+    out["distractors_" + std::to_string(n)] = {
+        {"all", report["all"]}, {"per_condition", report["per_condition"]}, {"seconds", report["timing"]["seconds"]}};
     std::cout << "demo pretrain: the base with " << n << " distractor(s):\n"
               << eval::EvalReport::from_json(report, (folder(n) / "eval.json").string()).table();
   }
@@ -279,7 +301,8 @@ void register_demo_pretrain(CLI::App& demo, Action& action) {
   auto* p = demo.add_subcommand("pretrain", "Regenerate the pretrained teacher and base policy the demo fine-tunes");
   p->add_option("--out", args.out, "Working folder (reused and resumed when it exists)")->capture_default_str();
   p->add_option("--assets", args.assets, "Where to write the shippable assets (default: OUT/assets)");
-  p->add_option("--stages", args.stages, "Stages to run: teacher, source, base, eval")->delimiter(',')
+  p->add_option("--stages", args.stages, "Stages to run: teacher, source, base, eval")
+      ->delimiter(',')
       ->capture_default_str();
   p->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   p->add_flag("--quick", args.quick, "A smoke run of every stage at the smallest size");

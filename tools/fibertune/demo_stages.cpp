@@ -27,8 +27,8 @@ double seconds_since(std::chrono::steady_clock::time_point start) {
 std::function<void(int64_t, int64_t)> progress_line(const std::string& what) {
   return [what, tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
     if (!tty && done != total) return;
-    fmt::print(stderr,  "{}demo: {} {}/{}{}", tty ? "\r" : "", what, static_cast<long long>(done),
-                 static_cast<long long>(total), done == total ? "\n" : "");
+    fmt::print(stderr, "{}demo: {} {}/{}{}", tty ? "\r" : "", what, static_cast<long long>(done),
+               static_cast<long long>(total), done == total ? "\n" : "");
   };
 }
 
@@ -42,7 +42,8 @@ const std::vector<std::string>& palette_names() {
 }
 
 std::vector<std::string> execution_args() {
-  return {"--replan-steps", std::to_string(kReplanSteps), "--temporal-ensemble", fmt::format("{:g}", kTemporalEnsemble)};
+  return {"--replan-steps", std::to_string(kReplanSteps), "--temporal-ensemble",
+          fmt::format("{:g}", kTemporalEnsemble)};
 }
 
 std::string comma_joined(const std::vector<std::string>& items) {
@@ -65,8 +66,8 @@ void record_stage(sim::RecordOptions o) {
   const auto start = std::chrono::steady_clock::now();
   const auto s = sim::record_demonstrations(o);
   fmt::print("demo: recorded {} episodes ({} frames, {} failed expert attempts re-drawn) in {:.0f} s\n",
-              static_cast<long long>(s.episodes), static_cast<long long>(s.frames),
-              static_cast<long long>(s.failed_attempts), seconds_since(start));
+             static_cast<long long>(s.episodes), static_cast<long long>(s.frames),
+             static_cast<long long>(s.failed_attempts), seconds_since(start));
 }
 
 TrainResult train_stage(const std::filesystem::path& config, const std::vector<std::string>& overrides,
@@ -80,8 +81,8 @@ TrainResult train_stage(const std::filesystem::path& config, const std::vector<s
   const auto start = std::chrono::steady_clock::now();
   auto result = train(options);
   fmt::print("demo: {} at step {} ({} trained in this call, {:.0f} s)\n", label,
-              static_cast<long long>(result.steps_done), static_cast<long long>(result.steps_done - result.resumed_from),
-              seconds_since(start));
+             static_cast<long long>(result.steps_done), static_cast<long long>(result.steps_done - result.resumed_from),
+             seconds_since(start));
   return result;
 }
 
@@ -136,7 +137,7 @@ void run_parallel(const std::vector<Child>& children, int max_running, const std
     ++finished;
     const bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
     fmt::print("{}: {} {} after {:.0f} s ({}/{}; log: {})\n", command, c.label, ok ? "finished" : "FAILED",
-                seconds_since(start), finished, children.size(), c.log.string());
+               seconds_since(start), finished, children.size(), c.log.string());
     if (!ok && failed.empty()) failed = c.label + " failed; see " + c.log.string();
   }
   check(failed.empty(), command, ": ", failed);

@@ -53,7 +53,6 @@ void record_stage(sim::RecordOptions options);
 TrainResult train_stage(const std::filesystem::path& config, const std::vector<std::string>& overrides,
                         const std::string& label);
 
-
 // One child process of run_parallel: `fibertune ARGS...` (this executable), its stdout and
 // stderr appended to `log`.
 struct Child {

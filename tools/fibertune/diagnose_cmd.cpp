@@ -5,8 +5,8 @@
 #include <optional>
 #include <string>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -59,12 +59,8 @@ nlohmann::ordered_json decodability_json(const eval::FeatureSet& f, const Diagno
   auto per_class = nlohmann::ordered_json::object();
   for (size_t c = 0; c < f.color_names.size(); ++c)
     per_class[f.color_names[c]] = f.colors.eq(static_cast<int64_t>(c)).sum().item<int64_t>();
-  return {{"tokens", tokens.accuracy},
-          {"teacher", teacher.accuracy},
-          {"chance", tokens.chance},
-          {"samples", tokens.samples},
-          {"pooling", "max over tokens"},
-          {"frames_per_color", per_class}};
+  return {{"tokens", tokens.accuracy}, {"teacher", teacher.accuracy},  {"chance", tokens.chance},
+          {"samples", tokens.samples}, {"pooling", "max over tokens"}, {"frames_per_color", per_class}};
 }
 
 void write_dump(const std::string& path, const eval::FeatureSet& f) {
@@ -107,15 +103,14 @@ void run_diagnose(DiagnoseSettings s) {
     if (s.json) fmt::print("{}\n", out.dump());
     return;
   }
-  fmt::print("samples N = {}, tokens T = {}, probe folds = {}, probe ridge = {:g} ({})\n",
-              static_cast<long long>(n), static_cast<long long>(t), static_cast<long long>(s.options.folds),
-              s.options.ridge, s.ridge_scale);
+  fmt::print("samples N = {}, tokens T = {}, probe folds = {}, probe ridge = {:g} ({})\n", static_cast<long long>(n),
+             static_cast<long long>(t), static_cast<long long>(s.options.folds), s.options.ridge, s.ridge_scale);
   for (const auto& [key, value] : j.items()) fmt::print("  {:<26} {:.6g}\n", key, value.get<double>());
   if (colors) {
     fmt::print("  colour decodability (linear probe on the tokens' max over positions, {} frames, chance {:.3f}):\n",
-                static_cast<long long>((*colors)["samples"].get<int64_t>()), (*colors)["chance"].get<double>());
+               static_cast<long long>((*colors)["samples"].get<int64_t>()), (*colors)["chance"].get<double>());
     fmt::print("    {:<24} {:.3f}\n    {:<24} {:.3f}\n", "policy tokens", (*colors)["tokens"].get<double>(),
-                "teacher tokens", (*colors)["teacher"].get<double>());
+               "teacher tokens", (*colors)["teacher"].get<double>());
   }
 }
 
@@ -146,8 +141,7 @@ void register_diagnose(CLI::App& app, Action& action) {
                   "with --checkpoint: the teacher's safetensors (empty: random weights, a plumbing check)");
   sub->add_option("--teacher-size", s.extract.teacher.image_size, "with --checkpoint: teacher input side (0: auto)")
       ->capture_default_str();
-  sub->add_option("--colors", s.extract.colors, "with --checkpoint: colour words to find in the tasks")
-      ->delimiter(',');
+  sub->add_option("--colors", s.extract.colors, "with --checkpoint: colour words to find in the tasks")->delimiter(',');
   sub->add_option("--prompt", s.extract.prompt,
                   "with --checkpoint: the instruction the policy reads instead of each frame's task (labels still "
                   "come from the task)");
@@ -156,11 +150,13 @@ void register_diagnose(CLI::App& app, Action& action) {
   sub->add_flag("--json", s.json, "Print one JSON object instead of a table");
   sub->add_option("--json-out", s.json_out, "Write the JSON object to this file (atomically) instead of a table");
   sub->add_option("--folds", s.options.folds, "Cross-fit folds of the diagnostic probe (1: in-sample)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   sub->add_option("--eta", s.options.eta, "Ridge eta of the residual filter")->capture_default_str();
   sub->add_option("--probe-ridge", s.options.ridge,
                   "Ridge of the diagnostic probe (relative: delta = value * tr(S_rr) / d; absolute: delta = value)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   sub->add_option("--probe-ridge-scale", s.ridge_scale, "relative or absolute")->capture_default_str();
   sub->callback([&action] { action = [] { run_diagnose(s); }; });
 }

@@ -15,8 +15,8 @@
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "core/atomic_file.h"
@@ -86,7 +86,7 @@ class TimedPolicy : public eval::Policy {
   explicit TimedPolicy(eval::Policy& inner) : inner_(inner) {}
   std::string name() const override { return inner_.name(); }
   void reset(uint64_t episode_seed) override { inner_.reset(episode_seed); }
-  torch::Tensor sample_actions(const sim::Observation& obs) override {
+  torch::Tensor sample_actions(const eval::Observation& obs) override {
     const auto start = std::chrono::steady_clock::now();
     const double cpu_start = thread_cpu_seconds();
     auto out = inner_.sample_actions(obs);
@@ -117,7 +117,7 @@ class TimedPolicy : public eval::Policy {
 
 #if FIBERTUNE_HAVE_SIM
 // The policy behind --server, keyed as `--obs-map` names (lerobot: the recorder's dataset keys).
-std::unique_ptr<eval::Policy> remote_policy(const EvalArgs& a, const sim::Env& env, int64_t& horizon) {
+std::unique_ptr<eval::Policy> remote_policy(const EvalArgs& a, const eval::Env& env, int64_t& horizon) {
 #if FIBERTUNE_HAVE_SERVE
   std::vector<std::string> keys;
   for (const auto& c : env.camera_names()) keys.push_back(std::string(eval::kImageKeyPrefix) + c);
@@ -149,7 +149,8 @@ void run_eval(const EvalArgs& a) {
   std::unique_ptr<eval::Policy> chosen;
   int64_t horizon = a.horizon;
   if (learned) {
-    auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer});
+    auto model = std::make_unique<eval::ModelPolicy>(a.checkpoint,
+                                                     eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer});
     horizon = model->horizon();
     chosen = std::move(model);
   } else if (!remote) {
@@ -187,20 +188,31 @@ void run_eval(const EvalArgs& a) {
   // A progress line rewritten in place on a terminal; in a log, one line at the end.
   ro.progress = [tty = ::isatty(STDERR_FILENO) == 1](int64_t done, int64_t total) {
     if (!tty && done != total) return;
-    fmt::print(stderr,  "{}eval: {}/{} trials{}", tty ? "\r" : "", static_cast<long long>(done),
-                 static_cast<long long>(total), done == total ? "\n" : "");
+    fmt::print(stderr, "{}eval: {}/{} trials{}", tty ? "\r" : "", static_cast<long long>(done),
+               static_cast<long long>(total), done == total ? "\n" : "");
   };
   const auto start = std::chrono::steady_clock::now();
   const auto report = eval::run_evaluation(env, policy, ro, a.env);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   nlohmann::json j = report.to_json();
-  nlohmann::json config = {{"policy", learned ? "checkpoint" : remote ? "server" : a.policy}, {"env", a.env},
-                           {"trials_per_color", a.trials_per_color}, {"colors", a.colors},
-                           {"held_out", ro.held_out}, {"seed", a.seed}, {"replan_steps", a.replan_steps},
-                           {"temporal_ensemble", a.ensemble_given ? nlohmann::json(a.temporal_ensemble) : nlohmann::json(nullptr)},
-                           {"horizon", horizon}, {"size", a.size}, {"distractors", a.distractors}, {"layout", a.layout},
-                           {"renderer", a.renderer}, {"control_hz", env.control_hz()},
-                           {"max_steps", env.max_steps()}};
+  nlohmann::json config = {
+      {"policy", learned  ? "checkpoint"
+                 : remote ? "server"
+                          : a.policy},
+      {"env", a.env},
+      {"trials_per_color", a.trials_per_color},
+      {"colors", a.colors},
+      {"held_out", ro.held_out},
+      {"seed", a.seed},
+      {"replan_steps", a.replan_steps},
+      {"temporal_ensemble", a.ensemble_given ? nlohmann::json(a.temporal_ensemble) : nlohmann::json(nullptr)},
+      {"horizon", horizon},
+      {"size", a.size},
+      {"distractors", a.distractors},
+      {"layout", a.layout},
+      {"renderer", a.renderer},
+      {"control_hz", env.control_hz()},
+      {"max_steps", env.max_steps()}};
   if (learned) {
     config["checkpoint"] = chosen->name();
     config["device"] = a.device;
@@ -223,13 +235,13 @@ void run_eval(const EvalArgs& a) {
   if (a.json) {
     std::cout << j.dump() << "\n";
   } else {
-    std::cout << "policy " << report.policy << " on " << report.env << ", "
-              << a.trials_per_color << " trials per colour, seed " << a.seed << "\n"
+    std::cout << "policy " << report.policy << " on " << report.env << ", " << a.trials_per_color
+              << " trials per colour, seed " << a.seed << "\n"
               << report.table();
     const auto& t = j["timing"];
     fmt::print("{:.1f} s, {:.3f} episodes/s; policy {} queries, median {:.2f} ms (thread CPU {:.2f} ms)\n", seconds,
-                t["episodes_per_second"].get<double>(), static_cast<long long>(t["policy"]["queries"].get<int64_t>()),
-                t["policy"]["median_ms"].get<double>(), t["policy"]["median_thread_cpu_ms"].get<double>());
+               t["episodes_per_second"].get<double>(), static_cast<long long>(t["policy"]["queries"].get<int64_t>()),
+               t["policy"]["median_ms"].get<double>(), t["policy"]["median_thread_cpu_ms"].get<double>());
   }
 #else
   fail("'fibertune eval --env pickplace' is not available: the pick-place benchmark was not ",
@@ -244,8 +256,8 @@ void register_eval(CLI::App& app, Action& action) {
   static EvalArgs args;
   auto* e = app.add_subcommand(
       "eval", "Evaluate the scripted expert or a trained checkpoint on the embedded pick-place benchmark");
-  auto* policy = e->add_option("--policy", args.policy, "Policy: expert (a trained one: --checkpoint)")
-                     ->capture_default_str();
+  auto* policy =
+      e->add_option("--policy", args.policy, "Policy: expert (a trained one: --checkpoint)")->capture_default_str();
   e->add_option("--env", args.env, "Environment: pickplace")->capture_default_str();
   e->add_option("--checkpoint", args.checkpoint,
                 "A trained policy: a run directory, its checkpoints/, a step directory or its pretrained_model/, a "
@@ -261,26 +273,28 @@ void register_eval(CLI::App& app, Action& action) {
   e->add_option("--device", args.device, "Device for --checkpoint: cpu, cuda, cuda:N")->capture_default_str();
   e->add_option("--dtype", args.dtype, "Precision for --checkpoint: float32 or bfloat16 (default: the checkpoint's)");
   e->add_option("--trials-per-color", args.trials_per_color, "Trials per block colour")
-      ->check(CLI::PositiveNumber)->capture_default_str();
-  e->add_option("--colors", args.colors, "Block colours, comma-separated")->delimiter(',')
+      ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  e->add_option("--colors", args.colors, "Block colours, comma-separated")->delimiter(',')->capture_default_str();
   e->add_option("--held-out", args.held_out, "Held-out (OOD) colours among --colors")
-      ->delimiter(',')->capture_default_str();
+      ->delimiter(',')
+      ->capture_default_str();
   e->add_option("--seed", args.seed, "Base of the paired episode seeds")->capture_default_str();
   e->add_option("--replan-steps", args.replan_steps, "Actions executed per chunk before replanning")
       ->capture_default_str();
-  auto* ensemble = e->add_option("--temporal-ensemble", args.temporal_ensemble,
-                                 "Execute the mean of every chunk covering a step, weights exp(-COEFF i) with i = 0 the "
-                                 "oldest (ACT's temporal ensembling; use with --replan-steps 1)");
+  auto* ensemble =
+      e->add_option("--temporal-ensemble", args.temporal_ensemble,
+                    "Execute the mean of every chunk covering a step, weights exp(-COEFF i) with i = 0 the "
+                    "oldest (ACT's temporal ensembling; use with --replan-steps 1)");
   e->add_option("--horizon", args.horizon, "Expert chunk length (a checkpoint uses its own)")->capture_default_str();
-  e->add_option("--videos", args.videos, "Rollout videos saved per colour (with --out)")
-      ->capture_default_str();
+  e->add_option("--videos", args.videos, "Rollout videos saved per colour (with --out)")->capture_default_str();
   e->add_option("--out", args.out, "Folder for eval.json and videos/");
   e->add_option("--size", args.size,
                 "Camera width and height (for --checkpoint: the size its training data was recorded at)")
       ->capture_default_str();
   e->add_option("--distractors", args.distractors, "Distractor cubes (0..4)")->capture_default_str();
-  e->add_option("--layout", args.layout, "Block and box placement: standard, mirrored or near-box")->capture_default_str();
+  e->add_option("--layout", args.layout, "Block and box placement: standard, mirrored or near-box")
+      ->capture_default_str();
   e->add_option("--renderer", args.renderer, "osmesa or egl")->capture_default_str();
   e->add_flag("--json", args.json, "Print the report as one JSON object");
   e->callback([&action, policy, ensemble] {

@@ -6,13 +6,13 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
-#include <iterator>
 #include <iostream>
+#include <iterator>
 #include <map>
 #include <thread>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "core/assets.h"
 #include "core/atomic_file.h"
@@ -126,9 +126,9 @@ bool record_stage(const Options& o, const Paths& p) {
   record("dataset", {"--episodes", std::to_string(o.episodes), "--colors", demo::comma_joined(kTrainColors),
                      "--distractors", "0,1", "--action-noise", "1.5", "--seed", std::to_string(o.seed)});
   const auto& every = demo::palette_names();
-  record("diagnostic", {"--episodes",
-                        std::to_string(diagnostic_episodes_per_color(o.quick) * static_cast<int64_t>(every.size())),
-                        "--colors", demo::comma_joined(every), "--seed", std::to_string(o.seed + 2)});
+  record("diagnostic",
+         {"--episodes", std::to_string(diagnostic_episodes_per_color(o.quick) * static_cast<int64_t>(every.size())),
+          "--colors", demo::comma_joined(every), "--seed", std::to_string(o.seed + 2)});
   if (children.empty()) return false;
   std::cout << o.command << ": recording " << o.episodes << " target demonstrations (" << kTargetLayout << " layout, "
             << demo::comma_joined(kTrainColors) << ") and the diagnostic frames\n";
@@ -141,10 +141,11 @@ std::vector<std::string> train_overrides(const Options& o, const Paths& p, const
   const auto seeds = seeding(o, config, s);
   std::vector<std::string> v;
   for (const auto& set : o.sets) v.push_back("--" + set);
-  v.insert(v.end(), {"--train.output_dir=" + p.run(arm.key, s).string(), "--data.dataset=" + (p.dir / "dataset").string(),
-                     "--objective.variant=" + arm.variant, "--policy.pretrained=" + p.base.string(),
-                     "--teacher.weights=" + p.teacher.string(), "--train.seed=" + std::to_string(seeds.train),
-                     "--data.seed=" + std::to_string(seeds.data), "--train.steps=" + std::to_string(config.steps)});
+  v.insert(v.end(),
+           {"--train.output_dir=" + p.run(arm.key, s).string(), "--data.dataset=" + (p.dir / "dataset").string(),
+            "--objective.variant=" + arm.variant, "--policy.pretrained=" + p.base.string(),
+            "--teacher.weights=" + p.teacher.string(), "--train.seed=" + std::to_string(seeds.train),
+            "--data.seed=" + std::to_string(seeds.data), "--train.steps=" + std::to_string(config.steps)});
   if (arm.aux_scale != 1) {
     const auto& schedule = config.objective.schedule;
     v.push_back("--objective.lambda_align=" + round_trip(schedule.lambda_align * arm.aux_scale));
@@ -171,8 +172,8 @@ bool train_stage(const Options& o, const Paths& p, const TrainOptions& config) {
                           p.log("train_" + arm.key + "_" + Paths::seed_name(s))});
     }
   if (children.empty()) return false;
-  std::cout << o.command << ": fine-tuning the base " << children.size() << " times (" << o.arms.size()
-            << " arms x " << o.seeds << " seed(s), " << config.steps << " steps each)\n";
+  std::cout << o.command << ": fine-tuning the base " << children.size() << " times (" << o.arms.size() << " arms x "
+            << o.seeds << " seed(s), " << config.steps << " steps each)\n";
   demo::run_parallel(children, o.jobs, o.command);
   return true;
 }
@@ -182,12 +183,29 @@ bool eval_stage(const Options& o, const Paths& p, const TrainOptions& config) {
   for (int s = 1; s <= o.seeds; ++s)
     for (const auto& key : eval_keys(o)) {
       if (fs::exists(p.eval(key, s) / "eval.json")) continue;
-      std::vector<std::string> args = {
-          "--threads", "1", "eval", "--checkpoint", p.checkpoint(key, s).string(), "--trials-per-color",
-          std::to_string(o.trials_per_color), "--colors", demo::comma_joined(kEvalColors), "--held-out",
-          demo::comma_joined(kHeldOut), "--layout", kTargetLayout, "--distractors", std::to_string(o.distractors),
-          "--seed", std::to_string(seeding(o, config, s).eval), "--videos", s == 1 && !o.quick ? "2" : "0",
-          "--renderer", o.renderer, "--out", p.eval(key, s).string()};
+      std::vector<std::string> args = {"--threads",
+                                       "1",
+                                       "eval",
+                                       "--checkpoint",
+                                       p.checkpoint(key, s).string(),
+                                       "--trials-per-color",
+                                       std::to_string(o.trials_per_color),
+                                       "--colors",
+                                       demo::comma_joined(kEvalColors),
+                                       "--held-out",
+                                       demo::comma_joined(kHeldOut),
+                                       "--layout",
+                                       kTargetLayout,
+                                       "--distractors",
+                                       std::to_string(o.distractors),
+                                       "--seed",
+                                       std::to_string(seeding(o, config, s).eval),
+                                       "--videos",
+                                       s == 1 && !o.quick ? "2" : "0",
+                                       "--renderer",
+                                       o.renderer,
+                                       "--out",
+                                       p.eval(key, s).string()};
       for (auto& a : demo::execution_args()) args.push_back(std::move(a));
       children.push_back({"evaluating " + key + " seed " + std::to_string(s), std::move(args),
                           p.log("eval_" + key + "_" + Paths::seed_name(s))});
@@ -316,7 +334,10 @@ json protocol_json(const Options& o, const Paths& p, const TrainOptions& t) {
   json arms = json::array();
   for (const auto& a : o.arms) {
     const VariantSpec spec = variant_spec(parse_variant(a.variant));  // the coefficients the arm uses
-    arms.push_back({{"key", a.key}, {"label", a.label}, {"variant", a.variant}, {"aux_scale", a.aux_scale},
+    arms.push_back({{"key", a.key},
+                    {"label", a.label},
+                    {"variant", a.variant},
+                    {"aux_scale", a.aux_scale},
                     {"lambda_align", spec.align ? sch.lambda_align * a.aux_scale : 0.0},
                     {"lambda_rank", spec.rank ? sch.lambda_rank * a.aux_scale : 0.0}});
   }
@@ -326,18 +347,38 @@ json protocol_json(const Options& o, const Paths& p, const TrainOptions& t) {
       {"teacher", p.teacher.string()},
       {"seeds", o.seeds},
       {"arms", arms},
-      {"target", {{"episodes", o.episodes}, {"colors", kTrainColors}, {"layout", kTargetLayout},
-                  {"distractors", {0, 1}}, {"action_noise_deg", 1.5}, {"seed", o.seed}}},
-      {"training", {{"steps", t.steps}, {"batch_size", t.data.loader.batch_size}, {"peak_lr", t.schedule.peak_lr},
-                    {"decay_lr", t.schedule.decay_lr}, {"warmup_steps", t.schedule.warmup_steps},
-                    {"lambda_align", sch.lambda_align}, {"lambda_rank", sch.lambda_rank},
-                    {"aux_warmup_steps", sch.warmup_steps}, {"seed", t.seed}, {"data_seed", t.data.loader.seed}}},
-      {"evaluation", {{"trials_per_color", o.trials_per_color}, {"colors", kEvalColors}, {"held_out", kHeldOut},
-                      {"layout", kTargetLayout}, {"distractors", o.distractors}, {"seed", o.seed + 1},
-                      {"replan_steps", demo::kReplanSteps}, {"temporal_ensemble", demo::kTemporalEnsemble}}},
-      {"diagnostics", {{"frames", diagnostic_frames(o.quick)},
-                       {"episodes_per_color", diagnostic_episodes_per_color(o.quick)}, {"layout", kTargetLayout},
-                       {"seed", o.seed + 2}}},
+      {"target",
+       {{"episodes", o.episodes},
+        {"colors", kTrainColors},
+        {"layout", kTargetLayout},
+        {"distractors", {0, 1}},
+        {"action_noise_deg", 1.5},
+        {"seed", o.seed}}},
+      {"training",
+       {{"steps", t.steps},
+        {"batch_size", t.data.loader.batch_size},
+        {"peak_lr", t.schedule.peak_lr},
+        {"decay_lr", t.schedule.decay_lr},
+        {"warmup_steps", t.schedule.warmup_steps},
+        {"lambda_align", sch.lambda_align},
+        {"lambda_rank", sch.lambda_rank},
+        {"aux_warmup_steps", sch.warmup_steps},
+        {"seed", t.seed},
+        {"data_seed", t.data.loader.seed}}},
+      {"evaluation",
+       {{"trials_per_color", o.trials_per_color},
+        {"colors", kEvalColors},
+        {"held_out", kHeldOut},
+        {"layout", kTargetLayout},
+        {"distractors", o.distractors},
+        {"seed", o.seed + 1},
+        {"replan_steps", demo::kReplanSteps},
+        {"temporal_ensemble", demo::kTemporalEnsemble}}},
+      {"diagnostics",
+       {{"frames", diagnostic_frames(o.quick)},
+        {"episodes_per_color", diagnostic_episodes_per_color(o.quick)},
+        {"layout", kTargetLayout},
+        {"seed", o.seed + 2}}},
       {"seeding", "seed s = 1.." + std::to_string(o.seeds) + " of every arm: train.seed " + std::to_string(t.seed) +
                       " + s - 1 (flow noise), data.seed " + std::to_string(t.data.loader.seed) +
                       " + s - 1 (batch order), evaluation seed " + std::to_string(o.seed + 1) + " + 1000 (s - 1)"},
@@ -356,8 +397,8 @@ json report_doc(const Options& o, const Paths& p, const TrainOptions& config) {
     doc["eval"][key] = eval::pool_reports(per_seed).to_json();
     for (size_t s = 0; s < per_seed.size(); ++s) {
       const auto j = per_seed[s].to_json();
-      doc["eval_per_seed"][key].push_back({{"seed", s + 1}, {"in_distribution", j["in_distribution"]},
-                                           {"held_out_pooled", j["held_out_pooled"]}});
+      doc["eval_per_seed"][key].push_back(
+          {{"seed", s + 1}, {"in_distribution", j["in_distribution"]}, {"held_out_pooled", j["held_out_pooled"]}});
     }
     for (int s = 1; s <= (key == "base" ? 1 : o.seeds); ++s)
       doc["diagnostics"][key].push_back(demo::read_json_or_empty(p.diagnostics(key, s)));
@@ -398,7 +439,8 @@ void run(Options o) {
   p.teacher = o.teacher.empty() ? asset_path("radio_tiny_sim.safetensors") : fs::absolute(o.teacher);
   fs::create_directories(p.dir / "logs");
   if (!fs::exists(p.config())) {
-    if (o.config.empty()) write_file_atomically(p.config(), kDemoConfigToml);
+    if (o.config.empty())
+      write_file_atomically(p.config(), kDemoConfigToml);
     else {
       std::ifstream in(o.config);
       check(in.good(), o.command, ": --config ", o.config, ": cannot open");
@@ -425,7 +467,7 @@ void run(Options o) {
   timing["total_s"] = total;
   write_report(o, p, config, timing);
   fmt::print("{}: done in {:.0f} s; report in {} (and report.html)\n", o.command, demo::seconds_since(start),
-              (p.dir / "report.md").string());
+             (p.dir / "report.md").string());
 }
 
 }  // namespace fibertune::cli::experiment

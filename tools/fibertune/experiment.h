@@ -43,18 +43,18 @@ struct Options {
   std::string out;
   std::vector<Arm> arms;
   int seeds = 1;
-  int64_t episodes = 60;         // target demonstrations
-  int64_t steps = 0;             // 0: the config's train.steps
+  int64_t episodes = 60;  // target demonstrations
+  int64_t steps = 0;      // 0: the config's train.steps
   int trials_per_color = 16;
-  int distractors = 1;           // in the evaluation scenes
-  uint64_t seed = 0;             // base of the recorded and evaluated episodes' seeds
-  bool quick = false;            // the smallest size of every stage
-  std::vector<std::string> sets; // extra KEY=VALUE training overrides
-  std::string config;            // empty: the embedded configs/pi05_mini_pickplace.toml
-  std::string base;              // empty: the shipped asset
-  std::string teacher;           // empty: the shipped asset
+  int distractors = 1;            // in the evaluation scenes
+  uint64_t seed = 0;              // base of the recorded and evaluated episodes' seeds
+  bool quick = false;             // the smallest size of every stage
+  std::vector<std::string> sets;  // extra KEY=VALUE training overrides
+  std::string config;             // empty: the embedded configs/pi05_mini_pickplace.toml
+  std::string base;               // empty: the shipped asset
+  std::string teacher;            // empty: the shipped asset
   std::string renderer = "osmesa";
-  int jobs = 0;                  // child processes at once (0: the machine's cores)
+  int jobs = 0;  // child processes at once (0: the machine's cores)
 };
 
 // Runs (or resumes) every stage and writes the report. Throws fibertune::Error naming the

@@ -15,13 +15,12 @@ namespace fibertune::cli::experiment {
 namespace {
 
 std::string variant_label(const std::string& v) {
-  static const std::map<std::string, std::string> labels = {
-      {"baseline", "Baseline"},
-      {"fibertune", "FiberTune"},
-      {"residual_rank", "Rank only (R_pf)"},
-      {"residual_align", "Align only (R_pf)"},
-      {"full_token_align", "Full-token align"},
-      {"full_token_align_rank", "Full-token align + rank"}};
+  static const std::map<std::string, std::string> labels = {{"baseline", "Baseline"},
+                                                            {"fibertune", "FiberTune"},
+                                                            {"residual_rank", "Rank only (R_pf)"},
+                                                            {"residual_align", "Align only (R_pf)"},
+                                                            {"full_token_align", "Full-token align"},
+                                                            {"full_token_align_rank", "Full-token align + rank"}};
   const auto it = labels.find(v);
   return it == labels.end() ? v : it->second;
 }
@@ -64,7 +63,6 @@ std::vector<Arm> parse_arms(const std::string& list) {
   check(arms.size() >= 2, "arms: at least two arms are needed, got '", list, "'");
   return arms;
 }
-
 
 void add_options(CLI::App& c, Options& o) {
   c.add_option("--out", o.out, "Output folder (reused and resumed when it exists)")->capture_default_str();

@@ -88,8 +88,8 @@ void run_export(const ExportArgs& a) {
   }
 
   const auto read = read_policy(a.checkpoint, {a.stats, a.tokenizer});
-  check(!inside(out, read.dir) && !inside(read.dir, out), out.string(), ": overlaps the checkpoint ",
-        read.dir.string(), " (export to a folder of its own)");
+  check(!inside(out, read.dir) && !inside(read.dir, out), out.string(), ": overlaps the checkpoint ", read.dir.string(),
+        " (export to a folder of its own)");
   PolicyOptions options = read.processor.policy;
   options.pretrained = read.pretrained_model;
   if (!a.tokenizer.empty()) options.tokenizer = a.tokenizer;
@@ -120,16 +120,17 @@ void run_export(const ExportArgs& a) {
     weights = "model.safetensors (" + std::to_string(file.tensors().size()) + " tensors, " +
               human_bytes(fs::file_size(out / "model.safetensors")) + ")";
   }
-  std::cout << "exported " << policy->config_name() << " step " << read.progress.step << " from "
-            << read.dir.string() << " to " << out.string() << ": " << weights
-            << ", config.json, fibertune_processor.json (lerobot, dtype " << a.dtype << ")\n";
+  std::cout << "exported " << policy->config_name() << " step " << read.progress.step << " from " << read.dir.string()
+            << " to " << out.string() << ": " << weights << ", config.json, fibertune_processor.json (lerobot, dtype "
+            << a.dtype << ")\n";
 }
 
 }  // namespace
 
 void register_export(CLI::App& app, Action& action) {
   auto args = std::make_shared<ExportArgs>();
-  auto* sub = app.add_subcommand("export", "Export a trained checkpoint as a deployable policy folder (LeRobot format)");
+  auto* sub =
+      app.add_subcommand("export", "Export a trained checkpoint as a deployable policy folder (LeRobot format)");
   sub->footer(
       "A checkpoint's pretrained_model/ is already LeRobot's layout; export validates it by a full load,\n"
       "converts the dtype (--dtype) and drops the training state (optimiser, objective, loader position).\n"
@@ -143,8 +144,7 @@ void register_export(CLI::App& app, Action& action) {
                   "A LeRobot policy folder's dataset statistics (DATASET/meta/stats.json), written into the export");
   sub->add_option("--format", args->format, std::string("Output format: ") + kFormats)->capture_default_str();
   sub->add_option("--out", args->out, "Output folder (must not exist or be empty, unless --force)")->required();
-  sub->add_option("--dtype", args->dtype,
-                  "Tensor dtype: keep (each tensor's own), float32 or bfloat16")
+  sub->add_option("--dtype", args->dtype, "Tensor dtype: keep (each tensor's own), float32 or bfloat16")
       ->capture_default_str();
   sub->add_option("--tokenizer", args->tokenizer,
                   "SentencePiece model, when the run's is no longer at the path it recorded (PaliGemma's for a "

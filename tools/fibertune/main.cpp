@@ -23,7 +23,7 @@ std::string first_line(std::string message) {
 
 // A message may quote names from a file: control characters are shown escaped (core/log.h).
 int report(const std::string& message) {
-  fmt::print(stderr,  "fibertune: error: {}\n", fibertune::printable(first_line(message)));
+  fmt::print(stderr, "fibertune: error: {}\n", fibertune::printable(first_line(message)));
   return 1;
 }
 

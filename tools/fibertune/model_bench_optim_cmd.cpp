@@ -14,12 +14,15 @@ void register_model_bench_optim(CLI::App& app, Action& action) {
       ->capture_default_str();
   b->add_option("--synthetic-millions", bench.synthetic_millions,
                 "Size of the synthetic transformer-block set in millions of parameters (0 skips it)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   b->add_option("--dtype", bench.dtype, "Parameter and gradient dtype")
-      ->check(CLI::IsMember({"float32", "bfloat16"}))->capture_default_str();
+      ->check(CLI::IsMember({"float32", "bfloat16"}))
+      ->capture_default_str();
   b->add_flag("!--no-clip", bench.clip, "Skip gradient clipping");
   b->add_option("--repeat", bench.repeat, "Timed steps per row (median reported)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_optim_bench(bench); }; });
 }

@@ -2,14 +2,14 @@
 // file or shards behind model.safetensors.index.json) and names its architecture from
 // characteristic tensor names; `bench-teacher` times the RADIO teacher's encode.
 #include <algorithm>
-#include <map>
 #include <cctype>
 #include <cmath>
+#include <map>
 #include <set>
 #include <string>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "bench/radio_bench.h"
 #include "commands.h"
@@ -48,8 +48,9 @@ int64_t count_layers(const std::vector<std::string>& names, const std::string& p
     if (!n.starts_with(prefix)) continue;
     const auto rest = n.substr(prefix.size());
     const auto dot = rest.find('.');
-    if (dot != std::string::npos && dot > 0 &&
-        std::all_of(rest.begin(), rest.begin() + dot, [](char ch) { return std::isdigit(static_cast<unsigned char>(ch)); }))
+    if (dot != std::string::npos && dot > 0 && std::all_of(rest.begin(), rest.begin() + dot, [](char ch) {
+          return std::isdigit(static_cast<unsigned char>(ch));
+        }))
       seen.insert(rest.substr(0, dot));
   }
   return static_cast<int64_t>(seen.size());
@@ -93,9 +94,8 @@ bool detect_pi05(const st::Checkpoint& c, Architecture& arch) {
   const auto names = c.names();
   std::string p;
   for (const std::string prefix : {"", "model."}) {
-    if (std::any_of(names.begin(), names.end(), [&](const std::string& n) {
-          return n.starts_with(prefix + "paligemma_with_expert.paligemma.");
-        })) {
+    if (std::any_of(names.begin(), names.end(),
+                    [&](const std::string& n) { return n.starts_with(prefix + "paligemma_with_expert.paligemma."); })) {
       p = prefix;
       break;
     }
@@ -108,7 +108,7 @@ bool detect_pi05(const st::Checkpoint& c, Architecture& arch) {
   });
   if (!time_mlp && !ada_rms) {
     arch.details["note"] = shape_of(c, p + "state_proj.weight") ? "pi0-style names (state_proj), not pi0.5"
-                                                                  : "paligemma_with_expert without pi0.5's time MLP";
+                                                                : "paligemma_with_expert without pi0.5's time MLP";
     return false;
   }
   arch.name = "pi05";
@@ -118,14 +118,17 @@ bool detect_pi05(const st::Checkpoint& c, Architecture& arch) {
   arch.details["vision_layers"] = count_layers(names, pg + "vision_tower.vision_model.encoder.layers.");
   arch.details["language_layers"] = count_layers(names, pg + "language_model.layers.");
   arch.details["expert_layers"] = count_layers(names, ex + "layers.");
-  if (const auto* s = shape_of(c, pg + "vision_tower.vision_model.embeddings.patch_embedding.weight"); s && s->size() == 4)
+  if (const auto* s = shape_of(c, pg + "vision_tower.vision_model.embeddings.patch_embedding.weight");
+      s && s->size() == 4)
     arch.details["vision_width"] = (*s)[0];
   if (const auto* s = shape_of(c, pg + "language_model.layers.0.self_attn.q_proj.weight"); s && s->size() == 2)
     arch.details["language_width"] = (*s)[1];
   if (const auto* s = shape_of(c, ex + "layers.0.self_attn.q_proj.weight"); s && s->size() == 2)
     arch.details["expert_width"] = (*s)[1];
-  if (const auto* s = shape_of(c, p + "action_in_proj.weight"); s && s->size() == 2) arch.details["action_dim"] = (*s)[1];
-  for (const auto& head : std::vector<std::string>{p + "paligemma_with_expert.paligemma.lm_head.weight", pg + "language_model.embed_tokens.weight"})
+  if (const auto* s = shape_of(c, p + "action_in_proj.weight"); s && s->size() == 2)
+    arch.details["action_dim"] = (*s)[1];
+  for (const auto& head : std::vector<std::string>{p + "paligemma_with_expert.paligemma.lm_head.weight",
+                                                   pg + "language_model.embed_tokens.weight"})
     if (const auto* s = shape_of(c, head); s && s->size() == 2) {
       arch.details["vocab"] = (*s)[0];
       break;
@@ -189,13 +192,14 @@ void run_inspect(const InspectSettings& s) {
     return;
   }
   fmt::print("{}: {} tensors in {} file{}, {} parameters, {} bytes\n", c.path().string(), names.size(),
-              c.files().size(), c.files().size() == 1 ? "" : "s", count_text(params), count_text(bytes));
+             c.files().size(), c.files().size() == 1 ? "" : "s", count_text(params), count_text(bytes));
   std::string dtypes;
   for (const auto& [dtype, n] : by_dtype) dtypes += (dtypes.empty() ? "" : ", ") + dtype + " " + count_text(n);
   fmt::print("dtypes: {}\n", dtypes);
   std::string details;
   for (const auto& [key, value] : arch.details.items())
-    details += (details.empty() ? " (" : ", ") + key + " " + (value.is_string() ? value.get<std::string>() : value.dump());
+    details +=
+        (details.empty() ? " (" : ", ") + key + " " + (value.is_string() ? value.get<std::string>() : value.dump());
   if (!details.empty()) details += ")";
   fmt::print("architecture: {}{}\n", arch.name, details);
   if (s.summary) return;
@@ -207,7 +211,8 @@ void run_inspect(const InspectSettings& s) {
     fmt::print("{:<{}}  {:<5}  {:<22} {:>14}{}{}\n", t["name"].get<std::string>(), width, t["dtype"].get<std::string>(),
                shape_text(t["shape"].get<std::vector<int64_t>>()), count_text(t["numel"].get<int64_t>()),
                t.contains("file") ? "  " : "", t.contains("file") ? t["file"].get<std::string>() : "");
-  if (!s.filter.empty()) fmt::print("({} of {} tensors match '{}')\n", static_cast<long long>(shown), names.size(), s.filter);
+  if (!s.filter.empty())
+    fmt::print("({} of {} tensors match '{}')\n", static_cast<long long>(shown), names.size(), s.filter);
 }
 
 }  // namespace
@@ -229,11 +234,14 @@ void register_model(CLI::App& app, Action& action) {
 
   static RadioBenchOptions bench;
   auto* b = model->add_subcommand("bench-teacher", "Time the RADIO teacher's encode per variant (random weights)");
-  b->add_option("--variants", bench.variants, "Variants to run: radio-tiny, radio-l")->delimiter(',')->capture_default_str();
+  b->add_option("--variants", bench.variants, "Variants to run: radio-tiny, radio-l")
+      ->delimiter(',')
+      ->capture_default_str();
   b->add_option("--size", bench.size, "Square input side in pixels")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--batch", bench.batch, "Images per encode")->check(CLI::PositiveNumber)->capture_default_str();
   b->add_option("--repeat", bench.repeat, "Timed encodes per variant (median reported)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--device", bench.device, "cpu, cuda or cuda:N")->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_radio_bench(bench); }; });

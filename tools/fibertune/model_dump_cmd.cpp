@@ -1,8 +1,8 @@
 // `fibertune model dump`: one pi0.5 training pass and one sampling run on inputs given in a
 // safetensors file, every output written to another: what a user porting a checkpoint compares,
 // tensor by tensor, against the same case run through LeRobot (docs/parity_dump.md).
-#include <torch/torch.h>
 #include <fmt/format.h>
+#include <torch/torch.h>
 
 #include <string>
 
@@ -69,13 +69,13 @@ void run_dump(const DumpArgs& a) {
   // actions, over every padded action dimension (the policy slices and averages afterwards).
   const auto loss = (noise - actions - train.v_t).pow(2);
   const auto sampled = model->sample_actions(obs, sample_noise);
-  save_tensors(a.out, {{"out.v_t", train.v_t}, {"out.loss", loss}, {"out.hook", train.hooked},
-                       {"out.sample_actions", sampled}},
-               {{"config", config.name},
-                {"hook_layer", std::to_string(a.hook_layer < 0 ? config.hook_layer : a.hook_layer)},
-                {"hook_camera", std::to_string(a.hook_camera)},
-                {"num_steps", std::to_string(config.num_inference_steps)},
-                {"action_dim", std::to_string(action_dim)}});
+  save_tensors(
+      a.out, {{"out.v_t", train.v_t}, {"out.loss", loss}, {"out.hook", train.hooked}, {"out.sample_actions", sampled}},
+      {{"config", config.name},
+       {"hook_layer", std::to_string(a.hook_layer < 0 ? config.hook_layer : a.hook_layer)},
+       {"hook_camera", std::to_string(a.hook_camera)},
+       {"num_steps", std::to_string(config.num_inference_steps)},
+       {"action_dim", std::to_string(action_dim)}});
 }
 
 }  // namespace

@@ -1,7 +1,7 @@
 // `fibertune objective eval|bench`: the objective's terms for tensors dumped from any training
 // stack, and the production-vs-literal benchmark.
-#include <torch/torch.h>
 #include <fmt/format.h>
+#include <torch/torch.h>
 
 #include <algorithm>
 #include <chrono>
@@ -51,7 +51,9 @@ torch::Tensor grad_of(const torch::Tensor& loss, const torch::Tensor& input) {
   return torch::autograd::grad({loss}, {input}, {}, /*retain_graph=*/true)[0];
 }
 
-torch::Tensor scalar(double v, torch::ScalarType dtype) { return torch::tensor({v}, torch::TensorOptions().dtype(dtype)); }
+torch::Tensor scalar(double v, torch::ScalarType dtype) {
+  return torch::tensor({v}, torch::TensorOptions().dtype(dtype));
+}
 
 void run_eval(const EvalSettings& s) {
   const torch::Device device = parse_device(s.device, "objective eval --device");
@@ -135,8 +137,7 @@ void register_objective(CLI::App& app, Action& action) {
   static EvalSettings eval;
   auto* e = objective->add_subcommand(
       "eval", "Compute every out.* tensor of the objective for a safetensors dump of in.* tensors");
-  e->add_option("--in", eval.in, "Input dump (in.tokens, in.teacher, in.probe_W, in.adapter.*)")
-      ->required();
+  e->add_option("--in", eval.in, "Input dump (in.tokens, in.teacher, in.probe_W, in.adapter.*)")->required();
   e->add_option("--out", eval.out, "Output safetensors file (written atomically)")->required();
   e->add_option("--variant", eval.variant,
                 "Variant whose weighted aux loss is written as out.aux_loss and timed: baseline, "
@@ -151,12 +152,12 @@ void register_objective(CLI::App& app, Action& action) {
   e->callback([&action] { action = [] { run_eval(eval); }; });
 
   static ObjectiveBenchOptions bench;
-  auto* b = objective->add_subcommand(
-      "bench", "Time the production path against a literal transcription of the formulas");
-  b->add_option("--shapes", bench.shapes, "Shapes to run: pi05, openvla-oft")->delimiter(',')
-      ->capture_default_str();
+  auto* b =
+      objective->add_subcommand("bench", "Time the production path against a literal transcription of the formulas");
+  b->add_option("--shapes", bench.shapes, "Shapes to run: pi05, openvla-oft")->delimiter(',')->capture_default_str();
   b->add_option("--repeat", bench.repeat, "Timed repeats per path (median reported)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--device", bench.device, "cpu, cuda or cuda:N")->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_objective_bench(bench); }; });

@@ -38,8 +38,9 @@ struct ServeArgs {
 
 #if !FIBERTUNE_HAVE_SERVE
 [[noreturn]] void unavailable() {
-  fail("'fibertune serve' is not available: it was built without Boost.Beast or msgpack-cxx (Debian: "
-       "libboost-dev libmsgpack-cxx-dev; then rebuild)");
+  fail(
+      "'fibertune serve' is not available: it was built without Boost.Beast or msgpack-cxx (Debian: "
+      "libboost-dev libmsgpack-cxx-dev; then rebuild)");
 }
 #endif
 
@@ -51,8 +52,8 @@ void run_serve(const ServeArgs& a) {
   std::vector<std::unique_ptr<serve::BatchPolicy>> policies;
   std::unique_ptr<serve::ModelBatchPolicy> first;
   for (int w = 0; w < a.workers; ++w) {
-    auto model = std::make_unique<serve::ModelBatchPolicy>(a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer},
-                                                           static_cast<uint64_t>(w));
+    auto model = std::make_unique<serve::ModelBatchPolicy>(
+        a.checkpoint, eval::ModelPolicyOptions{a.device, a.dtype, a.stats, a.tokenizer}, static_cast<uint64_t>(w));
     // The warm-up inference of each replica, before the port opens.
     const auto warm = model->warm_up_query();
     model->infer({&warm});
@@ -70,9 +71,9 @@ void run_serve(const ServeArgs& a) {
   server.stop_on_signals();
   std::string images;
   for (const auto& k : map.image_keys) images += (images.empty() ? "" : ", ") + k;
-  std::cout << "serve: " << name << " on ws://" << a.host << ":" << server.port() << " (observation map "
-            << map.name << ": images " << images << ", state " << map.state_key << ", prompt " << map.prompt_key
-            << "; " << a.workers << " worker(s), max batch " << a.max_batch << ")" << std::endl;
+  std::cout << "serve: " << name << " on ws://" << a.host << ":" << server.port() << " (observation map " << map.name
+            << ": images " << images << ", state " << map.state_key << ", prompt " << map.prompt_key << "; "
+            << a.workers << " worker(s), max batch " << a.max_batch << ")" << std::endl;
   server.run();
   std::cout << "serve: stopped" << std::endl;
 }

@@ -64,13 +64,12 @@ void run_record(const RecordArgs& a) {
   o.video.preset = a.preset;
   o.camera_type = a.cameras == "image" ? FeatureType::kImage : FeatureType::kVideo;
   o.progress = [](int64_t done, int64_t total) {
-    fmt::print(stderr,  "\rsim record: {}/{} episodes", static_cast<long long>(done),
-                 static_cast<long long>(total));
-    if (done == total) fmt::print(stderr,  "\n");
+    fmt::print(stderr, "\rsim record: {}/{} episodes", static_cast<long long>(done), static_cast<long long>(total));
+    if (done == total) fmt::print(stderr, "\n");
   };
   const auto s = sim::record_demonstrations(o);
-  std::cout << "wrote " << a.out << ": " << s.episodes << " episodes, " << s.frames
-            << " frames (" << s.failed_attempts << " failed expert attempts skipped)\n";
+  std::cout << "wrote " << a.out << ": " << s.episodes << " episodes, " << s.frames << " frames (" << s.failed_attempts
+            << " failed expert attempts skipped)\n";
 }
 
 void run_mjcf(const MjcfArgs& a) {
@@ -94,9 +93,9 @@ void register_sim(CLI::App& app, Action& action) {
   static RecordArgs record;
   auto* r = sim->add_subcommand("record", "Record scripted demonstrations as a LeRobot v3.0 dataset");
   r->add_option("--episodes", record.episodes, "Episodes (colours in turn; the paper's set: 90)")
-      ->check(CLI::PositiveNumber)->capture_default_str();
-  r->add_option("--colors", record.colors, "Block colours, comma-separated")
-      ->delimiter(',')->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  r->add_option("--colors", record.colors, "Block colours, comma-separated")->delimiter(',')->capture_default_str();
   r->add_option("--seed", record.seed, "Base seed of the episode seeds")->capture_default_str();
   r->add_option("--out", record.out, "Dataset folder to create (must not exist)")->required();
   r->add_option("--size", record.size, "Camera width and height")->capture_default_str();
@@ -104,15 +103,16 @@ void register_sim(CLI::App& app, Action& action) {
                 "Distractor cubes (0..4); a list (0,1) takes each count in turn for every colour")
       ->delimiter(',')
       ->capture_default_str();
-  r->add_option("--layout", record.layout, "Block and box placement: standard, mirrored or near-box")->capture_default_str();
+  r->add_option("--layout", record.layout, "Block and box placement: standard, mirrored or near-box")
+      ->capture_default_str();
   r->add_option("--action-noise", record.action_noise,
                 "Std in degrees of the noise on the executed joints (the recorded actions stay the expert's)")
-      ->check(CLI::NonNegativeNumber)->capture_default_str();
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   r->add_option("--renderer", record.renderer, "osmesa or egl")->capture_default_str();
-  r->add_option("--palette", record.palette,
-                "Replace the palette: 'name=r,g,b[,heldout];...' (components in [0, 1])");
-  r->add_option("--steps-after-success", record.steps_after_success,
-                "Frames kept after success")->capture_default_str();
+  r->add_option("--palette", record.palette, "Replace the palette: 'name=r,g,b[,heldout];...' (components in [0, 1])");
+  r->add_option("--steps-after-success", record.steps_after_success, "Frames kept after success")
+      ->capture_default_str();
   r->add_option("--video-encoder", record.encoder, "FFmpeg encoder")->capture_default_str();
   r->add_option("--video-preset", record.preset, "Encoder preset (libsvtav1: 0..13)");
   r->add_option("--cameras", record.cameras,
@@ -125,11 +125,13 @@ void register_sim(CLI::App& app, Action& action) {
   static SimBenchOptions bench;
   auto* b = sim->add_subcommand("bench", "Control steps per second with both cameras rendered, one core");
   b->add_option("--episodes", bench.episodes, "Expert episodes per configuration")
-      ->check(CLI::PositiveNumber)->capture_default_str();
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   b->add_option("--size", bench.image_size, "Camera width and height")->capture_default_str();
   b->add_option("--renderer", bench.renderer, "osmesa or egl")->capture_default_str();
   b->add_option("--trials-per-color", bench.trials_per_color,
-                "Also evaluate the expert with this many trials per colour")->capture_default_str();
+                "Also evaluate the expert with this many trials per colour")
+      ->capture_default_str();
   b->add_option("--json", bench.json_path, "Also write the results as JSON to this file");
   b->callback([&action] { action = [] { run_sim_bench(bench); }; });
 
@@ -148,9 +150,10 @@ void register_sim(CLI::App& app, Action& action) {
   sim->allow_extras();
   sim->callback([&action] {
     action = [] {
-      fail("'fibertune sim' is not available: the pick-place benchmark was not built (MuJoCo or "
-           "the GL headers were not found at configure time; Debian: libmujoco-dev "
-           "libosmesa6-dev libegl-dev)");
+      fail(
+          "'fibertune sim' is not available: the pick-place benchmark was not built (MuJoCo or "
+          "the GL headers were not found at configure time; Debian: libmujoco-dev "
+          "libosmesa6-dev libegl-dev)");
     };
   });
 }

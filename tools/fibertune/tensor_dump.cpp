@@ -20,18 +20,17 @@ const torch::Tensor& TensorDump::shaped(const std::string& name, const std::vect
   const auto& t = it->second;
   bool ok = t.dim() == static_cast<int64_t>(dims.size());
   for (size_t i = 0; ok && i < dims.size(); ++i) ok = dims[i] < 0 || t.size(i) == dims[i];
-  check(ok, path_.string(), ": tensor '", name, "' has shape ", t.sizes(), ", expected ", labels,
-        " = ", c10::IntArrayRef(dims), " (-1: any)");
+  check(ok, path_.string(), ": tensor '", name, "' has shape ", t.sizes(), ", expected ", labels, " = ",
+        c10::IntArrayRef(dims), " (-1: any)");
   return t;
 }
 
 torch::Tensor TensorDump::get(const std::string& name, const std::vector<int64_t>& dims,
                               const std::string& labels) const {
   const auto& t = shaped(name, dims, labels);
-  check(t.scalar_type() == torch::kFloat || t.scalar_type() == torch::kDouble, path_.string(),
-        ": tensor '", name, "' has dtype ", t.scalar_type(), ", expected F32 or F64");
-  check(torch::isfinite(t).all().item<bool>(), path_.string(), ": tensor '", name,
-        "' has non-finite values");
+  check(t.scalar_type() == torch::kFloat || t.scalar_type() == torch::kDouble, path_.string(), ": tensor '", name,
+        "' has dtype ", t.scalar_type(), ", expected F32 or F64");
+  check(torch::isfinite(t).all().item<bool>(), path_.string(), ": tensor '", name, "' has non-finite values");
   return t;
 }
 
@@ -51,8 +50,7 @@ double TensorDump::metadata_number(const std::string& key, double fallback) cons
     size_t used = 0;
     const double value = std::stod(it->second, &used);
     if (used == it->second.size()) return value;
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   fail(path_.string(), ": __metadata__ '", key, "' = '", it->second, "' is not a number");
 }
 

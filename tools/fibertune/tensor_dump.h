@@ -19,11 +19,9 @@ class TensorDump {
   // The tensor `name` with `dims.size()` dimensions. dims[i] >= 0 must match exactly; a
   // negative entry is free. `labels` names the axes for the message, e.g. "[B, T, d]".
   // Only float32/float64 are accepted, non-finite values are rejected.
-  torch::Tensor get(const std::string& name, const std::vector<int64_t>& dims,
-                    const std::string& labels) const;
+  torch::Tensor get(const std::string& name, const std::vector<int64_t>& dims, const std::string& labels) const;
   // The same for an integer or boolean tensor (U8, BOOL, I32 or I64), returned as stored.
-  torch::Tensor get_integer(const std::string& name, const std::vector<int64_t>& dims,
-                            const std::string& labels) const;
+  torch::Tensor get_integer(const std::string& name, const std::vector<int64_t>& dims, const std::string& labels) const;
 
   bool has(const std::string& name) const { return tensors_.count(name) != 0; }
   double metadata_number(const std::string& key, double fallback) const;

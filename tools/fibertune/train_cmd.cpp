@@ -132,8 +132,7 @@ void register_train(CLI::App& app, Action& action) {
   b->allow_extras(false);
   b->add_option("--batch", bench_args->options.batch_size, "samples per micro-batch")->capture_default_str();
   b->add_option("--accum", bench_args->options.grad_accum, "micro-batches per step")->capture_default_str();
-  b->add_option("--adapter-hidden", bench_args->options.adapter_hidden, "fixed adapter width h")
-      ->capture_default_str();
+  b->add_option("--adapter-hidden", bench_args->options.adapter_hidden, "fixed adapter width h")->capture_default_str();
   b->add_option("--steps", bench_args->options.steps, "timed steps per variant")->capture_default_str();
   b->add_option("--warmup", bench_args->options.warmup_steps, "untimed steps first")->capture_default_str();
   b->add_option("--threads-list", bench_args->options.threads, "thread counts to measure (0: the idle cores)")

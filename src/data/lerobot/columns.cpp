@@ -50,9 +50,7 @@ torch::ScalarType feature_scalar_type(FeatureType type) {
   fail("feature dtype 'string' has no tensor type");
 }
 
-bool is_numeric_feature(const FeatureSpec& f) {
-  return !f.is_visual() && f.type != FeatureType::kString;
-}
+bool is_numeric_feature(const FeatureSpec& f) { return !f.is_visual() && f.type != FeatureType::kString; }
 
 ColumnLayout column_layout(const FeatureSpec& f) {
   check(is_numeric_feature(f), "feature '", f.key, "': dtype ", feature_type_name(f.type),
@@ -124,13 +122,11 @@ torch::Tensor tensor_from_column(const parquet::Column& column, const parquet::C
   check_column_schema(d, f, file);
   const auto layout = column_layout(f);
   const int64_t n = column.num_rows;
-  for (int64_t r = 0; r < n; ++r)
-    check(!column.is_null(r), file, ": column '", f.key, "' is null at row ", r);
+  for (int64_t r = 0; r < n; ++r) check(!column.is_null(r), file, ": column '", f.key, "' is null at row ", r);
   if (d.is_list()) {
     // A shape-[1] feature may also come as a list of one (some writers keep every vector a list).
-    check(column.element_validity.empty() ||
-              std::find(column.element_validity.begin(), column.element_validity.end(), 0) ==
-                  column.element_validity.end(),
+    check(column.element_validity.empty() || std::find(column.element_validity.begin(), column.element_validity.end(),
+                                                       0) == column.element_validity.end(),
           file, ": column '", f.key, "' has null elements");
     for (int64_t r = 0; r < n; ++r) {
       const int64_t len = column.offsets[static_cast<size_t>(r) + 1] - column.offsets[static_cast<size_t>(r)];
@@ -143,12 +139,18 @@ torch::Tensor tensor_from_column(const parquet::Column& column, const parquet::C
   std::visit(
       [&](const auto& v) {
         using T = typename std::decay_t<decltype(v)>::value_type;
-        if constexpr (std::is_same_v<T, float>) flat = to_tensor(v, torch::kFloat, out_type);
-        else if constexpr (std::is_same_v<T, double>) flat = to_tensor(v, torch::kDouble, out_type);
-        else if constexpr (std::is_same_v<T, int64_t>) flat = to_tensor(v, torch::kLong, out_type);
-        else if constexpr (std::is_same_v<T, int32_t>) flat = to_tensor(v, torch::kInt, out_type);
-        else if constexpr (std::is_same_v<T, uint8_t>) flat = to_tensor(v, torch::kByte, out_type);
-        else fail(file, ": column '", f.key, "' holds byte arrays, expected numbers");
+        if constexpr (std::is_same_v<T, float>)
+          flat = to_tensor(v, torch::kFloat, out_type);
+        else if constexpr (std::is_same_v<T, double>)
+          flat = to_tensor(v, torch::kDouble, out_type);
+        else if constexpr (std::is_same_v<T, int64_t>)
+          flat = to_tensor(v, torch::kLong, out_type);
+        else if constexpr (std::is_same_v<T, int32_t>)
+          flat = to_tensor(v, torch::kInt, out_type);
+        else if constexpr (std::is_same_v<T, uint8_t>)
+          flat = to_tensor(v, torch::kByte, out_type);
+        else
+          fail(file, ": column '", f.key, "' holds byte arrays, expected numbers");
       },
       column.values);
   check(flat.numel() == n * layout.width, file, ": column '", f.key, "' has ", flat.numel(), " values for ", n,

@@ -17,8 +17,8 @@ namespace fibertune {
 
 struct ColumnLayout {
   parquet::ValueType type = parquet::ValueType::kFloat;
-  bool list = false;   // shape [D], D != 1: a LIST column of `width` values per row
-  int64_t width = 1;   // values per row
+  bool list = false;  // shape [D], D != 1: a LIST column of `width` values per row
+  int64_t width = 1;  // values per row
 };
 
 // The storage of non-visual feature `f`. Throws fibertune::Error naming the feature for the
@@ -45,7 +45,6 @@ torch::Tensor tensor_from_column(const parquet::Column& column, const parquet::C
 
 // Checks the leaf `descriptor` against feature `f` without reading values: physical type and
 // list-ness. Throws naming `file` and the column.
-void check_column_schema(const parquet::ColumnDescriptor& descriptor, const FeatureSpec& f,
-                         const std::string& file);
+void check_column_schema(const parquet::ColumnDescriptor& descriptor, const FeatureSpec& f, const std::string& file);
 
 }  // namespace fibertune

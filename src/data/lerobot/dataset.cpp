@@ -33,9 +33,7 @@ double value_at(const torch::Tensor& column, int64_t index) {
   }
 }
 
-int64_t index_at(const torch::Tensor& column, int64_t index) {
-  return static_cast<int64_t>(value_at(column, index));
-}
+int64_t index_at(const torch::Tensor& column, int64_t index) { return static_cast<int64_t>(value_at(column, index)); }
 
 const char* const kDefaultColumns[] = {"timestamp", "frame_index", "episode_index", "index", "task_index"};
 
@@ -99,13 +97,13 @@ class LeRobotDataset::Impl {
   LeRobotInfo info;
   StatsTable stats;
   std::vector<std::string> tasks;
-  std::vector<LeRobotEpisode> episodes;  // sorted by episode_index
-  std::vector<EpisodeRange> ranges;      // the same order
-  std::map<int64_t, size_t> position;    // episode_index -> position in `episodes`
-  std::vector<FeatureSpec> columns;      // numeric features held in memory, defaults included
-  std::map<std::string, torch::Tensor> values;  // [N, *shape] by global frame index
-  std::vector<std::string> cameras;        // every visual feature, info.json order
-  std::vector<std::string> video_cameras;  // those stored as video
+  std::vector<LeRobotEpisode> episodes;                    // sorted by episode_index
+  std::vector<EpisodeRange> ranges;                        // the same order
+  std::map<int64_t, size_t> position;                      // episode_index -> position in `episodes`
+  std::vector<FeatureSpec> columns;                        // numeric features held in memory, defaults included
+  std::map<std::string, torch::Tensor> values;             // [N, *shape] by global frame index
+  std::vector<std::string> cameras;                        // every visual feature, info.json order
+  std::vector<std::string> video_cameras;                  // those stored as video
   std::map<std::string, std::vector<std::string>> images;  // image features: PNG bytes by global frame
   std::map<fs::path, std::unique_ptr<DecoderPool>> pools;  // fixed after open()
   int64_t frames = 0;
@@ -160,11 +158,11 @@ class LeRobotDataset::Impl {
       e.data_file = resolve_under(root, data_path(r), episode + " data file");
       for (const auto& key : video_cameras) {
         const auto& v = r.videos.at(key);
-        e.videos[key] = {resolve_under(root, video_path(r, key), episode + " video '" + key + "'"),
-                         v.from_timestamp, v.to_timestamp};
+        e.videos[key] = {resolve_under(root, video_path(r, key), episode + " video '" + key + "'"), v.from_timestamp,
+                         v.to_timestamp};
       }
-      check(position.emplace(e.episode_index, episodes.size()).second, root.string(), ": episode ",
-            e.episode_index, " appears twice in the episodes table");
+      check(position.emplace(e.episode_index, episodes.size()).second, root.string(), ": episode ", e.episode_index,
+            " appears twice in the episodes table");
       episodes.push_back(std::move(e));
     }
     load_data();
@@ -190,8 +188,8 @@ class LeRobotDataset::Impl {
   std::string data_path(const EpisodeRecord& r) const {
     if (info.version == LeRobotVersion::kV30)
       return format_path_template(info.data_path, {{"chunk_index", r.data_chunk}, {"file_index", r.data_file}});
-    return format_path_template(info.data_path, {{"episode_chunk", r.episode_index / info.chunks_size},
-                                                 {"episode_index", r.episode_index}});
+    return format_path_template(
+        info.data_path, {{"episode_chunk", r.episode_index / info.chunks_size}, {"episode_index", r.episode_index}});
   }
 
   std::string video_path(const EpisodeRecord& r, const std::string& key) const {
@@ -200,9 +198,9 @@ class LeRobotDataset::Impl {
       return format_path_template(info.video_path, {{"chunk_index", v.chunk}, {"file_index", v.file}},
                                   {{"video_key", key}});
     }
-    return format_path_template(info.video_path, {{"episode_chunk", r.episode_index / info.chunks_size},
-                                                  {"episode_index", r.episode_index}},
-                                {{"video_key", key}});
+    return format_path_template(
+        info.video_path, {{"episode_chunk", r.episode_index / info.chunks_size}, {"episode_index", r.episode_index}},
+        {{"video_key", key}});
   }
 
   // Reads every numeric column of every data file the episodes name and places each row at
@@ -263,7 +261,8 @@ class LeRobotDataset::Impl {
       const auto* o = order.data_ptr<int64_t>();
       for (auto& [_, column] : images) {
         std::vector<std::string> by_index(column.size());
-        for (int64_t r = 0; r < frames; ++r) by_index[static_cast<size_t>(r)] = std::move(column[static_cast<size_t>(o[r])]);
+        for (int64_t r = 0; r < frames; ++r)
+          by_index[static_cast<size_t>(r)] = std::move(column[static_cast<size_t>(o[r])]);
         column = std::move(by_index);
       }
     }
@@ -303,8 +302,8 @@ class LeRobotDataset::Impl {
               ep[g]);
         check(fi[g] == g - e.from, where, ": frame ", g, " of ", rel(root, e.data_file), " has frame_index ", fi[g],
               ", expected ", g - e.from);
-        check(ti[g] >= 0 && ti[g] < static_cast<int64_t>(tasks.size()), where, ": frame ", g, " has task_index ",
-              ti[g], " but there are ", tasks.size(), " tasks");
+        check(ti[g] >= 0 && ti[g] < static_cast<int64_t>(tasks.size()), where, ": frame ", g, " has task_index ", ti[g],
+              " but there are ", tasks.size(), " tasks");
       }
       ranges.push_back({e.episode_index, e.from, e.to});
     }
@@ -423,7 +422,8 @@ FrameSample LeRobotDataset::get(int64_t index, const DeltaIndices& deltas,
   for (const auto& [key, offsets] : deltas)
     check(m.values.count(key), m.root.string(), ": delta indices for '", key, "', which is not a numeric feature",
           std::find(m.cameras.begin(), m.cameras.end(), key) != m.cameras.end()
-              ? " (delta indices on cameras are not supported)" : "");
+              ? " (delta indices on cameras are not supported)"
+              : "");
   for (const auto& f : m.columns) {
     if (is_default_column(f.key) && !deltas.count(f.key)) continue;
     const auto& column = m.values.at(f.key);

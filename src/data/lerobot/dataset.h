@@ -57,7 +57,7 @@ class LeRobotDataset final : public FrameSource {
 
   const std::filesystem::path& root() const;
   const LeRobotInfo& info() const;
-  const StatsTable& stats() const;  // empty when meta/stats.json is absent
+  const StatsTable& stats() const;                // empty when meta/stats.json is absent
   const std::vector<std::string>& tasks() const;  // by task_index
   const LeRobotEpisode& episode(int64_t episode_index) const;
   int64_t num_episodes() const;
@@ -66,8 +66,7 @@ class LeRobotDataset final : public FrameSource {
   int64_t num_frames() const override;
   const std::vector<EpisodeRange>& episodes() const override;
   std::vector<std::string> camera_keys() const override;
-  FrameSample get(int64_t index, const DeltaIndices& deltas,
-                  const std::vector<std::string>& cameras) const override;
+  FrameSample get(int64_t index, const DeltaIndices& deltas, const std::vector<std::string>& cameras) const override;
 
   // The in-memory column of numeric feature `key` (the default columns included: "timestamp",
   // "frame_index", "episode_index", "index", "task_index"), [N, *shape] in global frame order.

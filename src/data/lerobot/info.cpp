@@ -15,18 +15,15 @@ namespace {
 using Json = nlohmann::json;
 
 const std::pair<FeatureType, const char*> kTypeNames[] = {
-    {FeatureType::kFloat32, "float32"}, {FeatureType::kFloat64, "float64"},
-    {FeatureType::kInt64, "int64"},     {FeatureType::kInt32, "int32"},
-    {FeatureType::kInt16, "int16"},     {FeatureType::kInt8, "int8"},
-    {FeatureType::kUInt8, "uint8"},     {FeatureType::kBool, "bool"},
-    {FeatureType::kString, "string"},   {FeatureType::kImage, "image"},
-    {FeatureType::kVideo, "video"}};
+    {FeatureType::kFloat32, "float32"}, {FeatureType::kFloat64, "float64"}, {FeatureType::kInt64, "int64"},
+    {FeatureType::kInt32, "int32"},     {FeatureType::kInt16, "int16"},     {FeatureType::kInt8, "int8"},
+    {FeatureType::kUInt8, "uint8"},     {FeatureType::kBool, "bool"},       {FeatureType::kString, "string"},
+    {FeatureType::kImage, "image"},     {FeatureType::kVideo, "video"}};
 
 // Fields read into LeRobotInfo; everything else is kept in `extra`.
-const char* const kKnownFields[] = {"codebase_version", "robot_type", "fps", "total_episodes",
-                                    "total_frames", "total_tasks", "chunks_size",
-                                    "data_files_size_in_mb", "video_files_size_in_mb",
-                                    "data_path", "video_path", "features"};
+const char* const kKnownFields[] = {"codebase_version",       "robot_type",  "fps",         "total_episodes",
+                                    "total_frames",           "total_tasks", "chunks_size", "data_files_size_in_mb",
+                                    "video_files_size_in_mb", "data_path",   "video_path",  "features"};
 
 FeatureType parse_feature_type(const std::string& name, const std::string& where) {
   for (const auto& [type, text] : kTypeNames)
@@ -56,11 +53,14 @@ FeatureSpec parse_feature(const std::string& key, const Json& value, const std::
     check(d.is_number_integer() && d.get<int64_t>() >= 0, where, ": shape entries must be non-negative integers");
     spec.shape.push_back(d.get<int64_t>());
   }
-  if (spec.is_visual()) check(spec.shape.size() == 3, where, ": ", value["dtype"].get<std::string>(),
-                              " shape must be [H, W, C], got ", value["shape"].dump());
+  if (spec.is_visual())
+    check(spec.shape.size() == 3, where, ": ", value["dtype"].get<std::string>(), " shape must be [H, W, C], got ",
+          value["shape"].dump());
   if (value.contains("names")) flatten_names(value["names"], spec.names);
-  if (value.contains("info")) spec.info = value["info"];
-  else if (value.contains("video_info")) spec.info = value["video_info"];  // v2.0 spelling
+  if (value.contains("info"))
+    spec.info = value["info"];
+  else if (value.contains("video_info"))
+    spec.info = value["video_info"];  // v2.0 spelling
   return spec;
 }
 
@@ -98,9 +98,12 @@ LeRobotInfo read_lerobot_info(const std::filesystem::path& path) {
   check(root.is_object(), file, ": expected a JSON object");
   LeRobotInfo info;
   const auto version = json::string_field(root, "codebase_version", file);
-  if (version == "v2.1" || version == "v2.0") info.version = LeRobotVersion::kV21;
-  else if (version == "v3.0") info.version = LeRobotVersion::kV30;
-  else fail(file, ": codebase_version '", version, "' is not supported (expected v2.1 or v3.0)");
+  if (version == "v2.1" || version == "v2.0")
+    info.version = LeRobotVersion::kV21;
+  else if (version == "v3.0")
+    info.version = LeRobotVersion::kV30;
+  else
+    fail(file, ": codebase_version '", version, "' is not supported (expected v2.1 or v3.0)");
   info.robot_type = root.value("robot_type", Json()).is_string() ? root["robot_type"].get<std::string>() : "";
   info.fps = json::number_field(root, "fps", file);
   check(info.fps > 0, json::where_in(file, "fps"), ": expected a positive number, got ", info.fps);
@@ -109,16 +112,15 @@ LeRobotInfo read_lerobot_info(const std::filesystem::path& path) {
   info.total_tasks = json::count_field(root, "total_tasks", file);
   info.chunks_size = json::count_field(root, "chunks_size", file);
   check(info.chunks_size > 0, json::where_in(file, "chunks_size"), ": expected a positive integer, got 0");
-  info.data_files_size_in_mb =
-      json::number_field_or(root, "data_files_size_in_mb", info.data_files_size_in_mb, file);
+  info.data_files_size_in_mb = json::number_field_or(root, "data_files_size_in_mb", info.data_files_size_in_mb, file);
   info.video_files_size_in_mb =
       json::number_field_or(root, "video_files_size_in_mb", info.video_files_size_in_mb, file);
   info.data_path = json::string_field(root, "data_path", file);
-  if (root.contains("video_path") && root["video_path"].is_string()) info.video_path = root["video_path"].get<std::string>();
+  if (root.contains("video_path") && root["video_path"].is_string())
+    info.video_path = root["video_path"].get<std::string>();
   const Json& features = json::field(root, "features", file);
   check(features.is_object(), json::where_in(file, "features"), ": expected an object, got ", features.type_name());
-  for (const auto& [key, value] : features.items())
-    info.features.push_back(parse_feature(key, value, file));
+  for (const auto& [key, value] : features.items()) info.features.push_back(parse_feature(key, value, file));
   check(info.video_features().empty() || !info.video_path.empty(), file,
         ": video features are declared but 'video_path' is missing");
   for (const auto& [key, value] : root.items())
@@ -148,8 +150,7 @@ void write_lerobot_info(const std::filesystem::path& path, const LeRobotInfo& in
   write_file_atomically(path, root.dump(4) + "\n");
 }
 
-std::string format_path_template(const std::string& pattern,
-                                 const std::map<std::string, int64_t>& integers,
+std::string format_path_template(const std::string& pattern, const std::map<std::string, int64_t>& integers,
                                  const std::map<std::string, std::string>& strings) {
   std::string out;
   for (size_t i = 0; i < pattern.size(); ++i) {

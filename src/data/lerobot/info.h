@@ -21,11 +21,11 @@ enum class LeRobotVersion { kV21, kV30 };
 enum class FeatureType { kFloat32, kFloat64, kInt64, kInt32, kInt16, kInt8, kUInt8, kBool, kString, kImage, kVideo };
 
 struct FeatureSpec {
-  std::string key;              // e.g. "observation.state"
+  std::string key;  // e.g. "observation.state"
   FeatureType type = FeatureType::kFloat32;
-  std::vector<int64_t> shape;   // [D] for vectors, [H, W, C] for images and videos
+  std::vector<int64_t> shape;      // [D] for vectors, [H, W, C] for images and videos
   std::vector<std::string> names;  // axis or element names when given (flattened)
-  nlohmann::json info;          // the video "info" block (codec, pix_fmt, fps, ...), else null
+  nlohmann::json info;             // the video "info" block (codec, pix_fmt, fps, ...), else null
 
   bool is_visual() const { return type == FeatureType::kImage || type == FeatureType::kVideo; }
 };
@@ -40,10 +40,10 @@ struct LeRobotInfo {
   int64_t chunks_size = 1000;
   double data_files_size_in_mb = 100;   // v3.0
   double video_files_size_in_mb = 200;  // v3.0
-  std::string data_path;   // template, e.g. "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
-  std::string video_path;  // template; empty when there are no video features
-  std::vector<FeatureSpec> features;  // in file order
-  nlohmann::json extra;    // fields this code does not interpret (splits, ...), kept for writing
+  std::string data_path;                // template, e.g. "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
+  std::string video_path;               // template; empty when there are no video features
+  std::vector<FeatureSpec> features;    // in file order
+  nlohmann::json extra;                 // fields this code does not interpret (splits, ...), kept for writing
 
   const FeatureSpec* find(const std::string& key) const;
   std::vector<const FeatureSpec*> video_features() const;
@@ -60,8 +60,7 @@ void write_lerobot_info(const std::filesystem::path& path, const LeRobotInfo& in
 // Expands a Python str.format template such as "videos/{video_key}/chunk-{chunk_index:03d}" with
 // the given integer and string fields. Supports {name} and {name:0Nd}; anything else, or a
 // field that is not given, is an error naming the template.
-std::string format_path_template(const std::string& pattern,
-                                 const std::map<std::string, int64_t>& integers,
+std::string format_path_template(const std::string& pattern, const std::map<std::string, int64_t>& integers,
                                  const std::map<std::string, std::string>& strings = {});
 
 // The default v3.0 feature columns every frame has: timestamp, frame_index, episode_index,

@@ -62,8 +62,8 @@ class TableReader {
 
   Column read(const std::string& name, bool want_list) const {
     const auto& d = require(name);
-    check(d.is_list() == want_list, file_, ": column '", name, "' is ", d.is_list() ? "a list" : "flat",
-          ", expected ", want_list ? "a list" : "a flat column");
+    check(d.is_list() == want_list, file_, ": column '", name, "' is ", d.is_list() ? "a list" : "flat", ", expected ",
+          want_list ? "a list" : "a flat column");
     auto c = reader_.read_column(name);
     for (int64_t r = 0; r < c.num_rows; ++r) check(!c.is_null(r), file_, ": column '", name, "' is null at row ", r);
     return c;
@@ -150,16 +150,21 @@ void write_tasks_parquet(const fs::path& path, const std::vector<std::string>& t
   parquet::SchemaBuilder schema;
   schema.column("task_index", ValueType::kInt64).column("task", ValueType::kString);
   // What pyarrow records for a DataFrame indexed by `task` (pandas.DataFrame.to_parquet).
-  const Json pandas = {
-      {"index_columns", {"task"}},
-      {"column_indexes", Json::array()},
-      {"columns",
-       {{{"name", "task_index"}, {"field_name", "task_index"}, {"pandas_type", "int64"}, {"numpy_type", "int64"},
-         {"metadata", nullptr}},
-        {{"name", "task"}, {"field_name", "task"}, {"pandas_type", "unicode"}, {"numpy_type", "object"},
-         {"metadata", nullptr}}}},
-      {"creator", {{"library", "fibertune"}, {"version", "0.1.0"}}},
-      {"pandas_version", "2.0.0"}};
+  const Json pandas = {{"index_columns", {"task"}},
+                       {"column_indexes", Json::array()},
+                       {"columns",
+                        {{{"name", "task_index"},
+                          {"field_name", "task_index"},
+                          {"pandas_type", "int64"},
+                          {"numpy_type", "int64"},
+                          {"metadata", nullptr}},
+                         {{"name", "task"},
+                          {"field_name", "task"},
+                          {"pandas_type", "unicode"},
+                          {"numpy_type", "object"},
+                          {"metadata", nullptr}}}},
+                       {"creator", {{"library", "fibertune"}, {"version", "0.1.0"}}},
+                       {"pandas_version", "2.0.0"}};
   parquet::WriterOptions options;
   options.key_value_metadata.push_back({"pandas", pandas.dump()});
   fs::create_directories(path.parent_path());
@@ -325,8 +330,8 @@ std::vector<EpisodeRecord> read_episodes_jsonl(const fs::path& path) {
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.episode_index < b.episode_index; });
   int64_t from = 0;
   for (size_t i = 0; i < out.size(); ++i) {
-    check(i == 0 || out[i].episode_index != out[i - 1].episode_index, path.string(), ": episode ",
-          out[i].episode_index, " is listed twice");
+    check(i == 0 || out[i].episode_index != out[i - 1].episode_index, path.string(), ": episode ", out[i].episode_index,
+          " is listed twice");
     out[i].from = from;
     out[i].to = from + out[i].length;
     from = out[i].to;

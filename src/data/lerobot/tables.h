@@ -31,7 +31,7 @@ struct EpisodeRecord {
     double from_timestamp = 0, to_timestamp = 0;
   };
   std::map<std::string, Video> videos;  // by camera key
-  StatsTable stats;  // per-episode statistics (written; the reader leaves it empty)
+  StatsTable stats;                     // per-episode statistics (written; the reader leaves it empty)
 };
 
 // meta/tasks.parquet with the pandas metadata that makes `task` the frame's index, as

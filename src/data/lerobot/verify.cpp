@@ -24,8 +24,10 @@ class Problems {
   }
   template <typename... Args>
   void add(Args&&... args) {
-    if (report_.problems.size() < max_) report_.problems.push_back(detail::concat(std::forward<Args>(args)...));
-    else ++dropped_;
+    if (report_.problems.size() < max_)
+      report_.problems.push_back(detail::concat(std::forward<Args>(args)...));
+    else
+      ++dropped_;
   }
 
  private:
@@ -66,10 +68,11 @@ void check_stats(const LeRobotDataset& ds, Problems& problems) {
     const int64_t width = f.is_visual() ? f.shape[2] : (f.shape.empty() ? 1 : f.shape[0]);
     for (const auto& name : wanted) {
       const auto& t = stat_by_name(it->second, name);
-      if (!t.defined()) problems.add(root.string(), ": meta/stats.json: '", f.key, "' lacks '", name, "'");
+      if (!t.defined())
+        problems.add(root.string(), ": meta/stats.json: '", f.key, "' lacks '", name, "'");
       else if (name != "count" && t.numel() != width)
-        problems.add(root.string(), ": meta/stats.json: '", f.key, "' ", name, " has ", t.numel(),
-                     " values, expected ", width);
+        problems.add(root.string(), ": meta/stats.json: '", f.key, "' ", name, " has ", t.numel(), " values, expected ",
+                     width);
     }
   }
 }
@@ -161,8 +164,8 @@ VerifyReport verify_lerobot_dataset(const fs::path& root, size_t max_problems) {
   report.episodes = ds.num_episodes();
   report.frames = ds.num_frames();
   if (info.total_episodes != ds.num_episodes())
-    problems.add(root.string(), ": meta/info.json: total_episodes is ", info.total_episodes, " but the episodes table has ",
-                 ds.num_episodes());
+    problems.add(root.string(), ": meta/info.json: total_episodes is ", info.total_episodes,
+                 " but the episodes table has ", ds.num_episodes());
   if (info.total_frames != ds.num_frames())
     problems.add(root.string(), ": meta/info.json: total_frames is ", info.total_frames, " but the data holds ",
                  ds.num_frames());

@@ -27,9 +27,7 @@ namespace fs = std::filesystem;
 
 constexpr double kBytesPerMb = 1024.0 * 1024.0;  // ref: utils.py get_file_size_in_mb
 
-size_t element_size(const FeatureSpec& f) {
-  return torch::elementSize(feature_scalar_type(f.type));
-}
+size_t element_size(const FeatureSpec& f) { return torch::elementSize(feature_scalar_type(f.type)); }
 
 // LeRobot's codec names in the video info block.
 std::string codec_of_encoder(const std::string& encoder) {
@@ -62,7 +60,8 @@ std::array<parquet::Column, 2> png_columns(const torch::Tensor& frames) {
   std::vector<std::string> png(static_cast<size_t>(n));
   const auto* data = frames.data_ptr<uint8_t>();
   for (int64_t i = 0; i < n; ++i)
-    png[static_cast<size_t>(i)] = png::encode({data + static_cast<size_t>(i) * frame_bytes, frame_bytes}, width, height);
+    png[static_cast<size_t>(i)] =
+        png::encode({data + static_cast<size_t>(i) * frame_bytes, frame_bytes}, width, height);
   parquet::Column bytes, path;
   bytes.values = std::move(png);
   bytes.num_rows = path.num_rows = n;
@@ -93,7 +92,8 @@ class LeRobotWriter::Impl {
     for (const auto& d : default_frame_features()) keys.insert(d.key);
     for (auto& f : features) {
       check(!f.key.empty(), "LeRobot writer: a feature has an empty key");
-      check(keys.insert(f.key).second, "LeRobot writer: feature '", f.key, "' is declared twice or is a default column");
+      check(keys.insert(f.key).second, "LeRobot writer: feature '", f.key,
+            "' is declared twice or is a default column");
       if (f.is_visual()) {
         check(f.shape.size() == 3 && f.shape[2] == 3 && f.shape[0] > 0 && f.shape[1] > 0, "LeRobot writer: camera '",
               f.key, "' must have shape [H, W, 3]");
@@ -104,8 +104,8 @@ class LeRobotWriter::Impl {
       } else if (f.type == FeatureType::kVideo) {
         check(f.shape[0] % 2 == 0 && f.shape[1] % 2 == 0, "LeRobot writer: camera '", f.key, "' is ", f.shape[1], "x",
               f.shape[0], "; yuv420p video needs an even width and height");
-        check(options_.video.encoder != "libsvtav1" || (f.shape[0] >= 64 && f.shape[1] >= 64), "LeRobot writer: camera '",
-              f.key, "' is ", f.shape[1], "x", f.shape[0],
+        check(options_.video.encoder != "libsvtav1" || (f.shape[0] >= 64 && f.shape[1] >= 64),
+              "LeRobot writer: camera '", f.key, "' is ", f.shape[1], "x", f.shape[0],
               "; SVT-AV1 encodes 64x64 and larger (choose another encoder, e.g. libx264, for smaller frames)");
         check(std::floor(options_.fps) == options_.fps, "LeRobot writer: camera '", f.key,
               "' needs an integer fps for its video stream, got ", options_.fps);
@@ -124,8 +124,10 @@ class LeRobotWriter::Impl {
     for (auto& d : default_frame_features()) columns_.push_back(d);
     for (const auto& c : columns_) {
       const auto layout = column_layout(c);
-      if (layout.list) schema_.list(c.key, layout.type);
-      else schema_.column(c.key, layout.type);
+      if (layout.list)
+        schema_.list(c.key, layout.type);
+      else
+        schema_.column(c.key, layout.type);
       row_bytes_ += static_cast<double>(layout.width) * static_cast<double>(element_size(c));
     }
     for (const auto& key : images_) schema_.image(key);
@@ -178,13 +180,14 @@ class LeRobotWriter::Impl {
       std::vector<int64_t> want = {length};
       want.insert(want.end(), f.shape.begin(), f.shape.end());
       const bool scalar_ok = (f.shape.empty() || f.shape == std::vector<int64_t>{1}) && t.dim() == 1;
-      check(t.sizes().vec() == want || scalar_ok, where, ": feature '", f.key, "' has shape ", t.sizes(),
-            ", expected ", torch::IntArrayRef(want));
+      check(t.sizes().vec() == want || scalar_ok, where, ": feature '", f.key, "' has shape ", t.sizes(), ", expected ",
+            torch::IntArrayRef(want));
       numeric[f.key] = t.reshape(want).contiguous();
     }
     for (const auto& [key, _] : episode.features)
       check(std::find(numeric_.begin(), numeric_.end(), key) != numeric_.end(), where, ": feature '", key,
-            "' is not declared", find(key) != nullptr ? " as a feature (it is a camera; put it in Episode::cameras)" : "");
+            "' is not declared",
+            find(key) != nullptr ? " as a feature (it is a camera; put it in Episode::cameras)" : "");
     std::map<std::string, torch::Tensor> cameras;
     for (const auto& f : features_) {
       if (!f.is_visual()) continue;
@@ -193,9 +196,8 @@ class LeRobotWriter::Impl {
       check(it != episode.cameras.end(), where, ": camera '", key, "' is missing");
       const auto& t = it->second;
       check(t.scalar_type() == torch::kByte, where, ": camera '", key, "' is ", t.scalar_type(), ", expected uint8");
-      check(t.dim() == 4 && t.size(1) == f.shape[0] && t.size(2) == f.shape[1] && t.size(3) == 3, where,
-            ": camera '", key, "' has shape ", t.sizes(), ", expected [", length, ", ", f.shape[0], ", ", f.shape[1],
-            ", 3]");
+      check(t.dim() == 4 && t.size(1) == f.shape[0] && t.size(2) == f.shape[1] && t.size(3) == 3, where, ": camera '",
+            key, "' has shape ", t.sizes(), ", expected [", length, ", ", f.shape[0], ", ", f.shape[1], ", 3]");
       cameras[key] = t.contiguous();
     }
     for (const auto& [key, _] : episode.cameras)
@@ -276,11 +278,15 @@ class LeRobotWriter::Impl {
       for (auto& f : info.features) {
         if (f.type != FeatureType::kVideo) continue;
         // ref: video_utils.py get_video_info: the stream's own description.
-        f.info = Json{{"video.height", f.shape[0]}, {"video.width", f.shape[1]},
+        f.info = Json{{"video.height", f.shape[0]},
+                      {"video.width", f.shape[1]},
                       {"video.codec", codecs.count(f.key) ? codecs[f.key] : "av1"},
-                      {"video.pix_fmt", "yuv420p"}, {"video.is_depth_map", false},
-                      {"video.fps", static_cast<int64_t>(options_.fps)}, {"video.channels", 3},
-                      {"video.g", options_.video.gop}, {"has_audio", false}};
+                      {"video.pix_fmt", "yuv420p"},
+                      {"video.is_depth_map", false},
+                      {"video.fps", static_cast<int64_t>(options_.fps)},
+                      {"video.channels", 3},
+                      {"video.g", options_.video.gop},
+                      {"has_audio", false}};
         if (options_.video.crf) f.info["video.crf"] = *options_.video.crf;
       }
       for (const auto& d : default_frame_features()) info.features.push_back(d);
@@ -336,8 +342,8 @@ class LeRobotWriter::Impl {
     }
   }
 
-  void write_data(const std::map<std::string, torch::Tensor>& numeric, const std::map<std::string, torch::Tensor>& cameras,
-                  int64_t length, EpisodeRecord& record) {
+  void write_data(const std::map<std::string, torch::Tensor>& numeric,
+                  const std::map<std::string, torch::Tensor>& cameras, int64_t length, EpisodeRecord& record) {
     std::vector<parquet::Column> columns;
     for (const auto& c : columns_) columns.push_back(column_from_tensor(numeric.at(c.key), c));
     // Roll before the episode would carry the file past its size (LeRobot's test in
@@ -358,8 +364,8 @@ class LeRobotWriter::Impl {
       data_.bytes = 0;
     }
     if (!data_.writer) {
-      const auto path = partial_ / format_path_template(kV30DataPath, {{"chunk_index", data_.chunk},
-                                                                        {"file_index", data_.file}});
+      const auto path =
+          partial_ / format_path_template(kV30DataPath, {{"chunk_index", data_.chunk}, {"file_index", data_.file}});
       fs::create_directories(path.parent_path());
       parquet::WriterOptions options;
       options.key_value_metadata.push_back({"huggingface", hf_features(columns_, images_).dump()});

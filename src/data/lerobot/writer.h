@@ -58,8 +58,7 @@ class LeRobotWriter {
   // Throws fibertune::Error if `dir` exists, a feature is malformed or cannot be stored, a key
   // repeats or names a default column, or a camera cannot be encoded (odd sizes for yuv420p,
   // under 64x64 for SVT-AV1, a fractional fps).
-  LeRobotWriter(std::filesystem::path dir, std::vector<FeatureSpec> features,
-                LeRobotWriterOptions options = {});
+  LeRobotWriter(std::filesystem::path dir, std::vector<FeatureSpec> features, LeRobotWriterOptions options = {});
   ~LeRobotWriter();
   LeRobotWriter(LeRobotWriter&&) noexcept;
   LeRobotWriter& operator=(LeRobotWriter&&) noexcept;

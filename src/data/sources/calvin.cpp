@@ -165,10 +165,9 @@ CalvinSource::CalvinSource(const fs::path& dir, CalvinOptions options) : options
   features_ = {
       camera_feature(options_.static_key, rgb_static.shape()[0], rgb_static.shape()[1]),
       camera_feature(options_.gripper_key, rgb_gripper.shape()[0], rgb_gripper.shape()[1]),
-      vector_feature(options_.state_key,
-                     {"tcp_pos.x", "tcp_pos.y", "tcp_pos.z", "tcp_euler.x", "tcp_euler.y", "tcp_euler.z",
-                      "gripper_width", "joint_1", "joint_2", "joint_3", "joint_4", "joint_5", "joint_6", "joint_7",
-                      "gripper_action"}),
+      vector_feature(options_.state_key, {"tcp_pos.x", "tcp_pos.y", "tcp_pos.z", "tcp_euler.x", "tcp_euler.y",
+                                          "tcp_euler.z", "gripper_width", "joint_1", "joint_2", "joint_3", "joint_4",
+                                          "joint_5", "joint_6", "joint_7", "gripper_action"}),
   };
   if (has_environment_) {
     const int64_t d = read_vector(first, "scene_obs", -1).size(0);
@@ -185,9 +184,7 @@ CalvinSource::CalvinSource(const fs::path& dir, CalvinOptions options) : options
                                           "tcp_euler.z", "gripper"}));
 }
 
-fs::path CalvinSource::frame_path(int64_t index) const {
-  return dir_ / fmt::format("episode_{:07}.npz", index);
-}
+fs::path CalvinSource::frame_path(int64_t index) const { return dir_ / fmt::format("episode_{:07}.npz", index); }
 
 std::string CalvinSource::describe(int64_t i) const {
   check(i >= 0 && i < num_episodes(), "CALVIN: episode ", i, " out of range (", num_episodes(), " episodes)");

@@ -40,8 +40,8 @@ ConvertReport convert_to_lerobot(const EpisodeSource& source, const std::filesys
       writer_options.video.preset.clear();
     }
   }
-  const int64_t total = options.max_episodes < 0 ? source.num_episodes()
-                                                 : std::min(options.max_episodes, source.num_episodes());
+  const int64_t total =
+      options.max_episodes < 0 ? source.num_episodes() : std::min(options.max_episodes, source.num_episodes());
   check(total > 0, "convert: nothing to convert (", source.num_episodes(), " episodes, --max-episodes ",
         options.max_episodes, ")");
   LeRobotWriter writer(out, features, writer_options);

@@ -21,8 +21,8 @@ namespace fibertune {
 std::unique_ptr<EpisodeSource> open_episode_source(std::string_view format, const std::filesystem::path& path);
 
 struct ConvertOptions {
-  std::optional<double> fps;     // unset: the source's fps()
-  int64_t max_episodes = -1;     // < 0: all
+  std::optional<double> fps;  // unset: the source's fps()
+  int64_t max_episodes = -1;  // < 0: all
   // How cameras are stored: kVideo or kImage (PNG in the data files); unset: as the source has them.
   std::optional<FeatureType> camera_type;
   // Writer settings; fps and robot_type are filled from the fields above and the source.

@@ -22,8 +22,7 @@ FeatureSpec vector_feature(const std::string& key, std::vector<std::string> name
   return f;
 }
 
-void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec>& features,
-                           const std::string& where) {
+void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec>& features, const std::string& where) {
   int64_t length = 0;
   try {
     length = episode.length();
@@ -37,8 +36,8 @@ void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec
     check(it != map.end(), where, ": feature '", f.key, "' is missing");
     std::vector<int64_t> want = {length};
     want.insert(want.end(), f.shape.begin(), f.shape.end());
-    check(it->second.sizes().vec() == want, where, ": feature '", f.key, "' has shape ",
-          it->second.sizes(), ", expected ", torch::IntArrayRef(want));
+    check(it->second.sizes().vec() == want, where, ": feature '", f.key, "' has shape ", it->second.sizes(),
+          ", expected ", torch::IntArrayRef(want));
     if (f.is_visual()) {
       ++visual;
       check(it->second.scalar_type() == torch::kByte, where, ": camera '", f.key, "' is not uint8");
@@ -46,8 +45,8 @@ void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec
       check(it->second.scalar_type() == torch::kFloat, where, ": feature '", f.key, "' is not float32");
     }
   }
-  check(episode.cameras.size() == visual && episode.features.size() == features.size() - visual,
-        where, ": holds features that are not declared");
+  check(episode.cameras.size() == visual && episode.features.size() == features.size() - visual, where,
+        ": holds features that are not declared");
 }
 
 }  // namespace fibertune

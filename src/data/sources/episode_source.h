@@ -39,7 +39,6 @@ FeatureSpec vector_feature(const std::string& key, std::vector<std::string> name
 
 // Checks that `episode` holds exactly `features` with their per-frame shapes and dtypes, all
 // of one length; throws "WHERE: feature 'K' ..." naming the first mismatch.
-void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec>& features,
-                           const std::string& where);
+void check_episode_matches(const Episode& episode, const std::vector<FeatureSpec>& features, const std::string& where);
 
 }  // namespace fibertune

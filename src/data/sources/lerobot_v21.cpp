@@ -9,7 +9,8 @@ namespace fibertune {
 LeRobotV21Source::LeRobotV21Source(const std::filesystem::path& root) : dataset_(LeRobotDataset::open(root)) {
   const auto defaults = default_frame_features();
   for (const auto& f : dataset_->info().features) {
-    const bool is_default = std::any_of(defaults.begin(), defaults.end(), [&](const FeatureSpec& d) { return d.key == f.key; });
+    const bool is_default =
+        std::any_of(defaults.begin(), defaults.end(), [&](const FeatureSpec& d) { return d.key == f.key; });
     if (is_default) continue;
     FeatureSpec copy = f;
     if (copy.type == FeatureType::kVideo) copy.info = nullptr;  // the writer describes its own encoding
@@ -24,7 +25,8 @@ std::string LeRobotV21Source::robot_type() const { return dataset_->info().robot
 std::string LeRobotV21Source::describe(int64_t i) const {
   check(i >= 0 && i < num_episodes(), dataset_->root().string(), ": episode position ", i, " out of range (",
         num_episodes(), " episodes)");
-  return dataset_->root().string() + ": episode " + std::to_string(dataset_->episodes()[static_cast<size_t>(i)].episode_index);
+  return dataset_->root().string() + ": episode " +
+         std::to_string(dataset_->episodes()[static_cast<size_t>(i)].episode_index);
 }
 
 Episode LeRobotV21Source::read_episode(int64_t i) const {

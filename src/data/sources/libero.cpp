@@ -45,8 +45,7 @@ std::string join_instruction(const nlohmann::json& value, const std::string& whe
 }
 
 std::string task_text(const hdf5::File& f) {
-  if (f.has_attribute("data", "language_instruction"))
-    return f.attribute("data", "language_instruction").as_string();
+  if (f.has_attribute("data", "language_instruction")) return f.attribute("data", "language_instruction").as_string();
   if (f.has_attribute("data", "problem_info")) {
     const hdf5::Attribute a = f.attribute("data", "problem_info");
     const nlohmann::json info = parse_json(a.as_string(), a.label);
@@ -59,8 +58,8 @@ std::string task_text(const hdf5::File& f) {
 }
 
 // Shape of `object`, checked against `want` where want[i] >= 0 (-1: any). Returns it.
-std::vector<int64_t> expect_shape(const hdf5::File& f, const std::string& object,
-                                  std::vector<int64_t> want, bool image) {
+std::vector<int64_t> expect_shape(const hdf5::File& f, const std::string& object, std::vector<int64_t> want,
+                                  bool image) {
   check(f.kind(object) == hdf5::ObjectKind::kDataset, f.path().string(), ": ", object,
         ": missing (every LIBERO demo has it)");
   const hdf5::DatasetInfo info = f.dataset_info(object);
@@ -76,8 +75,8 @@ std::vector<int64_t> expect_shape(const hdf5::File& f, const std::string& object
     check(info.type == hdf5::ElementType::kUInt8, f.path().string(), ": ", object, ": is ",
           hdf5::element_type_name(info.type), ", expected uint8 RGB");
   } else {
-    check(info.type != hdf5::ElementType::kString && info.type != hdf5::ElementType::kOther,
-          f.path().string(), ": ", object, ": is ", hdf5::element_type_name(info.type), ", expected numbers");
+    check(info.type != hdf5::ElementType::kString && info.type != hdf5::ElementType::kOther, f.path().string(), ": ",
+          object, ": is ", hdf5::element_type_name(info.type), ", expected numbers");
   }
   return info.shape;
 }
@@ -143,7 +142,8 @@ LiberoSource::LiberoSource(const fs::path& path, LiberoOptions options) : option
   for (size_t fi = 0; fi < files_.size(); ++fi) {
     const hdf5::File f(files_[fi]);
     const std::string where = files_[fi].string();
-    check(f.kind("data") == hdf5::ObjectKind::kGroup, where, ": data: missing (LIBERO files keep demos in data/demo_<n>)");
+    check(f.kind("data") == hdf5::ObjectKind::kGroup, where,
+          ": data: missing (LIBERO files keep demos in data/demo_<n>)");
     tasks_.push_back(task_text(f));
     std::vector<std::pair<int64_t, std::string>> numbered;
     for (const auto& g : f.groups("data")) {
@@ -175,8 +175,8 @@ LiberoSource::LiberoSource(const fs::path& path, LiberoOptions options) : option
         wrist_hw = w_hw;
       }
       check(a_hw == agent_hw && w_hw == wrist_hw, where, ": ", g, ": images are ", a_hw[0], "x", a_hw[1], " / ",
-            w_hw[0], "x", w_hw[1], " but the first demo's are ", agent_hw[0], "x", agent_hw[1], " / ", wrist_hw[0],
-            "x", wrist_hw[1]);
+            w_hw[0], "x", w_hw[1], " but the first demo's are ", agent_hw[0], "x", agent_hw[1], " / ", wrist_hw[0], "x",
+            wrist_hw[1]);
       demos_.push_back(std::move(demo));
     }
   }
@@ -184,8 +184,8 @@ LiberoSource::LiberoSource(const fs::path& path, LiberoOptions options) : option
   features_ = {
       camera_feature(options_.image_key, agent_hw[0], agent_hw[1]),
       camera_feature(options_.wrist_key, wrist_hw[0], wrist_hw[1]),
-      vector_feature(options_.state_key, {"eef_pos.x", "eef_pos.y", "eef_pos.z", "eef_axis_angle.x",
-                                          "eef_axis_angle.y", "eef_axis_angle.z", "gripper_qpos.0", "gripper_qpos.1"}),
+      vector_feature(options_.state_key, {"eef_pos.x", "eef_pos.y", "eef_pos.z", "eef_axis_angle.x", "eef_axis_angle.y",
+                                          "eef_axis_angle.z", "gripper_qpos.0", "gripper_qpos.1"}),
       vector_feature(options_.action_key, {"delta_pos.x", "delta_pos.y", "delta_pos.z", "delta_axis_angle.x",
                                            "delta_axis_angle.y", "delta_axis_angle.z", "gripper"}),
   };

@@ -27,8 +27,8 @@
 namespace fibertune {
 
 struct LiberoOptions {
-  std::string image_key = "observation.images.image";    // from obs/agentview_rgb
-  std::string wrist_key = "observation.images.image2";   // from obs/eye_in_hand_rgb
+  std::string image_key = "observation.images.image";   // from obs/agentview_rgb
+  std::string wrist_key = "observation.images.image2";  // from obs/eye_in_hand_rgb
   std::string state_key = "observation.state";
   std::string action_key = "action";
   // Rotate images 180 degrees (upright). Off only to inspect the raw files.

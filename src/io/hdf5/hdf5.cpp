@@ -106,10 +106,16 @@ bool is_integer(ElementType t) {
 
 size_t native_size(ElementType t) {
   switch (t) {
-    case ElementType::kInt8: case ElementType::kUInt8: return 1;
-    case ElementType::kInt16: case ElementType::kUInt16: return 2;
-    case ElementType::kInt32: case ElementType::kUInt32: case ElementType::kFloat32: return 4;
-    case ElementType::kInt64: case ElementType::kUInt64: case ElementType::kFloat64: return 8;
+    case ElementType::kInt8:
+    case ElementType::kUInt8: return 1;
+    case ElementType::kInt16:
+    case ElementType::kUInt16: return 2;
+    case ElementType::kInt32:
+    case ElementType::kUInt32:
+    case ElementType::kFloat32: return 4;
+    case ElementType::kInt64:
+    case ElementType::kUInt64:
+    case ElementType::kFloat64: return 8;
     default: return 0;
   }
 }
@@ -148,17 +154,16 @@ int64_t numel_of(const std::vector<int64_t>& shape) {
 }
 
 // Reads the strings of an attribute (is_attribute) or a dataset with string type `type`.
-std::vector<std::string> read_string_values(hid_t object, bool is_attribute, hid_t type,
-                                            hid_t space, size_t count, const std::string& where) {
+std::vector<std::string> read_string_values(hid_t object, bool is_attribute, hid_t type, hid_t space, size_t count,
+                                            const std::string& where) {
   std::vector<std::string> out;
   out.reserve(count);
   Hid memtype(H5Tcopy(H5T_C_S1), H5Tclose);
   if (!memtype.valid()) fail_at(where, "cannot create a string type");
   H5Tset_cset(memtype.get(), H5Tget_cset(type));
   auto read = [&](void* buffer) {
-    const herr_t status = is_attribute
-                              ? H5Aread(object, memtype.get(), buffer)
-                              : H5Dread(object, memtype.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buffer);
+    const herr_t status = is_attribute ? H5Aread(object, memtype.get(), buffer)
+                                       : H5Dread(object, memtype.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buffer);
     if (status < 0) fail_at(where, "cannot read the strings");
   };
   const htri_t variable = H5Tis_variable_str(type);
@@ -281,12 +286,10 @@ std::vector<std::string> File::children(std::string_view group) const {
   std::vector<std::string> names;
   names.reserve(info.nlinks);
   for (hsize_t i = 0; i < info.nlinks; ++i) {
-    const ssize_t length =
-        H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
+    const ssize_t length = H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
     if (length < 0) fail_at(impl_->where(group), "cannot list the group");
     std::string name(static_cast<size_t>(length) + 1, '\0');
-    H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, name.data(), name.size(),
-                       H5P_DEFAULT);
+    H5Lget_name_by_idx(g.get(), ".", H5_INDEX_NAME, H5_ITER_INC, i, name.data(), name.size(), H5P_DEFAULT);
     name.resize(static_cast<size_t>(length));
     names.push_back(std::move(name));
   }
@@ -357,8 +360,7 @@ Attribute File::attribute(std::string_view object, std::string_view name) const 
     fail(out.label, ": has an unsupported type (not a number or string)");
   } else {
     out.numbers.resize(count);
-    if (count > 0 && H5Aread(attr.get(), H5T_NATIVE_DOUBLE, out.numbers.data()) < 0)
-      fail_at(out.label, "cannot read");
+    if (count > 0 && H5Aread(attr.get(), H5T_NATIVE_DOUBLE, out.numbers.data()) < 0) fail_at(out.label, "cannot read");
     if (is_integer(out.type)) {
       out.integers.resize(count);
       if (count > 0 && H5Aread(attr.get(), H5T_NATIVE_INT64, out.integers.data()) < 0)
@@ -390,8 +392,8 @@ void File::read_into(std::string_view object, ElementType as, std::span<std::byt
   if (as == ElementType::kString || as == ElementType::kOther) refuse();
   if (is_integer(as) && !is_integer(info.type)) refuse();
   const size_t expected = static_cast<size_t>(info.numel()) * native_size(as);
-  check(out.size() == expected, where, ": buffer of ", out.size(), " bytes for ", shape_text(info.shape),
-        " ", element_type_name(as), " (", expected, " bytes)");
+  check(out.size() == expected, where, ": buffer of ", out.size(), " bytes for ", shape_text(info.shape), " ",
+        element_type_name(as), " (", expected, " bytes)");
   if (expected == 0) return;
   Hid ds = impl_->open_dataset(object);
   if (H5Dread(ds.get(), native_type(as), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)

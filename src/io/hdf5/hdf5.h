@@ -26,8 +26,20 @@ bool available();
 enum class ObjectKind { kMissing, kGroup, kDataset, kOther };
 
 // Element types as stored; kOther is anything else (compound, enum (h5py's bool), opaque, ...).
-enum class ElementType { kInt8, kInt16, kInt32, kInt64, kUInt8, kUInt16, kUInt32, kUInt64,
-                         kFloat32, kFloat64, kString, kOther };
+enum class ElementType {
+  kInt8,
+  kInt16,
+  kInt32,
+  kInt64,
+  kUInt8,
+  kUInt16,
+  kUInt32,
+  kUInt64,
+  kFloat32,
+  kFloat64,
+  kString,
+  kOther
+};
 
 // "int8" ... "float64", "string", "other": as errors name them.
 std::string_view element_type_name(ElementType type);
@@ -35,16 +47,46 @@ std::string_view element_type_name(ElementType type);
 // The C++ element type of each numeric ElementType, for File::read<T>.
 template <typename T>
 constexpr ElementType element_type_of();
-template <> constexpr ElementType element_type_of<int8_t>() { return ElementType::kInt8; }
-template <> constexpr ElementType element_type_of<int16_t>() { return ElementType::kInt16; }
-template <> constexpr ElementType element_type_of<int32_t>() { return ElementType::kInt32; }
-template <> constexpr ElementType element_type_of<int64_t>() { return ElementType::kInt64; }
-template <> constexpr ElementType element_type_of<uint8_t>() { return ElementType::kUInt8; }
-template <> constexpr ElementType element_type_of<uint16_t>() { return ElementType::kUInt16; }
-template <> constexpr ElementType element_type_of<uint32_t>() { return ElementType::kUInt32; }
-template <> constexpr ElementType element_type_of<uint64_t>() { return ElementType::kUInt64; }
-template <> constexpr ElementType element_type_of<float>() { return ElementType::kFloat32; }
-template <> constexpr ElementType element_type_of<double>() { return ElementType::kFloat64; }
+template <>
+constexpr ElementType element_type_of<int8_t>() {
+  return ElementType::kInt8;
+}
+template <>
+constexpr ElementType element_type_of<int16_t>() {
+  return ElementType::kInt16;
+}
+template <>
+constexpr ElementType element_type_of<int32_t>() {
+  return ElementType::kInt32;
+}
+template <>
+constexpr ElementType element_type_of<int64_t>() {
+  return ElementType::kInt64;
+}
+template <>
+constexpr ElementType element_type_of<uint8_t>() {
+  return ElementType::kUInt8;
+}
+template <>
+constexpr ElementType element_type_of<uint16_t>() {
+  return ElementType::kUInt16;
+}
+template <>
+constexpr ElementType element_type_of<uint32_t>() {
+  return ElementType::kUInt32;
+}
+template <>
+constexpr ElementType element_type_of<uint64_t>() {
+  return ElementType::kUInt64;
+}
+template <>
+constexpr ElementType element_type_of<float>() {
+  return ElementType::kFloat32;
+}
+template <>
+constexpr ElementType element_type_of<double>() {
+  return ElementType::kFloat64;
+}
 
 struct DatasetInfo {
   ElementType type = ElementType::kOther;
@@ -59,10 +101,10 @@ struct DatasetInfo {
 struct Attribute {
   std::string label;  // "FILE: OBJECT: attribute 'NAME'", for errors
   ElementType type = ElementType::kOther;
-  std::vector<int64_t> shape;         // [] for a scalar
-  std::vector<std::string> strings;   // type kString (fixed-length ones without their padding)
-  std::vector<double> numbers;        // numeric types, every element as double
-  std::vector<int64_t> integers;      // integer types, exact (uint64 above 2^63 saturates)
+  std::vector<int64_t> shape;        // [] for a scalar
+  std::vector<std::string> strings;  // type kString (fixed-length ones without their padding)
+  std::vector<double> numbers;       // numeric types, every element as double
+  std::vector<int64_t> integers;     // integer types, exact (uint64 above 2^63 saturates)
 
   // The one string of a scalar or one-element string attribute (h5py writes str as
   // variable-length UTF-8, np.bytes_ as fixed-length); throws "LABEL is TYPE of shape S, not a
@@ -119,8 +161,7 @@ class File {
   template <typename T>
   std::vector<T> read(std::string_view object) const {
     std::vector<T> values(static_cast<size_t>(dataset_info(object).numel()));
-    read_into(object, element_type_of<T>(),
-              std::as_writable_bytes(std::span<T>(values.data(), values.size())));
+    read_into(object, element_type_of<T>(), std::as_writable_bytes(std::span<T>(values.data(), values.size())));
     return values;
   }
 

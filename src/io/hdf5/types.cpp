@@ -42,14 +42,12 @@ int64_t DatasetInfo::numel() const {
 }
 
 const std::string& Attribute::as_string() const {
-  if (type != ElementType::kString || !single(strings.size()))
-    fail(label, " is ", describe(*this), ", not a string");
+  if (type != ElementType::kString || !single(strings.size())) fail(label, " is ", describe(*this), ", not a string");
   return strings.front();
 }
 
 double Attribute::as_number() const {
-  if (type == ElementType::kString || !single(numbers.size()))
-    fail(label, " is ", describe(*this), ", not a number");
+  if (type == ElementType::kString || !single(numbers.size())) fail(label, " is ", describe(*this), ", not a number");
   return numbers.front();
 }
 

@@ -27,8 +27,7 @@ int64_t checked_numel(std::span<const int64_t> shape, size_t itemsize, const std
     check(dim <= kMax / nonzero, context, ": shape has more elements than fit in 64 bits");
     nonzero *= dim;
   }
-  check(nonzero <= kMax / static_cast<int64_t>(itemsize), context,
-        ": shape's byte size does not fit in 64 bits");
+  check(nonzero <= kMax / static_cast<int64_t>(itemsize), context, ": shape's byte size does not fit in 64 bits");
   return empty ? 0 : nonzero;
 }
 
@@ -51,9 +50,8 @@ Array::Array(DType dtype, std::vector<int64_t> shape, std::vector<std::byte> byt
       shape_(std::move(shape)),
       numel_(checked_numel(shape_, dtype_size(dtype), "array")),
       bytes_(std::move(bytes)) {
-  check(bytes_.size() == static_cast<size_t>(numel_) * dtype_size(dtype_), "array: shape ",
-        shape_string(), " of ", dtype_descr(dtype_), " needs ", numel_ * dtype_size(dtype_),
-        " bytes, got ", bytes_.size());
+  check(bytes_.size() == static_cast<size_t>(numel_) * dtype_size(dtype_), "array: shape ", shape_string(), " of ",
+        dtype_descr(dtype_), " needs ", numel_ * dtype_size(dtype_), " bytes, got ", bytes_.size());
 }
 
 void Array::check_dtype(DType expected) const {

@@ -26,8 +26,7 @@ class Array {
   template <typename T>
   static Array from_values(std::vector<int64_t> shape, std::span<const T> values) {
     const auto* first = reinterpret_cast<const std::byte*>(values.data());
-    return Array(dtype_of<T>(), std::move(shape),
-                 std::vector<std::byte>(first, first + values.size_bytes()));
+    return Array(dtype_of<T>(), std::move(shape), std::vector<std::byte>(first, first + values.size_bytes()));
   }
 
   DType dtype() const { return dtype_; }
@@ -52,8 +51,7 @@ class Array {
   // The only element of a one-element array (0-d or not), like ndarray.item().
   template <typename T>
   T item() const {
-    check(numel_ == 1, "array of shape ", shape_string(), " has ", numel_,
-          " elements, item() needs exactly one");
+    check(numel_ == 1, "array of shape ", shape_string(), " has ", numel_, " elements, item() needs exactly one");
     return values<T>()[0];
   }
   // Every element converted to double (exact for all dtypes but 64-bit integers above 2^53).

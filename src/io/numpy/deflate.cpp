@@ -32,8 +32,7 @@ uint32_t crc32(std::span<const std::byte> data, uint32_t crc) {
   return crc;
 }
 
-std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64_t size,
-                                   const std::string& context) {
+std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64_t size, const std::string& context) {
   check(size <= compressed.size() * kMaxDeflateRatio + 1024, context, ": declares ", size,
         " uncompressed bytes, more than DEFLATE can produce from ", compressed.size());
   std::vector<std::byte> out(static_cast<size_t>(size));
@@ -72,8 +71,7 @@ std::vector<std::byte> inflate_raw(std::span<const std::byte> compressed, uint64
   const char* message = stream.msg;
   inflateEnd(&stream);
   check(status != Z_BUF_ERROR, context, ": DEFLATE stream is truncated");
-  check(status == Z_STREAM_END, context, ": corrupt DEFLATE data (", message ? message : "zlib error",
-        ")");
+  check(status == Z_STREAM_END, context, ": corrupt DEFLATE data (", message ? message : "zlib error", ")");
   check(out_pos == out.size(), context, ": inflates to ", out_pos, " bytes, declared ", size);
   return out;
 }

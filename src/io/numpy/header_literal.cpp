@@ -14,8 +14,7 @@ constexpr int kMaxDepth = 8;
 
 class LiteralParser {
  public:
-  LiteralParser(std::string_view source, const std::string& context)
-      : source_(source), context_(context) {}
+  LiteralParser(std::string_view source, const std::string& context) : source_(source), context_(context) {}
 
   Literal parse_document() {
     Literal value = parse_value(0);
@@ -30,8 +29,8 @@ class LiteralParser {
   }
 
   void skip_space() {
-    while (pos_ < source_.size() && (source_[pos_] == ' ' || source_[pos_] == '\t' ||
-                                     source_[pos_] == '\n' || source_[pos_] == '\r')) {
+    while (pos_ < source_.size() &&
+           (source_[pos_] == ' ' || source_[pos_] == '\t' || source_[pos_] == '\n' || source_[pos_] == '\r')) {
       ++pos_;
     }
   }
@@ -98,8 +97,8 @@ class LiteralParser {
   }
 
   Literal parse_keyword() {
-    for (const auto& [word, truth] : {std::pair<std::string_view, bool>{"True", true},
-                                      std::pair<std::string_view, bool>{"False", false}}) {
+    for (const auto& [word, truth] :
+         {std::pair<std::string_view, bool>{"True", true}, std::pair<std::string_view, bool>{"False", false}}) {
       if (source_.substr(pos_, word.size()) == word) {
         pos_ += word.size();
         Literal literal;

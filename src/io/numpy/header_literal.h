@@ -20,11 +20,11 @@ struct Literal {
   enum class Kind { kString, kInteger, kBoolean, kTuple, kDict };
 
   Kind kind = Kind::kInteger;
-  std::string text;                                    // String
-  int64_t integer = 0;                                 // Integer
-  bool boolean = false;                                // Boolean
-  std::vector<Literal> items;                          // Tuple
-  std::vector<LiteralEntry> entries;                   // Dict, in source order
+  std::string text;                   // String
+  int64_t integer = 0;                // Integer
+  bool boolean = false;               // Boolean
+  std::vector<Literal> items;         // Tuple
+  std::vector<LiteralEntry> entries;  // Dict, in source order
 };
 
 struct LiteralEntry {

@@ -6,8 +6,8 @@
 
 #include "core/atomic_file.h"
 #include "core/error.h"
-#include "io/numpy/header_literal.h"
 #include "core/mapped_file.h"
+#include "io/numpy/header_literal.h"
 
 namespace fibertune::numpy {
 
@@ -33,8 +33,8 @@ uint64_t read_le(std::span<const std::byte> bytes, size_t offset, size_t width) 
   return value;
 }
 
-const Literal& header_field(const Literal& dict, std::string_view key, Literal::Kind kind,
-                            std::string_view kind_name, const std::string& label) {
+const Literal& header_field(const Literal& dict, std::string_view key, Literal::Kind kind, std::string_view kind_name,
+                            const std::string& label) {
   for (const auto& [name, value] : dict.entries) {
     if (name != key) continue;
     check(value.kind == kind, label, ": header field '", key, "' must be ", kind_name);
@@ -44,8 +44,8 @@ const Literal& header_field(const Literal& dict, std::string_view key, Literal::
 }
 
 // Copies element i of a Fortran-order buffer to position i of C order.
-std::vector<std::byte> fortran_to_c(std::span<const std::byte> data,
-                                    const std::vector<int64_t>& shape, size_t itemsize) {
+std::vector<std::byte> fortran_to_c(std::span<const std::byte> data, const std::vector<int64_t>& shape,
+                                    size_t itemsize) {
   std::vector<std::byte> out(data.size());
   std::byte* next = out.data();
   for_each_fortran_index(shape, [&](int64_t source) {
@@ -67,29 +67,25 @@ uint64_t max_header_length() {
 }  // namespace
 
 NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& label) {
-  check(bytes.size() >= kMagic.size() + 2, label, ": truncated .npy file (", bytes.size(),
-        " bytes)");
-  check(std::memcmp(bytes.data(), kMagic.data(), kMagic.size()) == 0, label,
-        ": not a .npy file (bad magic)");
+  check(bytes.size() >= kMagic.size() + 2, label, ": truncated .npy file (", bytes.size(), " bytes)");
+  check(std::memcmp(bytes.data(), kMagic.data(), kMagic.size()) == 0, label, ": not a .npy file (bad magic)");
   NpyHeader header;
   header.major_version = static_cast<int>(bytes[6]);
   header.minor_version = static_cast<int>(bytes[7]);
-  check((header.major_version >= 1 && header.major_version <= 3) && header.minor_version == 0,
-        label, ": unsupported .npy version ", header.major_version, ".", header.minor_version,
-        " (supported: 1.0, 2.0, 3.0)");
+  check((header.major_version >= 1 && header.major_version <= 3) && header.minor_version == 0, label,
+        ": unsupported .npy version ", header.major_version, ".", header.minor_version, " (supported: 1.0, 2.0, 3.0)");
   const size_t length_width = header.major_version == 1 ? 2 : 4;
   const size_t prefix = kMagic.size() + 2 + length_width;
   check(bytes.size() >= prefix, label, ": truncated .npy header");
   const uint64_t header_length = read_le(bytes, kMagic.size() + 2, length_width);
   check(header_length <= bytes.size() - prefix, label, ": header length ", header_length,
         " runs past the end of the file (", bytes.size(), " bytes)");
-  check(header_length <= max_header_length(), label, ": header of ", header_length,
-        " bytes is longer than the ", max_header_length(), " that a shape of at most ",
-        limits().npy_max_dims, " dimensions needs", limit_hint("npy_max_dims"));
+  check(header_length <= max_header_length(), label, ": header of ", header_length, " bytes is longer than the ",
+        max_header_length(), " that a shape of at most ", limits().npy_max_dims, " dimensions needs",
+        limit_hint("npy_max_dims"));
   header.data_offset = prefix + header_length;
 
-  const std::string_view text(reinterpret_cast<const char*>(bytes.data()) + prefix,
-                              static_cast<size_t>(header_length));
+  const std::string_view text(reinterpret_cast<const char*>(bytes.data()) + prefix, static_cast<size_t>(header_length));
   const Literal dict = parse_literal(text, label);
   check(dict.kind == Literal::Kind::kDict, label, ": header is not a dict");
   for (const auto& entry : dict.entries) {
@@ -97,10 +93,8 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
           ": unexpected header field '", entry.key, "'");
   }
   header.descr = header_field(dict, "descr", Literal::Kind::kString, "a string", label).text;
-  header.fortran_order =
-      header_field(dict, "fortran_order", Literal::Kind::kBoolean, "True or False", label).boolean;
-  const Literal& shape =
-      header_field(dict, "shape", Literal::Kind::kTuple, "a tuple of integers", label);
+  header.fortran_order = header_field(dict, "fortran_order", Literal::Kind::kBoolean, "True or False", label).boolean;
+  const Literal& shape = header_field(dict, "shape", Literal::Kind::kTuple, "a tuple of integers", label);
   check_ndim(shape.items.size(), label);
   for (const Literal& dim : shape.items) {
     check(dim.kind == Literal::Kind::kInteger, label, ": header field 'shape' must be a tuple of integers");
@@ -113,17 +107,15 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
 }
 
 Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bool fortran_order,
-                        std::span<const std::byte> data, const std::string& context,
-                        DecodeBudget& budget) {
+                        std::span<const std::byte> data, const std::string& context, DecodeBudget& budget) {
   const size_t itemsize = dtype_size(dtype.dtype);
   const int64_t numel = checked_numel(shape, itemsize, context);
   const uint64_t expected = static_cast<uint64_t>(numel) * itemsize;
-  check(data.size() == expected, context, ": shape ", shape_string(shape), " of ",
-        dtype_descr(dtype.dtype), " needs ", expected, " bytes of data, found ", data.size());
+  check(data.size() == expected, context, ": shape ", shape_string(shape), " of ", dtype_descr(dtype.dtype), " needs ",
+        expected, " bytes of data, found ", data.size());
   budget.take(expected, "array data of shape " + shape_string(shape));
-  std::vector<std::byte> bytes = fortran_order && shape.size() > 1
-                                     ? fortran_to_c(data, shape, itemsize)
-                                     : std::vector<std::byte>(data.begin(), data.end());
+  std::vector<std::byte> bytes = fortran_order && shape.size() > 1 ? fortran_to_c(data, shape, itemsize)
+                                                                   : std::vector<std::byte>(data.begin(), data.end());
   if (dtype.big_endian) {
     for (size_t offset = 0; offset < bytes.size(); offset += itemsize) {
       std::reverse(bytes.begin() + static_cast<ptrdiff_t>(offset),
@@ -138,8 +130,7 @@ Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bo
 
 Array decode_npy(std::span<const std::byte> bytes, const std::string& label) {
   NpyHeader header = parse_npy_header(bytes, label);
-  check(!header.is_object, label,
-        ": object array (pickled data); read it with numpy::read_object_npy");
+  check(!header.is_object, label, ": object array (pickled data); read it with numpy::read_object_npy");
   DecodeBudget budget(label, bytes.size());
   return decode_array_data(header.dtype, std::move(header.shape), header.fortran_order,
                            bytes.subspan(header.data_offset), label, budget);
@@ -189,8 +180,7 @@ std::vector<std::byte> encode_npy(const Array& array) {
 
 void write_npy(const std::filesystem::path& path, const Array& array) {
   const std::vector<std::byte> bytes = encode_npy(array);
-  write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(bytes.data()),
-                                               bytes.size()));
+  write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
 }
 
 }  // namespace fibertune::numpy

@@ -26,8 +26,8 @@ namespace fibertune::numpy {
 struct NpyHeader {
   int major_version = 1;
   int minor_version = 0;
-  std::string descr;         // as written, e.g. ">f8" or "|O"
-  bool is_object = false;    // descr "|O": the payload is a pickle, `dtype` is meaningless
+  std::string descr;       // as written, e.g. ">f8" or "|O"
+  bool is_object = false;  // descr "|O": the payload is a pickle, `dtype` is meaningless
   ParsedDescr dtype;
   bool fortran_order = false;
   std::vector<int64_t> shape;
@@ -45,8 +45,7 @@ NpyHeader parse_npy_header(std::span<const std::byte> bytes, const std::string& 
 // "CONTEXT: ..." unless `data` holds exactly numel * itemsize bytes; the array's bytes are
 // taken from `budget` (the file's) before they are allocated.
 Array decode_array_data(const ParsedDescr& dtype, std::vector<int64_t> shape, bool fortran_order,
-                        std::span<const std::byte> data, const std::string& context,
-                        DecodeBudget& budget);
+                        std::span<const std::byte> data, const std::string& context, DecodeBudget& budget);
 
 // Decodes a whole .npy file held in memory, within a decode budget of its own. An object array
 // is an error that points to pickle.h's readers.

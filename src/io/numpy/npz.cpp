@@ -19,9 +19,7 @@ std::string strip_suffix(std::string_view name) {
 }  // namespace
 
 NpzFile::NpzFile(const std::filesystem::path& path)
-    : path_(path),
-      file_(std::make_unique<MappedFile>(path)),
-      zip_(file_->bytes(), path.string()) {
+    : path_(path), file_(std::make_unique<MappedFile>(path)), zip_(file_->bytes(), path.string()) {
   for (const ZipEntry& entry : zip_.entries()) names_.push_back(strip_suffix(entry.name));
 }
 

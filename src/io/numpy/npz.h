@@ -11,8 +11,8 @@
 #include <string_view>
 #include <vector>
 
-#include "io/numpy/array.h"
 #include "core/mapped_file.h"
+#include "io/numpy/array.h"
 #include "io/numpy/zip.h"
 
 namespace fibertune::numpy {

@@ -49,12 +49,12 @@ struct Node {
   enum class Kind { kLeaf, kList, kTuple, kDict, kCallable, kDtype, kPendingArray, kObjectArray };
 
   Kind kind = Kind::kLeaf;
-  PyValue leaf;               // Leaf: scalars, str, bytes and finished numeric arrays
-  std::vector<Ref> items;     // List, Tuple, ObjectArray; Dict: key, value, key, value, ...
+  PyValue leaf;                // Leaf: scalars, str, bytes and finished numeric arrays
+  std::vector<Ref> items;      // List, Tuple, ObjectArray; Dict: key, value, key, value, ...
   std::vector<int64_t> shape;  // ObjectArray
   Callable callable = Callable::kNdarray;
-  std::string typestr;        // Dtype: "f4", "O8", ...
-  char byte_order = '=';      // Dtype, set by BUILD
+  std::string typestr;    // Dtype: "f4", "O8", ...
+  char byte_order = '=';  // Dtype, set by BUILD
 };
 
 // A dict key as a view into the node that holds it, for the index that finds repeated keys.
@@ -91,8 +91,7 @@ class Unpickler {
  public:
   // `file_bytes`: the size of the file the pickle is in, which sets its decode budget.
   Unpickler(std::span<const std::byte> bytes, const std::string& label, uint64_t file_bytes)
-      : bytes_(bytes), label_(label), budget_(label, file_bytes),
-        max_depth_(limits().pickle_max_depth) {}
+      : bytes_(bytes), label_(label), budget_(label, file_bytes), max_depth_(limits().pickle_max_depth) {}
 
   PyValue run() {
     while (true) {
@@ -120,8 +119,7 @@ class Unpickler {
       budget_.take(bytes, what);
       return;
     }
-    budget_.take(bytes,
-                 "pickle offset " + std::to_string(opcode_offset_) + ": " + std::string(what));
+    budget_.take(bytes, "pickle offset " + std::to_string(opcode_offset_) + ": " + std::string(what));
   }
 
   // --- reading the opcode stream -------------------------------------------------------
@@ -364,8 +362,8 @@ class Unpickler {
         return make(std::move(node));
       }
     }
-    fail("refusing pickle global '", printable(module), ".", printable(name), "' in ", label_,
-         ": only ", allowed_list(), " are allowed");
+    fail("refusing pickle global '", printable(module), ".", printable(name), "' in ", label_, ": only ",
+         allowed_list(), " are allowed");
   }
 
   // `args` by reference: one memoized tuple may be handed to many REDUCEs.
@@ -398,19 +396,16 @@ class Unpickler {
         const Node& dtype = node_of_kind(args[0], Node::Kind::kDtype, "a dtype for a numpy scalar");
         const PyValue& data = leaf(args[1], "the bytes of a numpy scalar");
         if (!data.is<PyBytes>()) error("numpy scalar of an object dtype is not supported");
-        return make_leaf(decode_array_data(numeric_dtype(dtype), {}, false, data.as_bytes().data,
-                                           context(), budget_));
+        return make_leaf(decode_array_data(numeric_dtype(dtype), {}, false, data.as_bytes().data, context(), budget_));
       }
-      case Callable::kNdarray:
-        break;
+      case Callable::kNdarray: break;
     }
     error("numpy.ndarray can only be rebuilt through _reconstruct");
   }
 
   void build(Ref target, Ref state_ref) {
     Node& node = nodes_[target];
-    const std::vector<Ref>& state =
-        node_of_kind(state_ref, Node::Kind::kTuple, "a state tuple for BUILD").items;
+    const std::vector<Ref>& state = node_of_kind(state_ref, Node::Kind::kTuple, "a state tuple for BUILD").items;
     if (node.kind == Node::Kind::kDtype) {
       // ref: numpy dtype.__setstate__ — (version, byteorder, subarray, names, fields, elsize,
       // alignment, flags[, metadata]).
@@ -430,8 +425,7 @@ class Unpickler {
     // version is absent in old pickles.
     if (state.size() != 4 && state.size() != 5) error("malformed ndarray state");
     const size_t base = state.size() - 4;
-    const std::vector<Ref>& dims =
-        node_of_kind(state[base], Node::Kind::kTuple, "a shape tuple").items;
+    const std::vector<Ref>& dims = node_of_kind(state[base], Node::Kind::kTuple, "a shape tuple").items;
     check_ndim(dims.size(), context());
     std::vector<int64_t> shape;
     for (Ref dim : dims) {
@@ -447,8 +441,7 @@ class Unpickler {
           node_of_kind(data, Node::Kind::kList, "a list of elements for an object array").items;
       const int64_t numel = checked_numel(shape, 1, context());
       if (static_cast<uint64_t>(numel) != items.size()) {
-        error("object array of shape " + shape_string(shape) + " holds " +
-              std::to_string(items.size()) + " elements");
+        error("object array of shape " + shape_string(shape) + " holds " + std::to_string(items.size()) + " elements");
       }
       // A copy, charged: the list may be memoized and rebuilt into many arrays.
       charge(items.size() * sizeof(Ref), "an object array's elements");
@@ -461,31 +454,24 @@ class Unpickler {
     }
     const PyValue& raw = leaf(data, "the bytes of an ndarray");
     if (!raw.is<PyBytes>()) error("ndarray data must be bytes");
-    Array array = decode_array_data(numeric_dtype(dtype), std::move(shape), fortran.as_bool(),
-                                    raw.as_bytes().data, context(), budget_);
+    Array array = decode_array_data(numeric_dtype(dtype), std::move(shape), fortran.as_bool(), raw.as_bytes().data,
+                                    context(), budget_);
     Node finished;
     finished.leaf = std::move(array);
     nodes_[target] = std::move(finished);
   }
 
   // The C-order permutation of object-array elements stored in Fortran order.
-  static std::vector<Ref> fortran_order_refs(const std::vector<Ref>& items,
-                                             const std::vector<int64_t>& shape) {
+  static std::vector<Ref> fortran_order_refs(const std::vector<Ref>& items, const std::vector<int64_t>& shape) {
     std::vector<Ref> out;
     out.reserve(items.size());
-    for_each_fortran_index(shape, [&](int64_t source) {
-      out.push_back(items[static_cast<size_t>(source)]);
-    });
+    for_each_fortran_index(shape, [&](int64_t source) { out.push_back(items[static_cast<size_t>(source)]); });
     return out;
   }
 
-  ParsedDescr numeric_dtype(const Node& dtype) {
-    return parse_typestr(dtype.typestr, dtype.byte_order, context());
-  }
+  ParsedDescr numeric_dtype(const Node& dtype) { return parse_typestr(dtype.typestr, dtype.byte_order, context()); }
 
-  std::string context() const {
-    return label_ + ": pickle offset " + std::to_string(opcode_offset_);
-  }
+  std::string context() const { return label_ + ": pickle offset " + std::to_string(opcode_offset_); }
 
   // --- measuring the value tree -------------------------------------------------------
   //
@@ -504,9 +490,7 @@ class Unpickler {
     std::vector<uint64_t> height;  // Done: how many levels lie below it
   };
 
-  static uint64_t saturating_add(uint64_t a, uint64_t b) {
-    return a > UINT64_MAX - b ? UINT64_MAX : a + b;
-  }
+  static uint64_t saturating_add(uint64_t a, uint64_t b) { return a > UINT64_MAX - b ? UINT64_MAX : a + b; }
 
   static uint64_t payload_size(const PyValue& leaf) {
     if (const auto* text = std::get_if<std::string>(&leaf.variant())) return text->size();
@@ -520,8 +504,7 @@ class Unpickler {
   }
 
   [[noreturn]] void fail_depth() const {
-    fail(label_, ": pickle nests deeper than ", max_depth_, " levels",
-         limit_hint("pickle_max_depth"));
+    fail(label_, ": pickle nests deeper than ", max_depth_, " levels", limit_hint("pickle_max_depth"));
   }
 
   // The bytes converting `ref`, reached at `depth`, allocates: payloads, and each container's
@@ -561,8 +544,7 @@ class Unpickler {
         break;
       case Node::Kind::kCallable:
       case Node::Kind::kDtype:
-      case Node::Kind::kPendingArray:
-        fail_unfinished();
+      case Node::Kind::kPendingArray: fail_unfinished();
     }
     m.visit[ref] = Visit::kDone;
     m.bytes[ref] = bytes;
@@ -591,8 +573,7 @@ class Unpickler {
       case Node::Kind::kDict: return convert_dict(node.items);
       case Node::Kind::kCallable:
       case Node::Kind::kDtype:
-      case Node::Kind::kPendingArray:
-        break;
+      case Node::Kind::kPendingArray: break;
     }
     fail_unfinished();
   }
@@ -649,8 +630,7 @@ PyValue unpickle(std::span<const std::byte> bytes, const std::string& label) {
 
 PyValue decode_object_npy(std::span<const std::byte> bytes, const std::string& label) {
   const NpyHeader header = parse_npy_header(bytes, label);
-  check(header.is_object, label, ": dtype ", header.descr,
-        " is not an object array; read it with numpy::read_npy");
+  check(header.is_object, label, ": dtype ", header.descr, " is not an object array; read it with numpy::read_npy");
   return Unpickler(bytes.subspan(header.data_offset), label, bytes.size()).run();
 }
 

@@ -33,13 +33,9 @@ std::string_view PyValue::type_name() const {
   return kNames[value_.index()];
 }
 
-void PyValue::fail_type(std::string_view wanted) const {
-  fail("pickled value is a ", type_name(), ", not a ", wanted);
-}
+void PyValue::fail_type(std::string_view wanted) const { fail("pickled value is a ", type_name(), ", not a ", wanted); }
 
-const PyValue& PyValue::operator[](std::string_view key) const {
-  return as_dict().at(std::string(key));
-}
+const PyValue& PyValue::operator[](std::string_view key) const { return as_dict().at(std::string(key)); }
 
 const PyValue& PyValue::item() const {
   const PyObjectArray& array = as_object_array();

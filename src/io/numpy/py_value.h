@@ -51,8 +51,8 @@ struct PyObjectArray {
 class PyValue {
  public:
   using None = std::monostate;
-  using Variant = std::variant<None, bool, int64_t, double, std::string, PyBytes, PyList, PyTuple,
-                               PyDict, Array, PyObjectArray>;
+  using Variant =
+      std::variant<None, bool, int64_t, double, std::string, PyBytes, PyList, PyTuple, PyDict, Array, PyObjectArray>;
 
   PyValue() = default;  // None
   template <typename T>
@@ -60,7 +60,9 @@ class PyValue {
 
   const Variant& variant() const { return value_; }
   template <typename T>
-  bool is() const { return std::holds_alternative<T>(value_); }
+  bool is() const {
+    return std::holds_alternative<T>(value_);
+  }
   bool is_none() const { return is<None>(); }
   // "None", "bool", "int", "float", "str", "bytes", "list", "tuple", "dict", "ndarray" or
   // "object ndarray", as errors name the type.

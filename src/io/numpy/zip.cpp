@@ -55,8 +55,7 @@ class Cursor {
 
  private:
   void need(uint64_t n) const {
-    check(pos_ <= bytes_.size() && n <= bytes_.size() - pos_, context_,
-          ": record runs past the end of the archive");
+    check(pos_ <= bytes_.size() && n <= bytes_.size() - pos_, context_, ": record runs past the end of the archive");
   }
   uint64_t take(size_t width) {
     need(width);
@@ -111,8 +110,8 @@ Directory read_directory(std::span<const std::byte> bytes, const std::string& la
     if (locator.u32() == kZip64LocatorSignature) {
       locator.skip(4);
       const uint64_t record = locator.u64();
-      check(record <= end - kZip64LocatorSize && end - kZip64LocatorSize - record >= kZip64EndSize,
-            label, ": ZIP64 end record out of bounds");
+      check(record <= end - kZip64LocatorSize && end - kZip64LocatorSize - record >= kZip64EndSize, label,
+            ": ZIP64 end record out of bounds");
       Cursor zip64(bytes, record, label);
       check(zip64.u32() == kZip64EndSignature, label, ": bad ZIP64 end record signature");
       zip64.skip(8 + 2 + 2 + 4 + 4 + 8);  // size, versions, disk numbers, count on this disk
@@ -122,24 +121,21 @@ Directory read_directory(std::span<const std::byte> bytes, const std::string& la
       have_zip64 = true;
     }
   }
-  check(have_zip64 || (directory.count != kMax16 && directory.size != kMax32 &&
-                       directory.offset != kMax32),
-        label, ": ZIP64 archive without a ZIP64 end record");
-  check(directory.offset <= end && directory.size <= end - directory.offset, label,
-        ": central directory (offset ", directory.offset, ", ", directory.size,
-        " bytes) is out of bounds");
+  check(have_zip64 || (directory.count != kMax16 && directory.size != kMax32 && directory.offset != kMax32), label,
+        ": ZIP64 archive without a ZIP64 end record");
+  check(directory.offset <= end && directory.size <= end - directory.offset, label, ": central directory (offset ",
+        directory.offset, ", ", directory.size, " bytes) is out of bounds");
   // Each entry takes at least kCentralHeaderSize bytes, which bounds what `count` may claim.
-  check(directory.count <= directory.size / kCentralHeaderSize, label, ": central directory of ",
-        directory.size, " bytes cannot hold ", directory.count, " entries");
+  check(directory.count <= directory.size / kCentralHeaderSize, label, ": central directory of ", directory.size,
+        " bytes cannot hold ", directory.count, " entries");
   return directory;
 }
 
 // ref: APPNOTE 4.5.3 — the ZIP64 extra field lists, in this order, only the values whose
 // 32-bit fields hold 0xFFFFFFFF.
-void apply_zip64_extra(std::string_view extra, ZipEntry& entry, bool usize_in_extra,
-                       bool csize_in_extra, bool offset_in_extra, const std::string& context) {
-  const std::span<const std::byte> bytes(reinterpret_cast<const std::byte*>(extra.data()),
-                                         extra.size());
+void apply_zip64_extra(std::string_view extra, ZipEntry& entry, bool usize_in_extra, bool csize_in_extra,
+                       bool offset_in_extra, const std::string& context) {
+  const std::span<const std::byte> bytes(reinterpret_cast<const std::byte*>(extra.data()), extra.size());
   Cursor cursor(bytes, 0, context);
   while (cursor.pos() + 4 <= extra.size()) {
     const uint16_t id = cursor.u16();
@@ -148,8 +144,7 @@ void apply_zip64_extra(std::string_view extra, ZipEntry& entry, bool usize_in_ex
       cursor.skip(size);
       continue;
     }
-    Cursor field(bytes.subspan(0, std::min<size_t>(extra.size(), cursor.pos() + size)),
-                 cursor.pos(), context);
+    Cursor field(bytes.subspan(0, std::min<size_t>(extra.size(), cursor.pos() + size)), cursor.pos(), context);
     if (usize_in_extra) entry.uncompressed_size = field.u64();
     if (csize_in_extra) entry.compressed_size = field.u64();
     if (offset_in_extra) entry.local_header_offset = field.u64();
@@ -184,12 +179,10 @@ ZipReader::ZipReader(std::span<const std::byte> bytes, std::string label)
     entry.name = std::string(cursor.text(name_size));
     const std::string context = label_ + ": member '" + entry.name + "'";
     apply_zip64_extra(cursor.text(extra_size), entry, entry.uncompressed_size == kMax32,
-                      entry.compressed_size == kMax32, entry.local_header_offset == kMax32,
-                      context);
+                      entry.compressed_size == kMax32, entry.local_header_offset == kMax32, context);
     cursor.skip(comment_size);
     check((flags & kFlagEncrypted) == 0, context, ": encrypted members are not supported");
-    check(index_.emplace(entry.name, entries_.size()).second, context,
-          ": appears twice in the archive");
+    check(index_.emplace(entry.name, entries_.size()).second, context, ": appears twice in the archive");
     entries_.push_back(std::move(entry));
   }
   charged_.assign(entries_.size(), false);
@@ -212,29 +205,26 @@ void ZipReader::charge(const ZipEntry& entry) const {
 std::vector<std::byte> ZipReader::read(const ZipEntry& entry) const {
   const std::string context = label_ + ": member '" + entry.name + "'";
   Cursor cursor(bytes_, entry.local_header_offset, context);
-  check(cursor.u32() == kLocalHeaderSignature, context, ": bad local header at offset ",
-        entry.local_header_offset);
+  check(cursor.u32() == kLocalHeaderSignature, context, ": bad local header at offset ", entry.local_header_offset);
   cursor.skip(kLocalHeaderSize - 4 - 4);
   const uint16_t name_size = cursor.u16();
   const uint16_t extra_size = cursor.u16();
-  check(cursor.text(name_size) == entry.name, context,
-        ": local header names a different member");
+  check(cursor.text(name_size) == entry.name, context, ": local header names a different member");
   cursor.skip(extra_size);
   const uint64_t start = cursor.pos();
-  check(entry.compressed_size <= bytes_.size() - start, context, ": data (", entry.compressed_size,
-        " bytes at offset ", start, ") runs past the end of the archive");
+  check(entry.compressed_size <= bytes_.size() - start, context, ": data (", entry.compressed_size, " bytes at offset ",
+        start, ") runs past the end of the archive");
   const auto data = bytes_.subspan(start, entry.compressed_size);
-  check(entry.method == kStored || entry.method == kDeflated, context,
-        ": unsupported compression method ", entry.method, " (supported: 0 stored, 8 deflated)");
+  check(entry.method == kStored || entry.method == kDeflated, context, ": unsupported compression method ",
+        entry.method, " (supported: 0 stored, 8 deflated)");
   check(entry.method != kStored || entry.compressed_size == entry.uncompressed_size, context,
-        ": stored member's sizes differ (", entry.compressed_size, " vs ", entry.uncompressed_size,
-        ")");
+        ": stored member's sizes differ (", entry.compressed_size, " vs ", entry.uncompressed_size, ")");
   charge(entry);
-  std::vector<std::byte> out = entry.method == kStored
-                                   ? std::vector<std::byte>(data.begin(), data.end())
-                                   : inflate_raw(data, entry.uncompressed_size, context);
+  std::vector<std::byte> out = entry.method == kStored ? std::vector<std::byte>(data.begin(), data.end())
+                                                       : inflate_raw(data, entry.uncompressed_size, context);
   const uint32_t actual = crc32(out);
-  check(actual == entry.crc32, context, fmt::format(": CRC-32 mismatch (stored {:x}, computed {:x})", entry.crc32, actual));
+  check(actual == entry.crc32, context,
+        fmt::format(": CRC-32 mismatch (stored {:x}, computed {:x})", entry.crc32, actual));
   return out;
 }
 

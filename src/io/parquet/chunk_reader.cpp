@@ -87,8 +87,8 @@ class ChunkDecoder {
 
   void read_dictionary(const PageHeader& header, Bytes body) {
     const DictionaryPageHeader& d = *header.dictionary_page;
-    check(d.encoding == Encoding::kPlain || d.encoding == Encoding::kPlainDictionary,
-          "dictionary page encoding ", to_string(d.encoding), " is not supported");
+    check(d.encoding == Encoding::kPlain || d.encoding == Encoding::kPlainDictionary, "dictionary page encoding ",
+          to_string(d.encoding), " is not supported");
     check(d.num_values >= 0, "dictionary page declares ", d.num_values, " values");
     const std::string bytes = decompress_body(body, header.uncompressed_page_size);
     dictionary_ = empty_values(column_.type);
@@ -101,7 +101,8 @@ class ChunkDecoder {
   void check_page_values(int32_t num_values, int64_t seen) const {
     check(num_values >= 0, "page declares ", num_values, " values");
     const int64_t left = meta_.num_values - seen;
-    check(num_values <= left, "page declares ", num_values, " values, more than the ", left, " left in the column chunk");
+    check(num_values <= left, "page declares ", num_values, " values, more than the ", left,
+          " left in the column chunk");
     // A flat column has one value (or null) per row; a list column's rows show only in its levels.
     check(column_.is_list() || seen + num_values <= num_rows_, "page declares ", num_values,
           " values, so its column chunk holds ", seen + num_values, " values for ", num_rows_, " rows");
@@ -136,12 +137,14 @@ class ChunkDecoder {
     if (column_.max_repetition_level > 0) {
       check(d.repetition_level_encoding == Encoding::kRle, "repetition level encoding ",
             to_string(d.repetition_level_encoding), " is not supported");
-      rest = rest.subspan(read_prefixed_levels(rest, column_.max_repetition_level, count, data_.repetition, "repetition"));
+      rest =
+          rest.subspan(read_prefixed_levels(rest, column_.max_repetition_level, count, data_.repetition, "repetition"));
     }
     if (column_.max_definition_level > 0) {
       check(d.definition_level_encoding == Encoding::kRle, "definition level encoding ",
             to_string(d.definition_level_encoding), " is not supported");
-      rest = rest.subspan(read_prefixed_levels(rest, column_.max_definition_level, count, data_.definition, "definition"));
+      rest =
+          rest.subspan(read_prefixed_levels(rest, column_.max_definition_level, count, data_.definition, "definition"));
     }
     read_values(d.encoding, rest, present_count(count));
     return d.num_values;
@@ -181,7 +184,8 @@ class ChunkDecoder {
     if (column_.max_definition_level == 0) return count;
     size_t present = 0;
     const auto max = static_cast<uint32_t>(column_.max_definition_level);
-    for (size_t i = data_.definition.size() - count; i < data_.definition.size(); ++i) present += data_.definition[i] == max;
+    for (size_t i = data_.definition.size() - count; i < data_.definition.size(); ++i)
+      present += data_.definition[i] == max;
     return present;
   }
 
@@ -191,9 +195,7 @@ class ChunkDecoder {
         decode_plain(bytes, column_.type, column_.type_length, count, data_.values, budget_);
         return;
       case Encoding::kPlainDictionary:
-      case Encoding::kRleDictionary:
-        read_dictionary_indices(bytes, count);
-        return;
+      case Encoding::kRleDictionary: read_dictionary_indices(bytes, count); return;
       case Encoding::kRle:
         // ref: Encodings.md: RLE booleans carry a 4-byte length prefix, then bit width 1.
         if (column_.type == PhysicalType::kBoolean) {
@@ -238,8 +240,7 @@ class ChunkDecoder {
           return;
         }
         break;
-      default:
-        break;
+      default: break;
     }
     fail("value encoding ", to_string(encoding), " is not supported for ", to_string(column_.type));
   }

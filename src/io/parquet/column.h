@@ -12,8 +12,8 @@ namespace fibertune::parquet {
 
 // One vector per physical type: BOOLEAN as uint8_t (0/1), INT32, INT64, FLOAT, DOUBLE, and
 // BYTE_ARRAY / FIXED_LEN_BYTE_ARRAY (strings and binary alike) as std::string.
-using Values = std::variant<std::vector<uint8_t>, std::vector<int32_t>, std::vector<int64_t>,
-                            std::vector<float>, std::vector<double>, std::vector<std::string>>;
+using Values = std::variant<std::vector<uint8_t>, std::vector<int32_t>, std::vector<int64_t>, std::vector<float>,
+                            std::vector<double>, std::vector<std::string>>;
 
 struct Column {
   // Flat columns: one value per row. List columns: the elements of all rows, concatenated.

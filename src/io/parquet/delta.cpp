@@ -48,8 +48,8 @@ size_t decode_delta_binary_packed(std::span<const uint8_t> bytes, size_t count, 
   const uint64_t miniblocks = in.varint();
   const uint64_t total = in.varint();
   uint64_t value = static_cast<uint64_t>(in.zigzag());
-  check(block_size > 0 && block_size % 128 == 0 && block_size <= (1u << 20),
-        "DELTA_BINARY_PACKED block size ", block_size, " is not a positive multiple of 128");
+  check(block_size > 0 && block_size % 128 == 0 && block_size <= (1u << 20), "DELTA_BINARY_PACKED block size ",
+        block_size, " is not a positive multiple of 128");
   check(miniblocks > 0 && block_size % miniblocks == 0 && (block_size / miniblocks) % 32 == 0,
         "DELTA_BINARY_PACKED has ", miniblocks, " miniblocks per block of ", block_size);
   check(total >= count, "DELTA_BINARY_PACKED holds ", total, " values, fewer than the ", count, " expected");

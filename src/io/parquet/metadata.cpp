@@ -90,11 +90,17 @@ SchemaElement decode_schema_element(Decoder& in) {
       case 1: e.type = static_cast<PhysicalType>(in.read_i32(f)); break;
       case 2: e.type_length = in.read_i32(f); break;
       case 3: e.repetition = static_cast<Repetition>(in.read_i32(f)); break;
-      case 4: e.name = in.read_binary(f); has_name = true; break;
+      case 4:
+        e.name = in.read_binary(f);
+        has_name = true;
+        break;
       case 5: e.num_children = in.read_i32(f); break;
       case 6: e.converted_type = static_cast<ConvertedType>(in.read_i32(f)); break;
       case 10:
-        if (f.type == thrift::kStruct) e.logical_type = decode_logical_type(in); else in.skip(f.type);
+        if (f.type == thrift::kStruct)
+          e.logical_type = decode_logical_type(in);
+        else
+          in.skip(f.type);
         break;
       default: in.skip(f.type);
     }
@@ -108,19 +114,37 @@ ColumnMetaData decode_column_metadata(Decoder& in) {
   bool has_type = false, has_codec = false, has_values = false, has_size = false, has_offset = false;
   read_struct(in, [&](const FieldHeader& f) {
     switch (f.id) {
-      case 1: m.type = static_cast<PhysicalType>(in.read_i32(f)); has_type = true; break;
+      case 1:
+        m.type = static_cast<PhysicalType>(in.read_i32(f));
+        has_type = true;
+        break;
       case 2:
         read_list(in, f, thrift::kI32, [&] { m.encodings.push_back(static_cast<Encoding>(in.read_i32_element())); });
         break;
       case 3: read_list(in, f, thrift::kBinary, [&] { m.path_in_schema.push_back(in.read_binary_element()); }); break;
-      case 4: m.codec = static_cast<Codec>(in.read_i32(f)); has_codec = true; break;
-      case 5: m.num_values = in.read_i64(f); has_values = true; break;
+      case 4:
+        m.codec = static_cast<Codec>(in.read_i32(f));
+        has_codec = true;
+        break;
+      case 5:
+        m.num_values = in.read_i64(f);
+        has_values = true;
+        break;
       case 6: m.total_uncompressed_size = in.read_i64(f); break;
-      case 7: m.total_compressed_size = in.read_i64(f); has_size = true; break;
-      case 9: m.data_page_offset = in.read_i64(f); has_offset = true; break;
+      case 7:
+        m.total_compressed_size = in.read_i64(f);
+        has_size = true;
+        break;
+      case 9:
+        m.data_page_offset = in.read_i64(f);
+        has_offset = true;
+        break;
       case 11: m.dictionary_page_offset = in.read_i64(f); break;
       case 12:
-        if (f.type == thrift::kStruct) m.statistics = decode_statistics(in); else in.skip(f.type);
+        if (f.type == thrift::kStruct)
+          m.statistics = decode_statistics(in);
+        else
+          in.skip(f.type);
         break;
       default: in.skip(f.type);
     }
@@ -139,7 +163,10 @@ ColumnChunk decode_column_chunk(Decoder& in) {
     switch (f.id) {
       case 2: c.file_offset = in.read_i64(f); break;
       case 3:
-        if (f.type == thrift::kStruct) c.meta_data = decode_column_metadata(in); else in.skip(f.type);
+        if (f.type == thrift::kStruct)
+          c.meta_data = decode_column_metadata(in);
+        else
+          in.skip(f.type);
         break;
       default: in.skip(f.type);
     }
@@ -153,10 +180,14 @@ RowGroup decode_row_group(Decoder& in, Budget* budget) {
   read_struct(in, [&](const FieldHeader& f) {
     switch (f.id) {
       case 1:
-        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding column chunks", g.columns, decode_column_chunk);
+        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding column chunks", g.columns,
+                     decode_column_chunk);
         break;
       case 2: g.total_byte_size = in.read_i64(f); break;
-      case 3: g.num_rows = in.read_i64(f); has_rows = true; break;
+      case 3:
+        g.num_rows = in.read_i64(f);
+        has_rows = true;
+        break;
       default: in.skip(f.type);
     }
   });
@@ -198,14 +229,17 @@ FileMetaData decode_file_metadata(std::span<const uint8_t> bytes, Budget* budget
         read_schema(in, f, budget, m.schema);
         has_schema = true;
         break;
-      case 3: m.num_rows = in.read_i64(f); has_rows = true; break;
+      case 3:
+        m.num_rows = in.read_i64(f);
+        has_rows = true;
+        break;
       case 4:
         read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding row groups", m.row_groups,
                      [&](Decoder& d) { return decode_row_group(d, budget); });
         break;
       case 5:
-        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding key-value metadata",
-                     m.key_value_metadata, decode_key_value);
+        read_structs(in, in.read_list(f, thrift::kStruct), budget, "decoding key-value metadata", m.key_value_metadata,
+                     decode_key_value);
         break;
       case 6: m.created_by = in.read_binary(f); break;
       default: in.skip(f.type);
@@ -222,11 +256,20 @@ PageHeader decode_page_header(std::span<const uint8_t> bytes, size_t& header_siz
   bool has_type = false, has_sizes = false;
   read_struct(in, [&](const FieldHeader& f) {
     switch (f.id) {
-      case 1: h.type = static_cast<PageType>(in.read_i32(f)); has_type = true; break;
+      case 1:
+        h.type = static_cast<PageType>(in.read_i32(f));
+        has_type = true;
+        break;
       case 2: h.uncompressed_page_size = in.read_i32(f); break;
-      case 3: h.compressed_page_size = in.read_i32(f); has_sizes = true; break;
+      case 3:
+        h.compressed_page_size = in.read_i32(f);
+        has_sizes = true;
+        break;
       case 5:
-        if (f.type != thrift::kStruct) { in.skip(f.type); break; }
+        if (f.type != thrift::kStruct) {
+          in.skip(f.type);
+          break;
+        }
         h.data_page.emplace();
         read_struct(in, [&](const FieldHeader& g) {
           switch (g.id) {
@@ -239,7 +282,10 @@ PageHeader decode_page_header(std::span<const uint8_t> bytes, size_t& header_siz
         });
         break;
       case 7:
-        if (f.type != thrift::kStruct) { in.skip(f.type); break; }
+        if (f.type != thrift::kStruct) {
+          in.skip(f.type);
+          break;
+        }
         h.dictionary_page.emplace();
         read_struct(in, [&](const FieldHeader& g) {
           switch (g.id) {
@@ -250,7 +296,10 @@ PageHeader decode_page_header(std::span<const uint8_t> bytes, size_t& header_siz
         });
         break;
       case 8:
-        if (f.type != thrift::kStruct) { in.skip(f.type); break; }
+        if (f.type != thrift::kStruct) {
+          in.skip(f.type);
+          break;
+        }
         h.data_page_v2.emplace();
         read_struct(in, [&](const FieldHeader& g) {
           auto& v2 = *h.data_page_v2;

@@ -29,8 +29,8 @@ namespace {
 
 template <typename T>
 void decode_fixed(std::span<const uint8_t> bytes, size_t count, std::vector<T>& out, Budget& budget) {
-  check(count <= bytes.size() / sizeof(T), "PLAIN data holds ", bytes.size(), " bytes, fewer than ",
-        count, " values of ", sizeof(T), " bytes");
+  check(count <= bytes.size() / sizeof(T), "PLAIN data holds ", bytes.size(), " bytes, fewer than ", count,
+        " values of ", sizeof(T), " bytes");
   budget.take(count, sizeof(T), "decoding PLAIN values");
   if (count == 0) return;  // memcpy must not see the null data() of an empty vector
   const size_t start = out.size();

@@ -69,7 +69,8 @@ Reader::Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes
       decoding_(std::make_shared<Decoding>(name_, bytes_.size())) {
   // ref: File Format: "PAR1" <column chunks> <footer> <4-byte footer length> "PAR1"
   const size_t size = bytes_.size();
-  check(size >= 2 * kMagicSize + 4, "parquet: ", name_, ": file of ", size, " bytes is too short to be parquet (at least 12)");
+  check(size >= 2 * kMagicSize + 4, "parquet: ", name_, ": file of ", size,
+        " bytes is too short to be parquet (at least 12)");
   check(std::memcmp(bytes_.data(), kMagic, kMagicSize) == 0, "parquet: ", name_, ": missing PAR1 magic at the start");
   check(std::memcmp(bytes_.data() + size - kMagicSize, kMagic, kMagicSize) == 0, "parquet: ", name_,
         ": missing PAR1 magic at the end (truncated or not parquet)");
@@ -92,8 +93,8 @@ Reader::Reader(std::shared_ptr<const void> owner, std::span<const uint8_t> bytes
   int64_t rows = 0;
   for (size_t g = 0; g < metadata_.row_groups.size(); ++g) {
     const RowGroup& group = metadata_.row_groups[g];
-    check(group.columns.size() == columns_.size(), "parquet: ", name_, ": row group ", g, " has ",
-          group.columns.size(), " column chunks for ", columns_.size(), " schema columns");
+    check(group.columns.size() == columns_.size(), "parquet: ", name_, ": row group ", g, " has ", group.columns.size(),
+          " column chunks for ", columns_.size(), " schema columns");
     check(group.num_rows >= 0 && group.num_rows <= metadata_.num_rows - rows, "parquet: ", name_, ": row group ", g,
           " declares ", group.num_rows, " rows, beyond the file's ", metadata_.num_rows);
     rows += group.num_rows;
@@ -166,8 +167,8 @@ Column Reader::read_column(std::string_view path, std::span<const size_t> row_gr
           meta.total_compressed_size, " bytes lies outside the ", file_size, "-byte file");
     budget.at(detail::concat("column '", column.path, "' row group ", g));
     try {
-      read_column_chunk(bytes_.subspan(static_cast<size_t>(start), static_cast<size_t>(meta.total_compressed_size)), meta,
-                        column, row_groups_[g].num_rows, budget, out);
+      read_column_chunk(bytes_.subspan(static_cast<size_t>(start), static_cast<size_t>(meta.total_compressed_size)),
+                        meta, column, row_groups_[g].num_rows, budget, out);
     } catch (const OverBudget&) {
       throw;
     } catch (const Error& e) {

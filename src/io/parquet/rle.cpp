@@ -15,8 +15,7 @@ int bit_width_for(uint64_t max_value) {
   return width;
 }
 
-void decode_rle_hybrid(std::span<const uint8_t> bytes, int bit_width, size_t count,
-                       std::vector<uint32_t>& out) {
+void decode_rle_hybrid(std::span<const uint8_t> bytes, int bit_width, size_t count, std::vector<uint32_t>& out) {
   check(bit_width >= 0 && bit_width <= 32, "RLE bit width ", bit_width, " is not in 0..32");
   size_t pos = 0;
   size_t left = count;

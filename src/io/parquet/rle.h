@@ -12,8 +12,7 @@ namespace fibertune::parquet {
 
 // Appends `count` values of `bit_width` bits (0..32) decoded from `bytes` to `out`. Throws
 // fibertune::Error when the runs end before `count` values or a run overruns the bytes.
-void decode_rle_hybrid(std::span<const uint8_t> bytes, int bit_width, size_t count,
-                       std::vector<uint32_t>& out);
+void decode_rle_hybrid(std::span<const uint8_t> bytes, int bit_width, size_t count, std::vector<uint32_t>& out);
 
 // Appends the hybrid encoding of `values` (each < 2^bit_width) to `out`: runs of 8 or more equal
 // values as RLE runs, the rest bit-packed in groups of 8 (the last group padded with zeros).

@@ -28,7 +28,7 @@ struct ColumnDescriptor {
   PhysicalType type = PhysicalType::kBoolean;
   int32_t type_length = 0;  // FIXED_LEN_BYTE_ARRAY width
   LogicalKind logical = LogicalKind::kNone;
-  IntAnnotation integer;    // when logical == kInteger
+  IntAnnotation integer;  // when logical == kInteger
   int16_t max_definition_level = 0;
   int16_t max_repetition_level = 0;
   // The definition level of the repeated node: a list element exists when a value's definition

@@ -6,9 +6,7 @@
 
 namespace fibertune::parquet::thrift {
 
-void Decoder::enter() {
-  check(++depth_ <= kMaxDepth, "thrift: nesting deeper than ", kMaxDepth, " at byte ", pos_);
-}
+void Decoder::enter() { check(++depth_ <= kMaxDepth, "thrift: nesting deeper than ", kMaxDepth, " at byte ", pos_); }
 
 void Decoder::begin_struct() {
   enter();
@@ -36,8 +34,8 @@ uint64_t Decoder::varint() {
 }
 
 void Decoder::skip_bytes(uint64_t count) {
-  check(count <= bytes_.size() - pos_, "thrift: ", count, "-byte value at byte ", pos_,
-        " runs past the end (", bytes_.size(), " bytes)");
+  check(count <= bytes_.size() - pos_, "thrift: ", count, "-byte value at byte ", pos_, " runs past the end (",
+        bytes_.size(), " bytes)");
   pos_ += count;
 }
 
@@ -58,8 +56,8 @@ FieldHeader Decoder::next_field() {
 void Decoder::expect(const FieldHeader& field, uint8_t type) const {
   const bool is_bool = type == kTrue || type == kFalse;
   const bool ok = is_bool ? (field.type == kTrue || field.type == kFalse) : field.type == type;
-  check(ok, "thrift: field ", field.id, " has compact type ", int{field.type}, ", expected ",
-        int{type}, " (before byte ", pos_, ")");
+  check(ok, "thrift: field ", field.id, " has compact type ", int{field.type}, ", expected ", int{type},
+        " (before byte ", pos_, ")");
 }
 
 bool Decoder::read_bool(const FieldHeader& field) {
@@ -75,8 +73,7 @@ int8_t Decoder::read_byte(const FieldHeader& field) {
 int32_t Decoder::read_i32(const FieldHeader& field) {
   expect(field, kI32);
   const int64_t value = zigzag(varint());
-  check(value >= INT32_MIN && value <= INT32_MAX, "thrift: field ", field.id, " value ", value,
-        " does not fit i32");
+  check(value >= INT32_MIN && value <= INT32_MAX, "thrift: field ", field.id, " value ", value, " does not fit i32");
   return static_cast<int32_t>(value);
 }
 
@@ -106,8 +103,8 @@ ListHeader Decoder::read_list(const FieldHeader& field, uint8_t element_type) {
   uint64_t size = header >> 4;
   if (size == 15) size = varint();
   // Every element takes at least one byte, so a longer list cannot be in the buffer.
-  check(size <= bytes_.size() - pos_, "thrift: list of ", size, " elements at byte ", pos_,
-        " is longer than the ", bytes_.size() - pos_, " bytes left");
+  check(size <= bytes_.size() - pos_, "thrift: list of ", size, " elements at byte ", pos_, " is longer than the ",
+        bytes_.size() - pos_, " bytes left");
   list.size = static_cast<uint32_t>(size);
   const bool bool_ok = element_type == kTrue && (list.element_type == kTrue || list.element_type == kFalse);
   check(size == 0 || bool_ok || list.element_type == element_type, "thrift: list field ", field.id,
@@ -118,22 +115,13 @@ ListHeader Decoder::read_list(const FieldHeader& field, uint8_t element_type) {
 void Decoder::skip(uint8_t type) {
   switch (type) {
     case kTrue:
-    case kFalse:
-      return;  // the value is in the field header
-    case kByte:
-      byte();
-      return;
+    case kFalse: return;  // the value is in the field header
+    case kByte: byte(); return;
     case kI16:
     case kI32:
-    case kI64:
-      varint();
-      return;
-    case kDouble:
-      skip_bytes(8);
-      return;
-    case kBinary:
-      skip_bytes(varint());
-      return;
+    case kI64: varint(); return;
+    case kDouble: skip_bytes(8); return;
+    case kBinary: skip_bytes(varint()); return;
     case kStruct: {
       begin_struct();
       for (FieldHeader f = next_field(); f.type != kStop; f = next_field()) skip(f.type);
@@ -146,12 +134,14 @@ void Decoder::skip(uint8_t type) {
       const uint8_t header = byte();
       uint64_t size = header >> 4;
       if (size == 15) size = varint();
-      check(size <= bytes_.size() - pos_, "thrift: list of ", size, " elements at byte ", pos_,
-            " runs past the end");
+      check(size <= bytes_.size() - pos_, "thrift: list of ", size, " elements at byte ", pos_, " runs past the end");
       const uint8_t element = header & 0x0f;
       for (uint64_t i = 0; i < size; ++i) {
         // Boolean list elements are one byte each, unlike boolean fields.
-        if (element == kTrue || element == kFalse) byte(); else skip(element);
+        if (element == kTrue || element == kFalse)
+          byte();
+        else
+          skip(element);
       }
       --depth_;
       return;
@@ -160,20 +150,21 @@ void Decoder::skip(uint8_t type) {
       enter();
       const uint64_t size = varint();
       if (size != 0) {
-        check(size <= bytes_.size() - pos_, "thrift: map of ", size, " entries at byte ", pos_,
-              " runs past the end");
+        check(size <= bytes_.size() - pos_, "thrift: map of ", size, " entries at byte ", pos_, " runs past the end");
         const uint8_t kinds = byte();
         for (uint64_t i = 0; i < size; ++i) {
           for (const uint8_t element : {static_cast<uint8_t>(kinds >> 4), static_cast<uint8_t>(kinds & 0x0f)}) {
-            if (element == kTrue || element == kFalse) byte(); else skip(element);
+            if (element == kTrue || element == kFalse)
+              byte();
+            else
+              skip(element);
           }
         }
       }
       --depth_;
       return;
     }
-    default:
-      fail("thrift: unknown compact type ", int{type}, " at byte ", pos_);
+    default: fail("thrift: unknown compact type ", int{type}, " at byte ", pos_);
   }
 }
 

@@ -111,8 +111,8 @@ Writer::Writer(std::filesystem::path path, const SchemaBuilder& schema, WriterOp
   metadata_.created_by = options_.created_by;
   columns_ = build_schema(metadata_.schema);
   check(!columns_.empty(), "parquet: ", path_.string(), ": the schema has no columns");
-  check(codec_available(options_.compression), "parquet: ", path_.string(), ": codec ",
-        to_string(options_.compression), " is unavailable in this build");
+  check(codec_available(options_.compression), "parquet: ", path_.string(), ": codec ", to_string(options_.compression),
+        " is unavailable in this build");
   check(options_.rows_per_page > 0, "parquet: ", path_.string(), ": rows_per_page must be positive");
   temporary_ = std::make_unique<AtomicFile>(path_);
   fd_ = ::open(temporary_->path().c_str(), O_CREAT | O_WRONLY | O_TRUNC | O_CLOEXEC, 0644);
@@ -176,8 +176,8 @@ void check_column(const Column& column, const ColumnDescriptor& d, int64_t rows,
   check(column.num_rows == rows, where, column.num_rows, " rows, the first column has ", rows);
   const size_t count = value_count(column.values);
   const auto num_rows = static_cast<size_t>(rows);
-  check(column.validity.empty() || column.validity.size() == num_rows, where, "validity has ",
-        column.validity.size(), " entries for ", rows, " rows");
+  check(column.validity.empty() || column.validity.size() == num_rows, where, "validity has ", column.validity.size(),
+        " entries for ", rows, " rows");
   if (d.is_list()) {
     check(column.offsets.size() == num_rows + 1 && column.offsets.front() == 0 &&
               column.offsets.back() == static_cast<int64_t>(count),
@@ -185,8 +185,8 @@ void check_column(const Column& column, const ColumnDescriptor& d, int64_t rows,
     for (size_t r = 0; r < num_rows; ++r) {
       check(column.offsets[r] <= column.offsets[r + 1], where, "offsets decrease at row ", r);
     }
-    check(column.element_validity.empty() || column.element_validity.size() == count, where,
-          "element_validity has ", column.element_validity.size(), " entries for ", count, " values");
+    check(column.element_validity.empty() || column.element_validity.size() == count, where, "element_validity has ",
+          column.element_validity.size(), " entries for ", count, " values");
   } else {
     check(count == num_rows, where, count, " values for ", rows, " rows");
     check(column.offsets.empty() && column.element_validity.empty(), where, "offsets given for a flat column");
@@ -195,7 +195,8 @@ void check_column(const Column& column, const ColumnDescriptor& d, int64_t rows,
   const bool nullable_rows = d.is_list() ? d.repeated_definition_level >= 2 : d.max_definition_level > 0;
   const bool nullable_elements = d.is_list() && d.max_definition_level > d.repeated_definition_level;
   for (const uint8_t v : column.validity) check(v != 0 || nullable_rows, where, "null in a required column");
-  for (const uint8_t v : column.element_validity) check(v != 0 || nullable_elements, where, "null element in a list of required elements");
+  for (const uint8_t v : column.element_validity)
+    check(v != 0 || nullable_elements, where, "null element in a list of required elements");
 }
 
 // The repetition and definition levels of rows [first, last), the values they cover and the
@@ -290,12 +291,12 @@ Statistics column_statistics(const Column& column, std::span<const uint8_t> mask
 }  // namespace
 
 ColumnChunk Writer::write_chunk(const Column& column, const ColumnDescriptor& d, int64_t rows, size_t group_index) {
-  const std::string where = "parquet: " + path_.string() + ": column '" + d.path + "' row group " +
-                            std::to_string(group_index) + ": ";
+  const std::string where =
+      "parquet: " + path_.string() + ": column '" + d.path + "' row group " + std::to_string(group_index) + ": ";
   check_column(column, d, rows, where);
   const auto num_rows = static_cast<size_t>(rows);
-  const std::span<const uint8_t> mask = d.is_list() ? std::span<const uint8_t>(column.element_validity)
-                                                    : std::span<const uint8_t>(column.validity);
+  const std::span<const uint8_t> mask =
+      d.is_list() ? std::span<const uint8_t>(column.element_validity) : std::span<const uint8_t>(column.validity);
   ColumnMetaData meta;
   meta.type = d.type;
   meta.encodings = {Encoding::kPlain, Encoding::kRle};

@@ -40,10 +40,8 @@ bool is_supported(AVCodecID id) {
     case AV_CODEC_ID_AV1:
     case AV_CODEC_ID_H264:
     case AV_CODEC_ID_HEVC:
-    case AV_CODEC_ID_VP9:
-      return true;
-    default:
-      return false;
+    case AV_CODEC_ID_VP9: return true;
+    default: return false;
   }
 }
 
@@ -78,9 +76,7 @@ class Decoder::Impl {
   void send_next_packet(double timestamp_s);
   void convert(const AVFrame& frame, std::span<uint8_t> rgb);
 
-  double seconds(int64_t pts) const {
-    return static_cast<double>(pts) * av_q2d(stream_->time_base);
-  }
+  double seconds(int64_t pts) const { return static_cast<double>(pts) * av_q2d(stream_->time_base); }
   double seconds(const AVFrame& frame) const { return seconds(frame.best_effort_timestamp); }
   int64_t pts_of(double time_s) const { return std::llround(time_s / av_q2d(stream_->time_base)); }
 
@@ -111,8 +107,7 @@ class Decoder::Impl {
   std::vector<uint8_t> scratch_;  // padded RGB rows for widths swscale overruns
 };
 
-Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& options)
-    : path_(path.string()) {
+Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& options) : path_(path.string()) {
   init_ffmpeg();
   discard_ffmpeg_log();
   check(options.threads >= 0, path_, ": decoder threads must be >= 0, got ", options.threads);
@@ -142,8 +137,7 @@ Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& opt
   const char* codec_name = avcodec_get_name(parameters.codec_id);
   check(is_supported(parameters.codec_id), path_, ": unsupported video codec ", codec_name,
         " (supported: av1, h264, hevc, vp9)");
-  check(parameters.width > 0 && parameters.height > 0, path_,
-        ": the video stream has no frame size");
+  check(parameters.width > 0 && parameters.height > 0, path_, ": the video stream has no frame size");
   // The container's frame size sizes every decoded frame: bounded before the decoder opens.
   const uint64_t pixels = static_cast<uint64_t>(parameters.width) * static_cast<uint64_t>(parameters.height);
   check(pixels <= limits().video_max_pixels, path_, ": the video stream's frames are ", parameters.width, "x",
@@ -163,8 +157,7 @@ Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& opt
 
   info_.width = parameters.width;
   info_.height = parameters.height;
-  if (stream_->avg_frame_rate.num > 0 && stream_->avg_frame_rate.den > 0)
-    info_.fps = av_q2d(stream_->avg_frame_rate);
+  if (stream_->avg_frame_rate.num > 0 && stream_->avg_frame_rate.den > 0) info_.fps = av_q2d(stream_->avg_frame_rate);
   if (stream_->duration != AV_NOPTS_VALUE) {
     info_.duration_s = seconds(stream_->duration);
   } else if (format_->duration != AV_NOPTS_VALUE) {
@@ -176,9 +169,8 @@ Decoder::Impl::Impl(const std::filesystem::path& path, const DecoderOptions& opt
 }
 
 double Decoder::Impl::frame_at(double timestamp_s, std::span<uint8_t> rgb, double tolerance_s) {
-  check(rgb.size() == frame_bytes(), path_, ": an RGB buffer of ", rgb.size(),
-        " bytes cannot hold a ", info_.width, "x", info_.height, " frame (", frame_bytes(),
-        " bytes)");
+  check(rgb.size() == frame_bytes(), path_, ": an RGB buffer of ", rgb.size(), " bytes cannot hold a ", info_.width,
+        "x", info_.height, " frame (", frame_bytes(), " bytes)");
   const AVFrame& frame = nearest_frame(timestamp_s, tolerance_s);
   convert(frame, rgb);
   return seconds(frame);
@@ -193,16 +185,14 @@ const AVFrame& Decoder::Impl::nearest_frame(double timestamp_s, double tolerance
 
   const bool positioned = std::exchange(positioned_, false);
   if (!positioned || !can_decode_forward_to(timestamp_s)) seek_before(timestamp_s);
-  while (!end_of_stream_ && (held_ == 0 || seconds(*latest_) < timestamp_s))
-    decode_next(timestamp_s);
+  while (!end_of_stream_ && (held_ == 0 || seconds(*latest_) < timestamp_s)) decode_next(timestamp_s);
   positioned_ = true;
 
   // The latest frame is the first at or after the timestamp (or the last of the file), the
   // previous one the last before it: the nearest is one of the two.
   const AVFrame* nearest = nullptr;
   double distance = std::numeric_limits<double>::infinity();
-  for (const AVFrame* frame :
-       {held_ == 2 ? previous_.get() : nullptr, held_ >= 1 ? latest_.get() : nullptr}) {
+  for (const AVFrame* frame : {held_ == 2 ? previous_.get() : nullptr, held_ >= 1 ? latest_.get() : nullptr}) {
     if (frame == nullptr) continue;
     const double d = std::abs(seconds(*frame) - timestamp_s);
     if (d < distance) {
@@ -210,13 +200,11 @@ const AVFrame& Decoder::Impl::nearest_frame(double timestamp_s, double tolerance
       nearest = frame;
     }
   }
-  if (nearest == nullptr)
-    fail(path_, ": no frame could be decoded near ", seconds_text(timestamp_s), " s");
+  if (nearest == nullptr) fail(path_, ": no frame could be decoded near ", seconds_text(timestamp_s), " s");
   if (distance > tolerance_s) {
-    const bool past_end =
-        end_of_stream_ && nearest == latest_.get() && timestamp_s > seconds(*nearest);
-    fail(path_, ": no frame within ", seconds_text(tolerance_s), " s of timestamp ",
-         seconds_text(timestamp_s), " s; nearest frame at ", seconds_text(seconds(*nearest)), " s",
+    const bool past_end = end_of_stream_ && nearest == latest_.get() && timestamp_s > seconds(*nearest);
+    fail(path_, ": no frame within ", seconds_text(tolerance_s), " s of timestamp ", seconds_text(timestamp_s),
+         " s; nearest frame at ", seconds_text(seconds(*nearest)), " s",
          past_end ? " (the last frame of the video)" : "");
   }
   return *nearest;
@@ -229,12 +217,10 @@ bool Decoder::Impl::can_decode_forward_to(double timestamp_s) const {
   if (end_of_stream_) return true;
   // Decoding on is right unless the key frame at or before the timestamp lies beyond the next
   // packet to read: only then does a seek skip packets. The index holds decode times.
-  const AVIndexEntry* key =
-      avformat_index_get_entry_from_timestamp(stream_, pts_of(timestamp_s), AVSEEK_FLAG_BACKWARD);
+  const AVIndexEntry* key = avformat_index_get_entry_from_timestamp(stream_, pts_of(timestamp_s), AVSEEK_FLAG_BACKWARD);
   if (key == nullptr || last_read_dts_ == AV_NOPTS_VALUE)
     return timestamp_s - seconds(*latest_) <= kForwardDecodeWindowS;
-  const AVIndexEntry* next =
-      avformat_index_get_entry_from_timestamp(stream_, last_read_dts_ + 1, AVSEEK_FLAG_ANY);
+  const AVIndexEntry* next = avformat_index_get_entry_from_timestamp(stream_, last_read_dts_ + 1, AVSEEK_FLAG_ANY);
   return next == nullptr || key->timestamp <= next->timestamp;
 }
 
@@ -279,9 +265,7 @@ void Decoder::Impl::decode_next(double timestamp_s) {
       send_next_packet(timestamp_s);
       continue;
     }
-    if (rc < 0)
-      fail(path_, ": cannot decode the video near ", seconds_text(timestamp_s),
-           " s: ", error_text(rc));
+    if (rc < 0) fail(path_, ": cannot decode the video near ", seconds_text(timestamp_s), " s: ", error_text(rc));
     if (spare_->best_effort_timestamp == AV_NOPTS_VALUE) {
       av_frame_unref(spare_.get());
       fail(path_, ": a frame near ", seconds_text(timestamp_s), " s has no presentation time");
@@ -303,9 +287,7 @@ void Decoder::Impl::send_next_packet(double timestamp_s) {
       if (rc < 0) fail(path_, ": cannot finish decoding: ", error_text(rc));
       return;
     }
-    if (rc < 0)
-      fail(path_, ": cannot read the video near ", seconds_text(timestamp_s),
-           " s: ", error_text(rc));
+    if (rc < 0) fail(path_, ": cannot read the video near ", seconds_text(timestamp_s), " s: ", error_text(rc));
     if (packet_->stream_index != stream_->index) {
       av_packet_unref(packet_.get());
       continue;
@@ -313,31 +295,27 @@ void Decoder::Impl::send_next_packet(double timestamp_s) {
     if (packet_->dts != AV_NOPTS_VALUE) last_read_dts_ = packet_->dts;
     rc = avcodec_send_packet(codec_.get(), packet_.get());
     av_packet_unref(packet_.get());
-    if (rc < 0)
-      fail(path_, ": cannot decode the video near ", seconds_text(timestamp_s),
-           " s: ", error_text(rc));
+    if (rc < 0) fail(path_, ": cannot decode the video near ", seconds_text(timestamp_s), " s: ", error_text(rc));
     return;
   }
 }
 
 void Decoder::Impl::convert(const AVFrame& frame, std::span<uint8_t> rgb) {
   check(frame.width == info_.width && frame.height == info_.height, path_, ": the frame at ",
-        seconds_text(seconds(frame)), " s is ", frame.width, "x", frame.height,
-        " but the stream is ", info_.width, "x", info_.height);
-  if (!sws_ || frame.format != sws_format_ || frame.colorspace != sws_colorspace_ ||
-      frame.color_range != sws_range_) {
+        seconds_text(seconds(frame)), " s is ", frame.width, "x", frame.height, " but the stream is ", info_.width, "x",
+        info_.height);
+  if (!sws_ || frame.format != sws_format_ || frame.colorspace != sws_colorspace_ || frame.color_range != sws_range_) {
     // FFmpeg's plain conversion takes the SIMD yuv2rgb path (what PyAV uses). Horizontal
     // chroma interpolation with accurate rounding keeps ~1 dB more on colour gradients (43.4
     // against 42.5 dB for a yuv420p round trip of the test content) at several times the cost.
-    sws_.reset(sws_getContext(frame.width, frame.height, static_cast<AVPixelFormat>(frame.format),
-                              frame.width, frame.height, AV_PIX_FMT_RGB24,
-                              SWS_BILINEAR, nullptr, nullptr, nullptr));
-    check(sws_ != nullptr, path_, ": cannot convert ",
-          av_get_pix_fmt_name(static_cast<AVPixelFormat>(frame.format)), " frames to RGB");
+    sws_.reset(sws_getContext(frame.width, frame.height, static_cast<AVPixelFormat>(frame.format), frame.width,
+                              frame.height, AV_PIX_FMT_RGB24, SWS_BILINEAR, nullptr, nullptr, nullptr));
+    check(sws_ != nullptr, path_, ": cannot convert ", av_get_pix_fmt_name(static_cast<AVPixelFormat>(frame.format)),
+          " frames to RGB");
     // The stream's colour matrix and range (BT.601 limited when the file does not say).
     const int* coefficients = sws_getCoefficients(frame.colorspace);
-    sws_setColorspaceDetails(sws_.get(), coefficients, frame.color_range == AVCOL_RANGE_JPEG,
-                             coefficients, 1, 0, 1 << 16, 1 << 16);
+    sws_setColorspaceDetails(sws_.get(), coefficients, frame.color_range == AVCOL_RANGE_JPEG, coefficients, 1, 0,
+                             1 << 16, 1 << 16);
     sws_format_ = frame.format;
     sws_colorspace_ = frame.colorspace;
     sws_range_ = frame.color_range;
@@ -346,8 +324,7 @@ void Decoder::Impl::convert(const AVFrame& frame, std::span<uint8_t> rgb) {
   if (info_.width % 16 == 0) {
     uint8_t* destination[4] = {rgb.data(), nullptr, nullptr, nullptr};
     const int destination_stride[4] = {row_bytes, 0, 0, 0};
-    sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination,
-              destination_stride);
+    sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination, destination_stride);
     return;
   }
   // swscale's SIMD yuv2rgb writes whole groups of 8-16 pixels, so on a width that is not a
@@ -357,11 +334,10 @@ void Decoder::Impl::convert(const AVFrame& frame, std::span<uint8_t> rgb) {
   scratch_.resize(static_cast<size_t>(stride) * (info_.height + 1));
   uint8_t* destination[4] = {scratch_.data(), nullptr, nullptr, nullptr};
   const int destination_stride[4] = {stride, 0, 0, 0};
-  sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination,
-            destination_stride);
+  sws_scale(sws_.get(), frame.data, frame.linesize, 0, frame.height, destination, destination_stride);
   for (int y = 0; y < info_.height; ++y)
-    std::memcpy(rgb.data() + static_cast<size_t>(y) * row_bytes,
-                scratch_.data() + static_cast<size_t>(y) * stride, row_bytes);
+    std::memcpy(rgb.data() + static_cast<size_t>(y) * row_bytes, scratch_.data() + static_cast<size_t>(y) * stride,
+                row_bytes);
 }
 
 Decoder::Decoder(const std::filesystem::path& path, DecoderOptions options)
@@ -388,13 +364,11 @@ double Decoder::frame_at(double timestamp_s, std::span<uint8_t> rgb, double tole
 std::vector<Frame> Decoder::frames_at(std::span<const double> timestamps_s, double tolerance_s) {
   std::vector<Frame> frames;
   frames.reserve(timestamps_s.size());
-  for (const double timestamp_s : timestamps_s)
-    frames.push_back(frame_at(timestamp_s, tolerance_s));
+  for (const double timestamp_s : timestamps_s) frames.push_back(frame_at(timestamp_s, tolerance_s));
   return frames;
 }
 
-void Decoder::frames_at(std::span<const double> timestamps_s, std::span<uint8_t> rgb,
-                        double tolerance_s) {
+void Decoder::frames_at(std::span<const double> timestamps_s, std::span<uint8_t> rgb, double tolerance_s) {
   const size_t bytes = impl_->frame_bytes();
   check(rgb.size() == timestamps_s.size() * bytes, impl_->path(), ": an RGB buffer of ", rgb.size(),
         " bytes cannot hold ", timestamps_s.size(), " frames of ", bytes, " bytes");

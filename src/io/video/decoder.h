@@ -69,18 +69,15 @@ class Decoder {
 
   // As above, writing the pixels into `rgb`, which must hold info().width * height * 3
   // bytes; returns the frame's presentation time.
-  double frame_at(double timestamp_s, std::span<uint8_t> rgb,
-                  double tolerance_s = kDefaultToleranceS);
+  double frame_at(double timestamp_s, std::span<uint8_t> rgb, double tolerance_s = kDefaultToleranceS);
 
   // The frames nearest each timestamp, in the order given. Any order works; sorted timestamps
   // (consecutive frames of an episode) are fastest, being decoded in one forward pass.
-  std::vector<Frame> frames_at(std::span<const double> timestamps_s,
-                               double tolerance_s = kDefaultToleranceS);
+  std::vector<Frame> frames_at(std::span<const double> timestamps_s, double tolerance_s = kDefaultToleranceS);
 
   // As above into one buffer of timestamps_s.size() frames of width * height * 3 bytes each
   // (an N x H x W x 3 batch).
-  void frames_at(std::span<const double> timestamps_s, std::span<uint8_t> rgb,
-                 double tolerance_s = kDefaultToleranceS);
+  void frames_at(std::span<const double> timestamps_s, std::span<uint8_t> rgb, double tolerance_s = kDefaultToleranceS);
 
  private:
   class Impl;

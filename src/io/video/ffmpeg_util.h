@@ -35,8 +35,7 @@ struct FormatInputDeleter {
 // (to see the error of the last write); this covers every path that gives up.
 struct FormatOutputDeleter {
   void operator()(AVFormatContext* context) const {
-    if (context->pb != nullptr && !(context->oformat->flags & AVFMT_NOFILE))
-      avio_closep(&context->pb);
+    if (context->pb != nullptr && !(context->oformat->flags & AVFMT_NOFILE)) avio_closep(&context->pb);
     avformat_free_context(context);
   }
 };

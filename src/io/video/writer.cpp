@@ -108,8 +108,8 @@ Writer::Impl::Impl(const std::filesystem::path& path, int width, int height, Wri
   if (encoder == nullptr && options.encoder == kSvtAv1) {
     encoder = avcodec_find_encoder_by_name(kX264.data());
     if (encoder != nullptr) {
-      log_warn(name_, ": this FFmpeg has no libsvtav1 encoder; writing H.264 with libx264 (CRF ",
-               kX264Crf, ") instead");
+      log_warn(name_, ": this FFmpeg has no libsvtav1 encoder; writing H.264 with libx264 (CRF ", kX264Crf,
+               ") instead");
       // SVT-AV1's CRF and preset scales mean nothing to x264.
       options.crf.reset();
       options.preset.clear();
@@ -135,9 +135,7 @@ Writer::Impl::Impl(const std::filesystem::path& path, int width, int height, Wri
   if (rc < 0) fail(name_, ": cannot describe the video stream: ", error_text(rc));
 
   rc = avio_open(&format_->pb, temporary_.path().c_str(), AVIO_FLAG_WRITE);
-  if (rc < 0)
-    fail(name_, ": cannot create the temporary file ", temporary_.path().string(), ": ",
-         error_text(rc));
+  if (rc < 0) fail(name_, ": cannot create the temporary file ", temporary_.path().string(), ": ", error_text(rc));
   rc = avformat_write_header(format_.get(), nullptr);
   if (rc < 0) fail(name_, ": cannot write the container header: ", error_text(rc));
   bytes_ = std::max<int64_t>(bytes_, avio_tell(format_->pb));
@@ -185,16 +183,15 @@ void Writer::Impl::open_encoder(const AVCodec* encoder, const WriterOptions& opt
   const std::string unknown_key = unknown != nullptr ? unknown->key : "";
   av_dict_free(&settings);
   if (rc < 0) fail(name_, ": cannot open the ", encoder->name, " encoder: ", error_text(rc));
-  check(unknown_key.empty(), name_, ": the ", encoder->name, " encoder has no option ",
-        unknown_key);
+  check(unknown_key.empty(), name_, ": the ", encoder->name, " encoder has no option ", unknown_key);
 }
 
 void Writer::Impl::write(std::span<const uint8_t> rgb) {
   check(state_ == State::kOpen, name_,
         state_ == State::kClosed ? ": write after close()" : ": write after an earlier error");
   const size_t expected = static_cast<size_t>(width_) * height_ * 3;
-  check(rgb.size() == expected, name_, ": frame ", frames_, " has ", rgb.size(), " bytes; a ",
-        width_, "x", height_, " RGB frame has ", expected);
+  check(rgb.size() == expected, name_, ": frame ", frames_, " has ", rgb.size(), " bytes; a ", width_, "x", height_,
+        " RGB frame has ", expected);
   discard_ffmpeg_log();
   state_ = State::kFailed;
   // The encoder may still hold a reference to the previous frame's buffers.
@@ -233,15 +230,11 @@ void Writer::Impl::close() {
 void Writer::Impl::encode(const AVFrame* frame) {
   const KeepThreadScheduling keep;
   int rc = avcodec_send_frame(codec_.get(), frame);
-  if (rc < 0)
-    fail(name_, ": the ", encoder_name_, " encoder failed at frame ", frames_, ": ",
-         error_text(rc));
+  if (rc < 0) fail(name_, ": the ", encoder_name_, " encoder failed at frame ", frames_, ": ", error_text(rc));
   while (true) {
     rc = avcodec_receive_packet(codec_.get(), packet_.get());
     if (rc == AVERROR(EAGAIN) || rc == AVERROR_EOF) return;
-    if (rc < 0)
-      fail(name_, ": the ", encoder_name_, " encoder failed at frame ", frames_, ": ",
-           error_text(rc));
+    if (rc < 0) fail(name_, ": the ", encoder_name_, " encoder failed at frame ", frames_, ": ", error_text(rc));
     // Each packet is one frame; not every encoder says so, and the muxer needs it for the
     // duration of the last frame.
     packet_->duration = 1;
@@ -254,8 +247,7 @@ void Writer::Impl::encode(const AVFrame* frame) {
 }
 
 int64_t Writer::Impl::bytes_written() const {
-  if (state_ != State::kClosed && format_ && format_->pb)
-    return std::max<int64_t>(bytes_, avio_tell(format_->pb));
+  if (state_ != State::kClosed && format_ && format_->pb) return std::max<int64_t>(bytes_, avio_tell(format_->pb));
   return bytes_;
 }
 

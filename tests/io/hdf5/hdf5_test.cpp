@@ -20,11 +20,11 @@ namespace fibertune::hdf5 {
 namespace {
 
 namespace fs = std::filesystem;
-using fibertune::testing::TempDirTest;
 using fibertune::testing::expect_error;
+using fibertune::testing::TempDirTest;
 
-const fs::path kLiberoFixture = fs::path(FIBERTUNE_TEST_DATA_DIR) / "sources" / "libero" /
-                                "pick_up_the_red_block_demo.hdf5";
+const fs::path kLiberoFixture =
+    fs::path(FIBERTUNE_TEST_DATA_DIR) / "sources" / "libero" / "pick_up_the_red_block_demo.hdf5";
 
 class Hdf5Test : public TempDirTest {
  protected:

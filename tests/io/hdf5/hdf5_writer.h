@@ -15,11 +15,26 @@ namespace fibertune::testing {
 
 template <typename T>
 hid_t h5_native_type();
-template <> inline hid_t h5_native_type<uint8_t>() { return H5T_NATIVE_UINT8; }
-template <> inline hid_t h5_native_type<int32_t>() { return H5T_NATIVE_INT32; }
-template <> inline hid_t h5_native_type<int64_t>() { return H5T_NATIVE_INT64; }
-template <> inline hid_t h5_native_type<float>() { return H5T_NATIVE_FLOAT; }
-template <> inline hid_t h5_native_type<double>() { return H5T_NATIVE_DOUBLE; }
+template <>
+inline hid_t h5_native_type<uint8_t>() {
+  return H5T_NATIVE_UINT8;
+}
+template <>
+inline hid_t h5_native_type<int32_t>() {
+  return H5T_NATIVE_INT32;
+}
+template <>
+inline hid_t h5_native_type<int64_t>() {
+  return H5T_NATIVE_INT64;
+}
+template <>
+inline hid_t h5_native_type<float>() {
+  return H5T_NATIVE_FLOAT;
+}
+template <>
+inline hid_t h5_native_type<double>() {
+  return H5T_NATIVE_DOUBLE;
+}
 
 class H5TestWriter {
  public:
@@ -49,8 +64,8 @@ class H5TestWriter {
   // Dataset `path` of `shape` holding `values` (C order). `file_type` < 0 stores the native
   // type; gzip > 0 stores it chunked (one chunk per leading index) and deflated.
   template <typename T>
-  void dataset(const std::string& path, const std::vector<hsize_t>& shape,
-               const std::vector<T>& values, hid_t file_type = -1, int gzip = 0) {
+  void dataset(const std::string& path, const std::vector<hsize_t>& shape, const std::vector<T>& values,
+               hid_t file_type = -1, int gzip = 0) {
     const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
     H5Pset_create_intermediate_group(lcpl, 1);
     const hid_t space = H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
@@ -73,15 +88,15 @@ class H5TestWriter {
 
   // A scalar string attribute, variable-length UTF-8 (as h5py writes str) or fixed-length
   // null-padded (as h5py writes np.bytes_).
-  void string_attribute(const std::string& object, const std::string& name,
-                        const std::string& value, bool variable = true) {
+  void string_attribute(const std::string& object, const std::string& name, const std::string& value,
+                        bool variable = true) {
     const hid_t type = H5Tcopy(H5T_C_S1);
     H5Tset_cset(type, H5T_CSET_UTF8);
     H5Tset_size(type, variable ? H5T_VARIABLE : value.size() + 2);
     H5Tset_strpad(type, H5T_STR_NULLPAD);
     const hid_t space = H5Screate(H5S_SCALAR);
-    const hid_t attr = H5Acreate_by_name(file_, object.c_str(), name.c_str(), type, space,
-                                         H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    const hid_t attr =
+        H5Acreate_by_name(file_, object.c_str(), name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     EXPECT_GE(attr, 0) << object << " " << name;
     if (variable) {
       const char* p = value.c_str();
@@ -100,10 +115,10 @@ class H5TestWriter {
   template <typename T>
   void attribute(const std::string& object, const std::string& name, const std::vector<T>& values,
                  const std::vector<hsize_t>& shape = {}) {
-    const hid_t space = shape.empty() ? H5Screate(H5S_SCALAR)
-                                      : H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
-    const hid_t attr = H5Acreate_by_name(file_, object.c_str(), name.c_str(), h5_native_type<T>(),
-                                         space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    const hid_t space =
+        shape.empty() ? H5Screate(H5S_SCALAR) : H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr);
+    const hid_t attr = H5Acreate_by_name(file_, object.c_str(), name.c_str(), h5_native_type<T>(), space, H5P_DEFAULT,
+                                         H5P_DEFAULT, H5P_DEFAULT);
     EXPECT_GE(attr, 0) << object << " " << name;
     EXPECT_GE(H5Awrite(attr, h5_native_type<T>(), values.data()), 0);
     H5Aclose(attr);

@@ -163,9 +163,9 @@ TEST_F(NpyTest, ParsesHeaderLiterals) {
   EXPECT_TRUE(dict.entries[2].value.items.empty());
   EXPECT_EQ(parse_literal("(7,)", "x").items.size(), 1u);
   EXPECT_EQ(parse_literal("-9223372036854775808", "x").integer, std::numeric_limits<int64_t>::min());
-  for (const char* bad : {"(7)", "{'a' 1}", "{'a': 1,,}", "{1: 2}", "'abc", "'a\\n'", "[1]",
-                          "None", "9223372036854775808", "{'a': 1} x", "((((((((((1,),),),),),),),),),)",
-                          "{'a': 1, 'a': 2}", ""}) {
+  for (const char* bad :
+       {"(7)", "{'a' 1}", "{'a': 1,,}", "{1: 2}", "'abc", "'a\\n'", "[1]", "None", "9223372036854775808", "{'a': 1} x",
+        "((((((((((1,),),),),),),),),),)", "{'a': 1, 'a': 2}", ""}) {
     expect_error([bad] { parse_literal(bad, "x.npy"); }, {"x.npy: malformed header literal"});
   }
 }
@@ -177,28 +177,29 @@ TEST_F(NpyTest, RejectsBadFiles) {
 
   expect_error([] { decode("\x93NUM"); }, {"test.npy", "truncated"});
   expect_error([&] { decode("\x93NUMPX\x01" + std::string(1, '\0') + "\0\0"); }, {"bad magic"});
-  expect_error([&] {
-    std::string bytes = npy_with_header(good, payload);
-    bytes[6] = 4;
-    decode(bytes);
-  }, {"unsupported .npy version 4.0"});
+  expect_error(
+      [&] {
+        std::string bytes = npy_with_header(good, payload);
+        bytes[6] = 4;
+        decode(bytes);
+      },
+      {"unsupported .npy version 4.0"});
   expect_error([&] { decode(npy_with_header(good).substr(0, 20)); }, {"runs past the end"});
   expect_error([&] { decode(npy_with_header(good, payload.substr(1))); },
                {"test.npy", "shape (2,) of <f4 needs 8 bytes of data, found 7"});
   expect_error([&] { decode(npy_with_header(good, payload + "x")); }, {"found 9"});
   expect_error([&] { decode(npy_with_header("{'descr': '<c8', 'fortran_order': False, 'shape': (2,), }")); },
                {"unsupported dtype '<c8'"});
-  expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'shape': (2,), }")); },
-               {"no 'fortran_order' field"});
+  expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'shape': (2,), }")); }, {"no 'fortran_order' field"});
   expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'fortran_order': 0, 'shape': (2,), }")); },
                {"'fortran_order' must be True or False"});
   expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'fortran_order': False, 'shape': (2,), 'x': 1}")); },
                {"unexpected header field 'x'"});
   expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'fortran_order': False, 'shape': (-1,), }")); },
                {"negative dimension"});
-  expect_error([&] {
-    decode(npy_with_header("{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296), }"));
-  }, {"fit in 64 bits"});
+  expect_error(
+      [&] { decode(npy_with_header("{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296), }")); },
+      {"fit in 64 bits"});
   expect_error([&] { decode(npy_with_header("{'descr': '<f4', 'fortran_order': False, 'shape': [2], }")); },
                {"malformed header literal"});
   expect_error([&] { decode(npy_with_header("{'descr': '|O', 'fortran_order': False, 'shape': (), }")); },
@@ -207,10 +208,9 @@ TEST_F(NpyTest, RejectsBadFiles) {
 }
 
 // A header for `shape`, spelled as NumPy does.
-std::string header_for(const std::vector<int64_t>& shape, bool fortran_order,
-                       std::string_view descr) {
-  return "{'descr': '" + std::string(descr) + "', 'fortran_order': " +
-         (fortran_order ? "True" : "False") + ", 'shape': " + shape_string(shape) + ", }";
+std::string header_for(const std::vector<int64_t>& shape, bool fortran_order, std::string_view descr) {
+  return "{'descr': '" + std::string(descr) + "', 'fortran_order': " + (fortran_order ? "True" : "False") +
+         ", 'shape': " + shape_string(shape) + ", }";
 }
 
 TEST_F(NpyTest, TransposesFortranOrderAroundSizeOneDimensions) {
@@ -243,9 +243,7 @@ TEST_F(NpyTest, TransposesFortranOrderAroundSizeOneDimensions) {
 }
 
 TEST_F(NpyTest, RefusesMoreDimensionsThanNpyMaxDims) {
-  EXPECT_EQ(decode(npy_with_header(header_for(std::vector<int64_t>(64, 1), true, "<f4"),
-                                   std::string(4, '\0')))
-                .ndim(),
+  EXPECT_EQ(decode(npy_with_header(header_for(std::vector<int64_t>(64, 1), true, "<f4"), std::string(4, '\0'))).ndim(),
             64u);
   const std::string too_many = header_for(std::vector<int64_t>(65, 1), true, "<f4");
   expect_error([&] { decode(npy_with_header(too_many)); },
@@ -254,8 +252,11 @@ TEST_F(NpyTest, RefusesMoreDimensionsThanNpyMaxDims) {
   {
     ScopedLimits dims;
     dims->npy_max_dims = 3;
-    expect_error([] { decode(npy_with_header(header_for({2, 2, 2, 2}, false, "<f4"))); },
-                 {"test.npy: shape has 4 dimensions, more than 3", "npy_max_dims"});
+    expect_error(
+        [] {
+          decode(npy_with_header(header_for({2, 2, 2, 2}, false, "<f4")));
+        },
+        {"test.npy: shape has 4 dimensions, more than 3", "npy_max_dims"});
   }
   EXPECT_EQ(limits().npy_max_dims, 64u);
   // Padding does not make room for a longer literal: a header is refused before it is parsed
@@ -263,8 +264,8 @@ TEST_F(NpyTest, RefusesMoreDimensionsThanNpyMaxDims) {
   const std::string padded = header_for({2}, false, "<f4") + std::string(20000, ' ');
   expect_error([&] { decode(npy_with_header(padded, std::string(8, '\0'))); },
                {"test.npy: header of " + std::to_string(padded.size()) +
-                    " bytes is longer than the 11472 that a shape of at most 64 dimensions needs "
-                    "(the npy_max_dims limit; raise it with --limit npy_max_dims=N)"});
+                " bytes is longer than the 11472 that a shape of at most 64 dimensions needs "
+                "(the npy_max_dims limit; raise it with --limit npy_max_dims=N)"});
 }
 
 TEST_F(NpyTest, WritesAtomically) {
@@ -273,8 +274,7 @@ TEST_F(NpyTest, WritesAtomically) {
   size_t files = 0;
   for ([[maybe_unused]] const auto& entry : std::filesystem::directory_iterator(dir_)) ++files;
   EXPECT_EQ(files, 1u);  // no temporary left beside it
-  expect_error([&] { write_npy(dir_ / "no_such_dir" / "a.npy", patterned(DType::kUInt8, {4})); },
-               {"no_such_dir"});
+  expect_error([&] { write_npy(dir_ / "no_such_dir" / "a.npy", patterned(DType::kUInt8, {4})); }, {"no_such_dir"});
 }
 
 }  // namespace

@@ -1,6 +1,5 @@
 #include <gtest/gtest.h>
 
-
 #include "core/limits.h"
 #include "io/numpy/deflate.h"
 #include "io/numpy/npy.h"
@@ -13,11 +12,11 @@
 namespace fibertune::numpy {
 namespace {
 
+using fibertune::testing::write_npz;
+using fibertune::testing::ZipMethod;
 using testing::expect_error;
 using testing::fixture;
 using testing::to_bytes;
-using fibertune::testing::write_npz;
-using fibertune::testing::ZipMethod;
 
 class NpzTest : public fibertune::testing::TempDirTest {};
 
@@ -33,9 +32,7 @@ void expect_savez_arrays(const NpzFile& npz) {
 
 TEST_F(NpzTest, ReadsSavez) { expect_savez_arrays(NpzFile(fixture("savez.npz"))); }
 
-TEST_F(NpzTest, ReadsSavezCompressed) {
-  expect_savez_arrays(NpzFile(fixture("savez_compressed.npz")));
-}
+TEST_F(NpzTest, ReadsSavezCompressed) { expect_savez_arrays(NpzFile(fixture("savez_compressed.npz"))); }
 
 TEST_F(NpzTest, ReadsCalvinEpisode) {
   const NpzFile episode(fixture("episode_0000000.npz"));
@@ -105,12 +102,16 @@ TEST_F(NpzTest, ComputesCrc32) {
 
 // An archive with one member "x.npy" holding `content`, stored or deflated, from libzip.
 std::string archive(std::string_view content, bool deflate = false) {
-  return fibertune::testing::zip_bytes({{"x.npy", to_bytes(content)}}, deflate ? ZipMethod::kDeflated : ZipMethod::kStored);
+  return fibertune::testing::zip_bytes({{"x.npy", to_bytes(content)}},
+                                       deflate ? ZipMethod::kDeflated : ZipMethod::kStored);
 }
 
 // Where the first member's data begins: after its local header, name and extra field.
 size_t first_data_offset(const std::string& archive) {
-  const auto u16 = [&](size_t at) { return static_cast<size_t>(static_cast<uint8_t>(archive[at])) | static_cast<size_t>(static_cast<uint8_t>(archive[at + 1])) << 8; };
+  const auto u16 = [&](size_t at) {
+    return static_cast<size_t>(static_cast<uint8_t>(archive[at])) |
+           static_cast<size_t>(static_cast<uint8_t>(archive[at + 1])) << 8;
+  };
   return 30 + u16(26) + u16(28);
 }
 
@@ -186,11 +187,10 @@ TEST_F(NpzTest, RefusesMembersThatTogetherInflatePastTheArchivesBudget) {
   const NpzFile npz(path);
   EXPECT_EQ(npz.read("a"), zeros);
   EXPECT_EQ(npz.read("b"), zeros);
-  expect_error([&] { npz.read("c"); },
-               {path.string() + ": member 'c.npy' needs " + std::to_string(member_size) +
-                    " more bytes, over the decode budget of 1048576 bytes for a file of " +
-                    std::to_string(file_size) + " bytes",
-                "(the decode_floor_bytes limit; raise it with --limit decode_floor_bytes=N)"});
+  expect_error([&] { npz.read("c"); }, {path.string() + ": member 'c.npy' needs " + std::to_string(member_size) +
+                                            " more bytes, over the decode budget of 1048576 bytes for a file of " +
+                                            std::to_string(file_size) + " bytes",
+                                        "(the decode_floor_bytes limit; raise it with --limit decode_floor_bytes=N)"});
   // Each member is charged once: reading one again is the caller's doing, not the file's.
   EXPECT_EQ(npz.read("a"), zeros);
   // Alone, within an archive's budget of its own, the member is fine.
@@ -204,7 +204,8 @@ TEST_F(NpzTest, RefusesADeflateBombBeforeInflatingIt) {
   ASSERT_LT(bomb.size(), 4'000u);
   expect_error([&] { read_member(bomb); },
                {"a.npz: member 'x.npy' needs 2000000 more bytes, over the decode budget of 1048576 "
-                "bytes for a file of " + std::to_string(bomb.size()) + " bytes",
+                "bytes for a file of " +
+                    std::to_string(bomb.size()) + " bytes",
                 "decode_floor_bytes"});
 }
 
@@ -218,24 +219,69 @@ TEST_F(NpzTest, ReadsZip64Records) {
     for (int i = 0; i < width; ++i) bytes += static_cast<char>((value >> (8 * i)) & 0xff);
   };
   // clang-format off (one record per line, its fields in APPNOTE order), its fields in APPNOTE order.
-  put(0x04034b50, 4); put(45, 2); put(0, 2); put(0, 2); put(0, 4); put(crc, 4);
-  put(0xffffffff, 4); put(0xffffffff, 4); put(5, 2); put(20, 2);
+  put(0x04034b50, 4);
+  put(45, 2);
+  put(0, 2);
+  put(0, 2);
+  put(0, 4);
+  put(crc, 4);
+  put(0xffffffff, 4);
+  put(0xffffffff, 4);
+  put(5, 2);
+  put(20, 2);
   bytes += "x.npy";
-  put(1, 2); put(16, 2); put(content.size(), 8); put(content.size(), 8);
+  put(1, 2);
+  put(16, 2);
+  put(content.size(), 8);
+  put(content.size(), 8);
   bytes += content;
   const uint64_t directory = bytes.size();
-  put(0x02014b50, 4); put(45, 2); put(45, 2); put(0, 2); put(0, 2); put(0, 4); put(crc, 4);
-  put(0xffffffff, 4); put(0xffffffff, 4); put(5, 2); put(28, 2); put(0, 2); put(0, 2); put(0, 2);
-  put(0, 4); put(0xffffffff, 4);
+  put(0x02014b50, 4);
+  put(45, 2);
+  put(45, 2);
+  put(0, 2);
+  put(0, 2);
+  put(0, 4);
+  put(crc, 4);
+  put(0xffffffff, 4);
+  put(0xffffffff, 4);
+  put(5, 2);
+  put(28, 2);
+  put(0, 2);
+  put(0, 2);
+  put(0, 2);
+  put(0, 4);
+  put(0xffffffff, 4);
   bytes += "x.npy";
-  put(1, 2); put(24, 2); put(content.size(), 8); put(content.size(), 8); put(0, 8);
+  put(1, 2);
+  put(24, 2);
+  put(content.size(), 8);
+  put(content.size(), 8);
+  put(0, 8);
   const uint64_t directory_size = bytes.size() - directory;
   const uint64_t record = bytes.size();
-  put(0x06064b50, 4); put(44, 8); put(45, 2); put(45, 2); put(0, 4); put(0, 4); put(1, 8); put(1, 8);
-  put(directory_size, 8); put(directory, 8);
-  put(0x07064b50, 4); put(0, 4); put(record, 8); put(1, 4);
-  put(0x06054b50, 4); put(0, 2); put(0, 2); put(0xffff, 2); put(0xffff, 2); put(0xffffffff, 4);
-  put(0xffffffff, 4); put(0, 2);
+  put(0x06064b50, 4);
+  put(44, 8);
+  put(45, 2);
+  put(45, 2);
+  put(0, 4);
+  put(0, 4);
+  put(1, 8);
+  put(1, 8);
+  put(directory_size, 8);
+  put(directory, 8);
+  put(0x07064b50, 4);
+  put(0, 4);
+  put(record, 8);
+  put(1, 4);
+  put(0x06054b50, 4);
+  put(0, 2);
+  put(0, 2);
+  put(0xffff, 2);
+  put(0xffff, 2);
+  put(0xffffffff, 4);
+  put(0xffffffff, 4);
+  put(0, 2);
   // clang-format on
   EXPECT_EQ(testing::to_string(read_member(bytes)), content);
 }

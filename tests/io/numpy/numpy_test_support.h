@@ -34,9 +34,17 @@ inline std::string to_string(const std::vector<std::byte>& bytes) {
 inline double fixture_value(DType dtype, int i) {
   switch (dtype) {
     case DType::kBool: return i % 2 == 0 ? 1.0 : 0.0;
-    case DType::kInt8: case DType::kInt16: case DType::kInt32: case DType::kInt64: return i - 2;
-    case DType::kUInt8: case DType::kUInt16: case DType::kUInt32: case DType::kUInt64: return i * 40;
-    case DType::kFloat16: case DType::kFloat32: case DType::kFloat64: return (i - 2) * 0.5;
+    case DType::kInt8:
+    case DType::kInt16:
+    case DType::kInt32:
+    case DType::kInt64: return i - 2;
+    case DType::kUInt8:
+    case DType::kUInt16:
+    case DType::kUInt32:
+    case DType::kUInt64: return i * 40;
+    case DType::kFloat16:
+    case DType::kFloat32:
+    case DType::kFloat64: return (i - 2) * 0.5;
   }
   return 0;
 }

@@ -50,9 +50,8 @@ void expect_plain_data(const PyValue& data) {
   EXPECT_FALSE(data["false"].as_bool());
   std::vector<int64_t> ints;
   for (const PyValue& value : data["ints"].as_list()) ints.push_back(value.as_int());
-  EXPECT_EQ(ints, (std::vector<int64_t>{0, 255, 256, 65535, 65536, -1, -(int64_t{1} << 31),
-                                        int64_t{1} << 31, int64_t{1} << 40, -(int64_t{1} << 40),
-                                        INT64_MAX, INT64_MIN}));
+  EXPECT_EQ(ints, (std::vector<int64_t>{0, 255, 256, 65535, 65536, -1, -(int64_t{1} << 31), int64_t{1} << 31,
+                                        int64_t{1} << 40, -(int64_t{1} << 40), INT64_MAX, INT64_MIN}));
   EXPECT_EQ(data["float"].as_float(), -1.25);
   EXPECT_EQ(data["text"].as_str(), "h\xc3\xa9llo \xe2\x9c\x93");
   EXPECT_EQ(data["empty"].as_str(), "");
@@ -116,8 +115,7 @@ TEST(PickleTest, RefusesForbiddenGlobals) {
                {"refusing pickle global 'os.system' in ", "forbidden_global.npy",
                 ": only numpy.core.multiarray._reconstruct", "are allowed"});
   const auto bytes = fibertune::testing::read_bytes(fixture("forbidden_stack_global.pkl"));
-  expect_error([&] { unpickle_text(bytes); },
-               {"refusing pickle global 'builtins.eval' in test.pkl"});
+  expect_error([&] { unpickle_text(bytes); }, {"refusing pickle global 'builtins.eval' in test.pkl"});
 }
 
 TEST(PickleTest, RejectsMalformedPickles) {
@@ -125,18 +123,35 @@ TEST(PickleTest, RejectsMalformedPickles) {
   const std::string proto = "\x80\x03";
   expect_error([&] { unpickle_text(proto + "a."); }, {"test.pkl: pickle offset 2: pickle stack underflow"});
   expect_error([&] { unpickle_text(proto + "N"); }, {"truncated pickle (no STOP opcode)"});
-  expect_error([&] { unpickle_text(proto + "X\x10\x00\x00\x00" "abc."s); }, {"truncated pickle"});
+  expect_error(
+      [&] {
+        unpickle_text(proto +
+                      "X\x10\x00\x00\x00"
+                      "abc."s);
+      },
+      {"truncated pickle"});
   expect_error([&] { unpickle_text(proto + "I1\n."); }, {"unsupported pickle opcode 0x49 ('I')"});
   expect_error([&] { unpickle_text(proto + "\x81."); }, {"unsupported pickle opcode 0x81"});
   expect_error([&] { unpickle_text("\x80\x06N."); }, {"unsupported pickle protocol 6"});
   expect_error([&] { unpickle_text(proto + "h\x05."); }, {"memo key 5 was never stored"});
   expect_error([&] { unpickle_text(proto + "Nt."); }, {"no MARK"});
   expect_error([&] { unpickle_text(proto + "(N"); }, {"truncated"});
-  expect_error([&] { unpickle_text(proto + "]q\x00h\x00" "a."s); }, {"reference cycle"});
-  expect_error([&] { unpickle_text(proto + "}(]N" "u."); }, {"dict key must be a str or an int"});
+  expect_error(
+      [&] {
+        unpickle_text(proto +
+                      "]q\x00h\x00"
+                      "a."s);
+      },
+      {"reference cycle"});
+  expect_error(
+      [&] {
+        unpickle_text(proto +
+                      "}(]N"
+                      "u.");
+      },
+      {"dict key must be a str or an int"});
   expect_error([&] { unpickle_text(proto + "N]a."); }, {"expected a list to APPEND to"});
-  expect_error([&] { unpickle_text(proto + "\x8a\x09" + std::string(9, '\x01') + "."); },
-               {"does not fit in 64 bits"});
+  expect_error([&] { unpickle_text(proto + "\x8a\x09" + std::string(9, '\x01') + "."); }, {"does not fit in 64 bits"});
   expect_error([&] { unpickle_text(proto + "cnumpy\ndtype\nNR."); }, {"expected an argument tuple"});
   expect_error([&] { unpickle_text(proto + "cnumpy\nndarray\n)R."); }, {"only be rebuilt through _reconstruct"});
   // Deep nesting: 300 lists, each appended into the previous.
@@ -149,7 +164,9 @@ TEST(PickleTest, RejectsMalformedPickles) {
   for (int i = 0; i < 40; ++i) doubling += "q\x00h\x00\x86"s;
   expect_error([&] { unpickle_text(doubling + "."); }, {"expand to more than"});
   // A well-formed pickle: (1, 'a', 2.5, None) through MARK/TUPLE and BINFLOAT.
-  const PyValue tuple = unpickle_text(proto + "(K\x01X\x01\x00\x00\x00" "aG@\x04\x00\x00\x00\x00\x00\x00Nt."s);
+  const PyValue tuple = unpickle_text(proto +
+                                      "(K\x01X\x01\x00\x00\x00"
+                                      "aG@\x04\x00\x00\x00\x00\x00\x00Nt."s);
   EXPECT_EQ(tuple.as_tuple().at(2).as_float(), 2.5);
 }
 
@@ -203,9 +220,9 @@ TEST(PickleTest, LoadsADictOf200000DistinctKeys) {
 
 TEST(PickleTest, RepeatedDictKeysKeepTheirFirstPlaceAndTakeTheLastValue) {
   // {'a': 1, 'b': 2, 'a': 3, 7: 4, 7: 5} through SETITEMS and SETITEM, as Python builds it.
-  const PyValue value = unpickle_text("\x80\x04}(" + short_str("a") + int32(1) + short_str("b") +
-                                      int32(2) + short_str("a") + int32(3) + "u" + int32(7) +
-                                      int32(4) + "s" + int32(7) + int32(5) + "s.");
+  const PyValue value =
+      unpickle_text("\x80\x04}(" + short_str("a") + int32(1) + short_str("b") + int32(2) + short_str("a") + int32(3) +
+                    "u" + int32(7) + int32(4) + "s" + int32(7) + int32(5) + "s.");
   const auto& entries = value.as_dict().entries;
   ASSERT_EQ(entries.size(), 3u);
   EXPECT_EQ(std::get<std::string>(entries[0].key), "a");
@@ -219,18 +236,20 @@ TEST(PickleTest, RepeatedDictKeysKeepTheirFirstPlaceAndTakeTheLastValue) {
 // _reconstruct(ndarray, (0,), b'b'): an array waiting for BUILD.
 std::string pending_array() {
   using namespace std::string_literals;  // the opcodes contain a NUL byte
-  return "cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\nK\x00\x85" "C\x01" "b\x87R"s;
+  return "cnumpy.core.multiarray\n_reconstruct\ncnumpy\nndarray\nK\x00\x85"
+         "C\x01"
+         "b\x87R"s;
 }
 
 TEST(PickleTest, TransposesFortranOrderObjectArrays) {
   // An object array of shape (2, 1, 3) in Fortran order whose elements are their Fortran
   // indices, with dtype('O8') rebuilt as NumPy pickles it.
-  const std::string dtype = "cnumpy\ndtype\n" + short_str("O8") + "\x89\x88\x87R(K\x03" +
-                            short_str("|") + "NNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK?tb";
+  const std::string dtype = "cnumpy\ndtype\n" + short_str("O8") + "\x89\x88\x87R(K\x03" + short_str("|") +
+                            "NNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK?tb";
   std::string items = "](";
   for (int32_t f = 0; f < 6; ++f) items += int32(f);
-  const PyValue value = unpickle_text("\x80\x04" + pending_array() + "(K\x01(K\x02K\x01K\x03t" +
-                                      dtype + "\x88" + items + "etb.");
+  const PyValue value =
+      unpickle_text("\x80\x04" + pending_array() + "(K\x01(K\x02K\x01K\x03t" + dtype + "\x88" + items + "etb.");
   const PyObjectArray& array = value.as_object_array();
   EXPECT_EQ(array.shape, (std::vector<int64_t>{2, 1, 3}));
   std::vector<int64_t> c_order;
@@ -254,8 +273,7 @@ TEST(PickleTest, RefusesArraysOfTooManyDimensionsAndDeepNesting) {
 }
 
 TEST(PickleTest, RejectsNonObjectNpy) {
-  expect_error([] { read_object_npy(fixture("dtype_f4.npy")); },
-               {"dtype_f4.npy: dtype <f4 is not an object array"});
+  expect_error([] { read_object_npy(fixture("dtype_f4.npy")); }, {"dtype_f4.npy: dtype <f4 is not an object array"});
 }
 
 }  // namespace

@@ -18,7 +18,9 @@ using fibertune::testing::read_bytes;
 using fibertune::testing::TempDirTest;
 using fibertune::testing::write_bytes;
 
-std::span<const uint8_t> span_of(const std::string& s) { return {reinterpret_cast<const uint8_t*>(s.data()), s.size()}; }
+std::span<const uint8_t> span_of(const std::string& s) {
+  return {reinterpret_cast<const uint8_t*>(s.data()), s.size()};
+}
 
 class BadInput : public TempDirTest {
  protected:
@@ -95,8 +97,8 @@ TEST_F(BadInput, CorruptFooterThrift) {
   // A footer cut short inside a struct.
   bad = good_;
   const uint32_t shorter = footer_length() / 2;
-  const std::string cut = good_.substr(0, good_.size() - 8 - footer_length()) +
-                          good_.substr(good_.size() - 8 - footer_length(), shorter);
+  const std::string cut =
+      good_.substr(0, good_.size() - 8 - footer_length()) + good_.substr(good_.size() - 8 - footer_length(), shorter);
   std::string file = cut;
   file.append(reinterpret_cast<const char*>(&shorter), 4);
   file += "PAR1";
@@ -127,8 +129,9 @@ TEST_F(BadInput, PageRunsPastTheChunk) {
 }
 
 TEST_F(BadInput, UnknownCodec) {
-  expect_error(with_footer([](FileMetaData& m) { m.row_groups[0].columns[2].meta_data->codec = static_cast<Codec>(42); }),
-               "column 'timestamp' row group 0: page at chunk offset 0: codec <42> is not supported", "timestamp");
+  expect_error(
+      with_footer([](FileMetaData& m) { m.row_groups[0].columns[2].meta_data->codec = static_cast<Codec>(42); }),
+      "column 'timestamp' row group 0: page at chunk offset 0: codec <42> is not supported", "timestamp");
 }
 
 TEST_F(BadInput, UnknownEncoding) {
@@ -142,7 +145,8 @@ TEST_F(BadInput, UnknownEncoding) {
   ASSERT_EQ(encoded.size(), header_size);
   std::string bad = good_;
   bad.replace(offset, header_size, encoded);
-  expect_error(bad, "column 'index' row group 0: page at chunk offset 0: value encoding <60> is not supported", "index");
+  expect_error(bad, "column 'index' row group 0: page at chunk offset 0: value encoding <60> is not supported",
+               "index");
 }
 
 TEST_F(BadInput, LevelAndValueCountsDisagree) {
@@ -156,8 +160,10 @@ TEST_F(BadInput, LevelAndValueCountsDisagree) {
 }
 
 TEST_F(BadInput, SchemaDisagreesWithRowGroups) {
-  expect_error(with_footer([](FileMetaData& m) { m.row_groups[0].columns.pop_back(); }), "row group 0 has 10 column chunks");
-  expect_error(with_footer([](FileMetaData& m) { m.schema[0].num_children += 1; }), "footer: schema ends inside a group");
+  expect_error(with_footer([](FileMetaData& m) { m.row_groups[0].columns.pop_back(); }),
+               "row group 0 has 10 column chunks");
+  expect_error(with_footer([](FileMetaData& m) { m.schema[0].num_children += 1; }),
+               "footer: schema ends inside a group");
 }
 
 TEST_F(BadInput, EveryTruncationFailsCleanly) {

@@ -67,7 +67,8 @@ std::string delta_binary_packed(const std::vector<int64_t>& v) {
     std::string widths, bodies;
     for (size_t m = 0; m < 4; ++m) {
       uint64_t max = 0;
-      for (size_t k = 32 * m; k < std::min(deltas.size(), 32 * m + 32); ++k) max = std::max<uint64_t>(max, deltas[k] - min);
+      for (size_t k = 32 * m; k < std::min(deltas.size(), 32 * m + 32); ++k)
+        max = std::max<uint64_t>(max, deltas[k] - min);
       const int width = bit_width_for(max);
       widths.push_back(static_cast<char>(width));
       std::string bits(static_cast<size_t>(4 * width), '\0');  // 32 values of `width` bits
@@ -116,7 +117,9 @@ std::string page(PageHeader header, const std::string& body, std::optional<int32
 }
 
 // `footer` closed by its length and the magic.
-std::string footer_tail(const std::string& footer) { return footer + le32(static_cast<uint32_t>(footer.size())) + "PAR1"; }
+std::string footer_tail(const std::string& footer) {
+  return footer + le32(static_cast<uint32_t>(footer.size())) + "PAR1";
+}
 
 struct OneColumn {
   ValueType type = ValueType::kInt64;
@@ -289,9 +292,9 @@ TEST_F(Budgets, StreamsThatEndShortOfOrBeyondTheDeclaredSize) {
     const std::string name = to_string(codec);
     const std::string body = compress(codec, std::string(8000, '\0'));
     // Within the budget, so only the stream's own end can show the lie.
-    expect_refused(one_column_file({.codec = codec, .rows = 1000},
-                                   page(data_page(1000, Encoding::kPlain), body, 100'000'000)),
-                   {"page at chunk offset 0: " + name + " data expands to 8000 bytes, not 100000000"});
+    expect_refused(
+        one_column_file({.codec = codec, .rows = 1000}, page(data_page(1000, Encoding::kPlain), body, 100'000'000)),
+        {"page at chunk offset 0: " + name + " data expands to 8000 bytes, not 100000000"});
     expect_refused(one_column_file({.codec = codec, .rows = 10}, page(data_page(10, Encoding::kPlain), body, 80)),
                    {"page at chunk offset 0: " + name + " data expands to more than 80 bytes"});
   }
@@ -312,9 +315,10 @@ TEST_F(Budgets, SnappyLengthHeaderBeyondItsData) {
 TEST_F(Budgets, TooManySchemaElements) {
   std::vector<SchemaElement> elements{group_element("schema", 70'000)};
   for (int i = 0; i < 70'000; ++i) elements.push_back(leaf_element("c"));
-  expect_refused(schema_file(elements),
-                 {"footer: schema declares 70001 elements, more than the 65536 allowed (the parquet_max_schema_elements "
-                  "limit; raise it with --limit parquet_max_schema_elements=N)"});
+  expect_refused(
+      schema_file(elements),
+      {"footer: schema declares 70001 elements, more than the 65536 allowed (the parquet_max_schema_elements "
+       "limit; raise it with --limit parquet_max_schema_elements=N)"});
 }
 
 std::vector<SchemaElement> nested(int depth) {
@@ -388,9 +392,10 @@ TEST_F(Budgets, ThriftListLongerThanTheFooter) {
 TEST(Budget, CountTimesWidthThatOverflowsIsRefused) {
   Budget budget("f.parquet", 10);
   budget.at("column 'x' row group 0");
-  fibertune::testing::expect_error([&] { budget.take(std::numeric_limits<uint64_t>::max() / 2, 3, "decoding values"); },
-                                   {"parquet: f.parquet: column 'x' row group 0: decoding values (9223372036854775807 x 3 "
-                                    "bytes) overflows 64 bits"});
+  fibertune::testing::expect_error(
+      [&] { budget.take(std::numeric_limits<uint64_t>::max() / 2, 3, "decoding values"); },
+      {"parquet: f.parquet: column 'x' row group 0: decoding values (9223372036854775807 x 3 "
+       "bytes) overflows 64 bits"});
 }
 
 // ---- legitimate files --------------------------------------------------------------------------
@@ -415,8 +420,8 @@ TEST_F(Budgets, LerobotTableReadsWithinSixteenTimesItsSize) {
         const Reader reader = Reader::open(file);
         for (const ColumnDescriptor& c : reader.schema()) reader.read_column(c.path);
       },
-      {"parquet: " + file.string() + ": column '",
-       "over the decode budget of " + std::to_string(size) + " bytes for a file of " + std::to_string(size) + " bytes"});
+      {"parquet: " + file.string() + ": column '", "over the decode budget of " + std::to_string(size) +
+                                                       " bytes for a file of " + std::to_string(size) + " bytes"});
 }
 
 TEST_F(Budgets, RaisingTheFloorLetsAConstantColumnThrough) {

@@ -85,13 +85,21 @@ TEST_P(NullsFixture, ReadsNullsEmptyListsAndNullElements) {
   const Column list = reader.read_column("opt_list");
   for (int64_t i = 0; i < kRows; ++i) {
     EXPECT_EQ(i64.is_null(i), i % 4 == 1) << i;
-    if (!i64.is_null(i)) { EXPECT_EQ(i64.get<int64_t>()[i], i * 1000); }
+    if (!i64.is_null(i)) {
+      EXPECT_EQ(i64.get<int64_t>()[i], i * 1000);
+    }
     EXPECT_EQ(dbl.is_null(i), i % 3 == 0) << i;
-    if (!dbl.is_null(i)) { EXPECT_EQ(dbl.get<double>()[i], i * 1.5); }
+    if (!dbl.is_null(i)) {
+      EXPECT_EQ(dbl.get<double>()[i], i * 1.5);
+    }
     EXPECT_EQ(str.is_null(i), i % 5 == 2) << i;
-    if (!str.is_null(i)) { EXPECT_EQ(str.get<std::string>()[i], std::string("s").append(std::to_string(i))); }
+    if (!str.is_null(i)) {
+      EXPECT_EQ(str.get<std::string>()[i], std::string("s").append(std::to_string(i)));
+    }
     EXPECT_EQ(flag.is_null(i), i % 6 == 5) << i;
-    if (!flag.is_null(i)) { EXPECT_EQ(flag.get<uint8_t>()[i], i % 3 == 0 ? 1 : 0); }
+    if (!flag.is_null(i)) {
+      EXPECT_EQ(flag.get<uint8_t>()[i], i % 3 == 0 ? 1 : 0);
+    }
 
     EXPECT_EQ(list.is_null(i), i % 7 == 3) << i;
     const int64_t length = list.offsets[i + 1] - list.offsets[i];
@@ -105,7 +113,9 @@ TEST_P(NullsFixture, ReadsNullsEmptyListsAndNullElements) {
       const bool element_null = (i + k) % 5 == 0;
       ASSERT_FALSE(list.element_validity.empty());
       EXPECT_EQ(list.element_validity[slot] == 0, element_null) << i << "/" << k;
-      if (!element_null) { EXPECT_EQ(list.get<int32_t>()[slot], i * 10 + k); }
+      if (!element_null) {
+        EXPECT_EQ(list.get<int32_t>()[slot], i * 10 + k);
+      }
     }
   }
 }
@@ -129,7 +139,9 @@ TEST(HyparquetFixture, ReadsEveryColumnExactly) {
     EXPECT_EQ(small[i], i - 45);
     EXPECT_EQ(flag[i], i % 2 == 0 ? 1 : 0);
     EXPECT_EQ(label.is_null(i), i % 9 == 4) << i;
-    if (!label.is_null(i)) { EXPECT_EQ(label.get<std::string>()[i], "label " + std::to_string(i % 4)); }
+    if (!label.is_null(i)) {
+      EXPECT_EQ(label.get<std::string>()[i], "label " + std::to_string(i % 4));
+    }
     EXPECT_EQ(delta[i], i * i);
   }
 }

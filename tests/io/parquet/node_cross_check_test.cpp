@@ -72,7 +72,7 @@ json expected_rows(int64_t rows) {
 class NodeCrossCheck : public fibertune::testing::TempDirTest {};
 
 TEST_F(NodeCrossCheck, HyparquetReadsWhatWeWrite) {
-  if (run("node --version") .empty()) GTEST_SKIP() << "node is not installed; install nodejs to run this check";
+  if (run("node --version").empty()) GTEST_SKIP() << "node is not installed; install nodejs to run this check";
   if (!std::filesystem::exists(kScriptDir / "node_modules" / "hyparquet")) {
     GTEST_SKIP() << "hyparquet is not installed; run: cd " << kScriptDir.string()
                  << " && npm install --no-save --no-package-lock parquet-wasm apache-arrow hyparquet hyparquet-writer";

@@ -53,7 +53,8 @@ TEST_P(RoundTrip, EveryColumnOfSeveralRowGroupsAndPages) {
   std::vector<Column> expected = lerobot_columns(0, 75);
   const std::vector<ColumnDescriptor>& schema = reader.schema();
   ASSERT_EQ(schema.size(), expected.size());
-  for (size_t c = 0; c < schema.size(); ++c) expect_same(expected[c], reader.read_column(schema[c].path), schema[c].path);
+  for (size_t c = 0; c < schema.size(); ++c)
+    expect_same(expected[c], reader.read_column(schema[c].path), schema[c].path);
   EXPECT_EQ(schema[9].path, "observation.image.bytes");
   EXPECT_EQ(schema[10].path, "observation.image.path");
   EXPECT_EQ(schema[7].logical, LogicalKind::kString);

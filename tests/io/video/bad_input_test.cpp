@@ -55,9 +55,7 @@ std::string silent_wav() {
   return bytes;
 }
 
-TEST_F(VideoBadInput, MissingFile) {
-  expect_open_fails(dir_ / "missing.mp4", "No such file or directory");
-}
+TEST_F(VideoBadInput, MissingFile) { expect_open_fails(dir_ / "missing.mp4", "No such file or directory"); }
 
 TEST_F(VideoBadInput, TextFileNamedMp4) {
   const auto path = dir_ / "notes.mp4";
@@ -81,8 +79,8 @@ TEST_F(VideoBadInput, PlaylistNamedMp4DoesNotOpenWhatItLists) {
   // An HLS playlist is text FFmpeg would otherwise demux, opening each listed file or URL.
   write_synthetic_video(dir_ / "secret.mkv", 64, 64, 4, {.encoder = "libx264"});
   const auto path = dir_ / "playlist.mp4";
-  write_bytes(path, "#EXTM3U\n#EXT-X-TARGETDURATION:1\n#EXTINF:1.0,\n" + (dir_ / "secret.mkv").string() +
-                        "\n#EXT-X-ENDLIST\n");
+  write_bytes(
+      path, "#EXTM3U\n#EXT-X-TARGETDURATION:1\n#EXTINF:1.0,\n" + (dir_ / "secret.mkv").string() + "\n#EXT-X-ENDLIST\n");
   expect_open_fails(path, "cannot open video");
 }
 
@@ -153,8 +151,7 @@ TEST_F(VideoBadInput, CorruptPayloadThrowsOrDecodesButNeverCrashes) {
   // Noise over the middle of the file (the coded frames; the index at the end is intact).
   std::string bytes = read_bytes(av1_video().path);
   std::mt19937 random(3);
-  for (size_t i = bytes.size() / 4; i < bytes.size() / 2; ++i)
-    bytes[i] = static_cast<char>(random());
+  for (size_t i = bytes.size() / 4; i < bytes.size() / 2; ++i) bytes[i] = static_cast<char>(random());
   const auto path = dir_ / "corrupt.mp4";
   write_bytes(path, bytes);
 

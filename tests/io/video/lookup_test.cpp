@@ -17,8 +17,7 @@
 namespace fibertune::testing {
 namespace {
 
-int marker_at(video::Decoder& decoder, double timestamp_s,
-              double tolerance_s = video::kDefaultToleranceS) {
+int marker_at(video::Decoder& decoder, double timestamp_s, double tolerance_s = video::kDefaultToleranceS) {
   const auto& info = decoder.info();
   return read_marker(decoder.frame_at(timestamp_s, tolerance_s).rgb, info.width, info.height);
 }
@@ -53,8 +52,7 @@ TEST_F(VideoLookupOwnFile, RandomAccessWithBFramesAndLongGops) {
   // frames wanted, and a key frame every 30 frames makes most frames depend on others.
   const auto path = dir_ / "bframes.mp4";
   constexpr int kFrames = 75;
-  write_synthetic_video(path, 64, 64, kFrames,
-                        {.encoder = "libx264", .gop = 30, .preset = "veryfast"});
+  write_synthetic_video(path, 64, 64, kFrames, {.encoder = "libx264", .gop = 30, .preset = "veryfast"});
   std::vector<int> order(kFrames);
   std::iota(order.begin(), order.end(), 0);
   std::shuffle(order.begin(), order.end(), std::mt19937(11));
@@ -109,8 +107,7 @@ TEST(VideoLookup, FindsFramesOfConcatenatedEpisodes) {
   for (int frame = 5; frame < 15; ++frame)
     timestamps.push_back(static_cast<double>(kEpisodeFrames + frame) / video.fps);
   const auto frames = decoder.frames_at(timestamps);
-  for (int k = 0; k < 10; ++k)
-    EXPECT_EQ(read_marker(frames[k].rgb, video.width, video.height), kEpisodeFrames + 5 + k);
+  for (int k = 0; k < 10; ++k) EXPECT_EQ(read_marker(frames[k].rgb, video.width, video.height), kEpisodeFrames + 5 + k);
 }
 
 TEST(VideoLookup, LastFrameIsFoundAndThePastEndFails) {
@@ -132,8 +129,7 @@ TEST(VideoLookup, NegativeAndNonFiniteTimestampsFail) {
   const std::string negative = error_of([&] { decoder.frame_at(-0.5); });
   EXPECT_NE(negative.find(video.path.string()), std::string::npos) << negative;
   EXPECT_NE(negative.find("before the start"), std::string::npos) << negative;
-  EXPECT_NE(error_of([&] { decoder.frame_at(std::nan("")); }).find("not a finite"),
-            std::string::npos);
+  EXPECT_NE(error_of([&] { decoder.frame_at(std::nan("")); }).find("not a finite"), std::string::npos);
 }
 
 TEST(VideoLookup, BufferOfTheWrongSizeIsRejected) {
@@ -141,8 +137,7 @@ TEST(VideoLookup, BufferOfTheWrongSizeIsRejected) {
   std::vector<uint8_t> small(100);
   EXPECT_NE(error_of([&] { decoder.frame_at(0.0, small); }).find("cannot hold"), std::string::npos);
   const std::vector<double> timestamps{0.0, 1 / 30.0};
-  EXPECT_NE(error_of([&] { decoder.frames_at(timestamps, small); }).find("cannot hold"),
-            std::string::npos);
+  EXPECT_NE(error_of([&] { decoder.frames_at(timestamps, small); }).find("cannot hold"), std::string::npos);
 }
 
 }  // namespace

@@ -40,9 +40,7 @@ TEST(VideoRoundTrip, Av1AtDefaultCrfKeepsEveryFrameAbove35dB) {
   expect_faithful(av1_video(), "AV1 (libsvtav1 CRF 30, decoded by libdav1d)");
 }
 
-TEST(VideoRoundTrip, H264KeepsEveryFrameAbove35dB) {
-  expect_faithful(h264_video(), "H.264 (libx264 CRF 23)");
-}
+TEST(VideoRoundTrip, H264KeepsEveryFrameAbove35dB) { expect_faithful(h264_video(), "H.264 (libx264 CRF 23)"); }
 
 TEST(VideoRoundTrip, StreamInfoDescribesTheFile) {
   const auto& av1 = av1_video();
@@ -112,8 +110,7 @@ TEST_P(VideoOddWidths, DecodesIntoExactlySizedBuffers) {
   for (int i = 0; i < 3; ++i) {
     std::vector<uint8_t> buffer(bytes + kGuard, kSentinel);
     decoder.frame_at(i / 30.0, std::span<uint8_t>(buffer.data(), bytes));
-    EXPECT_TRUE(std::all_of(buffer.begin() + bytes, buffer.end(),
-                            [](uint8_t b) { return b == kSentinel; }))
+    EXPECT_TRUE(std::all_of(buffer.begin() + bytes, buffer.end(), [](uint8_t b) { return b == kSentinel; }))
         << side << "x" << side << " frame " << i << " wrote past its buffer";
     buffer.resize(bytes);
     EXPECT_GE(psnr(buffer, synthetic_frame(side, side, i)), 30.0) << side << " frame " << i;

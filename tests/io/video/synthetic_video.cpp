@@ -14,15 +14,12 @@ namespace {
 constexpr int kMarkerBits = 8;
 constexpr int kMarkerRows = 16;
 
-uint8_t to_byte(double value) {
-  return static_cast<uint8_t>(std::lround(std::clamp(value, 0.0, 255.0)));
-}
+uint8_t to_byte(double value) { return static_cast<uint8_t>(std::lround(std::clamp(value, 0.0, 255.0))); }
 
 // Removes the shared videos when the test program exits.
 struct SharedDir {
   SharedDir()
-      : path(std::filesystem::temp_directory_path() /
-             ("fibertune_video_shared_" + std::to_string(::getpid()))) {
+      : path(std::filesystem::temp_directory_path() / ("fibertune_video_shared_" + std::to_string(::getpid()))) {
     std::filesystem::remove_all(path);
     std::filesystem::create_directories(path);
   }
@@ -33,8 +30,7 @@ struct SharedDir {
   std::filesystem::path path;
 };
 
-SharedVideo make_shared_video(const std::string& name, int frames,
-                              const video::WriterOptions& options) {
+SharedVideo make_shared_video(const std::string& name, int frames, const video::WriterOptions& options) {
   static SharedDir dir;
   SharedVideo video{dir.path / name, 96, 96, options.fps, frames};
   write_synthetic_video(video.path, video.width, video.height, video.frames, options);
@@ -51,7 +47,7 @@ std::vector<uint8_t> synthetic_frame(int width, int height, int index) {
   const double blob_x = 10 + std::fmod(1.5 * index, width - 20.0);
   const double blob_y = 10 + index % 16;
   const int marker_top = height - kMarkerRows;
-  const int block_width = width / kMarkerBits;
+  const int block_width = std::max(1, width / kMarkerBits);
   for (int y = 0; y < height; ++y) {
     for (int x = 0; x < width; ++x) {
       uint8_t* pixel = &rgb[(static_cast<size_t>(y) * width + x) * 3];
@@ -75,7 +71,7 @@ std::vector<uint8_t> synthetic_frame(int width, int height, int index) {
 }
 
 int read_marker(std::span<const uint8_t> rgb, int width, int height) {
-  const int block_width = width / kMarkerBits;
+  const int block_width = std::max(1, width / kMarkerBits);
   int index = 0;
   for (int bit = 0; bit < kMarkerBits; ++bit) {
     // The middle of the block, away from the ringing at its edges.
@@ -112,14 +108,12 @@ void write_synthetic_video(const std::filesystem::path& path, int width, int hei
 }
 
 const SharedVideo& av1_video() {
-  static const SharedVideo video =
-      make_shared_video("av1.mp4", kEpisodes * kEpisodeFrames, video::WriterOptions{});
+  static const SharedVideo video = make_shared_video("av1.mp4", kEpisodes * kEpisodeFrames, video::WriterOptions{});
   return video;
 }
 
 const SharedVideo& h264_video() {
-  static const SharedVideo video =
-      make_shared_video("h264.mp4", 48, video::WriterOptions{.encoder = "libx264"});
+  static const SharedVideo video = make_shared_video("h264.mp4", 48, video::WriterOptions{.encoder = "libx264"});
   return video;
 }
 

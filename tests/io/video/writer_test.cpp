@@ -44,8 +44,7 @@ TEST_F(VideoWriter, ExceptionMidWriteLeavesNothing) {
       if (i == 5) throw std::runtime_error("the robot disconnected");
     }
     writer.close();
-  } catch (const std::runtime_error&) {
-  }
+  } catch (const std::runtime_error&) {}
   EXPECT_TRUE(dir_is_empty());
 }
 
@@ -79,8 +78,7 @@ TEST_F(VideoWriter, CloseTwiceAndWriteAfterCloseFail) {
   writer.write(synthetic_frame(64, 64, 0));
   writer.close();
   EXPECT_NE(error_of([&] { writer.close(); }).find("close() called twice"), std::string::npos);
-  EXPECT_NE(error_of([&] { writer.write(synthetic_frame(64, 64, 1)); }).find("after close()"),
-            std::string::npos);
+  EXPECT_NE(error_of([&] { writer.write(synthetic_frame(64, 64, 1)); }).find("after close()"), std::string::npos);
   EXPECT_TRUE(std::filesystem::exists(path));
 }
 
@@ -91,12 +89,9 @@ TEST_F(VideoWriter, InvalidOptionsFailNamingTheFile) {
   };
   EXPECT_NE(open(63, 64, kFast).find("positive and even"), std::string::npos);
   EXPECT_NE(open(64, 64, {.fps = 0}).find("fps must be positive"), std::string::npos);
-  EXPECT_NE(open(64, 64, {.encoder = "no-such-encoder"}).find("no encoder named no-such-encoder"),
-            std::string::npos);
-  EXPECT_NE(open(64, 64, {.encoder = "mpeg4", .preset = "fast"}).find("has no option preset"),
-            std::string::npos);
-  EXPECT_NE(open(64, 64, {.encoder = "libx264", .preset = "warp-speed"}).find(path.string()),
-            std::string::npos);
+  EXPECT_NE(open(64, 64, {.encoder = "no-such-encoder"}).find("no encoder named no-such-encoder"), std::string::npos);
+  EXPECT_NE(open(64, 64, {.encoder = "mpeg4", .preset = "fast"}).find("has no option preset"), std::string::npos);
+  EXPECT_NE(open(64, 64, {.encoder = "libx264", .preset = "warp-speed"}).find(path.string()), std::string::npos);
   EXPECT_NE(error_of([&] {
               video::Writer(dir_ / "episode.unknown-extension", 64, 64, kFast);
             }).find("cannot choose a container"),
@@ -118,8 +113,7 @@ TEST_F(VideoWriter, CrfAndPresetReachTheEncoder) {
   const double coarse = psnr_at_crf(60);
   std::cout << "AV1 frame 1 at CRF 10: " << fine << " dB, at CRF 60: " << coarse << " dB\n";
   EXPECT_GT(fine, coarse + 3);
-  const std::string message =
-      error_of([&] { video::Writer(dir_ / "x.mp4", 64, 64, {.preset = "99"}); });
+  const std::string message = error_of([&] { video::Writer(dir_ / "x.mp4", 64, 64, {.preset = "99"}); });
   EXPECT_NE(message.find("cannot open the libsvtav1 encoder"), std::string::npos) << message;
 }
 

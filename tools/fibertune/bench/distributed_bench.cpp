@@ -85,9 +85,9 @@ int run_worker(int iters) {
   sets.push_back(transformer_set("50M (12 x d512)", 12, 512));  // 50.4M in 156 tensors
   if (group.is_main()) {
     fmt::print("average_gradients on {} local Gloo ranks, {} timed calls each, float32 gradients\n",
-                static_cast<long long>(group.world_size()), iters);
-    fmt::print("{:<18} {:>10} {:>8} | {:>12} {:>10} | {:>12} {:>10} | {:>7}\n", "set", "params", "tensors", "bucketed ms",
-                "GB/s", "per-tensor ms", "GB/s", "ratio");
+               static_cast<long long>(group.world_size()), iters);
+    fmt::print("{:<18} {:>10} {:>8} | {:>12} {:>10} | {:>12} {:>10} | {:>7}\n", "set", "params", "tensors",
+               "bucketed ms", "GB/s", "per-tensor ms", "GB/s", "ratio");
   }
   // The fixed cost of one call: the layout check alone (no gradients defined).
   std::vector<torch::Tensor> no_grads{torch::zeros({1}).requires_grad_()};
@@ -110,8 +110,8 @@ int run_worker(int iters) {
       const double bytes = static_cast<double>(count(set)) * 4.0;
       const double b = bench::median(bucketed), t = bench::median(per_tensor);
       fmt::print("{:<18} {:10} {:8} | {:12.3f} {:10.3f} | {:12.3f} {:10.3f} | {:6.2f}x\n", set.name,
-                  static_cast<long long>(count(set)), set.parameters.size(), b * 1e3, bytes / b / 1e9, t * 1e3,
-                  bytes / t / 1e9, t / b);
+                 static_cast<long long>(count(set)), set.parameters.size(), b * 1e3, bytes / b / 1e9, t * 1e3,
+                 bytes / t / 1e9, t / b);
     }
   }
   if (group.is_main()) {
@@ -128,16 +128,18 @@ int main(int argc, char** argv) {
   int iters = 20;
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string flag = argv[i];
-    if (flag == "--nproc") nproc = std::atoi(argv[i + 1]);
-    else if (flag == "--iters") iters = std::atoi(argv[i + 1]);
+    if (flag == "--nproc")
+      nproc = std::atoi(argv[i + 1]);
+    else if (flag == "--iters")
+      iters = std::atoi(argv[i + 1]);
     else {
-      fmt::print(stderr,  "usage: distributed_bench [--nproc N] [--iters N]\n");
+      fmt::print(stderr, "usage: distributed_bench [--nproc N] [--iters N]\n");
       return 2;
     }
   }
   try {
     if (!fibertune::distributed_backend_available("gloo")) {
-      fmt::print(stderr,  "distributed_bench: this build has no c10d Gloo backend (Debian: libgloo-dev)\n");
+      fmt::print(stderr, "distributed_bench: this build has no c10d Gloo backend (Debian: libgloo-dev)\n");
       return 1;
     }
     if (!fibertune::is_launched_worker()) {
@@ -147,7 +149,7 @@ int main(int argc, char** argv) {
     }
     return fibertune::run_worker(std::max(1, iters));
   } catch (const std::exception& e) {
-    fmt::print(stderr,  "error: {}\n", e.what());
+    fmt::print(stderr, "error: {}\n", e.what());
     return 1;
   }
 }

@@ -2,12 +2,12 @@
 
 #include <torch/torch.h>
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <functional>
 #include <nlohmann/json.hpp>
-#include <fmt/format.h>
 
 #include "bench/timing.h"
 #include "core/atomic_file.h"
@@ -62,25 +62,33 @@ torch::Tensor sample_uncached(Pi05& model, const Pi05Observation& obs, const tor
 
 void print_table(const ModelBenchOptions& o, const torch::Device& device, int64_t len,
                  const std::vector<ModelBenchRow>& rows, double diff) {
-  fmt::print("pi0.5 {}, {} on {}, batch {}, {} camera{}, {} prompt slots, {} threads, median of {}\n",
-              o.config, o.dtype, device.str(), o.batch, o.cameras, o.cameras == 1 ? "" : "s",
-              static_cast<long long>(len), torch::get_num_threads(), o.repeat);
-  fmt::print("{:<20} {:>12} {:>12} {:>8} {:>10} {:>10}\n", "row", "median ms", "min ms", "ratio", "samples/s", "peak MiB");
+  fmt::print("pi0.5 {}, {} on {}, batch {}, {} camera{}, {} prompt slots, {} threads, median of {}\n", o.config,
+             o.dtype, device.str(), o.batch, o.cameras, o.cameras == 1 ? "" : "s", static_cast<long long>(len),
+             torch::get_num_threads(), o.repeat);
+  fmt::print("{:<20} {:>12} {:>12} {:>8} {:>10} {:>10}\n", "row", "median ms", "min ms", "ratio", "samples/s",
+             "peak MiB");
   for (const auto& r : rows)
     fmt::print("{:<20} {:12.2f} {:12.2f} {:8.2f} {:10.1f} {:>10}\n", r.name, r.median_s * 1e3, r.min_s * 1e3, r.ratio,
-                r.samples_per_s, bench::peak_mib(r.peak_bytes));
+               r.samples_per_s, bench::peak_mib(r.peak_bytes));
   fmt::print("peak memory: {}\n", memory_source(device));
   if (!std::isnan(diff)) fmt::print("cached vs uncached sampling: max |difference| {:.3g}\n", diff);
 }
 
 void write_json(const ModelBenchOptions& o, const torch::Device& device, const std::vector<ModelBenchRow>& rows,
                 double diff) {
-  nlohmann::json j = {{"config", o.config}, {"batch", o.batch}, {"cameras", o.cameras}, {"device", device.str()},
-                      {"dtype", o.dtype}, {"threads", torch::get_num_threads()},
+  nlohmann::json j = {{"config", o.config},
+                      {"batch", o.batch},
+                      {"cameras", o.cameras},
+                      {"device", device.str()},
+                      {"dtype", o.dtype},
+                      {"threads", torch::get_num_threads()},
                       {"cache_max_abs_diff", std::isnan(diff) ? nlohmann::json(nullptr) : nlohmann::json(diff)},
                       {"peak_memory_source", memory_source(device)}};
   for (const auto& r : rows) {
-    nlohmann::json row = {{"name", r.name}, {"median_s", r.median_s}, {"min_s", r.min_s}, {"ratio", r.ratio},
+    nlohmann::json row = {{"name", r.name},
+                          {"median_s", r.median_s},
+                          {"min_s", r.min_s},
+                          {"ratio", r.ratio},
                           {"samples_per_s", r.samples_per_s}};
     row["peak_bytes"] = r.peak_bytes ? nlohmann::json(*r.peak_bytes) : nlohmann::json(nullptr);
     j["rows"].push_back(row);

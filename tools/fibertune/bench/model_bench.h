@@ -23,19 +23,19 @@ namespace fibertune {
 
 struct ModelBenchOptions {
   std::string config = "pi05-tiny";  // a named config or a config JSON (models/configs.h)
-  bool train_only = false;  // only the `train` row (what bench/pi05_eager.py compares against)
+  bool train_only = false;           // only the `train` row (what bench/pi05_eager.py compares against)
   int batch = 8;
   int cameras = 2;
   int repeat = 5;
   std::string device = "cpu";     // cpu, cuda, cuda:N (timings synchronise the device)
   std::string dtype = "float32";  // the policy's precision: float32 or bfloat16 (set_precision)
-  std::string json_path;  // optional JSON copy of the table
+  std::string json_path;          // optional JSON copy of the table
 };
 
 struct ModelBenchRow {
   std::string name;
-  double median_s, min_s, ratio;  // ratio: to the row's reference (train, or sample)
-  double samples_per_s;           // batch / median_s
+  double median_s, min_s, ratio;       // ratio: to the row's reference (train, or sample)
+  double samples_per_s;                // batch / median_s
   std::optional<uint64_t> peak_bytes;  // peak memory over the row's calls (nn/device.h)
 };
 

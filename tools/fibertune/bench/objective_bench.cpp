@@ -7,11 +7,11 @@
 #include <cstdio>
 #include <functional>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
-#include "core/atomic_file.h"
 #include "bench/timing.h"
+#include "core/atomic_file.h"
 #include "core/error.h"
 #include "nn/device.h"
 #include "nn/linalg.h"
@@ -31,8 +31,7 @@ struct Shape {
 // ref: paper Appendix B.4 (pi0.5 prefix layer 8, width 2048; OpenVLA-OFT layer 16, width 4096;
 // RADIO-L teacher width 1024; adapter width 2048; 7-D action probe; batch 8 x 256 tokens).
 const Shape& find_shape(const std::string& name) {
-  static const Shape kShapes[] = {{"pi05", 8, 256, 2048, 1024, 2048, 7},
-                                  {"openvla-oft", 8, 256, 4096, 1024, 2048, 7}};
+  static const Shape kShapes[] = {{"pi05", 8, 256, 2048, 1024, 2048, 7}, {"openvla-oft", 8, 256, 4096, 1024, 2048, 7}};
   for (const auto& s : kShapes)
     if (name == s.name) return s;
   fail("unknown bench shape '", name, "' (expected pi05 or openvla-oft)");
@@ -51,11 +50,11 @@ double max_rel_diff(const torch::Tensor& a, const torch::Tensor& b) {
 // Gram matrix by syrk included). Element-wise work is not counted: the floor is the GEMM work.
 double production_flops(const Shape& s) {
   const double n = static_cast<double>(s.b * s.t), d = s.d, dt = s.dt, h = s.h, k = s.k;
-  const double filter = 2 * (4 * n * d * k + 2 * n * k * k);           // (R W^T) M W, fwd + bwd
-  const double adapter = 2 * (2 * n * (d * h + h * h + h * dt));       // fwd + input grads only
-  const double m = std::min(n, d);                                     // Gram or covariance side
-  const double rank = 2 * m * m * m                                    // V diag(g) V^T
-                      + 2 * n * d * m;                                 // X G or G X
+  const double filter = 2 * (4 * n * d * k + 2 * n * k * k);      // (R W^T) M W, fwd + bwd
+  const double adapter = 2 * (2 * n * (d * h + h * h + h * dt));  // fwd + input grads only
+  const double m = std::min(n, d);                                // Gram or covariance side
+  const double rank = 2 * m * m * m                               // V diag(g) V^T
+                      + 2 * n * d * m;                            // X G or G X
   return filter + adapter + rank;
 }
 
@@ -144,28 +143,40 @@ ObjectiveBenchRow measure_shape(const Shape& s, int repeat, const torch::Device&
 void run_objective_bench(const ObjectiveBenchOptions& options) {
   const torch::Device device = parse_device(options.device, "objective bench --device");
   fmt::print("{}\n", runtime_summary());
-  fmt::print("forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
-              "float32 on {}, median of {}; peak memory: {}\n\n", device.str(), options.repeat,
-              memory_source(device));
-  fmt::print("{:<12} {:>6} {:>5} {:>5} {:>5} {:>5} | {:>12} {:>10} {:>7} {:>12} | {:>8} {:>7} {:>10} {:>8} {:>10}\n", "shape",
-              "N", "d", "d_t", "h", "k", "production_s", "literal_s", "ratio", "max_rel_diff",
-              "GEMM_GF/s", "GFLOP", "gram_eig_s", "floor_s", "prod/floor");
+  fmt::print(
+      "forward + backward of lambda_align L_align + lambda_rank L_rank (fibertune variant), "
+      "float32 on {}, median of {}; peak memory: {}\n\n",
+      device.str(), options.repeat, memory_source(device));
+  fmt::print("{:<12} {:>6} {:>5} {:>5} {:>5} {:>5} | {:>12} {:>10} {:>7} {:>12} | {:>8} {:>7} {:>10} {:>8} {:>10}\n",
+             "shape", "N", "d", "d_t", "h", "k", "production_s", "literal_s", "ratio", "max_rel_diff", "GEMM_GF/s",
+             "GFLOP", "gram_eig_s", "floor_s", "prod/floor");
   nlohmann::json json = nlohmann::json::array();
   for (const auto& name : options.shapes) {
     const auto r = measure_shape(find_shape(name), options.repeat, device);
-    fmt::print("{:<12} {:6} {:5} {:5} {:5} {:5} | {:12.3f} {:10.3f} {:6.2f}x {:12.2e} | {:8.1f} {:7.1f} {:10.3f} {:8.3f} {:9.2f}x\n",
-                r.shape, r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s,
-                r.ratio, r.max_rel_diff, r.gemm_gflops, r.production_gflop, r.eig_s, r.floor_s,
-                r.over_floor);
+    fmt::print(
+        "{:<12} {:6} {:5} {:5} {:5} {:5} | {:12.3f} {:10.3f} {:6.2f}x {:12.2e} | {:8.1f} {:7.1f} {:10.3f} {:8.3f} {:9.2f}x\n",
+        r.shape, r.b * r.t, r.d, r.dt, r.h, r.k, r.production_s, r.literal_s, r.ratio, r.max_rel_diff, r.gemm_gflops,
+        r.production_gflop, r.eig_s, r.floor_s, r.over_floor);
     std::fflush(stdout);
-    json.push_back({{"shape", r.shape}, {"B", r.b}, {"T", r.t}, {"d", r.d}, {"d_t", r.dt},
-                    {"h", r.h}, {"k", r.k}, {"production_s", r.production_s},
-                    {"literal_s", r.literal_s}, {"ratio", r.ratio}, {"max_rel_diff", r.max_rel_diff},
-                    {"gemm_gflops", r.gemm_gflops}, {"production_gflop", r.production_gflop},
-                    {"eig_s", r.eig_s}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor},
+    json.push_back({{"shape", r.shape},
+                    {"B", r.b},
+                    {"T", r.t},
+                    {"d", r.d},
+                    {"d_t", r.dt},
+                    {"h", r.h},
+                    {"k", r.k},
+                    {"production_s", r.production_s},
+                    {"literal_s", r.literal_s},
+                    {"ratio", r.ratio},
+                    {"max_rel_diff", r.max_rel_diff},
+                    {"gemm_gflops", r.gemm_gflops},
+                    {"production_gflop", r.production_gflop},
+                    {"eig_s", r.eig_s},
+                    {"floor_s", r.floor_s},
+                    {"over_floor", r.over_floor},
                     {"device", device.str()},
-                    {"production_peak_bytes", r.production_peak_bytes ? nlohmann::json(*r.production_peak_bytes)
-                                                                      : nlohmann::json(nullptr)}});
+                    {"production_peak_bytes",
+                     r.production_peak_bytes ? nlohmann::json(*r.production_peak_bytes) : nlohmann::json(nullptr)}});
   }
   if (!options.json_path.empty()) write_file_atomically(options.json_path, json.dump(2) + "\n");
 }

@@ -17,7 +17,7 @@ struct ObjectiveBenchOptions {
   std::vector<std::string> shapes = {"pi05", "openvla-oft"};
   int repeat = 3;
   std::string device = "cpu";  // cpu, cuda, cuda:N (timings synchronise the device)
-  std::string json_path;  // optional JSON copy of the table
+  std::string json_path;       // optional JSON copy of the table
 };
 
 struct ObjectiveBenchRow {

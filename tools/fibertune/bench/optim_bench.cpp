@@ -2,11 +2,11 @@
 
 #include <torch/torch.h>
 
+#include <fmt/format.h>
 #include <cmath>
 #include <functional>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <fmt/format.h>
 #include <utility>
 
 #include "bench/timing.h"
@@ -25,8 +25,8 @@ using Named = std::vector<std::pair<std::string, torch::Tensor>>;
 // 12.58M parameters.
 Named synthetic_set(double millions, torch::ScalarType dtype) {
   const std::vector<std::pair<std::string, std::vector<int64_t>>> block = {
-      {"qkv", {3072, 1024}}, {"out", {1024, 1024}}, {"up", {4096, 1024}},
-      {"down", {1024, 4096}}, {"norm1", {1024}},    {"norm2", {1024}}};
+      {"qkv", {3072, 1024}},  {"out", {1024, 1024}}, {"up", {4096, 1024}},
+      {"down", {1024, 4096}}, {"norm1", {1024}},     {"norm2", {1024}}};
   int64_t per_block = 0;
   for (const auto& [name, shape] : block) per_block += shape[0] * (shape.size() > 1 ? shape[1] : 1);
   const auto blocks = std::max<int64_t>(1, std::llround(millions * 1e6 / static_cast<double>(per_block)));
@@ -40,7 +40,8 @@ Named synthetic_set(double millions, torch::ScalarType dtype) {
 Named model_set(const std::string& config, torch::ScalarType dtype) {
   Pi05 model(pi05_config(config));
   Named out;
-  for (const auto& item : model->named_parameters()) out.emplace_back(item.key(), item.value().detach().to(dtype).clone());
+  for (const auto& item : model->named_parameters())
+    out.emplace_back(item.key(), item.value().detach().to(dtype).clone());
   return out;
 }
 
@@ -117,9 +118,10 @@ std::vector<OptimBenchRow> run_optim_bench(const OptimBenchOptions& o) {
       t->params = leaves(values, grads);
       std::vector<torch::Tensor> ps;
       for (const auto& [name, p] : t->params) ps.push_back(p);
-      auto opt = std::make_shared<torch::optim::AdamW>(
-          ps, torch::optim::AdamWOptions(lr).betas({options.beta1, options.beta2}).eps(options.eps).weight_decay(
-                  options.weight_decay));
+      auto opt = std::make_shared<torch::optim::AdamW>(ps, torch::optim::AdamWOptions(lr)
+                                                               .betas({options.beta1, options.beta2})
+                                                               .eps(options.eps)
+                                                               .weight_decay(options.weight_decay));
       const bool clip = o.clip;
       t->step = [opt, ps, clip] {
         if (clip) torch::nn::utils::clip_grad_norm_(ps, 1.0);
@@ -127,8 +129,8 @@ std::vector<OptimBenchRow> run_optim_bench(const OptimBenchOptions& o) {
       };
       impls.push_back(std::move(t));
     }
-    for (auto [impl_name, kernel] : {std::pair{"fibertune", AdamWKernel::kAuto},
-                                     std::pair{"fibertune-foreach", AdamWKernel::kForeach}}) {
+    for (auto [impl_name, kernel] :
+         {std::pair{"fibertune", AdamWKernel::kAuto}, std::pair{"fibertune-foreach", AdamWKernel::kForeach}}) {
       auto t = std::make_unique<Impl>();
       t->name = impl_name;
       t->params = leaves(values, grads);
@@ -157,20 +159,25 @@ std::vector<OptimBenchRow> run_optim_bench(const OptimBenchOptions& o) {
     }
   }
 
-  fmt::print("AdamW step{}, {} parameters, {} threads, median of {}\n", o.clip ? " + clip_grad_norm" : "",
-              o.dtype, torch::get_num_threads(), o.repeat);
-  fmt::print("{:<18} {:<18} {:>12} {:>11} {:>11} {:>7} {:>13}\n", "set", "impl", "params", "median ms", "min ms", "ratio",
-              "max rel diff");
+  fmt::print("AdamW step{}, {} parameters, {} threads, median of {}\n", o.clip ? " + clip_grad_norm" : "", o.dtype,
+             torch::get_num_threads(), o.repeat);
+  fmt::print("{:<18} {:<18} {:>12} {:>11} {:>11} {:>7} {:>13}\n", "set", "impl", "params", "median ms", "min ms",
+             "ratio", "max rel diff");
   for (const auto& r : rows)
     fmt::print("{:<18} {:<18} {:12} {:11.3f} {:11.3f} {:7.3f} {:13.3g}\n", r.set, r.impl,
-                static_cast<long long>(r.params), r.median_s * 1e3, r.min_s * 1e3, r.ratio, r.max_rel_diff);
+               static_cast<long long>(r.params), r.median_s * 1e3, r.min_s * 1e3, r.ratio, r.max_rel_diff);
   if (!o.json_path.empty()) {
-    nlohmann::json j = {{"dtype", o.dtype}, {"clip", o.clip}, {"threads", torch::get_num_threads()},
-                        {"repeat", o.repeat}};
+    nlohmann::json j = {
+        {"dtype", o.dtype}, {"clip", o.clip}, {"threads", torch::get_num_threads()}, {"repeat", o.repeat}};
     j["rows"] = nlohmann::json::array();
     for (const auto& r : rows)
-      j["rows"].push_back({{"set", r.set}, {"impl", r.impl}, {"params", r.params}, {"median_s", r.median_s},
-                           {"min_s", r.min_s}, {"ratio", r.ratio}, {"max_rel_diff", r.max_rel_diff}});
+      j["rows"].push_back({{"set", r.set},
+                           {"impl", r.impl},
+                           {"params", r.params},
+                           {"median_s", r.median_s},
+                           {"min_s", r.min_s},
+                           {"ratio", r.ratio},
+                           {"max_rel_diff", r.max_rel_diff}});
     write_file_atomically(o.json_path, j.dump(2) + "\n");
   }
   return rows;

@@ -6,11 +6,11 @@
 #include <chrono>
 #include <functional>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
-#include "core/atomic_file.h"
 #include "bench/timing.h"
+#include "core/atomic_file.h"
 #include "core/error.h"
 #include "models/radio.h"
 #include "nn/device.h"
@@ -58,8 +58,8 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
   std::vector<RadioBenchRow> rows;
   for (const auto& name : options.variants) {
     const auto o = radio_options(name);
-    check(options.size % o.patch_size == 0, "model bench-teacher: --size ", options.size,
-          " is not a multiple of ", name, "'s patch size ", o.patch_size);
+    check(options.size % o.patch_size == 0, "model bench-teacher: --size ", options.size, " is not a multiple of ",
+          name, "'s patch size ", o.patch_size);
     torch::manual_seed(0);
     Radio radio(o);
     radio->to(device);
@@ -90,27 +90,33 @@ std::vector<RadioBenchRow> run_radio_bench(const RadioBenchOptions& options) {
     rows.push_back(row);
   }
 
-  fmt::print("RADIO teacher encode on {}, {} x {}, batch {}, median of {} ({}); peak memory: {}\n",
-              device.str(), options.size, options.size, options.batch, options.repeat,
-              runtime_summary(), memory_source(device));
+  fmt::print("RADIO teacher encode on {}, {} x {}, batch {}, median of {} ({}); peak memory: {}\n", device.str(),
+             options.size, options.size, options.batch, options.repeat, runtime_summary(), memory_source(device));
   fmt::print("{:<11} {:>7} {:>10} {:>9} {:>9} {:>10} {:>10} {:>8} {:>9}\n", "variant", "tokens", "encode_ms", "GFLOP",
-              "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor", "peak_MiB");
+             "GFLOP/s", "GEMM_GF/s", "floor_ms", "x_floor", "peak_MiB");
   for (const auto& r : rows)
     fmt::print("{:<11} {:7} {:10.2f} {:9.3f} {:9.1f} {:10.1f} {:10.2f} {:8.2f} {:>9}\n", r.variant, r.tokens,
-                r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor,
-                bench::peak_mib(r.peak_bytes));
+               r.encode_s * 1e3, r.gflop, r.gflops, r.gemm_gflops, r.floor_s * 1e3, r.over_floor,
+               bench::peak_mib(r.peak_bytes));
   for (size_t i = 1; i < rows.size(); ++i)
-    fmt::print("{} / {} encode time: {:.1f}x\n", rows[i].variant, rows[0].variant,
-                rows[i].encode_s / rows[0].encode_s);
+    fmt::print("{} / {} encode time: {:.1f}x\n", rows[i].variant, rows[0].variant, rows[i].encode_s / rows[0].encode_s);
 
   if (!options.json_path.empty()) {
     nlohmann::ordered_json j = nlohmann::ordered_json::array();
     for (const auto& r : rows)
-      j.push_back({{"variant", r.variant}, {"batch", r.batch}, {"size", r.size}, {"tokens", r.tokens},
-                   {"encode_s", r.encode_s}, {"gflop", r.gflop}, {"gflops", r.gflops},
-                   {"gemm_gflops", r.gemm_gflops}, {"floor_s", r.floor_s}, {"over_floor", r.over_floor},
-                   {"device", device.str()},
-                   {"peak_bytes", r.peak_bytes ? nlohmann::ordered_json(*r.peak_bytes) : nlohmann::ordered_json(nullptr)}});
+      j.push_back(
+          {{"variant", r.variant},
+           {"batch", r.batch},
+           {"size", r.size},
+           {"tokens", r.tokens},
+           {"encode_s", r.encode_s},
+           {"gflop", r.gflop},
+           {"gflops", r.gflops},
+           {"gemm_gflops", r.gemm_gflops},
+           {"floor_s", r.floor_s},
+           {"over_floor", r.over_floor},
+           {"device", device.str()},
+           {"peak_bytes", r.peak_bytes ? nlohmann::ordered_json(*r.peak_bytes) : nlohmann::ordered_json(nullptr)}});
     write_file_atomically(options.json_path, j.dump(2) + "\n");
   }
   return rows;

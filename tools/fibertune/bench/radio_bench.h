@@ -18,7 +18,7 @@ struct RadioBenchOptions {
   int batch = 1;
   int repeat = 5;
   std::string device = "cpu";  // cpu, cuda, cuda:N (timings synchronise the device)
-  std::string json_path;  // optional JSON copy of the table
+  std::string json_path;       // optional JSON copy of the table
 };
 
 struct RadioBenchRow {

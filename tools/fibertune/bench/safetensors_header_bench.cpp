@@ -12,8 +12,8 @@
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "bench/timing.h"
 #include "core/temp_dir.h"
@@ -46,9 +46,12 @@ void write_file(const std::filesystem::path& path, const std::string& header, in
 size_t callback_parse(const std::string& text) {
   std::vector<std::set<std::string>> open_objects;
   const auto callback = [&](int, Json::parse_event_t event, Json& parsed) {
-    if (event == Json::parse_event_t::object_start) open_objects.emplace_back();
-    else if (event == Json::parse_event_t::object_end) open_objects.pop_back();
-    else if (event == Json::parse_event_t::key) open_objects.back().insert(parsed.get<std::string>());
+    if (event == Json::parse_event_t::object_start)
+      open_objects.emplace_back();
+    else if (event == Json::parse_event_t::object_end)
+      open_objects.pop_back();
+    else if (event == Json::parse_event_t::key)
+      open_objects.back().insert(parsed.get<std::string>());
     return true;
   };
   return Json::parse(text, callback).size();
@@ -60,7 +63,8 @@ void time_both(const fibertune::TempDir& dir, int64_t tensors, bool with_former)
   const auto path = dir.path() / (std::to_string(tensors) + ".safetensors");
   write_file(path, header, tensors);
   size_t opened = 0;
-  const double ours = fibertune::bench::seconds([&] { opened = fibertune::safetensors::File::open(path).tensors().size(); });
+  const double ours =
+      fibertune::bench::seconds([&] { opened = fibertune::safetensors::File::open(path).tensors().size(); });
   fmt::print("{:9} tensors, {:5.1f} MB: File::open {:7.3f} s", opened, header.size() / 1e6, ours);
   if (with_former) {
     const double former = fibertune::bench::seconds([&] { callback_parse(header); });

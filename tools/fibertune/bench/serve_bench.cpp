@@ -6,8 +6,8 @@
 #include <thread>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "bench/timing.h"
 #include "core/assets.h"
@@ -32,12 +32,12 @@ class NullPolicy : public BatchPolicy {
   }
 };
 
-sim::Observation libero_like_observation(int64_t state_dim, const std::vector<std::string>& cameras) {
-  sim::Observation obs;
+eval::Observation libero_like_observation(int64_t state_dim, const std::vector<std::string>& cameras) {
+  eval::Observation obs;
   obs.task = "pick up the black bowl between the plate and the ramekin and place it on the plate";
   obs.state.assign(static_cast<size_t>(state_dim), 0.25f);
   for (size_t c = 0; c < cameras.size(); ++c) {
-    sim::Image image{224, 224, std::vector<uint8_t>(224 * 224 * 3)};
+    eval::Image image{224, 224, std::vector<uint8_t>(224 * 224 * 3)};
     for (size_t i = 0; i < image.rgb.size(); ++i) image.rgb[i] = static_cast<uint8_t>((i * 7 + c * 31) & 0xff);
     obs.images[cameras[c]] = std::move(image);
   }
@@ -100,11 +100,11 @@ void with_server(std::vector<std::unique_ptr<BatchPolicy>> policies, const serve
 }
 
 nlohmann::json row(const std::string& what, int clients, int64_t max_batch, const Round& r) {
-  fmt::print("  {:<34} clients {}  max_batch {:<2}  p50 {:8.3f} ms  p99 {:8.3f} ms  {:8.1f} req/s  errors {}\n",
-              what, clients, static_cast<long long>(max_batch), r.p50_ms, r.p99_ms, r.requests_per_second,
-              static_cast<long long>(r.errors));
-  return {{"what", what},           {"clients", clients},     {"max_batch", max_batch},
-          {"p50_ms", r.p50_ms},     {"p99_ms", r.p99_ms},     {"requests_per_second", r.requests_per_second},
+  fmt::print("  {:<34} clients {}  max_batch {:<2}  p50 {:8.3f} ms  p99 {:8.3f} ms  {:8.1f} req/s  errors {}\n", what,
+             clients, static_cast<long long>(max_batch), r.p50_ms, r.p99_ms, r.requests_per_second,
+             static_cast<long long>(r.errors));
+  return {{"what", what},       {"clients", clients}, {"max_batch", max_batch},
+          {"p50_ms", r.p50_ms}, {"p99_ms", r.p99_ms}, {"requests_per_second", r.requests_per_second},
           {"errors", r.errors}};
 }
 
@@ -113,7 +113,7 @@ nlohmann::json row(const std::string& what, int clients, int64_t max_batch, cons
 void run_serve_bench(const ServeBenchOptions& o) {
   nlohmann::json rows = nlohmann::json::array();
   fmt::print("serve bench: loopback; {} requests per client (null policy), {} (checkpoint)\n", o.requests,
-              o.model_requests);
+             o.model_requests);
 
   const std::vector<std::string> cameras = {"front", "wrist"};
   const auto libero = serve::obs_map("libero", {});
@@ -125,7 +125,8 @@ void run_serve_bench(const ServeBenchOptions& o) {
     rows.push_back(row("protocol (null policy, 2x224x224x3)", 1, 1, load(port, 1, o.requests, null_frame)));
   });
 
-  const auto checkpoint = o.checkpoint.empty() ? asset_path("pi05_mini_sim_base/config.json").parent_path() : o.checkpoint;
+  const auto checkpoint =
+      o.checkpoint.empty() ? asset_path("pi05_mini_sim_base/config.json").parent_path() : o.checkpoint;
   for (const int64_t max_batch : {int64_t{1}, static_cast<int64_t>(o.clients)}) {
     std::vector<std::unique_ptr<BatchPolicy>> policies;
     auto model = std::make_unique<serve::ModelBatchPolicy>(checkpoint, eval::ModelPolicyOptions{}, 0);

@@ -4,8 +4,8 @@
 #include <cstdlib>
 #include <iostream>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -32,8 +32,8 @@ Timing time_episodes(sim::PickPlaceEnv& env, int episodes) {
     const uint64_t seed = eval::trial_seed(12345, "bench", e);
     env.set_condition(env.conditions()[static_cast<size_t>(e) % 3]);
     expert.reset(seed);
-    sim::Observation obs = env.reset(seed);
-    sim::StepResult r;
+    eval::Observation obs = env.reset(seed);
+    eval::StepResult r;
     while (!r.done) {
       const auto a = expert.plan(obs, 1)[0];
       const auto start = std::chrono::steady_clock::now();
@@ -74,29 +74,25 @@ void run_sim_bench(const SimBenchOptions& o) {
     env.render("wrist");
   }
   const double per_frame_ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() /
-      frames;
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() / frames;
 
   const double sps = rendered.steps_per_second();
-  fmt::print("sim bench: {} expert episodes per configuration, {}x{} cameras, renderer {}, "
-              "LP_NUM_THREADS={}\n",
-              o.episodes, o.image_size, o.image_size, o.renderer,
-              std::getenv("LP_NUM_THREADS"));
-  fmt::print("  physics only            {:9.1f} control steps/s  ({} steps)\n",
-              physics.steps_per_second(), static_cast<long long>(physics.steps));
-  fmt::print("  physics + 2 cameras     {:9.1f} control steps/s  ({:.2f}x real time at {:.0f} Hz; "
-              "target >= 60)\n",
-              sps, sps / env.control_hz(), env.control_hz());
+  fmt::print(
+      "sim bench: {} expert episodes per configuration, {}x{} cameras, renderer {}, "
+      "LP_NUM_THREADS={}\n",
+      o.episodes, o.image_size, o.image_size, o.renderer, std::getenv("LP_NUM_THREADS"));
+  fmt::print("  physics only            {:9.1f} control steps/s  ({} steps)\n", physics.steps_per_second(),
+             static_cast<long long>(physics.steps));
+  fmt::print(
+      "  physics + 2 cameras     {:9.1f} control steps/s  ({:.2f}x real time at {:.0f} Hz; "
+      "target >= 60)\n",
+      sps, sps / env.control_hz(), env.control_hz());
   fmt::print("  one camera frame        {:9.2f} ms (render + read back)\n", per_frame_ms);
-  fmt::print("  rendering share of a step: {:.0f}%\n",
-              100.0 * (1 - sps / physics.steps_per_second()));
+  fmt::print("  rendering share of a step: {:.0f}%\n", 100.0 * (1 - sps / physics.steps_per_second()));
 
-  nlohmann::json j = {{"episodes", o.episodes},
-                      {"image_size", o.image_size},
-                      {"renderer", o.renderer},
-                      {"physics_steps_per_second", physics.steps_per_second()},
-                      {"rendered_steps_per_second", sps},
-                      {"real_time_factor", sps / env.control_hz()},
+  nlohmann::json j = {{"episodes", o.episodes},           {"image_size", o.image_size},
+                      {"renderer", o.renderer},           {"physics_steps_per_second", physics.steps_per_second()},
+                      {"rendered_steps_per_second", sps}, {"real_time_factor", sps / env.control_hz()},
                       {"frame_ms", per_frame_ms}};
   if (o.trials_per_color > 0) {
     opts.render = false;

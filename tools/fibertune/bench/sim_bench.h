@@ -11,10 +11,10 @@
 namespace fibertune {
 
 struct SimBenchOptions {
-  int episodes = 4;             // expert episodes timed per configuration
-  int image_size = 128;         // both cameras, square
+  int episodes = 4;      // expert episodes timed per configuration
+  int image_size = 128;  // both cameras, square
   std::string renderer = "osmesa";
-  int trials_per_color = 0;     // > 0: also evaluate the expert, this many trials per colour
+  int trials_per_color = 0;  // > 0: also evaluate the expert, this many trials per colour
   std::filesystem::path json_path;
 };
 

@@ -1,9 +1,9 @@
 #include "bench/train_bench.h"
 
-#include <torch/torch.h>
 #include <fmt/format.h>
 #include <signal.h>
 #include <sys/wait.h>
+#include <torch/torch.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -172,8 +172,8 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
       for (int busy : busy_states) {
         const BusyCores others(busy);
         const int used = configure_threads(threads);  // 0: the idle cores, counted beside the others
-        const auto t = time_variant(options, dataset, work / ("run_" + name + "_" + std::to_string(threads)), variant,
-                                    device);
+        const auto t =
+            time_variant(options, dataset, work / ("run_" + name + "_" + std::to_string(threads)), variant, device);
         median_of[{name, busy}] = t.median_s;
         rows.push_back({{"threads", threads},
                         {"threads_used", used},
@@ -215,11 +215,11 @@ nlohmann::json run_train_bench(const TrainBenchOptions& options) {
 }
 
 std::string format_train_bench(const nlohmann::json& r) {
-  std::string out = fmt::format("train bench: {}, batch {} x accum {}, adapter h {}, {} on {}, median of {} steps "
-                                "(loader inline)\n",
-                                r["policy"].get<std::string>(), r["batch_size"].dump(), r["grad_accum"].dump(),
-                                r["adapter_hidden"].dump(), r["dtype"].get<std::string>(), r["device"].get<std::string>(),
-                                r["timed_steps"].dump());
+  std::string out = fmt::format(
+      "train bench: {}, batch {} x accum {}, adapter h {}, {} on {}, median of {} steps "
+      "(loader inline)\n",
+      r["policy"].get<std::string>(), r["batch_size"].dump(), r["grad_accum"].dump(), r["adapter_hidden"].dump(),
+      r["dtype"].get<std::string>(), r["device"].get<std::string>(), r["timed_steps"].dump());
   constexpr const char* kRow = "{:<9}{:<6}{:<11}{:<6}{:<14}{:<12}{}\n";
   out += fmt::format(kRow, "threads", "used", "variant", "busy", "s/step", "samples/s", "peak MiB");
   for (const auto& row : r["rows"]) {
@@ -240,7 +240,8 @@ std::string format_train_bench(const nlohmann::json& r) {
     for (const char* name : {"baseline", "fibertune"}) {
       const std::string key = std::string(name) + "_busy_over_quiet";
       if (ratio.contains(key))
-        out += fmt::format("; {} beside {} busy core(s) = {:.3g}x", name, r["busy_cores"].dump(), ratio[key].get<double>());
+        out += fmt::format("; {} beside {} busy core(s) = {:.3g}x", name, r["busy_cores"].dump(),
+                           ratio[key].get<double>());
     }
     out += "\n";
   }

@@ -17,15 +17,15 @@ struct TrainBenchOptions {
   std::string teacher = "radio-tiny";
   int64_t batch_size = 8;
   int64_t grad_accum = 1;
-  int64_t adapter_hidden = 2048;  // the fixed adapter's width h (the paper's default)
-  int64_t warmup_steps = 2;     // steps run before timing (allocator, first-touch)
-  int64_t steps = 10;           // timed steps per variant
+  int64_t adapter_hidden = 2048;      // the fixed adapter's width h (the paper's default)
+  int64_t warmup_steps = 2;           // steps run before timing (allocator, first-touch)
+  int64_t steps = 10;                 // timed steps per variant
   std::vector<int> threads = {1, 2};  // 0: configure_threads' choice, the cores left idle (nn/runtime.h)
-  int busy_cores = 0;        // > 0: every row again while this many processes spin on a core each
-  int num_workers = 0;       // data.num_workers (0: the loader runs inline)
-  std::string device = "cpu";     // train.device
-  std::string dtype = "float32";  // policy.dtype (bfloat16 on CUDA)
-  std::filesystem::path work_dir;  // empty: a fresh directory under the system temp dir
+  int busy_cores = 0;                 // > 0: every row again while this many processes spin on a core each
+  int num_workers = 0;                // data.num_workers (0: the loader runs inline)
+  std::string device = "cpu";         // train.device
+  std::string dtype = "float32";      // policy.dtype (bfloat16 on CUDA)
+  std::filesystem::path work_dir;     // empty: a fresh directory under the system temp dir
 };
 
 // Runs every (threads, variant) pair, the variants interleaved per thread count, and returns

@@ -10,8 +10,8 @@
 #include <thread>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <fmt/format.h>
+#include <nlohmann/json.hpp>
 
 #include "core/atomic_file.h"
 #include "core/error.h"
@@ -140,8 +140,7 @@ double ours(const std::vector<fs::path>& files, const VideoBenchOptions& o, Tran
 // As the loader runs (data/loader.cpp): `workers` threads, worker k taking files k, k + workers,
 // ... with a single-threaded decoder and the fused transform on its own thread, into its own
 // reused buffers. Timed after an untimed warm-up round of the same work. Frames per second.
-double ours_workers(const std::vector<fs::path>& files, const VideoBenchOptions& o, int workers,
-                    bool transform) {
+double ours_workers(const std::vector<fs::path>& files, const VideoBenchOptions& o, int workers, bool transform) {
   const int threads = std::min<int>(workers, static_cast<int>(files.size()));
   std::vector<double> checksums(static_cast<size_t>(threads), 0);
   std::vector<std::string> errors(static_cast<size_t>(threads));
@@ -237,8 +236,8 @@ struct PyAvResult {
 };
 
 // PyAV's frames per second both ways, or negative values with `why` set when it cannot run.
-PyAvResult pyav(const std::vector<fs::path>& files, const VideoBenchOptions& o, int workers,
-                const fs::path& dir, std::string& why) {
+PyAvResult pyav(const std::vector<fs::path>& files, const VideoBenchOptions& o, int workers, const fs::path& dir,
+                std::string& why) {
   const auto script = dir / "pyav_decode.py";
   write_file_atomically(script, kPyAvScript);
   // Appended piece by piece: GCC 12 warns falsely (-Wstringop-overflow) on " " + std::string.
@@ -262,8 +261,7 @@ PyAvResult pyav(const std::vector<fs::path>& files, const VideoBenchOptions& o, 
     const double frames = result.at("frames").get<double>();
     return {frames / result.at("sequential_s").get<double>(), frames / result.at("threaded_s").get<double>()};
   } catch (const std::exception&) {
-    why = "PyAV did not run (" + o.python + " with Debian's python3-av): " +
-          output.substr(0, output.find('\n'));
+    why = "PyAV did not run (" + o.python + " with Debian's python3-av): " + output.substr(0, output.find('\n'));
     return {};
   }
 }
@@ -282,8 +280,7 @@ void run_video_bench(const VideoBenchOptions& o) {
     files.push_back(dir / ("camera_" + std::to_string(c) + ".mp4"));
     synthesize(files.back(), c, o);
   }
-  fmt::print("{} cameras x {} frames, {}x{} AV1 (SVT-AV1, CRF 30, GOP 2)\n\n", o.cameras, o.frames,
-              o.size, o.size);
+  fmt::print("{} cameras x {} frames, {}x{} AV1 (SVT-AV1, CRF 30, GOP 2)\n\n", o.cameras, o.frames, o.size, o.size);
   const int workers = o.workers > 0 ? o.workers : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
   std::string why;
   const PyAvResult theirs = pyav(files, o, workers, dir, why);
@@ -301,21 +298,23 @@ void run_video_bench(const VideoBenchOptions& o) {
   fmt::print("fibertune, {} loader workers (a single-threaded decoder each):\n", workers);
   row("decode to RGB", workers_decode);
   row("decode + resize-with-pad + [-1, 1], fused", workers_mine);
-  fmt::print("transforms alone, {} frames of {}x{} -> 3x{}x{}, all cores:\n", std::min(o.batch, o.frames),
-              o.size, o.size, o.target, o.target);
+  fmt::print("transforms alone, {} frames of {}x{} -> 3x{}x{}, all cores:\n", std::min(o.batch, o.frames), o.size,
+             o.size, o.target, o.target);
   fmt::print("  {:<58} {:9.2f} us/frame\n", image_kernel_has_simd() ? "fused (AVX2)" : "fused", alone.fused_us);
   fmt::print("  {:<58} {:9.2f} us/frame\n", "fused, portable C++ kernel", alone.portable_us);
   fmt::print("  {:<58} {:9.2f} us/frame ({:.1f}x; max |difference| {:.1e})\n", "LibTorch", alone.libtorch_us,
-              alone.libtorch_us / alone.fused_us, alone.max_difference);
+             alone.libtorch_us / alone.fused_us, alone.max_difference);
   const double best_ours = std::max(mine, workers_mine);
   const double best_theirs = std::max(theirs.sequential_fps, theirs.threaded_fps);
   if (best_theirs > 0) {
     fmt::print("PyAV, decode to RGB ndarray:\n");
     row("one file at a time, thread_type AUTO", theirs.sequential_fps);
     row(std::to_string(std::min<int>(workers, static_cast<int>(files.size()))) +
-            " Python threads, single-threaded decoders", theirs.threaded_fps);
-    fmt::print("{:<60} {:9.2f}x (decode alone {:.2f}x)\n", "ratio, fibertune with transforms / PyAV decode (best of each)",
-                best_ours / best_theirs, std::max(decode_only, workers_decode) / best_theirs);
+            " Python threads, single-threaded decoders",
+        theirs.threaded_fps);
+    fmt::print("{:<60} {:9.2f}x (decode alone {:.2f}x)\n",
+               "ratio, fibertune with transforms / PyAV decode (best of each)", best_ours / best_theirs,
+               std::max(decode_only, workers_decode) / best_theirs);
   } else {
     fmt::print("PyAV: not measured: {}\n", why);
   }

@@ -11,12 +11,12 @@
 namespace fibertune {
 
 struct VideoBenchOptions {
-  int cameras = 2;         // one AV1 file per camera, as a LeRobot dataset has
-  int frames = 300;        // per camera (10 s at 30 fps)
-  int size = 256;          // square frames
-  int target = 224;        // resize-with-pad size
-  int batch = 32;          // frames decoded per frames_at call (an action-chunk-sized window)
-  int workers = 0;         // loader-style worker threads; 0: one per hardware thread
+  int cameras = 2;                          // one AV1 file per camera, as a LeRobot dataset has
+  int frames = 300;                         // per camera (10 s at 30 fps)
+  int size = 256;                           // square frames
+  int target = 224;                         // resize-with-pad size
+  int batch = 32;                           // frames decoded per frames_at call (an action-chunk-sized window)
+  int workers = 0;                          // loader-style worker threads; 0: one per hardware thread
   std::string python = "/usr/bin/python3";  // an interpreter with PyAV (Debian: python3-av)
   std::filesystem::path json_path;
 };

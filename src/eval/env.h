@@ -1,6 +1,7 @@
-// The Env seam (DESIGN.md): what an evaluation runner or a recorder drives. The embedded
-// pick-place simulator implements it in-process; a remote client can implement it over the
-// serve protocol. Header-only and free of MuJoCo, so runners build without the simulator.
+// The Env seam (DESIGN.md): what an evaluation runner or a recorder drives, defined here by
+// the evaluation side that drives it. The embedded pick-place simulator (sim/) implements it
+// in-process; a remote client can implement it over the serve protocol. Header-only and free
+// of MuJoCo, so runners build without the simulator.
 #pragma once
 
 #include <array>
@@ -10,7 +11,7 @@
 #include <string>
 #include <vector>
 
-namespace fibertune::sim {
+namespace fibertune::eval {
 
 // An RGB image, HWC, rows top to bottom.
 struct Image {
@@ -29,9 +30,9 @@ struct PrivilegedState {
 };
 
 struct Observation {
-  int64_t step = 0;    // control steps since reset
-  double time = 0;     // seconds since reset
-  std::string task;    // e.g. "pick up the yellow block and place it in the box"
+  int64_t step = 0;  // control steps since reset
+  double time = 0;   // seconds since reset
+  std::string task;  // e.g. "pick up the yellow block and place it in the box"
   // Joint state in LeRobot's SO-101 units: shoulder_pan .. wrist_roll in degrees, gripper
   // 0 (closed) .. 100 (open).
   std::vector<float> state;
@@ -85,4 +86,4 @@ class Env {
   virtual std::vector<std::string> camera_names() const = 0;
 };
 
-}  // namespace fibertune::sim
+}  // namespace fibertune::eval
