@@ -1,5 +1,5 @@
-// Helpers shared by the tests: a per-test temporary directory, raw file bytes, JSON Lines and
-// matching of one-line fibertune::Error messages.
+// Helpers shared by the tests: a per-test temporary directory, raw file bytes and matching of
+// one-line fibertune::Error messages.
 #pragma once
 
 #include <fcntl.h>
@@ -16,8 +16,6 @@
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 
@@ -94,16 +92,6 @@ inline void write_bytes(const std::filesystem::path& path, std::string_view byte
 inline std::string read_bytes(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
-}
-
-// The JSON values of a JSON Lines file (e.g. metrics.jsonl), blank lines skipped.
-inline std::vector<nlohmann::json> read_jsonl(const std::filesystem::path& path) {
-  std::vector<nlohmann::json> rows;
-  std::ifstream in(path);
-  std::string line;
-  while (std::getline(in, line))
-    if (!line.empty()) rows.push_back(nlohmann::json::parse(line));
-  return rows;
 }
 
 // Writes `prefix`, then `tail` at offset prefix.size() + hole, leaving the bytes between as a

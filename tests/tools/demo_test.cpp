@@ -14,6 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "support/jsonl.h"
 #include "support/test_support.h"
 
 namespace fibertune {

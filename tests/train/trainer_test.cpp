@@ -25,6 +25,7 @@
 #include "data/lerobot/writer.h"
 #include "models/tokenizer.h"
 #include "nn/tensor_file.h"
+#include "support/jsonl.h"
 #include "support/test_support.h"
 #include "train/checkpoint.h"
 #include "train/distributed.h"
